@@ -1,0 +1,29 @@
+"""mwsim: soft deformable particles (bubbles, droplets) with non-pairwise Morse-Witten contacts.
+
+The public API is imported lazily so that ``import mwsim`` stays fast; heavy
+dependencies (h5py, matplotlib, pyvista, dask) are imported only where used.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+__version__ = "0.1.0"
+
+#: public name → module that defines it (resolved on first access)
+_LAZY = {
+    "models": "mwsim.models",
+    "theory": "mwsim.theory",
+    "errors": "mwsim.errors",
+}
+
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        module = importlib.import_module(_LAZY[name])
+        value = module if _LAZY[name].endswith(name) else getattr(module, name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'mwsim' has no attribute {name!r}")

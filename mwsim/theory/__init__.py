@@ -1,0 +1,1 @@
+"""Closed forms of the theory: capillary trains (Bo → 0 and Appendix A), lattices."""
