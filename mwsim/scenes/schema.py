@@ -1,0 +1,442 @@
+"""The scenario-file schema (TOML): every table, key, type, default and allowed value.
+
+``validate(data, source)`` checks a parsed TOML document before anything runs and returns
+the *resolved* scenario: defaults filled in, physical units converted to the scene's
+dimensionless units (lengths in R0, the mean bubble radius; forces in γR0), the Bond number
+computed from ``[units]`` when given. Every error is a :class:`ScenarioError` naming the
+file, the table, the key, the value and what is allowed; an unknown key or table is an error
+with a "did you mean". docs/scenarios.md documents the same keys (a test checks that every
+key of ``SCHEMA`` appears there).
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from mwsim.errors import InputError
+from mwsim.models import MODEL_ALIASES, MODEL_NAMES
+
+KINDS = ("capillary_train", "monolayer", "periodic", "custom")
+LENGTH_UNITS = {"mm": 1e-3, "m": 1.0}
+
+
+class ScenarioError(InputError):
+    """A scenario file that cannot run: names file, table, key, value and what is allowed."""
+
+
+@dataclass(frozen=True)
+class Key:
+    """One key of a table: type, default, constraint and its documentation."""
+
+    type: str                       # "int" | "float" | "bool" | "str" | "vec3" | "ints" | "floats3"
+    doc: str
+    default: Any = None
+    choices: tuple | None = None
+    min: float | None = None        # inclusive unless min_open
+    max: float | None = None
+    min_open: bool = False
+    max_open: bool = False
+    length: bool = False            # a length: converted by [units] length
+    size: tuple[int, ...] | None = None   # allowed list lengths
+
+
+def _length(doc, **kw):
+    return Key("float", doc, length=True, min=0.0, min_open=True, **kw)
+
+
+SCHEMA: dict[str, dict[str, Key]] = {
+    "scene": {
+        "kind": Key("str", "what is simulated", choices=KINDS),
+        "name": Key("str", "free label, copied to outputs", default=""),
+    },
+    "bubbles": {
+        "count": Key("int", "number of bubbles (capillary_train, random packings)", min=1),
+        "radius": _length("bubble radius (mean radius when polydisperse); defines R0", default=1.0),
+        "polydispersity": Key("float", "relative standard deviation of the radii", default=0.0,
+                              min=0.0, max=0.5),
+        "seed": Key("int", "seed of the radius draw (numpy default_rng)", default=0),
+        "file": Key("str", "custom scenes: CSV with header x,y,z,radius, relative to the scenario file"),
+    },
+    "capillary": {
+        "confinement": Key("float", "W_C / 2R0", min=0.0, min_open=True),
+        "width": _length("capillary side W_C (instead of confinement)"),
+        "tilt_deg": Key("float", "tilt β in degrees: 0 horizontal, 90 vertical", default=90.0,
+                        min=0.0, max=90.0),
+        "end_cap": Key("bool", "closed end above the train", default=True),
+        "period": _length("periodic along the axis with this period (instead of end_cap)"),
+    },
+    "gravity": {
+        "bond": Key("float", "Bond number Bo = Δρ g R0²/γ; 0 or absent: no buoyancy", default=0.0,
+                    min=0.0),
+        "direction": Key("vec3", "direction of gravity (non-capillary scenes)", default=(0.0, 0.0, -1.0)),
+    },
+    "model": {
+        "name": Key("str", "interaction model", default="morse-witten",
+                    choices=MODEL_NAMES + tuple(MODEL_ALIASES)),
+        "z": Key("int", "two-body law: coordination number of Lacasse's table", choices=(6, 8, 12)),
+        "k": Key("float", "harmonic/hertz stiffness in γR0²", default=1.0, min=0.0, min_open=True),
+    },
+    "solver": {
+        "method": Key("str", "outer relaxation", default="fire", choices=("fire", "newton")),
+        "force_tol": Key("float", "largest per-bubble force residual at convergence (γR0)",
+                         default=1e-10, min=0.0, min_open=True),
+        "max_steps": Key("int", "iteration budget of the outer relaxation", default=200000, min=1),
+    },
+    "output": {
+        "trajectory": Key("str", "H5MD trajectory file, relative to the scenario file"),
+        "every": Key("int", "frame interval (outer iterations)", default=10, min=1),
+    },
+    "lattice": {
+        "type": Key("str", "lattice", choices=("sc", "bcc", "fcc", "square", "hexagonal")),
+        "cells": Key("ints", "unit cells per axis", size=(2, 3)),
+        "gas_fraction": Key("float", "periodic 3D lattices: gas volume fraction", min=0.0, max=1.0,
+                            min_open=True, max_open=True),
+        "spacing": _length("monolayer lattices: nearest-neighbour centre distance"),
+    },
+    "packing": {
+        "gas_fraction": Key("float", "random packings: target gas (packing) fraction", min=0.0,
+                            max=1.0, min_open=True, max_open=True),
+        "seed": Key("int", "seed of the random start", default=0),
+    },
+    "plates": {
+        "gap": _length("distance between the two plates (monolayer)"),
+    },
+    "box": {
+        "periodic": Key("floats3", "periodic box lengths; 0 for an axis that is not periodic", size=(3,)),
+    },
+    "walls": {  # array of tables [[walls]]
+        "name": Key("str", "wall name, used in outputs as wall:<name>"),
+        "point": Key("vec3", "a point of the plane", length=True),
+        "normal": Key("vec3", "normal pointing to the side the bubbles are on"),
+    },
+    "units": {
+        "length": Key("str", "unit of every length in the file", choices=tuple(LENGTH_UNITS)),
+        "surface_tension": Key("float", "γ in N/m", min=0.0, min_open=True),
+        "density_difference": Key("float", "Δρ in kg/m³", min=0.0, min_open=True),
+        "g": Key("float", "gravitational acceleration in m/s²", default=9.81, min=0.0, min_open=True),
+    },
+}
+
+#: tables each kind may use (besides scene, bubbles, model, solver, output, gravity, units)
+COMMON_TABLES = ("scene", "bubbles", "model", "solver", "output", "gravity", "units")
+KIND_TABLES = {
+    "capillary_train": ("capillary",),
+    "monolayer": ("lattice", "packing", "plates"),
+    "periodic": ("lattice", "packing"),
+    "custom": ("box", "walls"),
+}
+
+
+@dataclass
+class Scenario:
+    """A validated scenario: ``config`` holds resolved values (dimensionless, R0 = 1).
+
+    ``source`` is the file name used in messages; ``text`` the original TOML (stored in
+    trajectories so that a file reproduces its run); ``length_unit_m`` the metres per R0
+    when [units] was given (positions are reported in the scene's length unit).
+    """
+
+    config: dict
+    source: str = "<scenario>"
+    text: str = ""
+    base_dir: str = "."
+    length_unit_m: float | None = None
+    R0: float = 1.0           # R0 in the file's length unit
+    unit_name: str = "R0"
+    notes: list = field(default_factory=list)
+
+    @property
+    def kind(self) -> str:
+        return self.config["scene"]["kind"]
+
+
+def _err(source, table, key, value, allowed) -> ScenarioError:
+    where = f"[{table}]" + (f" {key}" if key else "")
+    shown = "" if value is _MISSING else f" = {value!r}"
+    return ScenarioError(f"{source}: {where}{shown}: {allowed}")
+
+
+_MISSING = object()
+
+
+def _suggest(word, options) -> str:
+    close = difflib.get_close_matches(word, list(options), n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _check_number(source, table, name, key: Key, value):
+    if key.min is not None and (value < key.min or (key.min_open and value == key.min)):
+        op = ">" if key.min_open else "≥"
+        raise _err(source, table, name, value, f"must be {op} {key.min:g}")
+    if key.max is not None and (value > key.max or (key.max_open and value == key.max)):
+        op = "<" if key.max_open else "≤"
+        raise _err(source, table, name, value, f"must be {op} {key.max:g}")
+
+
+def _coerce(source, table, name, key: Key, value):
+    """Type-check one value; return it in its canonical Python type."""
+    t = key.type
+    if t == "bool":
+        if not isinstance(value, bool):
+            raise _err(source, table, name, value, "must be true or false")
+        return value
+    if t == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise _err(source, table, name, value, "must be an integer")
+    elif t == "float":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise _err(source, table, name, value, "must be a number")
+        value = float(value)
+        if not math.isfinite(value):
+            raise _err(source, table, name, value, "must be finite")
+    elif t == "str":
+        if not isinstance(value, str):
+            raise _err(source, table, name, value, "must be a string")
+    elif t in ("vec3", "ints", "floats3"):
+        size = key.size or (3,)
+        if not isinstance(value, list) or len(value) not in size:
+            n = " or ".join(str(s) for s in size)
+            raise _err(source, table, name, value, f"must be a list of {n} numbers")
+        want_int = t == "ints"
+        for v in value:
+            ok = isinstance(v, int) if want_int else isinstance(v, (int, float))
+            if isinstance(v, bool) or not ok or (not want_int and not math.isfinite(v)):
+                kind = "integers" if want_int else "finite numbers"
+                raise _err(source, table, name, value, f"must be a list of {kind}")
+        if want_int and any(v < 1 for v in value):
+            raise _err(source, table, name, value, "every entry must be ≥ 1")
+        if t == "floats3" and any(v < 0 for v in value):
+            raise _err(source, table, name, value, "lengths must be ≥ 0 (0: not periodic)")
+        if t == "vec3" and name == "normal" and not any(value):
+            raise _err(source, table, name, value, "must be a non-zero vector")
+        return [int(v) if want_int else float(v) for v in value]
+    if key.choices is not None and value not in key.choices:
+        raise _err(source, table, name, value,
+                   f"allowed: {', '.join(map(str, key.choices))}{_suggest(str(value), map(str, key.choices))}")
+    if t in ("int", "float"):
+        _check_number(source, table, name, key, value)
+    return value
+
+
+def _validate_table(source, table, body, keys):
+    if not isinstance(body, dict):
+        raise _err(source, table, None, _MISSING, "must be a table")
+    out = {}
+    for name, value in body.items():
+        if name not in keys:
+            raise _err(source, table, name, _MISSING,
+                       f"unknown key{_suggest(name, keys)}; allowed: {', '.join(keys)}")
+        out[name] = _coerce(source, table, name, keys[name], value)
+    for name, key in keys.items():
+        if name not in out and key.default is not None:
+            out[name] = list(key.default) if isinstance(key.default, tuple) else key.default
+    return out
+
+
+def _require(source, cfg, table, key, why):
+    if key not in cfg.get(table, {}):
+        raise _err(source, table, key, _MISSING, f"is required {why}")
+
+
+def validate(data: dict, source: str = "<scenario>", base_dir: str = ".") -> dict:
+    """Validate a parsed TOML document; return the resolved configuration (see module doc).
+
+    ``base_dir`` resolves relative paths (the CSV of custom scenes, read and checked here:
+    its rows land in ``config["bubbles"]["table"]`` as an (N, 4) array x, y, z, radius).
+    """
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{source}: not a TOML document")
+    for table in data:
+        if table not in SCHEMA:
+            raise _err(source, table, None, _MISSING,
+                       f"unknown table{_suggest(table, SCHEMA)}; allowed: {', '.join(SCHEMA)}")
+    if "scene" not in data or "kind" not in data.get("scene", {}):
+        raise _err(source, "scene", "kind", _MISSING, f"is required; allowed: {', '.join(KINDS)}")
+    cfg: dict[str, Any] = {}
+    for table, body in data.items():
+        if table == "walls":
+            if not isinstance(body, list):
+                raise _err(source, "walls", None, _MISSING, "must be an array of tables [[walls]]")
+            cfg["walls"] = [_validate_table(source, f"walls.{i}", w, SCHEMA["walls"])
+                            for i, w in enumerate(body)]
+        else:
+            cfg[table] = _validate_table(source, table, body, SCHEMA[table])
+    kind = cfg["scene"]["kind"]
+    allowed = COMMON_TABLES + KIND_TABLES[kind]
+    for table in cfg:
+        if table not in allowed:
+            raise _err(source, table, None, _MISSING,
+                       f"is not used by kind = {kind!r}; tables allowed there: {', '.join(allowed)}")
+    for table in SCHEMA:           # fill defaults of absent tables that have defaults
+        if table not in cfg and table in allowed and table not in ("walls", "units"):
+            cfg[table] = _validate_table(source, table, {}, SCHEMA[table])
+    _check_kind(source, kind, cfg, data)
+    if kind == "custom":
+        table = read_bubble_csv(source, base_dir, cfg["bubbles"]["file"])
+        cfg["bubbles"]["table"] = table
+        cfg["bubbles"]["count"] = int(table.shape[0])
+        if "radius" in data.get("bubbles", {}):
+            raise _err(source, "bubbles", "radius", data["bubbles"]["radius"],
+                       "custom scenes take their radii from the CSV file; remove radius")
+        cfg["bubbles"]["radius"] = float(table[:, 3].mean())
+    _resolve_units(source, cfg, data)
+    return cfg
+
+
+def read_bubble_csv(source, base_dir, name):
+    """Read the x,y,z,radius CSV of a custom scene; errors name the file, row and column."""
+    import csv
+    import os
+
+    import numpy as np
+
+    path = name if os.path.isabs(name) else os.path.join(base_dir, name)
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as exc:
+        raise _err(source, "bubbles", "file", name, f"cannot be read ({exc.strerror}; looked at {path})")
+    if not rows or [c.strip() for c in rows[0]] != ["x", "y", "z", "radius"]:
+        raise _err(source, "bubbles", "file", name, "must start with the header line x,y,z,radius")
+    out = []
+    for i, row in enumerate(rows[1:], start=2):
+        if not row or all(not c.strip() for c in row):
+            continue
+        if len(row) != 4:
+            raise _err(source, "bubbles", "file", name, f"line {i}: expected 4 columns, found {len(row)}")
+        try:
+            vals = [float(c) for c in row]
+        except ValueError:
+            raise _err(source, "bubbles", "file", name, f"line {i}: not a number in {row}") from None
+        if not all(math.isfinite(v) for v in vals) or vals[3] <= 0:
+            raise _err(source, "bubbles", "file", name,
+                       f"line {i}: values must be finite and the radius > 0, got {row}")
+        out.append(vals)
+    if not out:
+        raise _err(source, "bubbles", "file", name, "has no bubbles")
+    return np.array(out, dtype=float)
+
+
+def _check_kind(source, kind, cfg, raw):
+    lat = cfg.get("lattice", {})
+    if kind == "capillary_train":
+        cap = cfg.get("capillary", {})
+        _require(source, cfg, "bubbles", "count", "for kind = 'capillary_train'")
+        if ("confinement" in cap) == ("width" in cap):
+            raise _err(source, "capillary", "confinement", cap.get("confinement", _MISSING),
+                       "give exactly one of confinement (W_C/2R0) or width (W_C)")
+        if "period" in cap and raw.get("capillary", {}).get("end_cap") is True:
+            raise _err(source, "capillary", "end_cap", True,
+                       "a periodic train (period) has no end cap: remove end_cap or period")
+        if "period" in cap:
+            cap["end_cap"] = False
+    elif kind in ("periodic", "monolayer"):
+        if ("type" in lat) == ("packing" in raw):
+            raise _err(source, "lattice", "type", lat.get("type", _MISSING),
+                       f"kind = {kind!r} needs either a [lattice] or a random [packing], not both")
+        if "type" in lat:
+            three = ("sc", "bcc", "fcc")
+            ok = three if kind == "periodic" else ("square", "hexagonal")
+            if lat["type"] not in ok:
+                raise _err(source, "lattice", "type", lat["type"],
+                           f"allowed for kind = {kind!r}: {', '.join(ok)}")
+            _require(source, cfg, "lattice", "cells", f"for a {lat['type']} lattice")
+            dims = 3 if kind == "periodic" else 2
+            if len(lat["cells"]) != dims:
+                raise _err(source, "lattice", "cells", lat["cells"], f"must list {dims} integers")
+            need = "gas_fraction" if kind == "periodic" else "spacing"
+            _require(source, cfg, "lattice", need, f"for kind = {kind!r} lattices")
+        else:
+            _require(source, cfg, "packing", "gas_fraction", "for a random packing")
+            _require(source, cfg, "bubbles", "count", "for a random packing")
+        if kind == "monolayer":
+            _require(source, cfg, "plates", "gap", "for kind = 'monolayer'")
+    elif kind == "custom":
+        _require(source, cfg, "bubbles", "file", "for kind = 'custom' (CSV x,y,z,radius)")
+        for i, w in enumerate(cfg.get("walls", [])):
+            for key in ("name", "point", "normal"):
+                if key not in w:
+                    raise _err(source, f"walls.{i}", key, _MISSING, "is required for every [[walls]] entry")
+        names = [w["name"] for w in cfg.get("walls", [])]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise _err(source, "walls", "name", sorted(dup)[0], "wall names must be unique")
+    if cfg.get("model", {}).get("z") is not None and cfg["model"]["name"] not in ("two-body", "twobody", "two_body"):
+        raise _err(source, "model", "z", cfg["model"]["z"], "is only used by name = 'two-body'")
+
+
+def _resolve_units(source, cfg, raw):
+    """Convert to dimensionless units (R0 = 1) and compute Bo from [units] when given."""
+    units = cfg.get("units")
+    R0 = cfg["bubbles"]["radius"]
+    scale = 1.0 / R0
+    cfg["_R0_file_units"] = R0
+    if units:
+        if "length" not in units:
+            raise _err(source, "units", "length", _MISSING, f"is required in [units]; allowed: "
+                       f"{', '.join(LENGTH_UNITS)}")
+        has_phys = [k for k in ("surface_tension", "density_difference") if k in units]
+        if len(has_phys) == 1:
+            missing = ({"surface_tension", "density_difference"} - set(has_phys)).pop()
+            raise _err(source, "units", missing, _MISSING,
+                       "surface_tension and density_difference go together (Bo = Δρ g R0²/γ)")
+        R0_m = R0 * LENGTH_UNITS[units["length"]]
+        cfg["_R0_m"] = R0_m
+        if has_phys:
+            bo = units["density_difference"] * units["g"] * R0_m ** 2 / units["surface_tension"]
+            if "bond" in raw.get("gravity", {}):
+                raise _err(source, "gravity", "bond", cfg["gravity"]["bond"],
+                           "give the Bond number or [units] surface_tension/density_difference, not both")
+            cfg.setdefault("gravity", {})["bond"] = bo
+    for table, body in list(cfg.items()):
+        if table.startswith("_") or table not in SCHEMA:
+            continue
+        rows = body if isinstance(body, list) else [body]
+        for row in rows:
+            for name, value in list(row.items()):
+                key = SCHEMA[table].get(name)
+                if table == "bubbles" and name == "table":
+                    row[name] = value * scale
+                elif key is not None and key.length:
+                    row[name] = [v * scale for v in value] if isinstance(value, list) else value * scale
+    if "box" in cfg and "periodic" in cfg["box"]:
+        cfg["box"]["periodic"] = [v * scale for v in cfg["box"]["periodic"]]
+    cap = cfg.get("capillary")
+    if cap is not None and "width" in cap:
+        cap["confinement"] = cap["width"] / 2.0       # W_C / 2R0 with lengths in R0
+    if cap is not None:
+        cap["width"] = 2.0 * cap["confinement"]
+
+
+def load(path) -> Scenario:
+    """Read and validate a scenario file (TOML, tomllib); errors name the file."""
+    import os
+    import tomllib
+
+    path = os.fspath(path)
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read()
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read scenario file ({exc.strerror})") from None
+    text = raw.decode("utf-8", errors="replace")
+    return loads(text, source=path, base_dir=os.path.dirname(os.path.abspath(path)))
+
+
+def loads(text: str, source: str = "<scenario>", base_dir: str = ".") -> Scenario:
+    """Validate scenario text; see :func:`load`."""
+    import tomllib
+
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
+    cfg = validate(data, source, base_dir)
+    R0 = cfg.pop("_R0_file_units")
+    R0_m = cfg.pop("_R0_m", None)
+    unit = cfg.get("units", {}).get("length", "R0")
+    return Scenario(config=cfg, source=source, text=text, base_dir=base_dir,
+                    length_unit_m=R0_m, R0=R0, unit_name=unit)
