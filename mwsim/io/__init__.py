@@ -1,0 +1,1 @@
+"""Input/output: H5MD trajectories and restart data."""
