@@ -85,7 +85,7 @@ def test_units_give_the_bond_number_and_lengths_in_R0():
     sc = loads(text)
     # the paper's first example: W_C = 0.775 mm at W_C/2R0 = 1.0, Bo ≈ 0.044
     assert sc.config["capillary"]["confinement"] == pytest.approx(1.0)
-    assert sc.config["gravity"]["bond"] == pytest.approx(1000 * 9.81 * 0.3875e-3 ** 2 / 0.034)
+    assert sc.config["gravity"]["bond"] == pytest.approx(1000 * 9.80665 * 0.3875e-3 ** 2 / 0.034)
     assert sc.config["gravity"]["bond"] == pytest.approx(0.0433, abs=1e-3)
     assert sc.R0 == 0.3875 and sc.unit_name == "mm" and sc.length_unit_m == pytest.approx(0.3875e-3)
     assert "not both" in err(text.replace("[model]", "[gravity]\nbond = 0.1\n[model]"))

@@ -116,7 +116,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "length": Key("str", "unit of every length in the file", choices=tuple(LENGTH_UNITS)),
         "surface_tension": Key("float", "γ in N/m", min=0.0, min_open=True),
         "density_difference": Key("float", "Δρ in kg/m³", min=0.0, min_open=True),
-        "g": Key("float", "gravitational acceleration in m/s²", default=9.81, min=0.0, min_open=True),
+        "g": Key("float", "gravitational acceleration in m/s² (standard gravity)", default=9.80665, min=0.0, min_open=True),
     },
 }
 
