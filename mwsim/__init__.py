@@ -14,7 +14,12 @@ __version__ = "0.1.0"
 _LAZY = {
     "models": "mwsim.models",
     "theory": "mwsim.theory",
+    "capillary": "mwsim.theory.capillary",
+    "appendix_a": "mwsim.theory.appendix_a",
     "errors": "mwsim.errors",
+    "analysis": "mwsim.analysis", "analyze": "mwsim.analysis.pipeline",
+    "evolver": "mwsim.evolver",
+    "views": "mwsim.views",
 }
 
 __all__ = sorted(_LAZY)

@@ -67,6 +67,8 @@ def test_table_values_and_bad_input():
         PairwiseLaw("harmonic", k=-1.0)
     with pytest.raises(InputError, match="force must be"):
         two_body_overlap(-0.1)
+    with pytest.raises(InputError, match="z = 5"):
+        two_body_force(-0.1, z=5)
 
 
 def test_model_names_and_alias():

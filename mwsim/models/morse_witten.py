@@ -32,7 +32,8 @@ import warnings
 import numpy as np
 from numba import njit, prange, vectorize
 
-from mwsim.errors import ContactGeometryError, ModelValidityError, ValidityWarning, ConvergenceError
+from mwsim.errors import (ContactGeometryError, ConvergenceError, InputError, ModelValidityError,
+                          ValidityWarning)
 
 PI = math.pi
 #: Λ = 8π e^(−5/6): s(f) = (f/4π) ln(f/Λ) (paper, Appendix A).
@@ -445,10 +446,10 @@ def free_surface_kernel(normals, f, directions):
 def _as_normals(normals) -> np.ndarray:
     n = np.atleast_2d(np.asarray(normals, dtype=np.float64))
     if n.ndim != 2 or n.shape[1] != 3:
-        raise ValueError(f"contact directions must have shape (k, 3), got {n.shape}")
+        raise InputError(f"contact directions must have shape (k, 3), got {n.shape}")
     norms = np.linalg.norm(n, axis=1)
     if np.any(norms == 0.0) or not np.all(np.isfinite(norms)):
-        raise ValueError("contact directions must be finite and non-zero")
+        raise InputError("contact directions must be finite and non-zero")
     return n / norms[:, None]
 
 
@@ -560,9 +561,9 @@ def solve_bubble(normals, x, f0=None, *, tol: float = 1e-13, maxiter: int = 200,
     n = _as_normals(normals)
     x = np.ascontiguousarray(np.asarray(x, dtype=np.float64).ravel())
     if x.shape[0] != n.shape[0]:
-        raise ValueError(f"{n.shape[0]} contact directions but {x.shape[0]} displacements")
+        raise InputError(f"{n.shape[0]} contact directions but {x.shape[0]} displacements")
     if not np.all(np.isfinite(x)):
-        raise ValueError("contact displacements x must be finite")
+        raise InputError("contact displacements x must be finite")
     check_contact_angles(n, bubble)
     Gm = green_matrix(n)
     f = np.zeros(n.shape[0]) if f0 is None else np.array(f0, dtype=np.float64).ravel().copy()

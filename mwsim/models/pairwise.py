@@ -129,9 +129,16 @@ class PairwiseLaw:
         return F, U, dF
 
 
+def _lacasse(z):
+    if z not in LACASSE:
+        raise InputError(f"two-body law: coordination number z = {z!r} is not in Lacasse's "
+                         f"table; allowed: {sorted(LACASSE)}")
+    return LACASSE[z]
+
+
 def two_body_force(x, z: int = 6):
     """Dimensionless Lacasse force f(x) = κα[(1+x)^−3 − 1]^(α−1)/(1+x)^4 (x < 0), eq. masonlaw."""
-    kappa, alpha = LACASSE[z]
+    kappa, alpha = _lacasse(z)
     x = np.asarray(x, dtype=np.float64)
     y = 1.0 + np.minimum(x, 0.0)
     P = y ** -3 - 1.0
@@ -141,6 +148,8 @@ def two_body_force(x, z: int = 6):
 def two_body_overlap(f, z: int = 6):
     """Inverse of :func:`two_body_force`: the overlap x ≤ 0 carrying force f ≥ 0."""
     from scipy.optimize import brentq
+
+    _lacasse(z)
 
     def one(fi):
         if fi < 0:
