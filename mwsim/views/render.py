@@ -1,0 +1,394 @@
+"""pyvista scenes of a frame: deformed bubbles, force network, walls, periodic box.
+
+Off screen (no display) pyvista renders through Mesa's EGL; this module selects
+``VTK_DEFAULT_OPENGL_WINDOW=vtkEGLRenderWindow`` when no display exists (before VTK is
+imported), which also silences VTK's X warning. Movies go through imageio-ffmpeg.
+
+Scene content (:func:`build_scene`):
+
+* bubbles: each in its Morse-Witten shape (:mod:`mwsim.views.shapes`), all merged into
+  ONE mesh actor, coloured per bubble by ``color_by`` ("pressure": virial pressure Π_b in
+  γ/R0; "max_force": largest contact force f in γR; "none") with a colour bar. Scenes with
+  more than ``SHAPE_BUBBLES`` (2000) bubbles are drawn as undeformed spheres in one glyph
+  actor, and above ``FAST_PATH_BUBBLES`` (10⁴) they take the fast path: one
+  ``points_gaussian`` actor drawn as spheres whose radius is the bubble radius (scale array
+  "radius", scale factor 1: checked against meshed spheres pixel for pixel in
+  tests/test_views_render.py); ``style=`` forces any of the three.
+* force network: for each loaded contact, the segments centroid → contact centre on both
+  sides, as tubes of radius r = r_min + (r_max − r_min) F/F_max (``tube_radius`` in units
+  of the mean bubble radius, default (0.03, 0.18)), one actor, colour ``network_color``.
+  With the network shown, bubbles are drawn translucent (``bubble_opacity``, default 0.35)
+  so that the tubes inside them are seen.
+* walls: translucent rectangles covering the scene's extent; periodic box: outline of
+  [0, L) on the periodic axes (the bubbles' extent on the open ones).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import numpy as np
+
+from mwsim.errors import InputError, MwsimError
+
+#: Above this many bubbles, bubbles are drawn by the fast path (one points actor).
+FAST_PATH_BUBBLES = 10_000
+#: Up to this many bubbles, each is drawn in its Morse-Witten shape (merged in one mesh);
+#: between it and FAST_PATH_BUBBLES as sphere glyphs (one actor). The shapes cost ~1.5 ms
+#: of CPU per bubble at icosphere level 2 (numpy), too much for 10⁴ bubbles per frame.
+SHAPE_BUBBLES = 2_000
+STYLES = ("shapes", "glyphs", "points")
+#: Default colour of the contact tubes (absent from the default colour map viridis).
+NETWORK_COLOR = "crimson"
+BACKGROUND = "white"
+
+
+class NoDisplayError(MwsimError, RuntimeError):
+    """An interactive window was asked for but no display exists."""
+
+
+def has_display() -> bool:
+    """True where an interactive window can open (X11/Wayland set, or macOS/Windows)."""
+    if sys.platform.startswith(("win", "darwin")):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def import_pyvista(off_screen: bool = True):
+    """Import pyvista, choosing EGL off screen when no display exists."""
+    if off_screen and not has_display():
+        os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+    try:
+        import pyvista as pv
+    except ImportError as exc:  # pragma: no cover - depends on the installation
+        raise MwsimError("rendering needs pyvista: pip install 'mwsim[view]'") from exc
+    if off_screen:
+        pv.OFF_SCREEN = True
+    return pv
+
+
+def _level_for(n: int) -> int:
+    """Icosphere level of the bubble meshes by scene size (vertices per bubble)."""
+    if n <= 20:
+        return 4        # 2562 vertices per bubble
+    if n <= 300:
+        return 3        # 642
+    return 2            # 162
+
+
+def bubble_mesh(view, level: int | None = None, color_by: str = "max_force"):
+    """One PolyData with every bubble in its MW shape (point data: bubble, value, on_contact)."""
+    pv = import_pyvista()
+    from mwsim.views.shapes import scene_shapes
+
+    lev = _level_for(view.n_bubbles) if level is None else level
+    sh = scene_shapes(view.positions, view.radii, view.offsets, view.entry_dir, view.entry_f,
+                      level=lev)
+    faces = np.hstack([np.full((sh.faces.shape[0], 1), 3), sh.faces]).ravel()
+    mesh = pv.PolyData(sh.points, faces)
+    mesh.point_data["bubble"] = sh.bubble
+    mesh.point_data["on_contact"] = (sh.label >= 0).astype(np.int8)
+    values, _ = view.color_values(color_by)
+    if values is not None:
+        mesh.point_data["value"] = values[sh.bubble]
+    return mesh
+
+
+def bubble_points(view, color_by: str = "max_force"):
+    """Fast path: one point per bubble with a "radius" array (undeformed spheres)."""
+    pv = import_pyvista()
+    pts = pv.PolyData(np.asarray(view.positions, dtype=float))
+    pts.point_data["radius"] = view.radii
+    values, _ = view.color_values(color_by)
+    if values is not None:
+        pts.point_data["value"] = values
+    return pts
+
+
+def bubble_glyphs(view, color_by: str = "max_force", resolution: int = 12):
+    """Undeformed spheres of radius R_b as one glyph mesh (the mid-size path)."""
+    pv = import_pyvista()
+    sphere = pv.Sphere(radius=1.0, theta_resolution=resolution, phi_resolution=resolution)
+    return bubble_points(view, color_by).glyph(geom=sphere, scale="radius", orient=False)
+
+
+def network_segments(view):
+    """(points (2S,3), force (S,)) of the centroid → contact-centre segments of loaded contacts."""
+    load = view.force > 0
+    a = view.a[load]
+    b = view.b[load]
+    F = view.force[load]
+    seg_a = np.stack([view.positions[a], view.point_a[load]], axis=1)
+    pair = b >= 0
+    seg_b = np.stack([view.positions[b[pair]], view.point_b[load][pair]], axis=1)
+    segs = np.concatenate([seg_a, seg_b])
+    return segs.reshape(-1, 3), np.concatenate([F, F[pair]])
+
+
+def network_tubes(view, tube_radius=(0.03, 0.18), sides: int = 12):
+    """Tubes of the force network, radius r_min + (r_max − r_min) F/F_max (× mean R)."""
+    pv = import_pyvista()
+    pts, F = network_segments(view)
+    if F.size == 0:
+        return None
+    rmin, rmax = (float(v) * float(np.mean(view.radii)) for v in tube_radius)
+    if not (0 < rmin <= rmax):
+        raise InputError(f"tube_radius must be (r_min, r_max) with 0 < r_min ≤ r_max, got {tube_radius}")
+    s = F.size
+    lines = np.column_stack([np.full(s, 2), 2 * np.arange(s), 2 * np.arange(s) + 1]).ravel()
+    poly = pv.PolyData(pts, lines=lines)
+    rad = rmin + (rmax - rmin) * F / F.max()
+    poly.point_data["tube_radius"] = np.repeat(rad, 2)
+    poly.point_data["force"] = np.repeat(F, 2)
+    return poly.tube(scalars="tube_radius", absolute=True, n_sides=sides, capping=True)
+
+
+def _extent(view, pad: float = 0.15):
+    """(lo, hi) corners of the bubbles' bounding box, padded by pad·R_max, grown to the box."""
+    r = float(view.radii.max()) if view.n_bubbles else 1.0
+    lo = view.positions.min(axis=0) - r * (1 + pad) if view.n_bubbles else -np.ones(3)
+    hi = view.positions.max(axis=0) + r * (1 + pad) if view.n_bubbles else np.ones(3)
+    edges = view.box_edges
+    lo = np.where(edges > 0, np.minimum(lo, 0.0), lo)
+    hi = np.where(edges > 0, np.maximum(hi, edges), hi)
+    return lo, hi
+
+
+def _walled_extent(view):
+    """The padded bubble extent, cut by the axis-aligned walls (nothing is drawn beyond one)."""
+    lo, hi = _extent(view)
+    _, pts, nrm = view.walls
+    for p, n in zip(pts, nrm):
+        n = n / np.linalg.norm(n)
+        k = int(np.argmax(np.abs(n)))
+        if abs(abs(n[k]) - 1.0) < 1e-12:
+            if n[k] > 0:
+                lo[k] = max(lo[k], p[k])
+            else:
+                hi[k] = min(hi[k], p[k])
+    return lo, hi
+
+
+def wall_meshes(view):
+    """A translucent rectangle per wall, covering the (walled) scene extent in its plane."""
+    pv = import_pyvista()
+    _, pts, nrm = view.walls
+    lo, hi = _walled_extent(view)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                        for z in (lo[2], hi[2])])
+    out = []
+    for p, n in zip(pts, nrm):
+        n = n / np.linalg.norm(n)
+        a = np.eye(3)[int(np.argmin(np.abs(n)))]
+        u = np.cross(n, a)
+        u /= np.linalg.norm(u)
+        v = np.cross(n, u)
+        rel = corners - p
+        cu, cv = rel @ u, rel @ v
+        quad = np.array([p + cu.min() * u + cv.min() * v, p + cu.max() * u + cv.min() * v,
+                         p + cu.max() * u + cv.max() * v, p + cu.min() * u + cv.max() * v])
+        out.append(pv.PolyData(quad, faces=[4, 0, 1, 2, 3]))
+    return out
+
+
+def box_outline(view):
+    """Outline of the periodic box ([0, L) on periodic axes, bubble extent elsewhere), or None."""
+    if not np.any(view.box_edges > 0):
+        return None
+    pv = import_pyvista()
+    lo, hi = _extent(view, pad=0.0)
+    lo = np.where(view.box_edges > 0, 0.0, lo)
+    hi = np.where(view.box_edges > 0, view.box_edges, hi)
+    return pv.Box(bounds=(lo[0], hi[0], lo[1], hi[1], lo[2], hi[2])).outline()
+
+
+def build_scene(plotter, view, *, color_by: str = "max_force", cmap: str = "viridis",
+                clim=None, network: bool = True, walls: bool = True, box: bool = True,
+                level: int | None = None, style: str | None = None,
+                bubble_opacity: float | None = None, network_color: str = NETWORK_COLOR,
+                tube_radius=(0.03, 0.18), scalar_bar: bool = True) -> dict:
+    """Add a frame's actors to ``plotter``; returns {"bubbles", "network", "walls", "box"}.
+
+    ``style``: "shapes" (MW meshes), "glyphs" (spheres, one actor) or "points" (one
+    points_gaussian actor); None picks by size: shapes up to SHAPE_BUBBLES, glyphs up to
+    FAST_PATH_BUBBLES, points above. ``clim``: colour range
+    (default: the frame's min/max; pass one for a movie so colours mean the same throughout).
+    """
+    values, title = view.color_values(color_by)
+    if style is None:
+        n = view.n_bubbles
+        style = "shapes" if n <= SHAPE_BUBBLES else "glyphs" if n <= FAST_PATH_BUBBLES else "points"
+    if style not in STYLES:
+        raise InputError(f"style must be one of {', '.join(STYLES)}, got {style!r}")
+    opacity = (0.35 if network else 1.0) if bubble_opacity is None else float(bubble_opacity)
+    if not 0.0 < opacity <= 1.0:
+        raise InputError(f"bubble_opacity must be in (0, 1], got {opacity}")
+    actors = {"bubbles": None, "network": None, "walls": [], "box": None}
+    if view.n_bubbles:
+        kw = dict(cmap=cmap, clim=clim, show_scalar_bar=scalar_bar and values is not None,
+                  opacity=opacity)
+        if values is not None:
+            kw["scalars"] = "value"
+            kw["scalar_bar_args"] = {"title": title, "vertical": False, "position_x": 0.2,
+                                     "position_y": 0.02, "height": 0.07, "width": 0.6,
+                                     "color": "black", "title_font_size": 14,
+                                     "label_font_size": 12, "fmt": "%.3g", "n_labels": 4}
+        else:
+            kw["color"] = "lightsteelblue"
+        if style == "points":
+            pts = bubble_points(view, color_by)
+            act = plotter.add_mesh(pts, style="points_gaussian", render_points_as_spheres=True,
+                                   emissive=False, **kw)
+            act.mapper.scale_array = "radius"
+            act.mapper.scale_factor = 1.0
+        elif style == "glyphs":
+            act = plotter.add_mesh(bubble_glyphs(view, color_by), smooth_shading=True, **kw)
+        else:
+            mesh = bubble_mesh(view, level, color_by)
+            act = plotter.add_mesh(mesh, smooth_shading=True, split_sharp_edges=True, **kw)
+        actors["bubbles"] = act
+    if network:
+        tubes = network_tubes(view, tube_radius)
+        if tubes is not None:
+            actors["network"] = plotter.add_mesh(tubes, color=network_color, smooth_shading=True)
+    if walls:
+        for m in wall_meshes(view):
+            actors["walls"].append(plotter.add_mesh(m, color="lightgray", opacity=0.18))
+    if box:
+        outline = box_outline(view)
+        if outline is not None:
+            actors["box"] = plotter.add_mesh(outline, color="black", line_width=2)
+    return actors
+
+
+def set_camera(plotter, view: str = "iso", frame=None):
+    """Point the camera along ``view`` (iso, xy, xz, yz) at the frame's (walled) extent."""
+    views = {"iso": None, "xy": "xy", "xz": "xz", "yz": "yz"}
+    if view not in views:
+        raise InputError(f"camera must be one of {', '.join(views)}, got {view!r}")
+    if view == "iso":
+        plotter.camera_position = "iso"
+    else:
+        getattr(plotter, f"view_{view}")()
+    if frame is not None and frame.n_bubbles:
+        lo, hi = _walled_extent(frame)
+        plotter.reset_camera(bounds=(lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]))
+    else:
+        plotter.reset_camera()
+
+
+def _check_size(window_size):
+    w, h = (int(v) for v in window_size)
+    if w < 16 or h < 16 or w > 8192 or h > 8192:
+        raise InputError(f"window size must be two integers in 16..8192, got {window_size}")
+    return w, h
+
+
+def make_plotter(window_size=(800, 600), off_screen: bool = True):
+    pv = import_pyvista(off_screen)
+    pl = pv.Plotter(off_screen=off_screen, window_size=_check_size(window_size))
+    pl.set_background(BACKGROUND)
+    return pl
+
+
+def render_view(view, out=None, *, window_size=(800, 600), camera: str = "iso", **scene):
+    """Render a FrameView off screen; write a PNG to ``out`` if given; return the RGB image."""
+    pl = make_plotter(window_size)
+    try:
+        build_scene(pl, view, **scene)
+        set_camera(pl, camera, view)
+        img = pl.screenshot(filename=None, return_img=True)
+    finally:
+        pl.close()
+    if out is not None:
+        import imageio.v3 as iio
+
+        iio.imwrite(os.fspath(out), img)
+    return img
+
+
+def render_frame(path, out=None, frame: int = -1, **opts):
+    """Render frame ``frame`` of an H5MD trajectory (see :func:`build_scene` for ``opts``)."""
+    from mwsim.views.scene import load_frame
+
+    return render_view(_load(path, frame, load_frame), out, **opts)
+
+
+def _load(path, frame, loader):
+    return loader(path, frame)
+
+
+def render_movie(path, out, frames=None, *, fps: float = 10.0, window_size=(640, 480),
+                 camera: str = "iso", color_by: str = "max_force", clim=None, **scene) -> int:
+    """Write an MP4 (imageio-ffmpeg) of ``frames`` (default all) of a trajectory.
+
+    The camera is set on the first frame and kept; the colour range ``clim`` defaults to
+    the min/max over the frames. Returns the number of frames written.
+    """
+    from mwsim.views.scene import frame_count, load_frame
+
+    n = _load(path, 0, lambda p, _: frame_count(p))
+    idx = list(range(n)) if frames is None else [int(i) for i in frames]
+    if not idx:
+        raise InputError("frames: no frame to write")
+    for i in idx:
+        if not -n <= i < n:
+            raise InputError(f"frames: frame {i} out of range 0..{n - 1}")
+    if not fps > 0:
+        raise InputError(f"fps must be > 0, got {fps}")
+    w, h = _check_size(window_size)
+    w, h = w - w % 16, h - h % 16    # ffmpeg's macro blocks: no resizing, no warning
+    views = [load_frame(path, i) for i in idx]
+    if clim is None and color_by != "none":
+        vals = np.concatenate([v.color_values(color_by)[0] for v in views])
+        clim = (float(vals.min()), float(max(vals.max(), vals.min() + 1e-12)))
+    import imageio.v2 as imageio
+
+    pl = make_plotter((w, h))
+    writer = imageio.get_writer(os.fspath(out), fps=fps, codec="libx264", quality=7,
+                                macro_block_size=16)
+    try:
+        for k, v in enumerate(views):
+            pl.clear_actors()
+            build_scene(pl, v, color_by=color_by, clim=clim, **scene)
+            if k == 0:
+                set_camera(pl, camera, v)
+            writer.append_data(pl.screenshot(return_img=True))
+    finally:
+        writer.close()
+        pl.close()
+    return len(views)
+
+
+def view_interactive(path, frame: int = -1, **scene) -> None:
+    """Open an interactive window on a frame; NoDisplayError where no display exists."""
+    if not has_display():
+        raise NoDisplayError("no display: neither DISPLAY nor WAYLAND_DISPLAY is set, so no "
+                             "interactive window can open; use `mwsim render` for a PNG/MP4 "
+                             "(or ssh -X / a desktop session)")
+    from mwsim.views.scene import load_frame
+
+    v = _load(path, frame, load_frame)
+    pl = make_plotter(off_screen=False)
+    build_scene(pl, v, **scene)
+    pl.add_text(f"step {v.step}: {v.n_bubbles} bubbles, {int((v.force > 0).sum())} loaded contacts",
+                font_size=10, color="black")
+    set_camera(pl, "iso", v)
+    pl.show()
+
+
+def project(plotter, points) -> np.ndarray:
+    """Pixel (column, row) of world points in ``plotter``'s screenshot (row 0 at the top)."""
+    import vtk
+
+    ren = plotter.renderer
+    coord = vtk.vtkCoordinate()
+    coord.SetCoordinateSystemToWorld()
+    h = plotter.window_size[1]
+    out = []
+    for p in np.asarray(points, dtype=float).reshape(-1, 3):
+        coord.SetValue(*p)
+        x, y = coord.GetComputedDoubleDisplayValue(ren)
+        out.append((x, h - 1 - y))
+    return np.array(out)
