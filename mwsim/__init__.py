@@ -17,9 +17,12 @@ _LAZY = {
     "capillary": "mwsim.theory.capillary",
     "appendix_a": "mwsim.theory.appendix_a",
     "errors": "mwsim.errors",
+    "Scene": "mwsim.engine.state", "relax": "mwsim.engine.relax", "RelaxResult": "mwsim.engine.relax", "scenes": "mwsim.scenes", "capillary_train": "mwsim.scenes.builders", "periodic_lattice": "mwsim.scenes.builders", "random_packing": "mwsim.scenes.builders", "lattices": "mwsim.theory.lattices",
+    "geometry": "mwsim.geometry", "Box": "mwsim.geometry", "Wall": "mwsim.geometry", "Walls": "mwsim.geometry", "capillary_walls": "mwsim.geometry", "plates": "mwsim.geometry", "find_contacts": "mwsim.geometry", "NeighbourList": "mwsim.geometry", "FireParams": "mwsim.engine.fire", "FireState": "mwsim.engine.fire", "fire_relax": "mwsim.engine.fire",
     "analysis": "mwsim.analysis", "analyze": "mwsim.analysis.pipeline",
     "evolver": "mwsim.evolver",
     "views": "mwsim.views",
+    "sweep": "mwsim.sweeps", "sweeps": "mwsim.sweeps",
 }
 
 __all__ = sorted(_LAZY)

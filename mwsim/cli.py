@@ -17,6 +17,11 @@ from mwsim.errors import MwsimError
 #: Subcommand modules under mwsim.commands, in the order ``mwsim --help`` lists them.
 COMMANDS = [
     "capillary",
+    "run", "info", "compare", "experiment",
+    "evolver",
+    "analyze", "render_experiment",
+    "render", "view", "export",
+    "sweep",
 ]
 
 

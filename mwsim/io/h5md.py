@@ -23,7 +23,9 @@ Layout (H5MD 1.1 where it has a place for the data, documented extensions elsewh
       gap (M,)                 δ = d − R_a − R_b (wall: d − R_a), scene length unit
     /walls                     (mwsim extension) name (W,), point (W,3), normal (W,3)
     /restart                   (mwsim extension) what an exact restart needs, per frame:
-      velocities (T,N,3), dt (T,), alpha (T,), n_since_negative (T,), step (T,)
+      velocities (T,N,3), dt (T,), alpha (T,), n_since_negative (T,), step (T,),
+      margin (T,)              contact-candidate margin of the force field (R0)
+      inner_tol (T,)           tolerance of the inner solve that gave the frame's forces
     /parameters                attrs scenario (the TOML text), mwsim_version, model, ...
 
 Frames are appended to chunked, resizable datasets and flushed one by one with HDF5's
@@ -45,7 +47,8 @@ H5MD_VERSION = (1, 1)
 CONTACT_FIELDS = {"a": ("i8", ()), "b": ("i8", ()), "wall": ("i8", ()), "shift": ("i8", (3,)),
                   "force": ("f8", ()), "x_a": ("f8", ()), "x_b": ("f8", ()), "gap": ("f8", ())}
 OBSERVABLES = ("energy", "residual", "pressure", "max_force")
-RESTART_SCALARS = {"dt": "f8", "alpha": "f8", "n_since_negative": "i8", "step": "i8"}
+RESTART_SCALARS = {"dt": "f8", "alpha": "f8", "n_since_negative": "i8", "step": "i8",
+                   "margin": "f8", "inner_tol": "f8"}
 
 
 @dataclass
@@ -236,7 +239,7 @@ def read_frame(path, index: int = -1) -> Frame:
             obs[name] = float(g["value"][i]) if g["valid"][i] else None
         r = f["restart"]
         restart = {"velocities": r["velocities"][i]}
-        restart.update({k: r[k][i].item() for k in RESTART_SCALARS})
+        restart.update({k: (r[k][i].item() if k in r else None) for k in RESTART_SCALARS})
         return Frame(step=step, positions=pos, contacts=contacts, observables=obs,
                      restart=restart, time=float(f["particles/bubbles/position/time"][i]))
 

@@ -1,0 +1,4 @@
+"""Benchmarks (folded into ``mwsim bench`` by the validation issue).
+
+``mwsim.bench.yardstick``: FIRE on the bidisperse harmonic packing (issue 3 "Performance").
+"""

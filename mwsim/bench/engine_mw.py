@@ -1,0 +1,96 @@
+"""Morse-Witten re-relaxation of the pairwise yardstick packing (issue 3, "Performance").
+
+Protocol: the yardstick (mwsim.bench.yardstick: 50:50 radii 0.5/0.7, periodic cube at
+φ = 0.70, uniform random start with numpy default_rng(seed), harmonic FIRE to 1e-10) is
+relaxed first with the fused pairwise FIRE (timed: the pairwise time). Its relaxed
+positions are then relaxed again under morse-witten with ``mwsim.relax`` (radii as bubble
+radii, gas fraction 0.70, force_tol 1e-10; method "fire" or "newton"). Reported: steps
+(FIRE steps + Newton iterations), total seconds, ms per step, µs per bubble-step, the
+ratio MW time / pairwise time (target ≤ 5), and memory per bubble (tracemalloc peak of
+the MW relaxation / N; target ≤ 2 KB). Compilation is excluded (a warm-up on N = 64).
+
+Command line: ``python -m mwsim.bench.engine_mw [--sizes 1000,4096] [--method fire]
+[--max-steps 200000] [--seed 0]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+import tracemalloc
+
+import numpy as np
+
+
+def _mw_scene(relaxed):
+    from mwsim.engine.state import Scene
+    return Scene(relaxed.positions, relaxed.radii, box=relaxed.box, r0=1.0)
+
+
+def run_one(N: int, seed: int = 0, method: str = "fire", max_steps: int = 200_000,
+            memory: bool = True) -> dict:
+    """One row: pairwise yardstick time, then the MW re-relaxation's time and memory."""
+    from mwsim.bench.yardstick import relax_yardstick
+    from mwsim.engine.relax import relax
+
+    pw = relax_yardstick(N, seed)
+    scene = _mw_scene(pw)
+    if memory:
+        tracemalloc.start()
+    c0 = time.process_time()
+    t0 = time.perf_counter()
+    res = relax(scene, "morse-witten", method=method, max_steps=max_steps, warn=False)
+    seconds = time.perf_counter() - t0
+    cpu = time.process_time() - c0
+    peak = tracemalloc.get_traced_memory()[1] if memory else float("nan")
+    if memory:
+        tracemalloc.stop()
+    steps = max(res.iterations, 1)
+    return dict(N=N, method=method, pair_steps=pw.result.steps, pair_seconds=pw.seconds,
+                mw_steps=res.iterations, mw_converged=res.converged, mw_residual=res.residual,
+                mw_seconds=seconds, mw_cpu_seconds=cpu, ms_per_step=seconds / steps * 1e3,
+                us_per_bubble_step=seconds / (steps * N) * 1e6,
+                ratio=seconds / pw.seconds, bytes_per_bubble=peak / N,
+                contacts_per_bubble=2 * len(res.contacts) / N,
+                max_f=res.validity.worst, n_above=res.validity.n_above,
+                inner_iterations=res.info["inner_iterations"],
+                newton_iterations=res.info["newton_iterations"],
+                load=os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan"))
+
+
+def format_rows(rows) -> str:
+    head = ("| N | method | pairwise steps | pairwise s | MW steps | MW s | ms/step | "
+            "µs/bubble-step | MW/pairwise | bytes/bubble | converged | max f | load |")
+    sep = "|" + "---|" * 13
+    lines = [head, sep]
+    for r in rows:
+        lines.append(f"| {r['N']} | {r['method']} | {r['pair_steps']} | {r['pair_seconds']:.2f} | "
+                     f"{r['mw_steps']} | {r['mw_seconds']:.1f} | {r['ms_per_step']:.2f} | "
+                     f"{r['us_per_bubble_step']:.2f} | {r['ratio']:.0f} | "
+                     f"{r['bytes_per_bubble']:.0f} | {r['mw_converged']} "
+                     f"({r['mw_residual']:.1e}) | {r['max_f']:.3f} | {r['load']:.1f} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m mwsim.bench.engine_mw", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sizes", default="1000,4096")
+    ap.add_argument("--method", default="fire", choices=("fire", "newton"))
+    ap.add_argument("--max-steps", type=int, default=200_000)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-memory", action="store_true", help="skip tracemalloc (it slows numpy)")
+    a = ap.parse_args(argv)
+    run_one(64, a.seed, a.method, memory=False)          # compile everything first
+    rows = []
+    for N in (int(s) for s in a.sizes.split(",")):
+        rows.append(run_one(N, a.seed, a.method, a.max_steps, memory=not a.no_memory))
+        print(format_rows(rows[-1:]).splitlines()[-1], flush=True)
+    print(format_rows(rows))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,36 @@
+"""``mwsim compare FILE --models morse-witten,two-body[,harmonic]``: one scene, several models."""
+
+from __future__ import annotations
+
+import json
+
+
+def register(sub):
+    p = sub.add_parser("compare", help="run one scenario under several models and compare",
+                       description="Relax the scenario's scene under each model (the first is "
+                                   "the reference) and report per-bubble and per-contact "
+                                   "differences (forces, positions, axial lengths, pressure).")
+    p.add_argument("file", help="scenario file (TOML)")
+    p.add_argument("--models", default="morse-witten,two-body",
+                   help="comma-separated models (default morse-witten,two-body)")
+    p.add_argument("--plot", metavar="FILE", help="write the comparison figure (PNG)")
+    p.add_argument("--json", action="store_true", help="print the comparison as JSON")
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    from mwsim.compare import comparison_figure, comparison_json, comparison_table, compare_models
+    from mwsim.scenes.schema import load
+
+    scenario = load(args.file)
+    models = [m.strip() for m in args.models.split(",") if m.strip()]
+    cmp = compare_models(scenario, models)
+    if args.json:
+        print(json.dumps(comparison_json(cmp), indent=1, allow_nan=False))
+    else:
+        print(comparison_table(cmp))
+    if args.plot:
+        comparison_figure(cmp, args.plot)
+        if not args.json:
+            print(f"figure: {args.plot}")
+    return 0 if all(cmp.converged.values()) else 1

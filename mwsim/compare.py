@@ -1,0 +1,163 @@
+"""The same scene under several models (``mwsim compare``): per-contact and per-bubble differences.
+
+``compare_models(scenario, models)`` relaxes the scenario's scene under each model (the first
+is the reference) and returns a :class:`Comparison` with, per model,
+
+* per bubble: position (scene length unit), axial length L_B (capillary scenes), the largest
+  and the total contact force on the bubble (f = F/γR_b), and its displacement |Δr| from the
+  reference's position;
+* per contact, over the union of every model's loaded contacts matched by identity
+  (a, b, wall, periodic shift): the force F in γR0 (0 where a model leaves it open);
+* the pressure (γ/R0) where the scene defines one (see mwsim.runner).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mwsim.errors import InputError
+
+
+@dataclass
+class Comparison:
+    models: list
+    reference: str
+    per_bubble: dict          # model -> {quantity: (N,) array}
+    contact_keys: list        # union of contact identities, in table order
+    per_contact: dict         # model -> (M,) forces γR0
+    pressure: dict            # model -> float | None
+    converged: dict           # model -> bool
+    reasons: dict = field(default_factory=dict)
+
+    def differences(self) -> dict:
+        """model -> {quantity: max |model − reference|} (and contact force)."""
+        out = {}
+        ref = self.per_bubble[self.reference]
+        for m in self.models:
+            if m == self.reference:
+                continue
+            d = {}
+            for q, v in self.per_bubble[m].items():
+                if q in ref and v is not None and ref[q] is not None and q != "displacement":
+                    d[q] = float(np.max(np.abs(np.asarray(v) - np.asarray(ref[q])))) if len(v) else 0.0
+            d["displacement"] = float(np.max(self.per_bubble[m]["displacement"], initial=0.0))
+            fc = self.per_contact[m] - self.per_contact[self.reference]
+            d["contact_force"] = float(np.max(np.abs(fc), initial=0.0))
+            pr, pm = self.pressure[self.reference], self.pressure[m]
+            d["pressure"] = None if pr is None or pm is None else abs(pm - pr)
+            out[m] = d
+        return out
+
+
+def _key(table, c):
+    return (int(table.a[c]), int(table.b[c]), int(table.wall[c]), tuple(int(s) for s in table.shift[c]))
+
+
+def compare_models(scenario, models) -> Comparison:
+    """Relax ``scenario`` under each of ``models`` (names or aliases); see the module doc."""
+    from mwsim.models import canonical_model_name
+    from mwsim.runner import _ContactView, run_scenario, scene_pressure
+
+    models = [canonical_model_name(m) for m in models]
+    if len(models) < 2 or len(set(models)) != len(models):
+        raise InputError(f"--models: give two or more different models, got {','.join(models)}")
+    results, per_bubble, pressure, conv, reasons = {}, {}, {}, {}, {}
+    for m in models:
+        out = run_scenario(scenario, model=m, trajectory="")
+        if out.result is None:
+            raise InputError(f"model {m}: no solution for this scene: {out.error}")
+        results[m] = out.result
+        pressure[m] = scene_pressure(out.scene, _ContactView(out.result.contacts),
+                                     out.result.contacts.force)
+        conv[m] = bool(out.result.converged)
+        reasons[m] = out.result.reason
+    scale = scenario.R0
+    ref = models[0]
+    n = results[ref].positions.shape[0]
+    keys = []
+    seen = set()
+    for m in models:
+        t = results[m].contacts
+        for c in range(len(t)):
+            k = _key(t, c)
+            if k not in seen:
+                seen.add(k)
+                keys.append(k)
+    index = {k: i for i, k in enumerate(keys)}
+    per_contact = {}
+    for m in models:
+        r = results[m]
+        t = r.contacts
+        F = np.zeros(len(keys))
+        fmax = np.zeros(n)
+        ftot = np.zeros(n)
+        for c in range(len(t)):
+            F[index[_key(t, c)]] = t.force[c]
+            for bub, f in ((int(t.a[c]), t.f_a[c]), (int(t.b[c]), t.f_b[c])):
+                if bub >= 0:
+                    fmax[bub] = max(fmax[bub], f)
+                    ftot[bub] += f
+        per_contact[m] = F
+        d = r.positions - results[ref].positions
+        if r.scene is not None and r.scene.box.any_periodic:
+            d = r.scene.box.minimum_image(d)
+        q = {"max_force": fmax, "total_force": ftot,
+             "displacement": np.linalg.norm(d, axis=1) * scale}
+        if r.axial_length is not None:
+            q["axial_length"] = np.asarray(r.axial_length) * scale
+        per_bubble[m] = q
+    return Comparison(models, ref, per_bubble, keys, per_contact, pressure, conv, reasons)
+
+
+def comparison_json(cmp: Comparison) -> dict:
+    def arr(v):
+        return [float(x) for x in np.asarray(v)]
+
+    return {"models": cmp.models, "reference": cmp.reference, "converged": cmp.converged,
+            "pressure": cmp.pressure,
+            "bubbles": {m: {q: arr(v) for q, v in cmp.per_bubble[m].items()} for m in cmp.models},
+            "contacts": [{"a": k[0], "b": k[1], "wall": k[2], "shift": list(k[3]),
+                          "force": {m: float(cmp.per_contact[m][i]) for m in cmp.models}}
+                         for i, k in enumerate(cmp.contact_keys)],
+            "max_differences": cmp.differences()}
+
+
+def comparison_table(cmp: Comparison, max_rows: int = 40) -> str:
+    """Per-bubble table and the largest differences, as text."""
+    ms = cmp.models
+    qs = [q for q in ("axial_length", "max_force", "total_force") if q in cmp.per_bubble[cmp.reference]]
+    head = ["id"] + [f"{q}[{m}]" for q in qs for m in ms] + [f"|Δr|[{m}]" for m in ms[1:]]
+    rows = [head]
+    n = len(cmp.per_bubble[cmp.reference]["max_force"])
+    for i in range(min(n, max_rows)):
+        row = [str(i)]
+        row += [f"{cmp.per_bubble[m][q][i]:.6g}" for q in qs for m in ms]
+        row += [f"{cmp.per_bubble[m]['displacement'][i]:.3g}" for m in ms[1:]]
+        rows.append(row)
+    widths = [max(len(r[k]) for r in rows) for k in range(len(head))]
+    lines = ["  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in rows]
+    if n > max_rows:
+        lines.append(f"... ({n - max_rows} more bubbles; --json for all)")
+    lines.append("")
+    lines.append(f"pressure (γ/R0): " + ", ".join(
+        f"{m} {'n/a' if cmp.pressure[m] is None else format(cmp.pressure[m], '.6g')}" for m in ms))
+    for m, d in cmp.differences().items():
+        parts = ", ".join(f"{q} {v:.3g}" for q, v in d.items() if v is not None)
+        lines.append(f"max |{m} − {cmp.reference}|: {parts}")
+    for m in ms:
+        if not cmp.converged[m]:
+            lines.append(f"warning: {m} did not converge ({cmp.reasons[m]})")
+    return "\n".join(lines)
+
+
+def comparison_figure(cmp: Comparison, path: str) -> str:
+    """Per-bubble quantities of every model, and each against the reference (PNG)."""
+    from mwsim.views.figures import compare_figure
+
+    table = {m: {q: v for q, v in cmp.per_bubble[m].items() if q != "displacement"}
+             for m in cmp.models}
+    compare_figure(table, path, reference=cmp.reference,
+                   title=f"per-bubble quantities under {', '.join(cmp.models)}")
+    return path

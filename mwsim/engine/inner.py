@@ -1,0 +1,713 @@
+r"""The inner problem: all contact forces of a packing at fixed centroids (Morse-Witten).
+
+PHYSICS.md "An energy for the engine". Contact c joins bubbles a, b (or a and a wall);
+its dimensional force F_c ≥ 0 (units γR0, γ = 1) and gap δ_c (centre distance − R_a − R_b;
+wall: distance − R_a) are given. The forces maximise the concave complementary energy
+
+    Π*(F) = Σ_b R_b² Φ_b(F/R_b) − Σ_c F_c δ_c,      F_c ≥ 0,
+
+Φ_b the Morse-Witten potential of bubble b (eq. interactionlaw is x = ∇Φ). Its gradient
+is g_c = Σ_{entries e of c} R_b x_{b,e}(F/R_b) − δ_c (a flat film R_a x_a + R_b x_b = δ_c
+on loaded contacts; walls R_a x_a = δ_c), its Hessian H_cc' = Σ_b ∇²Φ_b[e, e'] (the R_b
+factors cancel), a sum of per-bubble blocks. max Π* = U = Σ_b R_b² E_b, the elastic
+energy, and ∂U/∂δ_c = −F_c.
+
+Method (provably convergent for a concave objective under bounds): projected Newton
+with the ε-active set of Bertsekas (1982) and an Armijo arc search on Π*:
+
+1. contacts at F = 0 whose gradient asks for load (g_c > 0) are (re)started by an exact
+   1-D maximisation of Π* along that coordinate (s'(0) = −∞: a Newton step cannot leave
+   F = 0); the simultaneous restart is itself backtracked until Π* increases;
+2. the Newton direction on the free set solves (−H_FF) d = g_F by conjugate gradients
+   with a Jacobi (diagonal) preconditioner (relative tolerance max(1e-10, min(1e-2, pg)):
+   inexact far from the solution, tight near it), matrix-free over the per-bubble blocks; a
+   bubble whose block is not negative definite on its free contacts (possible far from
+   the solution) gets a diagonal shift (modified Newton), so −H_FF is always SPD;
+3. contacts with 0 < F_c ≤ ε and g_c < 0 are moved straight to 0 (ε-active set) so a
+   contact that unloads cannot stall the arc search;
+4. converged when the projected gradient max_c |P(g)_c| < tol (a length, default 1e-13
+   R̄); then each bubble's ∇²Φ_b on its loaded contacts must be negative definite
+   (per-bubble Cholesky), otherwise the model has no solution there.
+
+A SELF-IMAGE contact (one-bubble periodic cell) appears twice in its bubble's list (+n
+and −n): its gradient is R x_+ + R x_− − δ and its 1-D restart includes the G(π)
+coupling between its two entries.
+
+Layout: per-bubble CSR lists (``offsets``, ``entry_contact``, ``entry_dir``: direction
+from the bubble's centre toward the contact) as given by
+``ContactSet.bubble_csr``; ``gaps`` per contact. Everything hot is a numba kernel in this
+module; no Python loop over bubbles or contacts.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from mwsim.errors import ContactGeometryError, ConvergenceError, ModelValidityError
+from mwsim.models.morse_witten import (F_TURN, MIN_CONTACT_ANGLE_DEG, green_cos, phi, s,
+                                       s_prime)
+
+OK = 0
+MAXITER = 1
+NOT_DEFINITE = 2
+RUNAWAY = 3
+
+#: cos of the smallest angle used inside G: directions closer than this are clamped in
+#: the iteration (G stays finite, no inf·0 = NaN) and reported if both are loaded.
+_COS_CLAMP = math.cos(math.radians(1e-3))
+_COS_MIN_ANGLE = math.cos(math.radians(MIN_CONTACT_ANGLE_DEG))
+
+
+# ---------------------------------------------------------------------------
+# per-bubble Green blocks and evaluations over the CSR lists
+# ---------------------------------------------------------------------------
+
+@njit(cache=True)
+def green_blocks(offsets, entry_dir):
+    """Flat per-bubble Green matrices: block b is G[gofs[b]: gofs[b] + k_b²] (row-major)."""
+    nb = offsets.shape[0] - 1
+    gofs = np.zeros(nb + 1, dtype=np.int64)
+    for b in range(nb):
+        k = offsets[b + 1] - offsets[b]
+        gofs[b + 1] = gofs[b] + k * k
+    G = np.zeros(gofs[nb])
+    for b in range(nb):
+        lo = offsets[b]
+        k = offsets[b + 1] - lo
+        base = gofs[b]
+        for i in range(k):
+            for j in range(i + 1, k):
+                u = entry_dir[lo + i]
+                v = entry_dir[lo + j]
+                c = u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+                if c > _COS_CLAMP:
+                    c = _COS_CLAMP
+                g = green_cos(c)
+                G[base + i * k + j] = g
+                G[base + j * k + i] = g
+    return gofs, G
+
+
+@njit(cache=True)
+def entry_displacements(offsets, entry_contact, G, gofs, radii, F, xe):
+    """x_e = s(f_e) − Σ_{e'≠e} G_ee' f_e' per entry (eq. interactionlaw), f = F/R_b."""
+    nb = offsets.shape[0] - 1
+    for b in range(nb):
+        lo = offsets[b]
+        k = offsets[b + 1] - lo
+        R = radii[b]
+        base = gofs[b]
+        for i in range(k):
+            acc = s(F[entry_contact[lo + i]] / R)
+            for j in range(k):
+                if j != i:
+                    fj = F[entry_contact[lo + j]]
+                    if fj != 0.0:
+                        acc -= G[base + i * k + j] * fj / R
+            xe[lo + i] = acc
+
+
+@njit(cache=True)
+def gradient(offsets, entry_contact, G, gofs, radii, F, gaps, xe, g):
+    """g_c = ∂Π*/∂F_c = Σ_{e∈c} R_b x_e − δ_c (fills xe and g)."""
+    entry_displacements(offsets, entry_contact, G, gofs, radii, F, xe)
+    for c in range(g.shape[0]):
+        g[c] = -gaps[c]
+    nb = offsets.shape[0] - 1
+    for b in range(nb):
+        R = radii[b]
+        for e in range(offsets[b], offsets[b + 1]):
+            g[entry_contact[e]] += R * xe[e]
+
+
+@njit(cache=True)
+def bubble_potentials(offsets, entry_contact, G, gofs, radii, F, out):
+    """R_b² Φ_b(F/R_b) per bubble (units γR0²)."""
+    nb = offsets.shape[0] - 1
+    for b in range(nb):
+        lo = offsets[b]
+        k = offsets[b + 1] - lo
+        R = radii[b]
+        base = gofs[b]
+        tot = 0.0
+        for i in range(k):
+            fi = F[entry_contact[lo + i]] / R
+            if fi == 0.0:
+                continue
+            tot += phi(fi)
+            for j in range(i + 1, k):
+                fj = F[entry_contact[lo + j]] / R
+                if fj != 0.0:
+                    tot -= G[base + i * k + j] * fi * fj
+        out[b] = R * R * tot
+
+
+@njit(cache=True)
+def objective(offsets, entry_contact, G, gofs, radii, F, gaps, work):
+    """Π*(F) = Σ_b R_b² Φ_b(F/R_b) − Σ_c F_c δ_c."""
+    bubble_potentials(offsets, entry_contact, G, gofs, radii, F, work)
+    tot = 0.0
+    for b in range(work.shape[0]):
+        tot += work[b]
+    for c in range(F.shape[0]):
+        tot -= F[c] * gaps[c]
+    return tot
+
+
+@njit(cache=True)
+def _hessian_blocks(offsets, entry_contact, G, gofs, radii, F, Hb):
+    """Per-bubble ∇²Φ_b = diag(s'(f_e)) − G (flat, same layout as G)."""
+    nb = offsets.shape[0] - 1
+    for b in range(nb):
+        lo = offsets[b]
+        k = offsets[b + 1] - lo
+        base = gofs[b]
+        R = radii[b]
+        for i in range(k):
+            for j in range(k):
+                Hb[base + i * k + j] = -G[base + i * k + j]
+            fi = F[entry_contact[lo + i]] / R
+            Hb[base + i * k + i] = s_prime(fi) if fi > 0.0 else -1e300
+
+
+@njit(cache=True)
+def _block_cholesky_ok(Hb, base, k, lo, entry_contact, free, shift, L, idx):
+    """Cholesky of −(Hb + shift·I) restricted to entries whose contact is free."""
+    n = 0
+    for i in range(k):
+        if free[entry_contact[lo + i]]:
+            idx[n] = i
+            n += 1
+    for a in range(n):
+        for bb in range(a + 1):
+            acc = -Hb[base + idx[a] * k + idx[bb]]
+            if a == bb:
+                acc += shift
+            for c in range(bb):
+                acc -= L[a, c] * L[bb, c]
+            if a == bb:
+                if not (acc > 0.0):
+                    return False
+                L[a, a] = math.sqrt(acc)
+            else:
+                L[a, bb] = acc / L[bb, bb]
+    return True
+
+
+@njit(cache=True)
+def _definite_shifts(offsets, entry_contact, Hb, gofs, free, shifts, kmax):
+    """Per-bubble diagonal shift τ_b ≥ 0 making −(∇²Φ_b − τ_b I) SPD on free entries.
+
+    Returns the first bubble needing a shift (−1 if none).
+    """
+    nb = offsets.shape[0] - 1
+    L = np.zeros((kmax, kmax))
+    idx = np.empty(kmax, dtype=np.int64)
+    first = -1
+    for b in range(nb):
+        lo = offsets[b]
+        k = offsets[b + 1] - lo
+        shifts[b] = 0.0
+        if k == 0:
+            continue
+        base = gofs[b]
+        tau = 0.0
+        while not _block_cholesky_ok(Hb, base, k, lo, entry_contact, free, tau, L, idx):
+            tau = 1e-3 if tau == 0.0 else 10.0 * tau
+            if tau > 1e14:
+                break
+        shifts[b] = tau
+        if tau > 0.0 and first < 0:
+            first = b
+    return first
+
+
+@njit(cache=True)
+def _neg_hess_matvec(offsets, entry_contact, Hb, gofs, shifts, free, v, y):
+    """y = −(H + shifts) v on the free contacts (matrix-free over bubble blocks)."""
+    for c in range(y.shape[0]):
+        y[c] = 0.0
+    nb = offsets.shape[0] - 1
+    for b in range(nb):
+        lo = offsets[b]
+        k = offsets[b + 1] - lo
+        base = gofs[b]
+        for i in range(k):
+            ci = entry_contact[lo + i]
+            if not free[ci]:
+                continue
+            acc = shifts[b] * v[ci]
+            for j in range(k):
+                cj = entry_contact[lo + j]
+                if free[cj]:
+                    acc -= Hb[base + i * k + j] * v[cj]
+            y[ci] += acc
+
+
+@njit(cache=True)
+def _neg_hess_diagonal(offsets, entry_contact, Hb, gofs, shifts, diag):
+    """Diagonal of −(H + shifts): Σ over the contact's entries (and their cross terms)."""
+    for c in range(diag.shape[0]):
+        diag[c] = 0.0
+    nb = offsets.shape[0] - 1
+    for b in range(nb):
+        lo = offsets[b]
+        k = offsets[b + 1] - lo
+        base = gofs[b]
+        for i in range(k):
+            ci = entry_contact[lo + i]
+            diag[ci] += shifts[b]
+            for j in range(k):
+                if entry_contact[lo + j] == ci:
+                    diag[ci] -= Hb[base + i * k + j]
+
+
+@njit(cache=True)
+def pcg(offsets, entry_contact, Hb, gofs, shifts, free, rhs, out, rtol, maxiter):
+    """Solve −(H + shifts)_FF out = rhs_F by Jacobi-preconditioned CG; returns iterations."""
+    m = rhs.shape[0]
+    diag = np.empty(m)
+    _neg_hess_diagonal(offsets, entry_contact, Hb, gofs, shifts, diag)
+    r = np.zeros(m)
+    z = np.zeros(m)
+    p = np.zeros(m)
+    q = np.zeros(m)
+    bnorm = 0.0
+    for c in range(m):
+        out[c] = 0.0
+        if free[c]:
+            r[c] = rhs[c]
+            bnorm = max(bnorm, abs(rhs[c]))
+    if bnorm == 0.0:
+        return 0
+    rz = 0.0
+    for c in range(m):
+        if free[c]:
+            z[c] = r[c] / diag[c]
+            p[c] = z[c]
+            rz += r[c] * z[c]
+    for it in range(maxiter):
+        _neg_hess_matvec(offsets, entry_contact, Hb, gofs, shifts, free, p, q)
+        pq = 0.0
+        for c in range(m):
+            pq += p[c] * q[c]
+        if not (pq > 0.0):
+            return -1 - it
+        alpha = rz / pq
+        rmax = 0.0
+        for c in range(m):
+            out[c] += alpha * p[c]
+            r[c] -= alpha * q[c]
+            if abs(r[c]) > rmax:
+                rmax = abs(r[c])
+        if rmax <= rtol * bnorm:
+            return it + 1
+        rz_new = 0.0
+        for c in range(m):
+            if free[c]:
+                z[c] = r[c] / diag[c]
+                rz_new += r[c] * z[c]
+        beta = rz_new / rz
+        rz = rz_new
+        for c in range(m):
+            p[c] = z[c] + beta * p[c]
+    return maxiter
+
+
+# ---------------------------------------------------------------------------
+# restart of unloaded contacts: exact 1-D maximisation along one coordinate
+# ---------------------------------------------------------------------------
+
+@njit(cache=True)
+def _restart_h(F, rs, nr, a, c0):
+    """h(F) = Σ_e R_e s(F/R_e) + a F + c0 and h'(F), the 1-D gradient along one contact."""
+    h = a * F + c0
+    dh = a
+    for i in range(nr):
+        h += rs[i] * s(F / rs[i])
+        dh += s_prime(F / rs[i])
+    return h, dh
+
+
+@njit(cache=True)
+def restart_force(rs, nr, a, c0):
+    """Root F > 0 of h(F) = 0 given h(0) = c0 > 0 (h decreasing on (0, R_min Λ/e))."""
+    rmin = rs[0]
+    for i in range(nr):
+        rmin = min(rmin, rs[i])
+    hi = rmin * F_TURN
+    hval, _ = _restart_h(hi, rs, nr, a, c0)
+    if hval >= 0.0:
+        return hi
+    lo = 0.0
+    # start: single-entry asymptotics f ≈ 4π t / ln(f/Λ) with t = −c0/(nr rmin)
+    t = c0 / nr
+    f = min(0.5 * hi, max(1e-300, 4.0 * math.pi * t / max(1.0, -math.log(4.0 * math.pi * t / rmin + 1e-300))))
+    for _ in range(300):
+        hval, dh = _restart_h(f, rs, nr, a, c0)
+        if hval > 0.0:
+            lo = f
+        else:
+            hi = f
+        fn = f - hval / dh if dh < 0.0 else 0.5 * (lo + hi)
+        if not (lo < fn < hi):
+            fn = 0.5 * (lo + hi) if lo > 0.0 else 0.5 * hi
+        if abs(fn - f) <= 1e-15 * f:
+            return fn
+        f = fn
+    return f
+
+
+@njit(cache=True)
+def _restart_targets(offsets, entry_contact, entry_bubble, G, gofs, radii, F, g, c_ent,
+                     target):
+    """target_c = exact 1-D maximiser for contacts with F_c = 0 and g_c > 0 (else F_c)."""
+    m = F.shape[0]
+    rs = np.empty(2)
+    n_started = 0
+    for c in range(m):
+        target[c] = F[c]
+        if F[c] > 0.0 or not (g[c] > 0.0):
+            continue
+        nr = 0
+        a = 0.0
+        for q in range(2):
+            e = c_ent[c, q]
+            if e < 0:
+                continue
+            b = entry_bubble[e]
+            rs[nr] = radii[b]
+            nr += 1
+            lo = offsets[b]
+            k = offsets[b + 1] - lo
+            i = e - lo
+            for j in range(k):
+                if j != i and entry_contact[lo + j] == c:
+                    a -= G[gofs[b] + i * k + j]
+        target[c] = restart_force(rs, nr, a, g[c])
+        n_started += 1
+    return n_started
+
+
+# ---------------------------------------------------------------------------
+# the solver
+# ---------------------------------------------------------------------------
+
+@njit(cache=True)
+def _projected_gradient(F, g):
+    m = 0.0
+    for c in range(F.shape[0]):
+        gi = g[c] if F[c] > 0.0 else max(g[c], 0.0)
+        if abs(gi) > m:
+            m = abs(gi)
+    return m
+
+
+@njit(cache=True)
+def _arc_search(offsets, entry_contact, G, gofs, radii, F, gaps, g, d, psi0, work, Ft,
+                pg0, xe_work, g_work):
+    """Armijo backtracking along the projected arc P(F + t d); True if accepted.
+
+    Near the solution the gain g·ΔF falls below the round-off of Π* (1e-13 |Π*|); a step
+    is then accepted when Π* did not drop beyond round-off AND the projected gradient
+    decreased (pg0 → smaller), so the iteration cannot cycle.
+    """
+    m = F.shape[0]
+    t = 1.0
+    noise = 1e-13 * (1.0 + abs(psi0))
+    for _ls in range(80):
+        gain = 0.0
+        for c in range(m):
+            v = F[c] + t * d[c]
+            Ft[c] = v if v > 0.0 else 0.0
+            gain += g[c] * (Ft[c] - F[c])
+        psi = objective(offsets, entry_contact, G, gofs, radii, Ft, gaps, work)
+        if gain < noise:
+            # round-off regime: Π* cannot resolve the gain; the projected gradient must fall
+            if pg0 > 0.0 and psi >= psi0 - noise:
+                gradient(offsets, entry_contact, G, gofs, radii, Ft, gaps, xe_work, g_work)
+                if _projected_gradient(Ft, g_work) < (1.0 - 1e-3) * pg0:
+                    return True, psi
+        elif psi >= psi0 + 1e-4 * gain:
+            return True, psi
+        t *= 0.5
+    return False, psi0
+
+
+@njit(cache=True)
+def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, gaps, F,
+                 tol, maxiter, cg_rtol, xe, pot):
+    """Maximise Π* under F ≥ 0 (see module docstring). ``F`` is the warm start, in place.
+
+    On return ``xe`` (E,) holds x of every entry and ``pot`` (N,) R_b² Φ_b at the final F.
+    Returns (status, iterations, bad_bubble, cg_iterations_total).
+    status: OK, MAXITER, NOT_DEFINITE (∇²Φ_b of bubble bad_bubble is not negative
+    definite on its loaded contacts at the solution) or RUNAWAY (forces past the
+    turning point: no bounded maximiser, i.e. no solution within the model).
+    """
+    m = F.shape[0]
+    nb = offsets.shape[0] - 1
+    gofs, G = green_blocks(offsets, entry_dir)
+    kmax = 1
+    for b in range(nb):
+        kmax = max(kmax, offsets[b + 1] - offsets[b])
+    xe_w = np.empty(entry_contact.shape[0])
+    g = np.empty(m)
+    g_w = np.empty(m)
+    d = np.zeros(m)
+    Ft = np.empty(m)
+    target = np.empty(m)
+    rhs = np.empty(m)
+    sol = np.empty(m)
+    free = np.zeros(m, dtype=np.bool_)
+    shifts = np.zeros(nb)
+    Hb = np.empty(G.shape[0])
+    work = np.empty(nb)
+    rmax = 0.0
+    for b in range(nb):
+        rmax = max(rmax, radii[b])
+    cg_total = 0
+    for c in range(m):
+        if not (F[c] > 0.0):
+            F[c] = 0.0
+    for it in range(maxiter):
+        gradient(offsets, entry_contact, G, gofs, radii, F, gaps, xe, g)
+        # 1. restart unloaded contacts that ask for load (backtracked simultaneous restart)
+        n_started = _restart_targets(offsets, entry_contact, entry_bubble, G, gofs, radii,
+                                     F, g, c_ent, target)
+        if n_started > 0:
+            psi0 = objective(offsets, entry_contact, G, gofs, radii, F, gaps, work)
+            for c in range(m):
+                d[c] = target[c] - F[c]
+            ok, _ = _arc_search(offsets, entry_contact, G, gofs, radii, F, gaps, g, d,
+                                psi0, work, Ft, 0.0, xe_w, g_w)
+            if ok:
+                for c in range(m):
+                    F[c] = Ft[c]
+                gradient(offsets, entry_contact, G, gofs, radii, F, gaps, xe, g)
+        pg = _projected_gradient(F, g)
+        if pg < tol:
+            _hessian_blocks(offsets, entry_contact, G, gofs, radii, F, Hb)
+            for c in range(m):
+                free[c] = F[c] > 0.0
+            bad = _definite_shifts(offsets, entry_contact, Hb, gofs, free, shifts, kmax)
+            bubble_potentials(offsets, entry_contact, G, gofs, radii, F, pot)
+            if bad >= 0:
+                return NOT_DEFINITE, it, bad, cg_total
+            return OK, it, -1, cg_total
+        # 2. ε-active set: loaded contacts about to unload go straight to zero
+        _hessian_blocks(offsets, entry_contact, G, gofs, radii, F, Hb)
+        eps = min(1e-6 * rmax, 10.0 * pg)
+        for c in range(m):
+            free[c] = F[c] > 0.0 and not (F[c] <= eps and g[c] < 0.0)
+        _definite_shifts(offsets, entry_contact, Hb, gofs, free, shifts, kmax)
+        for c in range(m):
+            rhs[c] = g[c] if free[c] else 0.0
+        # inexact Newton (Eisenstat–Walker-like forcing): loose CG far from the solution
+        eta = max(cg_rtol, min(1e-2, pg))
+        ncg = pcg(offsets, entry_contact, Hb, gofs, shifts, free, rhs, sol, eta, 4 * m + 50)
+        if ncg < 0:
+            # negative curvature despite the shifts (round-off): fall back to the
+            # diagonally scaled gradient, still an ascent direction
+            for c in range(m):
+                sol[c] = rhs[c] * 1e-3
+            ncg = -ncg
+        cg_total += ncg
+        for c in range(m):
+            if free[c]:
+                d[c] = sol[c]
+            elif F[c] > 0.0:
+                d[c] = -F[c]
+            else:
+                d[c] = 0.0
+        psi0 = objective(offsets, entry_contact, G, gofs, radii, F, gaps, work)
+        ok, _ = _arc_search(offsets, entry_contact, G, gofs, radii, F, gaps, g, d, psi0,
+                            work, Ft, pg, xe_w, g_w)
+        if not ok:
+            # no ascent possible in floating point: stationary to round-off?
+            if pg < 1e3 * tol:
+                for c in range(m):
+                    free[c] = F[c] > 0.0
+                bad = _definite_shifts(offsets, entry_contact, Hb, gofs, free, shifts, kmax)
+                gradient(offsets, entry_contact, G, gofs, radii, F, gaps, xe, g)
+                bubble_potentials(offsets, entry_contact, G, gofs, radii, F, pot)
+                if bad >= 0:
+                    return NOT_DEFINITE, it, bad, cg_total
+                return OK, it, -1, cg_total
+            return MAXITER, it, -1, cg_total
+        for c in range(m):
+            F[c] = Ft[c]
+        # runaway past the turning point: the maximiser is unbounded
+        for b in range(nb):
+            for e in range(offsets[b], offsets[b + 1]):
+                if F[entry_contact[e]] > 50.0 * F_TURN * radii[b]:
+                    return RUNAWAY, it, b, cg_total
+    return MAXITER, maxiter, -1, cg_total
+
+
+@njit(cache=True)
+def contact_entries(offsets, entry_contact, m):
+    """(m, 2) table of the entries of each contact (−1 where a contact has one entry)."""
+    c_ent = -np.ones((m, 2), dtype=np.int64)
+    nb = offsets.shape[0] - 1
+    entry_bubble = np.empty(entry_contact.shape[0], dtype=np.int64)
+    for b in range(nb):
+        for e in range(offsets[b], offsets[b + 1]):
+            entry_bubble[e] = b
+            c = entry_contact[e]
+            if c_ent[c, 0] < 0:
+                c_ent[c, 0] = e
+            else:
+                c_ent[c, 1] = e
+    return c_ent, entry_bubble
+
+
+@njit(cache=True)
+def close_loaded_pair(offsets, entry_contact, entry_dir, F, cos_min):
+    """First (bubble, entry i, entry j, cos) of two LOADED contacts closer than the limit."""
+    nb = offsets.shape[0] - 1
+    for b in range(nb):
+        lo = offsets[b]
+        hi = offsets[b + 1]
+        for i in range(lo, hi):
+            if not (F[entry_contact[i]] > 0.0):
+                continue
+            for j in range(i + 1, hi):
+                if not (F[entry_contact[j]] > 0.0):
+                    continue
+                u = entry_dir[i]
+                v = entry_dir[j]
+                c = u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+                if c > cos_min:
+                    return b, i, j, c
+    return -1, -1, -1, 1.0
+
+
+# ---------------------------------------------------------------------------
+# Python API
+# ---------------------------------------------------------------------------
+
+@dataclass
+class InnerSolution:
+    """Result of :func:`solve_contact_forces`.
+
+    forces (m,) F_c ≥ 0 in γR0; x_entries (E,) x of each bubble-side entry (units of that
+    bubble's radius); bubble_energy (N,) R_b² E_b in γR0²; energy U = Σ bubble_energy;
+    iterations (Newton), cg_iterations (total CG iterations).
+    """
+
+    forces: np.ndarray
+    x_entries: np.ndarray
+    bubble_energy: np.ndarray
+    energy: float
+    iterations: int
+    cg_iterations: int
+
+
+@dataclass
+class InnerProblem:
+    """The CSR description of a packing's contacts for the inner solve.
+
+    radii (N,); offsets (N+1,); entry_contact (E,); entry_dir (E, 3) unit directions from
+    each bubble toward its contact; gaps (m,) δ_c. Derived: c_ent, entry_bubble.
+    """
+
+    radii: np.ndarray
+    offsets: np.ndarray
+    entry_contact: np.ndarray
+    entry_dir: np.ndarray
+    gaps: np.ndarray
+
+    def __post_init__(self):
+        self.radii = np.ascontiguousarray(self.radii, dtype=np.float64)
+        self.offsets = np.ascontiguousarray(self.offsets, dtype=np.int64)
+        self.entry_contact = np.ascontiguousarray(self.entry_contact, dtype=np.int64)
+        self.entry_dir = np.ascontiguousarray(np.reshape(self.entry_dir, (-1, 3)), dtype=np.float64)
+        self.gaps = np.ascontiguousarray(self.gaps, dtype=np.float64)
+        self.c_ent, self.entry_bubble = contact_entries(self.offsets, self.entry_contact,
+                                                        self.gaps.shape[0])
+
+    @property
+    def n_contacts(self) -> int:
+        return int(self.gaps.shape[0])
+
+    def global_contacts_of(self, bubble: int) -> tuple[int, ...]:
+        lo, hi = self.offsets[bubble], self.offsets[bubble + 1]
+        return tuple(int(c) for c in self.entry_contact[lo:hi])
+
+
+def solve_contact_forces(problem: InnerProblem, F0=None, *, tol: float | None = None,
+                         maxiter: int = 200, cg_rtol: float = 1e-10) -> InnerSolution:
+    """All contact forces of a packing at fixed centroids (Morse-Witten, PHYSICS.md).
+
+    ``F0`` warm start (m,) in γR0 (default zeros). ``tol``: projected-gradient tolerance,
+    a length (default 1e-13 · max R). Raises ModelValidityError (naming the bubble and its
+    global contact indices) when no solution exists within the model, ContactGeometryError
+    when two loaded contacts of one bubble are closer than MIN_CONTACT_ANGLE_DEG (15°),
+    ConvergenceError when the iteration budget runs out.
+    """
+    p = problem
+    m = p.n_contacts
+    F = np.zeros(m) if F0 is None else np.array(F0, dtype=np.float64).reshape(m)
+    F[~np.isfinite(F)] = 0.0
+    if tol is None:
+        tol = 1e-13 * (float(p.radii.max()) if p.radii.size else 1.0)
+    if m == 0:
+        return InnerSolution(F, np.zeros(0), np.zeros(p.radii.shape[0]), 0.0, 0, 0)
+    xe = np.empty(p.entry_contact.shape[0])
+    pot = np.zeros(p.radii.shape[0])
+    status, its, bad, ncg = solve_kernel(p.offsets, p.entry_contact, p.entry_bubble,
+                                         p.entry_dir, p.c_ent, p.radii, p.gaps, F, tol,
+                                         maxiter, cg_rtol, xe, pot)
+    _check_geometry(p, F)
+    if status in (NOT_DEFINITE, RUNAWAY):
+        contacts = tuple(c for c in p.global_contacts_of(bad) if F[c] > 0.0)
+        f_b = F[list(contacts)] / p.radii[bad] if contacts else np.zeros(0)
+        why = ("∇²Φ is not negative definite on its loaded contacts" if status == NOT_DEFINITE
+               else "its forces run away past the turning point of the Morse-Witten law")
+        raise ModelValidityError(
+            f"bubble {bad}: {why} (contacts {contacts}, f = "
+            f"{np.array2string(f_b, precision=4)}): the inner problem has no solution "
+            f"within the model's validity", bubble=int(bad), contacts=contacts)
+    if status == MAXITER:
+        raise ConvergenceError(f"inner contact-force solve did not converge in {maxiter} "
+                               f"Newton iterations ({m} contacts)")
+    return _energies(p, F, xe, pot, int(its), int(ncg))
+
+
+def _energies(p: InnerProblem, F, xe, pot, its, ncg) -> InnerSolution:
+    """Per-bubble energies R_b² E_b = R_b² Φ_b − Σ_e F_e R_b x_e."""
+    fx = np.bincount(p.entry_bubble, weights=F[p.entry_contact] * p.radii[p.entry_bubble] * xe,
+                     minlength=p.radii.shape[0])
+    be = pot - fx
+    return InnerSolution(F, xe, be, float(be.sum()), its, ncg)
+
+
+def _check_geometry(p: InnerProblem, F) -> None:
+    b, i, j, c = close_loaded_pair(p.offsets, p.entry_contact, p.entry_dir, F, _COS_MIN_ANGLE)
+    if b >= 0:
+        ang = math.degrees(math.acos(min(1.0, max(-1.0, c))))
+        ci, cj = int(p.entry_contact[i]), int(p.entry_contact[j])
+        raise ContactGeometryError(
+            f"bubble {b}: loaded contacts {ci} and {cj} are {ang:.3g}° apart; the "
+            f"Morse-Witten Green's function diverges as θ → 0 and directions closer than "
+            f"{MIN_CONTACT_ANGLE_DEG}° are not allowed (MIN_CONTACT_ANGLE_DEG)",
+            bubble=int(b), contacts=(ci, cj), angle_deg=ang)
+
+
+def finish_solution(p: InnerProblem, F, its=0, ncg=0) -> InnerSolution:
+    """x per entry and energies R_b² E_b = R_b² (Φ_b − f·x_b) at forces F."""
+    gofs, G = green_blocks(p.offsets, p.entry_dir)
+    xe = np.empty(p.entry_contact.shape[0])
+    entry_displacements(p.offsets, p.entry_contact, G, gofs, p.radii, F, xe)
+    pot = np.empty(p.radii.shape[0])
+    bubble_potentials(p.offsets, p.entry_contact, G, gofs, p.radii, F, pot)
+    R_e = p.radii[p.entry_bubble]
+    fx = np.bincount(p.entry_bubble, weights=F[p.entry_contact] * R_e * xe,
+                     minlength=p.radii.shape[0])
+    be = pot - fx
+    return InnerSolution(F, xe, be, float(be.sum()), its, ncg)

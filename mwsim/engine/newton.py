@@ -1,0 +1,360 @@
+r"""Newton's method on the radial-force residual, with the implicit derivative of the inner solve.
+
+Unknowns: the centroids X (3N). Residual (units γR0): r_b = −Σ_{e∈b} F_{c_e} u_e + F_buoy,b,
+u_e the unit vector from bubble b toward the contact of its entry e.
+
+Morse-Witten. On the loaded set A the inner problem says g_c(F, X) = Σ_{e∈c} R_b x_e − δ_c = 0.
+Differentiating at fixed contact topology,
+
+    H_AA dF_A + B dX = 0,          B = ∂g_A/∂X |_F,
+    J dX = C dF_A + D dX,          C = ∂r/∂F_A, D = ∂r/∂X |_F,
+
+so J = D − C H_AA⁻¹ B with H = Σ_b ∇²Φ_b (PHYSICS.md; dF_A/dδ_A = H_AA⁻¹). The Newton step
+solves the bordered sparse system [[H_AA, B], [C, D − μI]] [dF; dX] = [0; −r] (SuperLU via
+scipy.sparse.linalg.spsolve) instead of forming H⁻¹. B holds −∂δ_c/∂X (= Σ_{e∈c} u_e on the
+bubble of e) AND the terms of G(θ_ij) changing with the directions,
+∂(R_b x_e)/∂X = −Σ_{e'} G'(cos θ_ee') F_e' ∂cos θ_ee'/∂X, so J is the exact Jacobian of the
+radial residual (checked against finite differences in tests/test_engine_newton.py; the
+paper's radial-force residual is the reference, the energy-gradient variant is not offered).
+Directions to walls and to a bubble's own image do not depend on X.
+
+Pairwise laws: J assembled directly, per contact K = k u uᵀ + (F/d)(I − u uᵀ), k = dF/dd.
+
+Globalisation: Levenberg–Marquardt shift μ (start 1e-9; ×10 until every bubble's step is
+≤ ``max_step`` and ‖r‖₂ decreases, ÷10 after a full step; it also removes the translation
+null space of periodic scenes), with a short backtracking on ‖r‖₂. Topology (which contacts exist and are loaded)
+is re-found at every trial point.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from mwsim.engine.inner import green_blocks, _hessian_blocks
+
+log = logging.getLogger("mwsim.engine")
+
+#: systems up to this size are solved densely (LAPACK); larger ones by SuperLU.
+DENSE_BELOW = 3000
+
+
+@njit(cache=True)
+def green_dcos(c):
+    """dG/d(cos θ) = −(1/4π)[4/3 + ln((1 − c)/2) − c/(1 − c)] (derivative of eq. green)."""
+    if c > 1.0 - 1e-12:
+        c = 1.0 - 1e-12
+    if c < -1.0:
+        c = -1.0
+    return -(4.0 / 3.0 + math.log(0.5 * (1.0 - c)) - c / (1.0 - c)) / (4.0 * math.pi)
+
+
+@njit(cache=True)
+def _mw_bordered(offsets, entry_contact, entry_dir, entry_partner, entry_dist, F, Gflat,
+                 gofs, Hb, ia, nA, mu):
+    """COO triplets of [[H_AA, B], [C, D − μI]] (see the module docstring)."""
+    nb = offsets.shape[0] - 1
+    cap = 0
+    for b in range(nb):
+        k = offsets[b + 1] - offsets[b]
+        cap += k * k * 13 + k * 30
+    cap += 3 * nb
+    rows = np.empty(cap, dtype=np.int64)
+    cols = np.empty(cap, dtype=np.int64)
+    vals = np.empty(cap)
+    n = 0
+    for b in range(nb):
+        lo = offsets[b]
+        k = offsets[b + 1] - lo
+        base = gofs[b]
+        xb = nA + 3 * b
+        for i in range(k):
+            ei = lo + i
+            ci = entry_contact[ei]
+            ui = entry_dir[ei]
+            pi = entry_partner[ei]
+            mov_i = pi >= 0 and pi != b
+            Fi = F[ci]
+            if ia[ci] >= 0:
+                row = ia[ci]
+                # H block
+                for j in range(k):
+                    cj = entry_contact[lo + j]
+                    if ia[cj] >= 0:
+                        rows[n] = row
+                        cols[n] = ia[cj]
+                        vals[n] = Hb[base + i * k + j]
+                        n += 1
+                # −∂δ_c/∂X: +u_e on the bubble of entry e
+                for q in range(3):
+                    rows[n] = row
+                    cols[n] = xb + q
+                    vals[n] = ui[q]
+                    n += 1
+                # ∂(R x_e)/∂X from G(θ) changing with the directions
+                for j in range(k):
+                    if j == i:
+                        continue
+                    ej = lo + j
+                    Fj = F[entry_contact[ej]]
+                    if Fj == 0.0:
+                        continue
+                    uj = entry_dir[ej]
+                    c = ui[0] * uj[0] + ui[1] * uj[1] + ui[2] * uj[2]
+                    coef = -green_dcos(c) * Fj
+                    if mov_i:
+                        di = entry_dist[ei]
+                        for q in range(3):
+                            w = coef * (uj[q] - c * ui[q]) / di
+                            rows[n] = row
+                            cols[n] = nA + 3 * pi + q
+                            vals[n] = w
+                            n += 1
+                            rows[n] = row
+                            cols[n] = xb + q
+                            vals[n] = -w
+                            n += 1
+                    pj = entry_partner[ej]
+                    if pj >= 0 and pj != b:
+                        dj = entry_dist[ej]
+                        for q in range(3):
+                            w = coef * (ui[q] - c * uj[q]) / dj
+                            rows[n] = row
+                            cols[n] = nA + 3 * pj + q
+                            vals[n] = w
+                            n += 1
+                            rows[n] = row
+                            cols[n] = xb + q
+                            vals[n] = -w
+                            n += 1
+                # C block: ∂r_b/∂F_c = −u_e
+                for q in range(3):
+                    rows[n] = xb + q
+                    cols[n] = row
+                    vals[n] = -ui[q]
+                    n += 1
+            # D block: ∂r_b/∂X = −F_e P_e/d_e (dX_p − dX_b)
+            if mov_i and Fi != 0.0:
+                di = entry_dist[ei]
+                for q in range(3):
+                    for s in range(3):
+                        P = (1.0 if q == s else 0.0) - ui[q] * ui[s]
+                        v = Fi * P / di
+                        rows[n] = xb + q
+                        cols[n] = nA + 3 * pi + s
+                        vals[n] = -v
+                        n += 1
+                        rows[n] = xb + q
+                        cols[n] = xb + s
+                        vals[n] = v
+                        n += 1
+        for q in range(3):
+            rows[n] = xb + q
+            cols[n] = xb + q
+            vals[n] = -mu
+            n += 1
+    return rows[:n], cols[:n], vals[:n]
+
+
+def _partners(ev):
+    """Partner bubble of each entry (−1 for a wall) and its centre distance."""
+    cs = ev.contacts
+    c = ev.entry_contact
+    partner = np.where(ev.entry_sign > 0, cs.b[c], cs.a[c])
+    partner = np.where(cs.wall[c] >= 0, -1, partner)
+    return np.ascontiguousarray(partner, dtype=np.int64), np.ascontiguousarray(cs.distance[c])
+
+
+def mw_system(ev, mu: float = 0.0):
+    """(sparse bordered matrix, nA, active contact indices) at an MW evaluation."""
+    import scipy.sparse as sp
+
+    p = ev.problem
+    F = ev.forces
+    active = np.flatnonzero(F > 0)
+    nA = active.size
+    ia = -np.ones(F.shape[0], np.int64)
+    ia[active] = np.arange(nA)
+    gofs, G = green_blocks(p.offsets, p.entry_dir)
+    Hb = np.empty(G.shape[0])
+    _hessian_blocks(p.offsets, p.entry_contact, G, gofs, p.radii, F, Hb)
+    partner, dist = _partners(ev)
+    rows, cols, vals = _mw_bordered(p.offsets, p.entry_contact, p.entry_dir, partner, dist,
+                                    F, G, gofs, Hb, ia, nA, float(mu))
+    N = p.radii.shape[0]
+    M = sp.csc_matrix((vals, (rows, cols)), shape=(nA + 3 * N, nA + 3 * N))
+    return M, nA, active
+
+
+def pairwise_jacobian(ev, n_bubbles: int, mu: float = 0.0):
+    """Sparse 3N×3N Jacobian ∂r/∂X of a pairwise evaluation (minus μI)."""
+    import scipy.sparse as sp
+
+    cs = ev.contacts
+    F = ev.forces
+    k = ev.stiffness
+    u = cs.normal
+    d = cs.distance
+    eye = np.eye(3)
+    K = k[:, None, None] * u[:, :, None] * u[:, None, :] + \
+        (F / d)[:, None, None] * (eye[None] - u[:, :, None] * u[:, None, :])
+    pair = (cs.b >= 0) & (cs.b != cs.a)
+    wall = cs.wall >= 0
+    Kw = k[:, None, None] * u[:, :, None] * u[:, None, :]
+    blocks_r, blocks_c, blocks_v = [], [], []
+    q = np.arange(3)
+
+    def add(ri, ci, Kc, sign):
+        r = (3 * ri[:, None, None] + q[None, :, None]) * np.ones((1, 1, 3), np.int64)
+        c = (3 * ci[:, None, None] + q[None, None, :]) * np.ones((1, 3, 1), np.int64)
+        blocks_r.append(r.ravel())
+        blocks_c.append(c.ravel())
+        blocks_v.append((sign * Kc).ravel())
+
+    a, b = cs.a[pair], cs.b[pair]
+    add(a, a, K[pair], 1.0)
+    add(a, b, K[pair], -1.0)
+    add(b, b, K[pair], 1.0)
+    add(b, a, K[pair], -1.0)
+    add(cs.a[wall], cs.a[wall], Kw[wall], 1.0)
+    rows = np.concatenate(blocks_r + [np.arange(3 * n_bubbles)])
+    cols = np.concatenate(blocks_c + [np.arange(3 * n_bubbles)])
+    vals = np.concatenate(blocks_v + [np.full(3 * n_bubbles, -mu)])
+    return sp.csc_matrix((vals, (rows, cols)), shape=(3 * n_bubbles, 3 * n_bubbles))
+
+
+def dense_jacobian(ev, n_bubbles: int) -> np.ndarray:
+    """Dense J = ∂r/∂X (3N×3N) at an evaluation (for tests and small scenes)."""
+    if ev.problem is None:
+        return pairwise_jacobian(ev, n_bubbles).toarray()
+    M, nA, _ = mw_system(ev)
+    M = M.toarray()
+    H, B = M[:nA, :nA], M[:nA, nA:]
+    C, D = M[nA:, :nA], M[nA:, nA:]
+    if nA == 0:
+        return D
+    return D - C @ np.linalg.solve(H, B)
+
+
+def newton_step(ev, n_bubbles: int, mu: float) -> np.ndarray:
+    """dX (N,3) solving (J − μI) dX = −r (bordered system for MW)."""
+    from scipy.sparse.linalg import spsolve
+
+    r = ev.net.ravel()
+    if ev.problem is None:
+        M = pairwise_jacobian(ev, n_bubbles, mu)
+        rhs = -r
+        nA = 0
+    else:
+        M, nA, _ = mw_system(ev, mu)
+        rhs = np.concatenate([np.zeros(nA), -r])
+    if M.shape[0] <= DENSE_BELOW:
+        # random 3D packings fill in almost completely under sparse LU: dense is faster
+        sol = np.linalg.solve(M.toarray(), rhs)
+    else:
+        sol = spsolve(M, rhs)
+    return np.asarray(sol[nA:]).reshape(n_bubbles, 3)
+
+
+@dataclass
+class NewtonResult:
+    positions: np.ndarray
+    converged: bool
+    reason: str
+    iterations: int
+    history: list = field(default_factory=list)
+
+
+def newton_relax(ff, positions, *, force_tol: float = 1e-10, max_iter: int = 60,
+                 max_step: float = 0.05, observer=None, log_every: int = 1,
+                 patience: int = 4) -> NewtonResult:
+    """Newton–Levenberg-Marquardt iterations on the residual from ``positions``.
+
+    Each iteration solves (J − μI) dX = −r; μ grows (×10) until every bubble's step is
+    at most ``max_step`` (R0) — a trust region per bubble, so a floppy rattler-like mode
+    cannot shrink the step of the whole packing — and until the step is a descent
+    direction of the energy (r·dX > 0, r ≈ −∇U) that reduces ‖r‖₂ or U (Armijo; a short
+    backtracking t = 1, ½, ¼). μ shrinks (÷10) after a full step. Gives up when the
+    residual has not halved over ``patience`` iterations (outside Newton's basin: the
+    caller goes back to FIRE). ``ff`` is a
+    mwsim.engine.relax.ForceField. Returns converged False with a reason when the
+    residual cannot be reduced or ``max_iter`` runs out.
+    """
+    x = np.array(positions, dtype=np.float64)
+    n = x.shape[0]
+    adaptive = getattr(ff, "adaptive_inner", False)
+    ff.adaptive_inner = False          # Newton needs the exact implicit derivative
+    try:
+        return _newton_loop(ff, x, n, force_tol, max_iter, max_step, observer, log_every,
+                            patience)
+    finally:
+        ff.adaptive_inner = adaptive
+
+
+def _newton_loop(ff, x, n, force_tol, max_iter, max_step, observer, log_every, patience):
+    ev = ff.evaluate(x)
+    history = [ev.residual]
+    mu = 1e-9
+    scale = 1.0
+    for it in range(1, max_iter + 1):
+        if ev.residual < force_tol:
+            return NewtonResult(x, True, f"max |r| = {ev.residual:.3g} < force_tol = "
+                                f"{force_tol:g} after {it - 1} Newton iterations", it - 1, history)
+        norm0 = float(np.linalg.norm(ev.net))
+        r0 = ev.net.ravel()
+        U0 = ev.energy
+        accepted = False
+        for _try in range(40):
+            if mu > 1e12:
+                break
+            try:
+                dx = newton_step(ev, n, mu)
+            except Exception as exc:   # singular factorisation: more damping
+                log.debug("newton: factorisation failed (%s)", exc)
+                mu = max(10.0 * mu, 1e-8)
+                continue
+            if not np.all(np.isfinite(dx)):
+                mu = max(10.0 * mu, 1e-8)
+                continue
+            big = float(np.sqrt((dx * dx).sum(axis=1)).max()) if n else 0.0
+            slope = float(r0 @ dx.ravel())        # −dU/dt along dx (r ≈ −∇U)
+            if big > max_step or slope <= 0.0:
+                mu = max(10.0 * mu, 1e-6)
+                continue
+            t = 1.0
+            for _ls in range(3):
+                trial = ff.evaluate(x + t * dx)
+                if (np.linalg.norm(trial.net) < (1.0 - 1e-4 * t) * norm0
+                        or trial.energy < U0 - 1e-4 * t * slope):
+                    accepted = True
+                    break
+                t *= 0.5
+            if accepted:
+                break
+            mu = max(10.0 * mu, 1e-6)
+            ff.evaluate(x)            # restore the warm start at x
+        if not accepted:
+            return NewtonResult(x, False, f"Newton could not reduce the residual "
+                                f"(max |r| = {ev.residual:.3g}, μ = {mu:.1g})", it - 1, history)
+        x = x + t * dx
+        ev = trial
+        mu = max(1e-12, mu / 10.0) if t == 1.0 else mu
+        history.append(ev.residual)
+        if len(history) > patience and history[-1] > 0.5 * history[-1 - patience]:
+            return NewtonResult(x, False, f"Newton is not converging quadratically (max |r| "
+                                f"{history[-1 - patience]:.3g} → {history[-1]:.3g} in "
+                                f"{patience} iterations)", it, history)
+        if it % log_every == 0:
+            log.info("newton iteration %d  energy %.12g  residual %.3e  step %.3g  mu %.1e",
+                     it, ev.energy, ev.residual, t, mu)
+        if observer is not None:
+            observer(it, x, ev.residual)
+    if ev.residual < force_tol:
+        return NewtonResult(x, True, f"max |r| = {ev.residual:.3g} < force_tol = {force_tol:g} "
+                            f"after {max_iter} Newton iterations", max_iter, history)
+    return NewtonResult(x, False, f"Newton reached max_newton = {max_iter} with max |r| = "
+                        f"{ev.residual:.3g}", max_iter, history)

@@ -1,0 +1,683 @@
+r"""Relaxation of a scene under any model, and its results (issue 3 §4, §5, §7).
+
+``relax(scene, model="morse-witten", method="fire", force_tol=1e-10)`` drives the
+largest per-bubble force residual
+
+    r_b = Σ_c (−F_c u_{b,c}) + F_buoy,b          (units γR0)
+
+(u_{b,c}: unit vector from b's centre toward contact c; contact forces are radial and push
+b away from its contacts, PHYSICS.md "An energy for the engine") below ``force_tol``.
+
+Models, one engine (:class:`ForceField`):
+
+* ``morse-witten``: at every configuration the inner problem
+  (:mod:`mwsim.engine.inner`) gives all contact forces at once, warm-started from the
+  previous configuration's forces (matched by contact identity (a, b, wall, shift)).
+  Candidate contacts include open gaps up to the largest possible free-surface bulge,
+  2 · 0.0475 · max_b Σ_c F_c (|G| ≤ 0.0475 where G < 0; checked after every solve and the
+  solve repeated with a wider margin when the forces found could close more gaps).
+* ``two-body`` (Lacasse κ(z), α(z) with z = ``scene.z``, default 6; lattice builders
+  set 6/8/12), ``harmonic`` (U = (k/2)(1 − d/σ)², k = ``scene.k`` = 1 γR0² by default) and
+  ``hertz``: F_c = law(d_c) per contact through mwsim.models.pairwise.PairwiseLaw.evaluate
+  (σ = R_a + R_b, walls σ = R_a with the wall as a mirror bubble). The "x on each side" of
+  a pairwise contact is the overlap x = d/σ − 1 on both sides: the film sits at R_a(1+x)
+  from a and R_b(1+x) from b (the overlap split in proportion to the radii).
+
+Methods: ``"fire"`` (mwsim.engine.fire.fire_relax with a per-bubble step cap) and
+``"newton"`` (FIRE down to ``newton_start`` then Newton on the residual with the implicit
+derivative of the inner solve, :mod:`mwsim.engine.newton`). Non-convergence is a result
+(``converged=False`` with ``reason``), never silent; a log line every ``log_every`` steps
+goes to the ``mwsim.engine`` logger; ``observer(step, positions, residual)`` is called
+every ``every`` steps.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from mwsim.engine.inner import InnerProblem, solve_contact_forces
+from mwsim.engine.state import Scene
+from mwsim.engine.validity import ValidityReport, check_validity
+from mwsim.errors import InputError, ModelValidityError
+from mwsim.geometry import DEFAULT_CUTOFF, DEFAULT_SKIN, ContactSet, NeighbourList
+from mwsim.models import canonical_model_name
+from mwsim.models.pairwise import PairwiseLaw
+
+log = logging.getLogger("mwsim.engine")
+
+#: |min G(θ)|: the largest outward bulge per unit force of the MW free surface.
+BULGE_PER_FORCE = 0.0475
+#: smallest candidate margin for open MW contacts (units R0).
+MIN_MARGIN = 0.02
+METHODS = ("fire", "newton")
+
+
+# ---------------------------------------------------------------------------
+# per-step contact table (numba): candidates + walls → contacts and per-bubble CSR
+# ---------------------------------------------------------------------------
+
+@njit(cache=True)
+def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin):
+    """Contacts with gap < margin among candidate pairs/images and walls.
+
+    Same table as mwsim.geometry.find_contacts (pairs in candidate order, then walls
+    by (a, wall)); returns (a, b, wall, shift, normal, distance, gap).
+    """
+    nc = pi.shape[0]
+    n = pos.shape[0]
+    nw = wpts.shape[0]
+    cap = nc + n * nw
+    a = np.empty(cap, np.int64)
+    b = np.empty(cap, np.int64)
+    wall = np.empty(cap, np.int64)
+    sh = np.zeros((cap, 3), np.int64)
+    nrm = np.empty((cap, 3))
+    dist = np.empty(cap)
+    gap = np.empty(cap)
+    m = 0
+    for c in range(nc):
+        i = pi[c]
+        j = pj[c]
+        d0 = pos[j, 0] + shifts[c, 0] * lengths[0] - pos[i, 0]
+        d1 = pos[j, 1] + shifts[c, 1] * lengths[1] - pos[i, 1]
+        d2 = pos[j, 2] + shifts[c, 2] * lengths[2] - pos[i, 2]
+        d = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        g = d - radii[i] - radii[j]
+        if g < margin and d > 0.0:
+            a[m] = i
+            b[m] = j
+            wall[m] = -1
+            sh[m, 0] = shifts[c, 0]
+            sh[m, 1] = shifts[c, 1]
+            sh[m, 2] = shifts[c, 2]
+            nrm[m, 0] = d0 / d
+            nrm[m, 1] = d1 / d
+            nrm[m, 2] = d2 / d
+            dist[m] = d
+            gap[m] = g
+            m += 1
+    for i in range(n):
+        for w in range(nw):
+            d = ((pos[i, 0] - wpts[w, 0]) * wnrm[w, 0] + (pos[i, 1] - wpts[w, 1]) * wnrm[w, 1]
+                 + (pos[i, 2] - wpts[w, 2]) * wnrm[w, 2])
+            g = d - radii[i]
+            if g < margin:
+                a[m] = i
+                b[m] = -1
+                wall[m] = w
+                nrm[m, 0] = -wnrm[w, 0]
+                nrm[m, 1] = -wnrm[w, 1]
+                nrm[m, 2] = -wnrm[w, 2]
+                dist[m] = d
+                gap[m] = g
+                m += 1
+    return (a[:m].copy(), b[:m].copy(), wall[:m].copy(), sh[:m].copy(), nrm[:m].copy(),
+            dist[:m].copy(), gap[:m].copy())
+
+
+@njit(cache=True)
+def _csr_kernel(a, b, normal, n):
+    """Per-bubble entries as ContactSet.bubble_csr: (offsets, contact, sign, direction)."""
+    m = a.shape[0]
+    count = np.zeros(n + 1, np.int64)
+    for c in range(m):
+        count[a[c] + 1] += 1
+        if b[c] >= 0:
+            count[b[c] + 1] += 1
+    for k in range(n):
+        count[k + 1] += count[k]
+    offsets = count.copy()
+    fill = count[:n].copy()
+    E = offsets[n]
+    cidx = np.empty(E, np.int64)
+    sign = np.empty(E, np.int64)
+    dirs = np.empty((E, 3))
+    for c in range(m):
+        e = fill[a[c]]
+        fill[a[c]] += 1
+        cidx[e] = c
+        sign[e] = 1
+        dirs[e, 0] = normal[c, 0]
+        dirs[e, 1] = normal[c, 1]
+        dirs[e, 2] = normal[c, 2]
+        if b[c] >= 0:
+            e = fill[b[c]]
+            fill[b[c]] += 1
+            cidx[e] = c
+            sign[e] = -1
+            dirs[e, 0] = -normal[c, 0]
+            dirs[e, 1] = -normal[c, 1]
+            dirs[e, 2] = -normal[c, 2]
+    return offsets, cidx, sign, dirs
+
+
+# ---------------------------------------------------------------------------
+# one evaluation: contacts, forces, residual
+# ---------------------------------------------------------------------------
+
+@dataclass
+class Evaluation:
+    """Everything known at one configuration (all contacts found, including open ones)."""
+
+    positions: np.ndarray
+    contacts: object            # ContactSet
+    forces: np.ndarray          # (m,) F_c ≥ 0, γR0
+    offsets: np.ndarray         # CSR per bubble
+    entry_contact: np.ndarray
+    entry_sign: np.ndarray
+    entry_dir: np.ndarray       # (E, 3)
+    x_entries: np.ndarray       # (E,) x of each side, units of that bubble's R
+    bubble_energy: np.ndarray   # (N,) γR0²
+    energy: float
+    net: np.ndarray             # (N, 3) residual forces
+    residual: float
+    stiffness: np.ndarray | None = None   # pairwise dF/dd per contact
+    problem: InnerProblem | None = None   # MW
+
+
+def _contact_keys(cs, n_bubbles: int, n_walls: int) -> np.ndarray:
+    s = np.clip(cs.shift + 3, 0, 6)
+    key = cs.a.astype(np.int64) * (n_bubbles + 1) + (cs.b + 1)
+    key = key * (n_walls + 1) + (cs.wall + 1)
+    return key * 343 + s[:, 0] * 49 + s[:, 1] * 7 + s[:, 2]
+
+
+class ForceField:
+    """Contact forces and per-bubble residuals of one scene under one model.
+
+    ``neighbours``: "auto" | "cells" | "brute" (mwsim.geometry.NeighbourList);
+    ``inner_tol``: projected-gradient tolerance of the MW inner solve (a length, default
+    1e-13 · max R); ``adaptive_inner``: loosen it to 1e-4 × the last residual (at most
+    1e-7) while far from equilibrium (relax's FIRE stages). Keeps the last forces to
+    warm-start the next evaluation.
+    """
+
+    def __init__(self, scene: Scene, model: str = "morse-witten", *, neighbours: str = "auto",
+                 skin: float = DEFAULT_SKIN, inner_tol: float | None = None,
+                 adaptive_inner: bool = False):
+        self.scene = scene
+        self.model = canonical_model_name(model)
+        self.mw = self.model == "morse-witten"
+        self.law = None if self.mw else PairwiseLaw(self.model, z=scene.z, k=scene.k)
+        self.neighbours = neighbours
+        self.skin = float(skin)
+        self.inner_tol = (1e-13 * float(scene.radii.max()) if scene.n_bubbles else 1e-13) \
+            if inner_tol is None else float(inner_tol)
+        self.adaptive_inner = bool(adaptive_inner)
+        self._last_residual = math.inf
+        self._next_tol = None            # one-shot inner tolerance (restarts)
+        self.last_inner_tol = self.inner_tol
+        self.body = scene.body_forces()
+        self.margin = MIN_MARGIN if self.mw else 0.0
+        cutoff = DEFAULT_CUTOFF if self.mw else 0.0
+        self.nl = NeighbourList(scene.box, cutoff=cutoff, skin=self.skin, method=neighbours)
+        self._prev_keys = np.empty(0, np.int64)
+        self._prev_F = np.empty(0)
+        self.n_evaluations = 0
+        self.inner_iterations = 0
+        self._wpts = np.ascontiguousarray(scene.walls.points, np.float64).reshape(-1, 3)
+        self._wnrm = np.ascontiguousarray(scene.walls.normals, np.float64).reshape(-1, 3)
+
+    def seed_warm_start(self, a, b, wall, shift, forces, *, margin=None, inner_tol=None):
+        """Warm-start the next evaluation from known contact forces (a restart).
+
+        ``a, b, wall, shift, forces``: contact identities and forces (γR0), e.g. a saved
+        trajectory frame; ``margin``: the contact margin to continue with; ``inner_tol``:
+        the inner tolerance of the evaluation that produced ``forces`` (used once, so
+        that re-evaluating that configuration reproduces it).
+        """
+        cs = ContactSet(np.asarray(a, np.int64), np.asarray(b, np.int64),
+                        np.asarray(wall, np.int64), np.asarray(shift, np.int64).reshape(-1, 3),
+                        np.zeros((len(a), 3)), np.zeros(len(a)), np.zeros(len(a)))
+        self._prev_keys = _contact_keys(cs, self.scene.n_bubbles, len(self.scene.walls))
+        self._prev_F = np.asarray(forces, np.float64).copy()
+        if margin is not None and margin > 0:
+            self.margin = float(margin)
+        self._next_tol = None if inner_tol is None or not inner_tol > 0 else float(inner_tol)
+
+    # -- helpers -------------------------------------------------------------
+    def _find(self, positions, margin):
+        """ContactSet of gaps < margin (numba kernel over the neighbour-list candidates)."""
+        sc = self.scene
+        if margin > self.nl.cutoff:
+            self.nl = NeighbourList(sc.box, cutoff=1.5 * margin, skin=self.skin,
+                                    method=self.neighbours)
+        self.nl.update(positions, sc.radii)
+        pi, pj, sh = self.nl.candidates
+        out = _contacts_kernel(positions, sc.radii, np.ascontiguousarray(pi, np.int64),
+                               np.ascontiguousarray(pj, np.int64),
+                               np.ascontiguousarray(sh, np.int64),
+                               np.ascontiguousarray(sc.box.lengths, np.float64),
+                               self._wpts, self._wnrm, float(margin))
+        return ContactSet(*out)
+
+    def _warm_start(self, keys):
+        F0 = np.zeros(keys.shape[0])
+        if self._prev_keys.size and keys.size:
+            order = np.argsort(self._prev_keys)
+            pk = self._prev_keys[order]
+            pos = np.clip(np.searchsorted(pk, keys), 0, pk.size - 1)
+            hit = pk[pos] == keys
+            F0[hit] = self._prev_F[order][pos[hit]]
+        return F0
+
+    def _net(self, positions, cs, F):
+        n = positions.shape[0]
+        net = self.body.copy()
+        vec = F[:, None] * cs.normal
+        pair = cs.b >= 0
+        for k in range(3):
+            net[:, k] -= np.bincount(cs.a, weights=vec[:, k], minlength=n)
+            net[:, k] += np.bincount(cs.b[pair], weights=vec[pair, k], minlength=n)
+        return net
+
+    # -- evaluation ----------------------------------------------------------
+    def evaluate(self, positions) -> Evaluation:
+        """Contacts, forces and residuals at ``positions`` (N, 3)."""
+        pos = np.ascontiguousarray(positions, dtype=np.float64)
+        sc = self.scene
+        n = pos.shape[0]
+        self.n_evaluations += 1
+        if self.mw:
+            ev = self._evaluate_mw(pos)
+        else:
+            ev = self._evaluate_pairwise(pos)
+        self._prev_keys = _contact_keys(ev.contacts, n, len(sc.walls))
+        self._prev_F = ev.forces.copy()
+        self._last_residual = ev.residual
+        return ev
+
+    def _csr(self, cs, n):
+        return _csr_kernel(cs.a, cs.b, np.ascontiguousarray(cs.normal), n)
+
+    def _evaluate_mw(self, pos) -> Evaluation:
+        sc = self.scene
+        n = pos.shape[0]
+        margin = self.margin
+        for _attempt in range(8):
+            cs = self._find(pos, margin)
+            offsets, cidx, sign, dirs = self._csr(cs, n)
+            problem = InnerProblem(sc.radii, offsets, cidx, dirs, cs.gap)
+            keys = _contact_keys(cs, n, len(sc.walls))
+            tol = self.inner_tol
+            if self.adaptive_inner:
+                # FIRE far from equilibrium needs forces only to a fraction of the residual
+                # (the inner gradient is a length; forces follow with stiffness ~ 1)
+                tol = min(1e-7, max(tol, 1e-4 * self._last_residual))
+            if self._next_tol is not None:
+                tol, self._next_tol = self._next_tol, None
+            self.last_inner_tol = tol
+            sol = solve_contact_forces(problem, self._warm_start(keys), tol=tol)
+            self.inner_iterations += sol.iterations
+            load = np.bincount(problem.entry_bubble, weights=sol.forces[cidx], minlength=n)
+            need = 2.0 * BULGE_PER_FORCE * (float(load.max()) if n else 0.0)
+            if need <= margin:
+                break
+            margin = 1.5 * need
+        self.margin = max(MIN_MARGIN, 1.25 * need)
+        net = self._net(pos, cs, sol.forces)
+        res = float(np.sqrt((net * net).sum(axis=1)).max()) if n else 0.0
+        return Evaluation(pos, cs, sol.forces, offsets, cidx, sign, dirs, sol.x_entries,
+                          sol.bubble_energy, sol.energy, net, res, None, problem)
+
+    def _evaluate_pairwise(self, pos) -> Evaluation:
+        sc = self.scene
+        n = pos.shape[0]
+        cs = self._find(pos, 0.0)
+        wall = cs.wall >= 0
+        ra = sc.radii[cs.a]
+        sigma = np.where(wall, ra, ra + sc.radii[np.maximum(cs.b, 0)])
+        rbar = np.where(wall, ra, 0.5 * sigma)
+        F, U, dF = self.law.evaluate(cs.distance, sigma, rbar)
+        offsets, cidx, sign, dirs = self._csr(cs, n)
+        x_c = cs.distance / sigma - 1.0
+        xe = x_c[cidx]
+        owner = np.repeat(np.arange(n), np.diff(offsets))
+        # each contact's energy split between its bubbles in proportion to their radii
+        share = np.where(wall[cidx], 1.0, sc.radii[owner] / sigma[cidx]) if cidx.size else np.zeros(0)
+        be = np.bincount(owner, weights=U[cidx] * share, minlength=n) if cidx.size else np.zeros(n)
+        net = self._net(pos, cs, F)
+        res = float(np.sqrt((net * net).sum(axis=1)).max()) if n else 0.0
+        return Evaluation(pos, cs, F, offsets, cidx, sign, dirs, xe, be, float(U.sum()),
+                          net, res, dF, None)
+
+
+# ---------------------------------------------------------------------------
+# results
+# ---------------------------------------------------------------------------
+
+@dataclass
+class ContactTable:
+    """Loaded contacts of a result (F > 0), bubble pairs and bubble–wall in one table.
+
+    a, b (−1 for a wall), wall (index, −1 for a pair), wall_name ("" for a pair), shift
+    (periodic image of b), normal (unit, a → contact), distance (centre–centre or
+    centre–plane, R0), gap δ (R0), force F (γR0), f_a = F/R_a and f_b = F/R_b (0 for a
+    wall), x_a, x_b: the dimensionless displacement of each side (contact plane at
+    R(1 + x) from that centre; x_b = 0 for a wall).
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    wall: np.ndarray
+    wall_name: list
+    shift: np.ndarray
+    normal: np.ndarray
+    distance: np.ndarray
+    gap: np.ndarray
+    force: np.ndarray
+    f_a: np.ndarray
+    f_b: np.ndarray
+    x_a: np.ndarray
+    x_b: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.a.shape[0])
+
+    @property
+    def is_wall(self) -> np.ndarray:
+        return self.wall >= 0
+
+    def of_bubble(self, bubble: int) -> np.ndarray:
+        """Indices of the contacts that involve ``bubble``."""
+        return np.flatnonzero((self.a == bubble) | (self.b == bubble))
+
+
+@dataclass
+class RelaxResult:
+    """Outcome of :func:`relax` (units: R0, γR0, γR0²).
+
+    positions (N,3); radii (N,); model; method; contacts (ContactTable, loaded only);
+    bubble_energy (N,) and energy U; residual_forces (N,3); residual (max |r_b|);
+    residual_history (one value per force evaluation); converged (bool) and reason;
+    iterations (FIRE steps + Newton iterations); validity (ValidityReport); pressure
+    (virial Σ_c F_c d_c / 3V for fully periodic scenes, else None); axial_length (N,) L_B
+    for scenes with an axis (else None); info (timings, evaluations, inner iterations).
+    """
+
+    positions: np.ndarray
+    radii: np.ndarray
+    model: str
+    method: str
+    contacts: ContactTable
+    bubble_energy: np.ndarray
+    energy: float
+    residual_forces: np.ndarray
+    residual: float
+    residual_history: np.ndarray
+    converged: bool
+    reason: str
+    iterations: int
+    validity: ValidityReport
+    pressure: float | None
+    axial_length: np.ndarray | None
+    scene: Scene | None = None
+    info: dict = field(default_factory=dict)
+
+    def __repr__(self) -> str:
+        return (f"RelaxResult(model={self.model!r}, N={self.positions.shape[0]}, "
+                f"converged={self.converged}, residual={self.residual:.3g}, "
+                f"iterations={self.iterations}, contacts={len(self.contacts)}, "
+                f"energy={self.energy:.6g})")
+
+
+def contact_table(scene: Scene, ev: Evaluation) -> ContactTable:
+    """The loaded contacts of an evaluation as a ContactTable."""
+    cs = ev.contacts
+    m = len(cs)
+    xa = np.zeros(m)
+    xb = np.zeros(m)
+    plus = ev.entry_sign > 0
+    xa[ev.entry_contact[plus]] = ev.x_entries[plus]
+    xb[ev.entry_contact[~plus]] = ev.x_entries[~plus]
+    keep = ev.forces > 0
+    wall = cs.wall[keep]
+    names = [scene.walls.names[w] if w >= 0 else "" for w in wall]
+    F = ev.forces[keep]
+    ra = scene.radii[cs.a[keep]]
+    rb = np.where(cs.b[keep] >= 0, scene.radii[np.maximum(cs.b[keep], 0)], np.inf)
+    return ContactTable(cs.a[keep], cs.b[keep], wall, names, cs.shift[keep], cs.normal[keep],
+                        cs.distance[keep], cs.gap[keep], F, F / ra,
+                        np.where(np.isfinite(rb), F / rb, 0.0), xa[keep], xb[keep])
+
+
+def virial_pressure(scene: Scene, ev: Evaluation) -> float | None:
+    """Π = Σ_c F_c d_c / (3V) (γ/R0) for a fully periodic scene, else None."""
+    V = scene.box.volume
+    if V is None:
+        return None
+    cs = ev.contacts
+    return float(np.sum(ev.forces * cs.distance) / (3.0 * V))
+
+
+def axial_lengths(scene: Scene, ev: Evaluation, mw: bool) -> np.ndarray | None:
+    """L_B of each bubble along ``scene.axis`` (R0): between its two contact planes.
+
+    Toward each end (±axis) the extent is h/|u·â| for the loaded contact whose direction u
+    is closest to that end (|u·â| > cos 45°), h = R_b(1 + x) its plane's distance; where
+    there is none, the free pole r(±â) = R_b[1 − Σ_j G f_j] (morse_witten.free_surface; for
+    pairwise models the undeformed R_b).
+    """
+    if scene.axis is None:
+        return None
+    from mwsim.models.morse_witten import free_surface
+
+    n = scene.n_bubbles
+    ax = np.zeros(3)
+    ax[scene.axis] = 1.0
+    out = np.zeros(n)
+    F_e = ev.forces[ev.entry_contact]
+    for b in range(n):
+        lo, hi = ev.offsets[b], ev.offsets[b + 1]
+        R = scene.radii[b]
+        u = ev.entry_dir[lo:hi]
+        f = F_e[lo:hi] / R
+        loaded = f > 0
+        total = 0.0
+        for sgn in (1.0, -1.0):
+            proj = sgn * (u @ ax)
+            cand = loaded & (proj > math.cos(math.radians(45.0)))
+            if np.any(cand):
+                i = np.flatnonzero(cand)[np.argmax(proj[cand])]
+                total += R * (1.0 + ev.x_entries[lo + i]) / proj[i]
+            elif mw and np.any(loaded):
+                total += R * float(free_surface(u[loaded], f[loaded], sgn * ax[None, :])[0])
+            else:
+                total += R
+        out[b] = total
+    return out
+
+
+# ---------------------------------------------------------------------------
+# relax
+# ---------------------------------------------------------------------------
+
+def _check_args(force_tol, max_steps, method, every, log_every):
+    if not (isinstance(force_tol, (int, float)) and math.isfinite(force_tol) and force_tol > 0):
+        raise InputError(f"force_tol must be positive and finite (γR0), got {force_tol!r}")
+    if not (isinstance(max_steps, (int, np.integer)) and max_steps >= 0):
+        raise InputError(f"max_steps must be an integer ≥ 0, got {max_steps!r}")
+    if method not in METHODS:
+        raise InputError(f"method {method!r} not allowed; allowed: {', '.join(METHODS)}")
+    for name, v in (("every", every), ("log_every", log_every)):
+        if not (isinstance(v, (int, np.integer)) and v >= 1):
+            raise InputError(f"{name} must be an integer ≥ 1, got {v!r}")
+
+
+#: FIRE restarts allowed after a step into a configuration without MW solution
+MAX_RECOVERIES = 40
+
+
+def default_fire_params(model: str):
+    """FireParams used by relax: max_step 0.1 R0 pairwise, 0.02 R0 for morse-witten (a
+    step larger than the MW range of x would jump outside the model's validity)."""
+    from mwsim.engine.fire import FireParams
+    if canonical_model_name(model) == "morse-witten":
+        return FireParams(max_step=0.02)
+    return FireParams()
+
+
+def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
+          force_tol: float = 1e-10, max_steps: int = 100_000, fire=None, observer=None,
+          every: int = 1, log_every: int = 500, neighbours: str = "auto",
+          inner_tol: float | None = None, newton_start: float = 1e-3,
+          max_newton: int = 60, warn: bool = True, force_field=None, fire_state=None,
+          frame_observer=None) -> RelaxResult:
+    """Relax ``scene`` under ``model`` until max_b |r_b| < ``force_tol`` (γR0, default 1e-10).
+
+    Parameters
+    ----------
+    model : "morse-witten" (alias "mw"), "two-body", "harmonic" or "hertz".
+    method : "fire" (default) or "newton": FIRE to ``newton_start`` (γR0, default 1e-3),
+        then Newton; when Newton does not converge quadratically, FIRE resumes to a 100×
+        tighter stage and Newton is tried again (at most ``max_newton`` iterations in all).
+    max_steps : FIRE step budget (default 100 000); ``max_newton`` Newton iterations.
+    fire : mwsim.engine.fire.FireParams (default :func:`default_fire_params`).
+    observer : callable(step, positions, residual), every ``every`` steps.
+    neighbours : neighbour-list method, "auto" | "cells" | "brute".
+    inner_tol : MW inner-solve tolerance (length; default 1e-13 · max R).
+    warn : emit a ValidityWarning when contacts exceed f = 1.
+    force_field : a :class:`ForceField` of this scene and model to use (e.g. one
+        warm-started from a trajectory frame by ``seed_warm_start``); default a new one.
+    fire_state : mwsim.engine.fire.FireState to continue from (a restart; its ``step``
+        counts against ``max_steps``); default at rest at ``scene.positions``.
+    frame_observer : callable(step, fire_state, evaluation, residual) every ``every``
+        FIRE steps (what a trajectory frame and an exact restart need), and once at the
+        end with ``fire_state`` None and the final evaluation.
+
+    Raises ModelValidityError / ContactGeometryError when the MW inner problem has no
+    solution at some configuration (e.g. a crystal compressed past its turning point).
+    Returns a :class:`RelaxResult`; ``converged`` False (with ``reason``) when the budget
+    runs out.
+    """
+    from mwsim.engine.fire import FireState, fire_relax
+
+    if not isinstance(scene, Scene):
+        raise InputError(f"scene must be a mwsim.Scene, got {type(scene).__name__}")
+    _check_args(force_tol, max_steps, method, every, log_every)
+    model = canonical_model_name(model)
+    params = fire or default_fire_params(model)
+    if force_field is not None:
+        if force_field.scene is not scene or force_field.model != model:
+            raise InputError("force_field must belong to the same scene and model")
+        ff = force_field
+        ff.adaptive_inner = True
+    else:
+        ff = ForceField(scene, model, neighbours=neighbours, inner_tol=inner_tol,
+                        adaptive_inner=True)
+    t0 = time.perf_counter()
+    last = {}
+
+    def force_fn(x):
+        ev = ff.evaluate(x)
+        last["ev"] = ev
+        return ev.net, ev.energy
+
+    good = {}
+
+    def fire_observer(step, state, residual):
+        good["state"] = state.copy()            # the last configuration the model could solve
+        good["history"].append(residual)
+        if step % log_every == 0:
+            log.info("fire step %d  energy %.12g  residual %.3e", step,
+                     last["ev"].energy, residual)
+        if step % every == 0:
+            if observer is not None:
+                observer(step, state.positions, residual)
+            if frame_observer is not None:
+                frame_observer(step, state, last["ev"], residual)
+
+    state = FireState.start(scene.positions, params) if fire_state is None else fire_state.copy()
+    history: list = []
+    iterations = int(state.step)        # a restart continues the count (and the budget)
+    fire_steps = int(state.step)
+    n_newton = 0
+    stage_tol = force_tol if method == "fire" else max(force_tol, newton_start)
+    reason = ""
+    converged = False
+    recoveries = 0
+    while True:
+        good["state"], good["history"] = None, []
+        try:
+            fr = fire_relax(force_fn, state, params, force_tol=stage_tol,
+                            max_steps=max_steps - fire_steps, observer=fire_observer, every=1)
+        except ModelValidityError:
+            # FIRE's momentum can carry bubbles past the point where the MW inner problem
+            # has a solution although the relaxed state has one (soft contacts at onset):
+            # go back to the last solvable configuration, at rest, with a 4× smaller step.
+            # A scene that truly has no solution keeps failing and raises after
+            # MAX_RECOVERIES (or when dt has shrunk to nothing).
+            g = good["state"]
+            if g is None or recoveries >= MAX_RECOVERIES or g.dt < 1e-9:
+                raise
+            recoveries += 1
+            history.extend(good["history"])
+            fire_steps += g.step - state.step
+            iterations += g.step - state.step
+            log.info("fire: no MW solution after step %d; restarting it at rest with dt %.3g",
+                     g.step, 0.25 * g.dt)
+            state = FireState(g.positions.copy(), np.zeros_like(g.velocities), 0.25 * g.dt,
+                              float(params.alpha_start), 0, g.step)
+            continue
+        state = fr.state
+        history.extend(fr.history)
+        fire_steps += fr.steps
+        iterations += fr.steps
+        positions = state.positions.copy()
+        if not fr.converged:
+            reason = (f"FIRE reached max_steps = {max_steps} with max |r| = {fr.residual:.3g} "
+                      f"(force_tol = {force_tol:g})")
+            break
+        if fr.residual < force_tol:
+            converged = True
+            reason = (f"max |r| = {fr.residual:.3g} < force_tol = {force_tol:g} after "
+                      f"{fire_steps} FIRE steps" + (f" and {n_newton} Newton iterations"
+                                                    if n_newton else ""))
+            break
+        from mwsim.engine.newton import newton_relax
+        nr = newton_relax(ff, positions, force_tol=force_tol,
+                          max_iter=max(1, max_newton - n_newton), observer=observer)
+        history.extend(nr.history[1:])
+        n_newton += nr.iterations
+        iterations += nr.iterations
+        if nr.converged:
+            positions = nr.positions
+            converged = True
+            reason = (f"max |r| = {nr.history[-1]:.3g} < force_tol = {force_tol:g} after "
+                      f"{fire_steps} FIRE steps and {n_newton} Newton iterations")
+            break
+        log.info("newton: %s; back to FIRE", nr.reason)
+        if min(nr.history) < fr.residual:
+            state = FireState.start(nr.positions, params)
+        stage_tol = max(force_tol, 1e-2 * stage_tol)
+        if n_newton >= max_newton:
+            stage_tol = force_tol
+    ff.adaptive_inner = False
+    ev = ff.evaluate(positions)
+    if frame_observer is not None:
+        frame_observer(int(iterations), None, ev, float(ev.residual))
+    wall_s = time.perf_counter() - t0
+    if not converged:
+        log.warning("relax did not converge: %s", reason)
+    else:
+        log.info("relax converged: %s", reason)
+    table = contact_table(scene, ev)
+    validity = check_validity(table.force, scene.radii[table.a],
+                              np.where(table.b >= 0, scene.radii[np.maximum(table.b, 0)], np.nan),
+                              warn=warn, where=f"relax ({model})")
+    return RelaxResult(
+        positions=positions, radii=scene.radii.copy(), model=model, method=method,
+        contacts=table, bubble_energy=ev.bubble_energy, energy=float(ev.energy),
+        residual_forces=ev.net, residual=float(ev.residual),
+        residual_history=np.asarray(history), converged=bool(converged), reason=reason,
+        iterations=int(iterations), validity=validity, pressure=virial_pressure(scene, ev),
+        axial_length=axial_lengths(scene, ev, ff.mw), scene=scene.with_positions(positions),
+        info={"wall_s": wall_s, "evaluations": ff.n_evaluations,
+              "inner_iterations": ff.inner_iterations, "fire_steps": fire_steps,
+              "newton_iterations": n_newton, "fire_recoveries": recoveries})

@@ -1,0 +1,452 @@
+"""Neighbour candidates: a numba cell list with a skin, and brute force for small N.
+
+API
+---
+``NeighbourList(box, cutoff=DEFAULT_CUTOFF, skin=DEFAULT_SKIN, method="auto")``
+    ``update(positions, radii) -> bool`` rebuilds only when some bubble moved more than
+    skin/2 since the last build (raw displacement, so re-wrapping positions also triggers a
+    rebuild), or N or the radii changed; returns True if it rebuilt.
+    ``candidates`` → ``(pi, pj, shifts)``: int64 (m,), int64 (m,), int64 (m,3); every
+    pair/image with |pos[pj] + shifts·L − pos[pi]| < R_i + R_j + cutoff + skin at build time,
+    each unordered (i, j, shift) once (pi < pj, or pi == pj with the shift's first non-zero
+    component > 0: a bubble and its own periodic image). Pass it to
+    ``find_contacts(..., pairs=nl.candidates)``.
+    ``method_used`` ("cells" or "brute"), ``n_builds``.
+``bulge_cutoff(radii, force_sums)`` a cutoff that covers the MW bulge (see Ranges below).
+``brute_candidates(positions, radii, box, extra)`` the same set by direct enumeration of
+    all pairs and all images (O(N²)); ``cell_candidates(...)`` by the cell list.
+
+Ranges (units R0). ``cutoff`` is a length added to R_i + R_j: it must cover how far the
+Morse-Witten free surfaces can bulge out under the other contacts' forces, since such a
+contact closes before the spheres of radius R overlap. The bulge of bubble b towards n is
+−R_b Σ_j G(θ_j) f_j (PHYSICS.md, free surface; paper eq. green), and G(θ) ≥ G_MIN = −0.0468
+(its minimum, at θ ≈ 75°; G(π/2) = −1/8π = −0.0398), so the bulge is at most
+|G_MIN| R_b Σ_j f_j and a gap δ_ab can only close if δ_ab < |G_MIN| (R_a Σf_a + R_b Σf_b).
+``bulge_cutoff(radii, force_sums)`` returns that bound, 2 |G_MIN| max_b R_b Σ_j f_{b,j} (the
+dimensionless forces f = F/γR_b). The default DEFAULT_CUTOFF = 0.25 R0 covers every bubble
+with R_b Σ_j f_j ≤ 2.67 R0 (e.g. six contacts each at f ≤ 0.44); past that, ENGINE passes bulge_cutoff from the
+current forces. Pairwise laws need cutoff = 0.
+
+Cell list: cells of edge ≥ r_c = 2 max R + cutoff + skin along every axis; periodic axes
+need at least 3 cells (L ≥ 3 r_c), else (and for N < BRUTE_BELOW with method="auto") the
+brute-force path is used, which also handles a pair touching through several images and a
+bubble touching its own image. With L ≥ 3 r_c > 2 r_c no pair can be within range through
+two images, so the cell list's single image per pair is complete.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from mwsim.errors import InputError
+
+#: Default extra range beyond R_i + R_j covering the MW free-surface bulge (units R0).
+DEFAULT_CUTOFF = 0.25
+#: min_θ G(θ) of the MW Green function (paper eq. green), reached at θ ≈ 75.16°.
+G_MIN = -0.046806261751
+#: Default Verlet skin (units R0).
+DEFAULT_SKIN = 0.2
+#: method="auto" uses brute force below this many bubbles.
+BRUTE_BELOW = 128
+METHODS = ("auto", "cells", "brute")
+
+
+# ---------------------------------------------------------------------------
+# numba kernels (all candidate kernels live here so their caches stay consistent)
+# ---------------------------------------------------------------------------
+@njit(cache=True)
+def _image_range(dr, L, reach):
+    """Integer s with |dr + s L| < reach possible: [ceil((−reach−dr)/L), floor((reach−dr)/L)]."""
+    lo = math.ceil((-reach - dr) / L)
+    hi = math.floor((reach - dr) / L)
+    return lo, hi
+
+
+@njit(cache=True)
+def _brute_kernel(pos, radii, lengths, periodic, extra, fill, pi, pj, sh):
+    """Enumerate all pairs/images within R_i + R_j + extra. fill=False: count only."""
+    n = pos.shape[0]
+    rmax = 0.0
+    for i in range(n):
+        if radii[i] > rmax:
+            rmax = radii[i]
+    m = 0
+    lo = np.zeros(3, np.int64)
+    hi = np.zeros(3, np.int64)
+    for i in range(n):
+        for j in range(i, n):
+            reach = radii[i] + radii[j] + extra
+            reach2 = reach * reach
+            d0 = pos[j, 0] - pos[i, 0]
+            d1 = pos[j, 1] - pos[i, 1]
+            d2 = pos[j, 2] - pos[i, 2]
+            dd = (d0, d1, d2)
+            for k in range(3):
+                if periodic[k]:
+                    lo[k], hi[k] = _image_range(dd[k], lengths[k], reach)
+                else:
+                    lo[k] = 0
+                    hi[k] = 0
+            for s0 in range(lo[0], hi[0] + 1):
+                x0 = d0 + s0 * lengths[0]
+                for s1 in range(lo[1], hi[1] + 1):
+                    x1 = d1 + s1 * lengths[1]
+                    for s2 in range(lo[2], hi[2] + 1):
+                        if i == j:
+                            # own image: skip s = 0 and keep one of ±s (first non-zero > 0)
+                            if s0 < 0 or (s0 == 0 and (s1 < 0 or (s1 == 0 and s2 <= 0))):
+                                continue
+                        x2 = d2 + s2 * lengths[2]
+                        r2 = x0 * x0 + x1 * x1 + x2 * x2
+                        if r2 < reach2:
+                            if fill:
+                                pi[m] = i
+                                pj[m] = j
+                                sh[m, 0] = s0
+                                sh[m, 1] = s1
+                                sh[m, 2] = s2
+                            m += 1
+    return m
+
+
+@njit(cache=True)
+def _cell_kernel(pos, radii, lengths, periodic, extra, rc_cell, max_cells,
+                 cell_of, order, head, fillp, img, wpos, pi, pj, sh):
+    """Cell-list candidates (pi < pj) within R_i + R_j + extra.
+
+    Fills pi/pj/sh up to their capacity and returns the number found (callers retry with a
+    larger buffer when it exceeds the capacity). ``cell_of``/``order`` (N,), ``head``
+    (max_cells + 1,), ``fillp`` (max_cells,), ``img`` (N,3) int64 and ``wpos`` (N,3) are work
+    arrays (passed in so that no allocation hides from tracemalloc).
+    """
+    n = pos.shape[0]
+    cap = pi.shape[0]
+    ncell = np.ones(3, np.int64)
+    origin = np.zeros(3)
+    csize = np.ones(3)
+    for k in range(3):
+        if periodic[k]:
+            L = lengths[k]
+            for i in range(n):
+                q = math.floor(pos[i, k] / L)
+                w = pos[i, k] - q * L
+                if w >= L:
+                    w -= L
+                    q += 1
+                if w < 0.0:
+                    w = 0.0
+                img[i, k] = q
+                wpos[i, k] = w
+            ncell[k] = max(1, int(math.floor(L / rc_cell)))
+            csize[k] = L / ncell[k]
+        else:
+            lo = pos[0, k]
+            hi = pos[0, k]
+            for i in range(n):
+                wpos[i, k] = pos[i, k]
+                img[i, k] = 0
+                if pos[i, k] < lo:
+                    lo = pos[i, k]
+                if pos[i, k] > hi:
+                    hi = pos[i, k]
+            origin[k] = lo
+            ext = hi - lo
+            ncell[k] = max(1, int(math.floor(ext / rc_cell)))
+            csize[k] = max(ext / ncell[k], rc_cell)
+    # keep the number of cells bounded (sparse open scenes): coarsen open axes first
+    while ncell[0] * ncell[1] * ncell[2] > max_cells:
+        kbig = 0
+        for k in range(3):
+            if ncell[k] > ncell[kbig]:
+                kbig = k
+        ncell[kbig] = max(1, ncell[kbig] // 2)
+        if periodic[kbig]:
+            if ncell[kbig] < 3:
+                ncell[kbig] = 3
+            csize[kbig] = lengths[kbig] / ncell[kbig]
+        else:
+            csize[kbig] = csize[kbig] * 2.0
+        if ncell[0] * ncell[1] * ncell[2] <= 27:
+            break
+    total = ncell[0] * ncell[1] * ncell[2]
+    # bin the bubbles (counting sort)
+    for c in range(total + 1):
+        head[c] = 0
+    for i in range(n):
+        c = 0
+        for k in range(3):
+            q = int((wpos[i, k] - origin[k]) / csize[k])
+            if q < 0:
+                q = 0
+            if q >= ncell[k]:
+                q = ncell[k] - 1
+            c = c * ncell[k] + q
+        cell_of[i] = c
+        head[c + 1] += 1
+    for c in range(total):
+        head[c + 1] += head[c]
+    for c in range(total):
+        fillp[c] = head[c]
+    for i in range(n):
+        c = cell_of[i]
+        order[fillp[c]] = i
+        fillp[c] += 1
+    m = 0
+    cc = np.zeros(3, np.int64)
+    nb = np.zeros(3, np.int64)
+    cs = np.zeros(3, np.int64)
+    for c in range(total):
+        rem = c
+        for k in range(2, -1, -1):
+            cc[k] = rem % ncell[k]
+            rem //= ncell[k]
+        # half stencil: the cell itself (j after i) and the 13 neighbours with a positive
+        # lexicographic offset; every unordered cell pair is visited once
+        for o in range(13, 27):
+            o0 = o // 9 - 1
+            o1 = (o // 3) % 3 - 1
+            o2 = o % 3 - 1
+            ok = True
+            offs = (o0, o1, o2)
+            for k in range(3):
+                q = cc[k] + offs[k]
+                cs[k] = 0
+                if q < 0 or q >= ncell[k]:
+                    if periodic[k]:
+                        if q < 0:
+                            q += ncell[k]
+                            cs[k] = -1
+                        else:
+                            q -= ncell[k]
+                            cs[k] = 1
+                    else:
+                        ok = False
+                nb[k] = q
+            if not ok:
+                continue
+            c2 = (nb[0] * ncell[1] + nb[1]) * ncell[2] + nb[2]
+            same = o == 13
+            for a in range(head[c], head[c + 1]):
+                i = order[a]
+                xi0 = wpos[i, 0] - cs[0] * lengths[0]
+                xi1 = wpos[i, 1] - cs[1] * lengths[1]
+                xi2 = wpos[i, 2] - cs[2] * lengths[2]
+                ri = radii[i] + extra
+                b0 = a + 1 if same else head[c2]
+                for b in range(b0, head[c2 + 1]):
+                    j = order[b]
+                    x0 = wpos[j, 0] - xi0
+                    x1 = wpos[j, 1] - xi1
+                    x2 = wpos[j, 2] - xi2
+                    reach = ri + radii[j]
+                    if x0 * x0 + x1 * x1 + x2 * x2 < reach * reach:
+                        if m < cap:
+                            # pos[j] + s L − pos[i] = wpos[j] + cs L − wpos[i]; orient i < j
+                            if i < j:
+                                pi[m] = i
+                                pj[m] = j
+                                for k in range(3):
+                                    sh[m, k] = cs[k] - img[j, k] + img[i, k]
+                            else:
+                                pi[m] = j
+                                pj[m] = i
+                                for k in range(3):
+                                    sh[m, k] = img[j, k] - img[i, k] - cs[k]
+                        m += 1
+    return m
+
+
+# ---------------------------------------------------------------------------
+# Python API
+# ---------------------------------------------------------------------------
+def _box_arrays(box):
+    return (np.ascontiguousarray(box.lengths, dtype=np.float64),
+            np.ascontiguousarray(box.periodic, dtype=np.bool_))
+
+
+def brute_candidates(positions, radii, box, extra):
+    """All pairs/images with centre distance < R_i + R_j + extra (O(N²), any box)."""
+    pos = np.ascontiguousarray(positions, dtype=np.float64)
+    rad = np.ascontiguousarray(radii, dtype=np.float64)
+    lengths, periodic = _box_arrays(box)
+    dummy_i = np.empty(0, np.int64)
+    dummy_s = np.empty((0, 3), np.int64)
+    m = _brute_kernel(pos, rad, lengths, periodic, float(extra), False, dummy_i, dummy_i, dummy_s)
+    pi = np.empty(m, np.int64)
+    pj = np.empty(m, np.int64)
+    sh = np.empty((m, 3), np.int64)
+    _brute_kernel(pos, rad, lengths, periodic, float(extra), True, pi, pj, sh)
+    return pi, pj, sh
+
+
+def cell_range(radii, extra) -> float:
+    """Cell edge r_c = 2 max R + extra: no candidate pair is farther apart than this."""
+    return 2.0 * float(np.max(radii)) + float(extra) if len(radii) else float(extra)
+
+
+def cells_possible(box, radii, extra) -> bool:
+    """True when every periodic axis holds at least 3 cells of edge r_c."""
+    rc = cell_range(radii, extra)
+    return all(box.lengths[k] >= 3.0 * rc for k in range(3) if box.periodic[k])
+
+
+class CellWork:
+    """Reusable work and output buffers of the cell list (avoids re-allocation per build)."""
+
+    def __init__(self):
+        self.n = -1
+        self.cap = 0
+
+    def ensure(self, n, cap):
+        if n != self.n:
+            self.n = n
+            self.max_cells = max(27, 2 * n)
+            self.cell_of = np.empty(n, np.int64)
+            self.order = np.empty(n, np.int64)
+            self.head = np.empty(self.max_cells + 1, np.int64)
+            self.fillp = np.empty(self.max_cells, np.int64)
+            self.img = np.empty((n, 3), np.int64)
+            self.wpos = np.empty((n, 3))
+        if cap > self.cap:
+            self.cap = cap
+            self.pi = np.empty(cap, np.int64)
+            self.pj = np.empty(cap, np.int64)
+            self.sh = np.empty((cap, 3), np.int64)
+
+
+def cell_candidates_into(pos, rad, box, extra, work: CellWork):
+    """Cell-list candidates written into ``work``'s buffers; returns m (views work.pi[:m] ...)."""
+    n = pos.shape[0]
+    lengths, periodic = _box_arrays(box)
+    rc = cell_range(rad, extra)
+    work.ensure(n, max(work.cap, 8 * n + 64))
+    while True:
+        m = _cell_kernel(pos, rad, lengths, periodic, float(extra), rc, work.max_cells,
+                         work.cell_of, work.order, work.head, work.fillp, work.img, work.wpos,
+                         work.pi, work.pj, work.sh)
+        if m <= work.cap:
+            return m
+        work.ensure(n, int(1.25 * m) + 16)
+
+
+def cell_candidates(positions, radii, box, extra, work: CellWork | None = None):
+    """Cell-list candidates (requires :func:`cells_possible`); same set as brute force."""
+    pos = np.ascontiguousarray(positions, dtype=np.float64)
+    rad = np.ascontiguousarray(radii, dtype=np.float64)
+    n = pos.shape[0]
+    if n == 0:
+        return np.empty(0, np.int64), np.empty(0, np.int64), np.empty((0, 3), np.int64)
+    if not cells_possible(box, rad, extra):
+        raise InputError("cell list needs every periodic box length ≥ 3 (2 max R + cutoff + skin); "
+                         "use method='brute' (or 'auto') for this box")
+    work = work or CellWork()
+    m = cell_candidates_into(pos, rad, box, extra, work)
+    return work.pi[:m].copy(), work.pj[:m].copy(), work.sh[:m].copy()
+
+
+def bulge_cutoff(radii, force_sums) -> float:
+    """Safe MW candidate cutoff 2 |G_MIN| max_b R_b Σ_j f_{b,j} (units R0; see module docstring).
+
+    ``force_sums`` (N,): Σ_j f_{b,j} of each bubble's dimensionless contact forces f = F/(γR_b).
+    """
+    rad = np.asarray(radii, dtype=np.float64)
+    fs = np.asarray(force_sums, dtype=np.float64)
+    if fs.shape != rad.shape or not np.all(np.isfinite(fs)) or np.any(fs < 0):
+        raise InputError(f"force_sums must be finite, ≥ 0 and of shape {rad.shape}, got shape "
+                         f"{fs.shape}")
+    if rad.size == 0:
+        return 0.0
+    return float(2.0 * abs(G_MIN) * np.max(rad * fs))
+
+
+class NeighbourList:
+    """Verlet candidate list with a skin, built by a numba cell list or brute force.
+
+    Parameters (lengths in units of R0)
+    -----------------------------------
+    box : Box
+    cutoff : float, default DEFAULT_CUTOFF = 0.25
+        Extra range beyond R_i + R_j that contacts can close over (MW bulge; 0 for pairwise).
+    skin : float, default DEFAULT_SKIN = 0.2
+        Verlet skin; the list is rebuilt when a bubble has moved more than skin/2.
+    method : "auto" (brute force below BRUTE_BELOW bubbles or in small periodic boxes),
+        "cells" (error if the box is too small for it) or "brute".
+    """
+
+    def __init__(self, box, cutoff=DEFAULT_CUTOFF, skin=DEFAULT_SKIN, method="auto"):
+        if method not in METHODS:
+            raise InputError(f"neighbour list method {method!r} not allowed; allowed: {METHODS}")
+        for name, value in (("cutoff", cutoff), ("skin", skin)):
+            value = float(value)
+            if not (math.isfinite(value) and value >= 0):
+                raise InputError(f"neighbour list {name} must be finite and ≥ 0, got {value}")
+        self.box = box
+        self.cutoff = float(cutoff)
+        self.skin = float(skin)
+        self.method = method
+        self.method_used = None
+        self.n_builds = 0
+        self._ref_positions = None
+        self._ref_radii = None
+        self._work = CellWork()
+        self.candidates = (np.empty(0, np.int64), np.empty(0, np.int64),
+                           np.empty((0, 3), np.int64))
+
+    @property
+    def extra(self) -> float:
+        """Range beyond R_i + R_j kept in the list: cutoff + skin."""
+        return self.cutoff + self.skin
+
+    def needs_rebuild(self, positions, radii) -> bool:
+        """True when N or radii changed, or some bubble moved more than skin/2 since the build."""
+        if self._ref_positions is None or positions.shape != self._ref_positions.shape:
+            return True
+        if not np.array_equal(radii, self._ref_radii):
+            return True
+        if positions.shape[0] == 0:
+            return False
+        disp2 = np.einsum("ij,ij->i", positions - self._ref_positions,
+                          positions - self._ref_positions)
+        return bool(disp2.max() > (0.5 * self.skin) ** 2)
+
+    def _choose_method(self, n, radii) -> str:
+        if self.method == "brute":
+            return "brute"
+        possible = cells_possible(self.box, radii, self.extra)
+        if self.method == "cells":
+            if not possible:
+                raise InputError(
+                    "neighbour list method 'cells' needs every periodic box length ≥ "
+                    f"3 × {cell_range(radii, self.extra):g}; box is {self.box!r}")
+            return "cells"
+        return "cells" if (possible and n >= BRUTE_BELOW) else "brute"
+
+    def build(self, positions, radii) -> None:
+        """Rebuild unconditionally."""
+        from mwsim.geometry.walls import check_positions_radii
+        pos, rad = check_positions_radii(positions, radii)
+        pos = np.array(pos, dtype=np.float64)
+        rad = np.array(rad, dtype=np.float64)
+        method = self._choose_method(pos.shape[0], rad)
+        if method == "cells":
+            self.candidates = cell_candidates(pos, rad, self.box, self.extra, self._work)
+        else:
+            self.candidates = brute_candidates(pos, rad, self.box, self.extra)
+        self.method_used = method
+        self._ref_positions = pos
+        self._ref_radii = rad
+        self.n_builds += 1
+
+    def update(self, positions, radii) -> bool:
+        """Rebuild if needed (see :meth:`needs_rebuild`); True if it rebuilt."""
+        pos = np.asarray(positions, dtype=np.float64)
+        rad = np.asarray(radii, dtype=np.float64)
+        if pos.ndim != 2 or pos.shape[1] != 3:
+            raise InputError(f"positions must have shape (N, 3), got {pos.shape}")
+        if self.needs_rebuild(pos, rad):
+            self.build(pos, rad)
+            return True
+        return False

@@ -1,0 +1,304 @@
+"""Run a scenario: build the scene, relax it, write the trajectory, report (``mwsim run``).
+
+``run_scenario(scenario, trajectory=..., every=..., resume=False)`` returns a
+:class:`RunOutcome`; ``outcome_json(outcome)`` is the JSON contract of issue 4::
+
+    {"converged": bool, "residual": float, "iterations": int, "pressure": float | null,
+     "validity": {"max_force": float, "contacts_above_1": int},
+     "bubbles": [{"id": int, "position": [x, y, z], "radius": float, "axial_length": float,
+                  "contacts": [{"with": id | "wall:<name>", "force": float, "x": float}]}]}
+
+Units: positions, radii and axial lengths in the scene's length unit (R0, or the unit of
+``[units] length``); ``force`` is f = F/(γR) in units of γR of the bubble it is listed
+under and ``x`` that bubble's contact displacement (its contact plane lies at R(1 + x));
+``pressure`` in γ/R0: the virial Σ_c F_c d_c/(3V) for periodic 3D scenes; for monolayers
+the in-plane mean of the virial stress, Σ_{bubble pairs} F_c d_∥,c / (2 A h) (A the periodic
+cell area, h the plate gap, d_∥ the in-plane part of the centre distance); null elsewhere.
+Every contact is listed under both of its bubbles (a self-image contact twice under its
+bubble, once per side). ``axial_length`` is null outside capillary scenes.
+
+Exactness of ``--resume``: each frame stores the FIRE state (positions, velocities, dt, α,
+steps since P < 0), the contact forces (the inner solve's warm start) and the contact
+margin, so a resumed FIRE run retraces the uninterrupted one bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mwsim.errors import ContactGeometryError, ConvergenceError, InputError, ModelValidityError
+from mwsim.scenes.schema import Scenario
+
+
+@dataclass
+class RunOutcome:
+    """What a run produced: the result (None when the model had no solution) and context."""
+
+    scenario: Scenario
+    scene: object
+    model: str
+    result: object | None
+    wall_s: float
+    error: str | None = None
+    trajectory: str | None = None
+    frames: int = 0
+    warnings: list = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None and self.result is not None and self.result.converged
+
+
+def _trajectory_path(scenario: Scenario, override) -> str | None:
+    """``override``: a path, None (use ``[output] trajectory``) or "" / False (none)."""
+    if override is False or override == "":
+        return None
+    path = override or scenario.config.get("output", {}).get("trajectory")
+    if not path:
+        return None
+    return path if os.path.isabs(path) or override else os.path.join(scenario.base_dir, path)
+
+
+def _frame_from(step, state, ev, residual, scene, ff) -> "Frame":
+    from mwsim.io.h5md import Frame
+
+    cs = ev.contacts
+    m = len(cs)
+    xa = np.zeros(m)
+    xb = np.zeros(m)
+    plus = ev.entry_sign > 0
+    xa[ev.entry_contact[plus]] = ev.x_entries[plus]
+    xb[ev.entry_contact[~plus]] = ev.x_entries[~plus]
+    keep = ev.forces > 0
+    contacts = {"a": cs.a[keep], "b": cs.b[keep], "wall": cs.wall[keep], "shift": cs.shift[keep],
+                "force": ev.forces[keep], "x_a": xa[keep], "x_b": xb[keep], "gap": cs.gap[keep]}
+    R = scene.radii
+    fa = ev.forces[keep] / R[cs.a[keep]]
+    fb = np.where(cs.b[keep] >= 0, ev.forces[keep] / R[np.maximum(cs.b[keep], 0)], 0.0)
+    maxf = float(max(fa.max(initial=0.0), fb.max(initial=0.0)))
+    restart = {"velocities": state.velocities if state is not None else None,
+               "dt": state.dt if state is not None else 0.0,
+               "alpha": state.alpha if state is not None else 0.0,
+               "n_since_negative": state.n_since_negative if state is not None else 0,
+               "step": step, "margin": ff.margin, "inner_tol": ff.last_inner_tol}
+    return Frame(step=int(step), positions=ev.positions.copy(), contacts=contacts,
+                 observables={"energy": float(ev.energy), "residual": float(residual),
+                              "pressure": scene_pressure(scene, ev.contacts, ev.forces),
+                              "max_force": maxf},
+                 restart=restart)
+
+
+def scene_pressure(scene, contacts, forces) -> float | None:
+    """Pressure in γ/R0 (module docstring): 3D virial, monolayer in-plane virial, or None."""
+    box = scene.box
+    if box.volume is not None:
+        return float(np.sum(forces * contacts.distance) / (3.0 * box.volume))
+    walls = scene.walls
+    if (walls is not None and len(walls) == 2 and set(walls.names) == {"bottom", "top"}
+            and bool(box.periodic[0]) and bool(box.periodic[1])):
+        gap = float(abs((walls.points[1] - walls.points[0]) @ walls.normals[0]))
+        area = float(box.lengths[0] * box.lengths[1])
+        pair = contacts.b >= 0
+        d_par = contacts.distance[pair] * np.linalg.norm(contacts.normal[pair][:, :2], axis=1)
+        return float(np.sum(forces[pair] * d_par) / (2.0 * area * gap))
+    return None
+
+
+class _Progress:
+    """A tqdm bar over outer iterations showing the residual (stderr; off when quiet)."""
+
+    def __init__(self, enabled: bool, force_tol: float):
+        self.bar = None
+        self.tol = force_tol
+        if enabled:
+            from tqdm import tqdm
+            self.bar = tqdm(total=None, unit="step", file=sys.stderr, leave=False,
+                            mininterval=0.5, dynamic_ncols=True)
+        self.last = 0
+
+    def update(self, step, residual):
+        if self.bar is not None:
+            self.bar.update(step - self.last)
+            self.last = step
+            self.bar.set_postfix_str(f"residual {residual:.2e} → {self.tol:.0e}", refresh=False)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+def run_scenario(scenario: Scenario, *, trajectory: str | None = None, every: int | None = None,
+                 resume: bool = False, progress: bool = False, model: str | None = None,
+                 max_steps: int | None = None) -> RunOutcome:
+    """Build, relax and record ``scenario`` (see the module docstring).
+
+    ``trajectory``: H5MD path (default None: ``[output] trajectory``, relative to the
+    scenario file; "" or False: no trajectory); ``every``: frame interval in outer iterations (default ``[output] every``);
+    ``resume``: continue the trajectory from its last complete frame; ``model``: override
+    ``[model] name`` (used by ``mwsim compare``).
+    """
+    from mwsim.engine.fire import FireState
+    from mwsim.engine.relax import ForceField, default_fire_params, relax
+    from mwsim.io.h5md import TrajectoryWriter, read_frame, read_static, truncate_copy
+    from mwsim.models import canonical_model_name
+    from mwsim.scenes.scenario import build_scene
+
+    cfg = scenario.config
+    solver = cfg["solver"]
+    model = canonical_model_name(model or cfg["model"]["name"])
+    every = int(every or cfg.get("output", {}).get("every", 10))
+    path = _trajectory_path(scenario, trajectory)
+    t0 = time.perf_counter()
+    scene = build_scene(scenario)
+    ff = ForceField(scene, model)
+    fire_state = None
+    writer = None
+    if resume:
+        if not path or not os.path.exists(path):
+            raise InputError(f"--resume: trajectory {path!r} does not exist")
+        static = read_static(path)
+        if static["scenario"].strip() != scenario.text.strip():
+            raise InputError(f"--resume: {path} was written by a different scenario; "
+                             f"run it with the scenario stored in the file")
+        if static["frames"] == 0:
+            raise InputError(f"--resume: {path} holds no complete frame to resume from")
+        last = read_frame(path, -1)
+        ff.seed_warm_start(last.contacts["a"], last.contacts["b"], last.contacts["wall"],
+                           last.contacts["shift"], last.contacts["force"],
+                           margin=last.restart.get("margin"),
+                           inner_tol=last.restart.get("inner_tol"))
+        r = last.restart
+        fire_state = FireState(np.array(last.positions), np.array(r["velocities"]), float(r["dt"]),
+                               float(r["alpha"]), int(r["n_since_negative"]), int(r["step"]))
+        writer = truncate_copy(path, static["frames"] - 1)   # the last frame is re-written
+    elif path:
+        walls = scene.walls
+        wtuple = ((), np.zeros((0, 3)), np.zeros((0, 3))) if walls is None or len(walls) == 0 \
+            else (list(walls.names), walls.points, walls.normals)
+        writer = TrajectoryWriter(path, scene.radii, np.where(scene.box.periodic, scene.box.lengths, 0.0),
+                                  wtuple, scenario.text,
+                                  {"model": model, "kind": scenario.kind,
+                                   "length_unit": scenario.unit_name,
+                                   "R0_in_length_unit": scenario.R0})
+    bar = _Progress(progress, solver["force_tol"])
+
+    def frame_observer(step, state, ev, residual):
+        bar.update(step, residual)
+        if writer is not None:
+            writer.append(_frame_from(step, state, ev, residual, scene, ff))
+
+    error = None
+    result = None
+    caught = []
+    try:
+        with warnings.catch_warnings(record=True) as wlist:
+            warnings.simplefilter("always")
+            result = relax(scene, model, method=solver["method"], force_tol=solver["force_tol"],
+                           max_steps=int(max_steps or solver["max_steps"]), every=every,
+                           force_field=ff, fire_state=fire_state, frame_observer=frame_observer,
+                           fire=default_fire_params(model))
+        caught = [str(w.message) for w in wlist]
+    except (ModelValidityError, ContactGeometryError, ConvergenceError) as exc:
+        error = f"{type(exc).__name__}: {exc}"
+    finally:
+        bar.close()
+        frames = writer.frames if writer is not None else 0
+        if writer is not None:
+            writer.close()
+    return RunOutcome(scenario, scene, model, result, time.perf_counter() - t0, error, path,
+                      frames, caught)
+
+
+def _per_side(table, radii):
+    """(bubble, partner-label, f, x) rows: every contact under both of its bubbles."""
+    rows = []
+    for c in range(len(table)):
+        a, b = int(table.a[c]), int(table.b[c])
+        if b < 0:
+            rows.append((a, f"wall:{table.wall_name[c]}", float(table.f_a[c]), float(table.x_a[c])))
+        else:
+            rows.append((a, b, float(table.f_a[c]), float(table.x_a[c])))
+            rows.append((b, a, float(table.f_b[c]), float(table.x_b[c])))
+    return rows
+
+
+def outcome_json(outcome: RunOutcome) -> dict:
+    """The ``mwsim run --json`` object (see the module docstring); never holds NaN."""
+    res = outcome.result
+    sc = outcome.scenario
+    scale = sc.R0
+    if res is None:
+        return {"converged": False, "residual": None, "iterations": 0, "pressure": None,
+                "validity": None, "bubbles": [], "error": outcome.error}
+    per = {}
+    for bubble, partner, f, x in _per_side(res.contacts, res.radii):
+        per.setdefault(bubble, []).append({"with": partner, "force": f, "x": x})
+    L = res.axial_length
+    pressure = scene_pressure(outcome.scene, _ContactView(res.contacts), res.contacts.force)
+    bubbles = []
+    for i in range(res.positions.shape[0]):
+        bubbles.append({"id": i, "position": [float(v) * scale for v in res.positions[i]],
+                        "radius": float(res.radii[i]) * scale,
+                        "axial_length": None if L is None else float(L[i]) * scale,
+                        "contacts": per.get(i, [])})
+    out = {"converged": bool(res.converged), "residual": _finite(res.residual),
+           "iterations": int(res.iterations), "pressure": _finite(pressure),
+           "validity": {"max_force": float(res.validity.worst),
+                        "contacts_above_1": int(res.validity.n_above)},
+           "bubbles": bubbles}
+    out["model"] = outcome.model
+    out["reason"] = res.reason
+    out["wall_s"] = outcome.wall_s
+    out["units"] = {"length": sc.unit_name, "force": "gamma*R of the listed bubble",
+                    "pressure": "gamma/R0"}
+    if outcome.trajectory:
+        out["trajectory"] = outcome.trajectory
+    return out
+
+
+class _ContactView:
+    """ContactTable seen through the ContactSet fields scene_pressure reads."""
+
+    def __init__(self, table):
+        self.b = table.b
+        self.distance = table.distance
+        self.normal = table.normal
+
+
+def _finite(v):
+    if v is None:
+        return None
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def summary_text(outcome: RunOutcome) -> str:
+    """The human summary printed at the end of ``mwsim run``."""
+    res = outcome.result
+    lines = [f"scenario   {outcome.scenario.source} ({outcome.scenario.kind}, "
+             f"{outcome.scene.n_bubbles} bubbles, model {outcome.model})"]
+    if res is None:
+        lines.append(f"no result  {outcome.error}")
+    else:
+        lines.append(f"converged  {'yes' if res.converged else 'NO'} — {res.reason}")
+        lines.append(f"residual   {res.residual:.3e} γR0 after {res.iterations} iterations")
+        v = res.validity
+        lines.append(f"max force  f = {v.worst:.4g}"
+                     + (f"  ({v.n_above} contact(s) above f = 1: outside the "
+                        f"Morse-Witten validity range)" if v.n_above else ""))
+        p = scene_pressure(outcome.scene, _ContactView(res.contacts), res.contacts.force)
+        if p is not None:
+            lines.append(f"pressure   {p:.6g} γ/R0")
+    for w in outcome.warnings:
+        lines.append(f"warning    {w}")
+    if outcome.trajectory:
+        lines.append(f"trajectory {outcome.trajectory} ({outcome.frames} frames)")
+    lines.append(f"wall time  {outcome.wall_s:.2f} s")
+    return "\n".join(lines)

@@ -1,0 +1,158 @@
+"""Inner contact-force solve (mwsim.engine.inner): closed forms, envelope theorem, release."""
+
+import math
+
+import numpy as np
+import pytest
+
+from mwsim.engine.inner import InnerProblem, solve_contact_forces
+from mwsim.errors import ContactGeometryError, ModelValidityError
+
+E6 = np.vstack([np.eye(3), -np.eye(3)])
+
+
+def one_bubble(dirs, gaps, radius=1.0, entry_contact=None):
+    dirs = np.asarray(dirs, float)
+    k = dirs.shape[0]
+    ec = np.arange(k) if entry_contact is None else np.asarray(entry_contact)
+    return InnerProblem(np.array([radius]), np.array([0, k]), ec, dirs, np.asarray(gaps, float))
+
+
+@pytest.mark.parametrize("radius", [1.0, 1.7])
+@pytest.mark.parametrize("x", [-0.005, -0.03, -0.08])
+def test_plates_closed_form(radius, x):
+    """Bubble between two plates: x = (f/4π) ln(f/8π) (PHYSICS.md closed form), f = F/R."""
+    p = one_bubble([[0, 0, 1], [0, 0, -1]], [x * radius] * 2, radius)
+    F = solve_contact_forces(p).forces
+    f = F / radius
+    assert np.allclose(f[0], f[1], rtol=1e-13)
+    assert f[0] / (4 * math.pi) * math.log(f[0] / (8 * math.pi)) == pytest.approx(x, abs=1e-13)
+
+
+@pytest.mark.parametrize("x", [-0.01, -0.06, -0.095])
+def test_cube_closed_form(x):
+    """Six equal wall forces: x = (f/4π) ln(e² f/8π)."""
+    F = solve_contact_forces(one_bubble(E6, [x] * 6)).forces
+    assert np.ptp(F) < 1e-13
+    f = F[0]
+    assert f / (4 * math.pi) * math.log(math.e ** 2 * f / (8 * math.pi)) == pytest.approx(x, abs=1e-13)
+
+
+def test_cuboid_closed_form():
+    """Face forces f_k: x_k = (f_k/4π) ln(f_k/8π) + Σ_{l≠k} f_l/(4π) (l over the other axes)."""
+    xs = np.array([-0.02, -0.05, -0.09])
+    F = solve_contact_forces(one_bubble(E6, np.concatenate([xs, xs]))).forces
+    f = F[:3]
+    assert np.allclose(F[:3], F[3:], rtol=1e-12)
+    pred = f / (4 * math.pi) * np.log(f / (8 * math.pi)) + (f.sum() - f) / (4 * math.pi)
+    assert np.allclose(pred, xs, atol=1e-13)
+
+
+def test_self_image_contact_counts_both_sides():
+    """A self-image contact (+n and −n in one bubble's list) obeys R x₊ + R x₋ = δ and
+    gives the Bo → 0 capillary relations eqs. XBF2 and XCf2."""
+    dirs = [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]]
+    x_C, x_B = -0.09, -0.05
+    p = one_bubble(dirs, [x_C] * 4 + [2 * x_B], entry_contact=[0, 1, 2, 3, 4, 4])
+    sol = solve_contact_forces(p)
+    fC, fB = sol.forces[0], sol.forces[4]
+    assert sol.x_entries[4] + sol.x_entries[5] == pytest.approx(2 * x_B, abs=1e-13)
+    assert fB / (4 * math.pi) * math.log(fB / (8 * math.pi)) + fC / (2 * math.pi) == pytest.approx(x_B, abs=1e-13)
+    assert fC / (4 * math.pi) * math.log(fC * math.e / (8 * math.pi)) + fB / (4 * math.pi) == pytest.approx(x_C, abs=1e-13)
+
+
+def _three_bubbles():
+    """Three unequal bubbles in a bent row between walls, with one open gap."""
+    pos = np.array([[0.0, 0.0, 0.0], [1.78, 0.3, 0.0], [3.45, -0.2, 0.4]])
+    R = np.array([1.0, 0.9, 1.1])
+    pairs = [(0, 1), (1, 2), (0, 2)]
+    walls = [(0, np.array([-1.0, 0, 0]), 0.95), (2, np.array([1.0, 0, 0]), 1.02),
+             (1, np.array([0, 0, -1.0]), 0.87), (1, np.array([0, 1.0, 0]), 0.98)]
+    a, b, nrm, gap = [], [], [], []
+    for i, j in pairs:
+        d = pos[j] - pos[i]
+        a.append(i); b.append(j); nrm.append(d / np.linalg.norm(d))
+        gap.append(np.linalg.norm(d) - R[i] - R[j])
+    for i, n, dist in walls:
+        a.append(i); b.append(-1); nrm.append(n); gap.append(dist - R[i])
+    a, b, nrm, gap = map(np.array, (a, b, nrm, gap))
+    ent = [[] for _ in range(3)]
+    for c in range(len(a)):
+        ent[a[c]].append((c, nrm[c]))
+        if b[c] >= 0:
+            ent[b[c]].append((c, -nrm[c]))
+    offsets = np.cumsum([0] + [len(e) for e in ent])
+    ec = np.array([c for e in ent for c, _ in e])
+    dirs = np.array([d for e in ent for _, d in e])
+    return R, offsets, ec, dirs, gap
+
+
+def test_energy_derivative_is_minus_force():
+    """Envelope theorem: ∂U/∂δ_c = −F_c (U = max Π*), by central finite differences,
+    including a released contact (F = 0, ∂U/∂δ = 0)."""
+    R, offsets, ec, dirs, gap = _three_bubbles()
+    sol = solve_contact_forces(InnerProblem(R, offsets, ec, dirs, gap))
+    assert sol.forces[2] == 0.0            # bubbles 0 and 2 do not touch
+    assert sol.forces[6] == 0.0            # a wall beyond the bulge
+    assert np.count_nonzero(sol.forces > 0) == 5
+    h = 1e-6
+    for c in range(gap.size):
+        gp, gm = gap.copy(), gap.copy()
+        gp[c] += h
+        gm[c] -= h
+        Up = solve_contact_forces(InnerProblem(R, offsets, ec, dirs, gp)).energy
+        Um = solve_contact_forces(InnerProblem(R, offsets, ec, dirs, gm)).energy
+        assert (Up - Um) / (2 * h) == pytest.approx(-sol.forces[c], abs=1e-8)
+    # U = Σ_b R_b² E_b and the flat-film condition on every loaded contact
+    loaded = sol.forces > 0
+    rx = np.zeros(gap.size)
+    owner = np.repeat(np.arange(3), np.diff(offsets))
+    np.add.at(rx, ec, R[owner] * sol.x_entries)
+    assert np.allclose(rx[loaded], gap[loaded], atol=1e-12)
+    assert np.all(rx[~loaded] < gap[~loaded])
+    assert sol.energy == pytest.approx(sol.bubble_energy.sum(), rel=1e-14)
+
+
+def test_warm_start_gives_the_same_solution():
+    R, offsets, ec, dirs, gap = _three_bubbles()
+    p = InnerProblem(R, offsets, ec, dirs, gap)
+    cold = solve_contact_forces(p).forces
+    rng = np.random.default_rng(0)
+    warm = solve_contact_forces(p, F0=cold * (1 + 0.3 * rng.standard_normal(cold.size)) + 0.05).forces
+    assert np.allclose(cold, warm, atol=1e-12)
+
+
+def test_bulge_closes_a_gap_and_far_wall_stays_open():
+    """Squeezed between plates a bubble bulges at its equator by f/4π (−2G(π/2) f): a side
+    wall inside the bulge is loaded, one beyond it stays released (F = 0)."""
+    x = -0.06
+    f = solve_contact_forces(one_bubble([[0, 0, 1], [0, 0, -1]], [x, x])).forces[0]
+    bulge = f / (4 * math.pi)
+    near = solve_contact_forces(one_bubble([[0, 0, 1], [0, 0, -1], [1, 0, 0]],
+                                           [x, x, 0.5 * bulge])).forces
+    far = solve_contact_forces(one_bubble([[0, 0, 1], [0, 0, -1], [1, 0, 0]],
+                                          [x, x, 1.5 * bulge])).forces
+    assert near[2] > 0
+    assert far[2] == 0.0 and far[0] == pytest.approx(f, rel=1e-12)
+
+
+def test_past_turning_point_raises_naming_the_bubble():
+    with pytest.raises(ModelValidityError) as info:
+        solve_contact_forces(one_bubble(E6, [-0.3] * 6))
+    assert info.value.bubble == 0
+    assert set(info.value.contacts) == set(range(6))
+
+
+def test_nearly_parallel_loaded_contacts_raise():
+    t = math.radians(5.0)
+    dirs = [[0, 0, -1], [math.sin(t), 0, math.cos(t)], [-math.sin(t), 0, math.cos(t)]]
+    with pytest.raises(ContactGeometryError) as info:
+        solve_contact_forces(one_bubble(dirs, [-0.05] * 3))
+    assert info.value.bubble == 0
+
+
+def test_parallel_unloaded_candidate_gives_no_nan():
+    """An open candidate exactly parallel to a loaded contact (G = ∞ there) is harmless."""
+    sol = solve_contact_forces(one_bubble([[0, 0, 1], [0, 0, -1], [0, 0, 1]], [-0.05, -0.05, 0.2]))
+    assert np.all(np.isfinite(sol.forces)) and np.all(np.isfinite(sol.x_entries))
+    assert sol.forces[2] == 0.0

@@ -1,0 +1,77 @@
+"""Newton on the radial residual: the implicit-derivative Jacobian against finite differences."""
+
+import numpy as np
+import pytest
+
+from mwsim.engine.newton import dense_jacobian, newton_relax
+from mwsim.engine.relax import ForceField, relax
+from mwsim.scenes.builders import capillary_train, random_packing
+
+
+def fd_jacobian(ff, x0, h=1e-6):
+    n = x0.shape[0]
+    J = np.zeros((3 * n, 3 * n))
+    for j in range(3 * n):
+        xp, xm = x0.ravel().copy(), x0.ravel().copy()
+        xp[j] += h
+        xm[j] -= h
+        J[:, j] = (ff.evaluate(xp.reshape(n, 3)).net.ravel()
+                   - ff.evaluate(xm.reshape(n, 3)).net.ravel()) / (2 * h)
+    ff.evaluate(x0)
+    return J
+
+
+@pytest.fixture(scope="module")
+def small_packing():
+    sc = random_packing(12, 0.74, 0.1, seed=1)
+    r = relax(sc, "mw", force_tol=1e-4)
+    return sc, r.positions + np.random.default_rng(5).normal(0, 1e-3, r.positions.shape)
+
+
+@pytest.mark.parametrize("model", ["morse-witten", "harmonic", "hertz", "two-body"])
+def test_jacobian_matches_finite_differences(small_packing, model):
+    """J = D − C H⁻¹ B (MW, with the G(θ) terms) and the pairwise K blocks, vs central FD."""
+    sc, x0 = small_packing
+    ff = ForceField(sc, model)
+    ev = ff.evaluate(x0)
+    J = dense_jacobian(ev, sc.n_bubbles)
+    Jfd = fd_jacobian(ff, x0)
+    scale = np.abs(J).max()
+    assert np.abs(J - Jfd).max() < 1e-7 * max(scale, 1.0)
+    if model == "morse-witten":
+        # the G(θ) terms matter: dropping them leaves a visible error
+        assert np.abs(J - J.T).max() > 1e-6
+
+
+def test_jacobian_with_walls_and_buoyancy():
+    sc = capillary_train(4, 0.91, 30.0, 0.02)
+    r = relax(sc, "mw", force_tol=1e-5)
+    x0 = r.positions + np.random.default_rng(2).normal(0, 1e-4, r.positions.shape)
+    ff = ForceField(sc, "mw")
+    J = dense_jacobian(ff.evaluate(x0), sc.n_bubbles)
+    Jfd = fd_jacobian(ff, x0)
+    assert np.abs(J - Jfd).max() < 1e-7 * np.abs(J).max()
+
+
+def test_newton_converges_quadratically(small_packing):
+    sc, x0 = small_packing
+    ff = ForceField(sc, "mw")
+    nr = newton_relax(ff, x0, force_tol=1e-12)
+    assert nr.converged, nr.reason
+    h = np.array(nr.history)
+    assert nr.iterations <= 8
+    # quadratic convergence at the end: r_{k+1} ≲ C r_k² (linear convergence would give
+    # r_{k+1} ~ r_k); here C ~ 10² (γR0)⁻¹
+    tail = [(a, b) for a, b in zip(h[:-1], h[1:]) if a < 1e-4 and b > 1e-14]
+    assert tail
+    for a, b in tail:
+        assert b < 1e3 * a * a
+
+
+def test_newton_and_fire_agree():
+    sc = capillary_train(6, 0.91, 60.0, 0.02)
+    a = relax(sc, "mw", method="fire")
+    b = relax(sc, "mw", method="newton")
+    assert a.converged and b.converged
+    assert np.allclose(a.positions, b.positions, atol=1e-9)
+    assert b.info["newton_iterations"] >= 1

@@ -1,0 +1,206 @@
+"""Relaxation (mwsim.engine.relax): closed forms, unit cell, invariances, pairwise FD, edge cases."""
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+from scipy.special import lambertw
+
+from mwsim.engine.relax import ForceField, relax
+from mwsim.engine.state import Scene
+from mwsim.errors import InputError, ValidityWarning
+from mwsim.geometry import Box, find_contacts, plates
+from mwsim.scenes.builders import capillary_train, random_packing, single_bubble
+
+
+def s_plates(f):
+    return f / (4 * math.pi) * math.log(f / (8 * math.pi))
+
+
+@pytest.mark.parametrize("model", ["morse-witten", "harmonic"])
+def test_bubble_between_plates_centres_and_obeys_closed_form(model):
+    sc = single_bubble("plates", (1, 1, 0.95), offset=(0.3, -0.2, 0.03))
+    r = relax(sc, model)
+    assert r.converged and r.residual < 1e-10
+    assert r.positions[0, 2] == pytest.approx(0.0, abs=1e-9)          # centre in the middle
+    assert np.allclose(r.positions[0, :2], [0.3, -0.2])                # free to slide
+    F = r.contacts.force
+    assert len(F) == 2 and F[0] == pytest.approx(F[1], abs=2e-10)
+    if model == "morse-witten":
+        assert s_plates(F[0]) == pytest.approx(-0.05, abs=1e-10)       # x = (f/4π) ln(f/8π)
+        assert np.allclose(r.contacts.x_a, -0.05, atol=1e-10)
+    else:
+        assert F[0] == pytest.approx(0.05, abs=2e-10)                   # F = (k/σ)(1 − d/σ)
+
+
+def test_bubble_in_cube_and_cuboid():
+    r = relax(single_bubble("cube", (0.93, 0.93, 0.93), offset=(0.02, -0.03, 0.01)), "mw")
+    assert r.converged and np.allclose(r.positions, 0, atol=1e-9)
+    f = r.contacts.force
+    assert np.ptp(f) < 1e-9
+    assert f[0] / (4 * math.pi) * math.log(math.e ** 2 * f[0] / (8 * math.pi)) == pytest.approx(-0.07, abs=1e-10)
+    h = np.array([0.97, 0.94, 0.91])
+    r = relax(single_bubble("cuboid", h, offset=(0.01, 0.02, -0.02)), "mw")
+    assert r.converged and np.allclose(r.positions, 0, atol=1e-9)
+    fk = {}
+    for name, F in zip(r.contacts.wall_name, r.contacts.force):
+        fk.setdefault(name[1], []).append(F)
+    f = np.array([np.mean(fk[a]) for a in "xyz"])
+    pred = f / (4 * math.pi) * np.log(f / (8 * math.pi)) + (f.sum() - f) / (4 * math.pi)
+    assert np.allclose(pred, h - 1, atol=1e-10)
+
+
+def lambert_unit_cell(f_B, c):
+    """Eqs. XCf3 and XBF4 (Bo → 0 capillary) written out with scipy's W₋₁."""
+    x_C = c - 1.0
+    q = 4 * math.pi * x_C - f_B
+    f_C = q / lambertw(q * math.e / (8 * math.pi), -1).real
+    x_B = f_B / (4 * math.pi) * math.log(f_B / (8 * math.pi)) + f_C / (2 * math.pi)
+    return f_C, 1.0 + x_B
+
+
+@pytest.mark.parametrize("c, forces", [(0.83, (0.02, 0.2, 0.5)), (0.91, (0.01, 0.2, 0.5, 0.9)),
+                                       (0.97, (0.05, 0.5, 0.95))])
+def test_capillary_unit_cell_lambert_w(c, forces):
+    """One bubble, periodic along z (self-image contact) in 4 walls: the closed form to 1e-8
+    over f_B < 1 (below the validity limit, f_B* ≈ 0.66 at W_C/2R0 = 0.83)."""
+    for f_B in forces:
+        f_C, half = lambert_unit_cell(f_B, c)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ValidityWarning)
+            r = relax(capillary_train(1, c, 90.0, 0.0, period=2 * half), "mw")
+        assert r.converged
+        pair = r.contacts.b >= 0
+        assert r.contacts.a[pair][0] == r.contacts.b[pair][0] == 0     # its own image
+        assert r.contacts.force[pair][0] == pytest.approx(f_B, abs=1e-8)
+        assert np.allclose(r.contacts.force[~pair], f_C, atol=1e-8)
+        assert r.axial_length[0] / 2 == pytest.approx(half, abs=1e-10)
+
+
+def test_unit_cell_above_validity_warns():
+    f_C, half = lambert_unit_cell(1.1, 0.91)
+    with pytest.warns(ValidityWarning):
+        r = relax(capillary_train(1, 0.91, period=2 * half), "mw")
+    assert r.validity.n_above >= 1 and r.validity.worst == pytest.approx(1.1, abs=1e-8)
+    assert r.validity.n_above == int(np.count_nonzero(r.contacts.force > 1.0))
+
+
+def test_single_free_bubble_and_rattler():
+    """N = 1 without contacts: converged at once, zero energy, no NaN anywhere."""
+    r = relax(Scene(np.zeros((1, 3))), "mw")
+    assert r.converged and r.iterations == 0 and len(r.contacts) == 0
+    assert r.energy == 0.0 and r.pressure is None
+    # two bubbles stacked between plates, plus a far rattler
+    gap = 4 * 0.96
+    pos = np.array([[0, 0, 1.0], [0, 0, 2.9], [8.0, 0, 1.9]])
+    sc = Scene(pos, 1.0, walls=plates(gap, 0.0))
+    r = relax(sc, "mw")
+    assert r.converged
+    assert len(r.contacts.of_bubble(2)) == 0 and r.bubble_energy[2] == 0.0
+    assert np.allclose(r.positions[2], pos[2])
+    F = r.contacts.force
+    assert np.ptp(F) < 1e-9                                  # wall–bubble–bubble–wall chain
+    assert s_plates(F[0]) == pytest.approx(-0.04, abs=1e-10)
+    assert r.positions[1, 2] - r.positions[0, 2] == pytest.approx(2 * 0.96, abs=1e-9)
+    for arr in (r.positions, r.contacts.x_a, r.contacts.x_b, r.bubble_energy, r.residual_history):
+        assert np.all(np.isfinite(arr))
+
+
+@pytest.fixture(scope="module")
+def packing():
+    return random_packing(64, 0.72, 0.1, seed=7)
+
+
+@pytest.mark.parametrize("model", ["morse-witten", "harmonic", "two-body", "hertz"])
+def test_polydisperse_packing_converges(packing, model):
+    r = relax(packing, model, method="newton")
+    assert r.converged and r.residual < 1e-10, r.reason
+    assert np.all(np.isfinite(r.residual_history))
+    # force balance of the whole packing and the virial pressure is positive
+    assert np.abs(r.residual_forces.sum(axis=0)).max() < 1e-8
+    assert r.pressure > 0
+    if model == "morse-witten":
+        assert r.validity.ok
+
+
+def test_bubble_order_does_not_matter():
+    sc = random_packing(30, 0.74, 0.1, seed=4)
+    r1 = relax(sc, "mw", method="newton")
+    order = np.random.default_rng(3).permutation(sc.n_bubbles)
+    r2 = relax(sc.permuted(order), "mw", method="newton")
+    # the same packing up to a rigid translation (periodic box: the path may differ)
+    d = r2.positions - r1.positions[order]
+    assert np.allclose(d, d.mean(axis=0), atol=1e-8)
+    assert np.allclose(np.sort(r1.contacts.force), np.sort(r2.contacts.force), atol=1e-9)
+    assert r1.energy == pytest.approx(r2.energy, rel=1e-10)
+
+
+def test_neighbour_list_matches_brute_force():
+    sc = random_packing(300, 0.70, 0.1, seed=5)
+    for model in ("morse-witten", "harmonic"):
+        evs = [ForceField(sc, model, neighbours=m).evaluate(sc.positions) for m in ("cells", "brute")]
+        assert evs[0].contacts.keys() and sorted(evs[0].contacts.keys()) == sorted(evs[1].contacts.keys())
+        assert np.allclose(evs[0].net, evs[1].net, atol=1e-11)
+        assert evs[0].energy == pytest.approx(evs[1].energy, rel=1e-12)
+    # and the per-step contact kernel agrees with mwsim.geometry.find_contacts
+    ff = ForceField(sc, "harmonic")
+    cs = ff._find(sc.positions, 0.0)
+    ref = find_contacts(sc.positions, sc.radii, sc.box, margin=0.0)
+    assert sorted(cs.keys()) == sorted(ref.keys())
+
+
+@pytest.mark.parametrize("model", ["harmonic", "hertz", "two-body"])
+def test_pairwise_force_is_minus_energy_gradient(model):
+    sc = random_packing(20, 0.75, 0.15, seed=2, relax_pairwise=False)
+    ff = ForceField(sc, model)
+    x0 = sc.positions
+    net = ff.evaluate(x0).net
+    h = 1e-6
+    for i in range(0, 20, 3):
+        for k in range(3):
+            xp, xm = x0.copy(), x0.copy()
+            xp[i, k] += h
+            xm[i, k] -= h
+            g = (ff.evaluate(xp).energy - ff.evaluate(xm).energy) / (2 * h)
+            assert net[i, k] == pytest.approx(-g, rel=1e-6, abs=1e-8)
+
+
+def test_contacts_open_and_close_without_nan():
+    """A harmonic packing relaxed under MW: contacts appear and vanish on the way."""
+    sc = random_packing(40, 0.72, 0.1, seed=11)
+    counts = []
+    ff_counts = []
+
+    def observer(step, positions, residual):
+        counts.append(residual)
+
+    r = relax(sc, "mw", observer=observer, every=5)
+    assert r.converged
+    assert np.all(np.isfinite(r.residual_history)) and np.all(np.isfinite(counts))
+    start = ForceField(sc, "mw").evaluate(sc.positions)
+    k0 = set(start.contacts.subset(start.forces > 0).keys())
+    k1 = {(int(a), int(b), *map(int, s), int(w)) for a, b, s, w in
+          zip(r.contacts.a, r.contacts.b, r.contacts.shift, r.contacts.wall)}
+    assert k0 - k1 or k1 - k0                                # the contact network changed
+    assert len(counts) > 2
+
+
+def test_non_convergence_is_explicit():
+    r = relax(random_packing(40, 0.72, 0.1, seed=11), "mw", max_steps=3)
+    assert not r.converged and "max_steps" in r.reason and r.iterations == 3
+    assert np.isfinite(r.residual) and r.residual > 1e-10
+
+
+def test_bad_input_is_named():
+    sc = single_bubble("plates", (1, 1, 0.95))
+    with pytest.raises(InputError, match="model"):
+        relax(sc, "lennard-jones")
+    with pytest.raises(InputError, match="force_tol"):
+        relax(sc, force_tol=-1.0)
+    with pytest.raises(InputError, match="method"):
+        relax(sc, method="bfgs")
+    with pytest.raises(InputError, match="bond"):
+        Scene(np.zeros((1, 3)), bond=-0.1)
+    with pytest.raises(InputError):
+        Scene(np.zeros((2, 3)), radii=[1.0, -1.0])

@@ -1,0 +1,89 @@
+"""Capillary trains of 20 bubbles under buoyancy against Appendix A, bubble by bubble.
+
+The engine knows nothing about Appendix A: it only sees walls, neighbours and buoyancy.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from mwsim.engine.relax import relax
+from mwsim.scenes.builders import capillary_train
+from mwsim.theory import appendix_a
+
+C = 0.91
+BO = 0.01
+
+
+def bubble_forces(r, n):
+    idx = r.contacts.of_bubble(n)
+    d = {}
+    for i in idx:
+        name = r.contacts.wall_name[i]
+        if name:
+            d[name] = r.contacts.force[i]
+        else:
+            other = r.contacts.b[i] if r.contacts.a[i] == n else r.contacts.a[i]
+            d["Bt" if other > n else "Bb"] = r.contacts.force[i]
+    d.setdefault("Bb", 0.0)
+    return d
+
+
+@pytest.fixture(scope="module")
+def vertical():
+    return relax(capillary_train(20, C, 90.0, BO), "mw", method="newton")
+
+
+@pytest.fixture(scope="module")
+def tilted():
+    return relax(capillary_train(20, C, 30.0, BO), "mw", method="newton")
+
+
+def test_vertical_train_reproduces_appendix_a(vertical):
+    r = vertical
+    assert r.converged, r.reason
+    for n in range(20):
+        sol = appendix_a.solve_train_bubble(n + 1, C, BO, 90.0)
+        d = bubble_forces(r, n)
+        top = d.get("cap", d.get("Bt"))
+        assert top == pytest.approx(sol.f_Bt, abs=1e-9)
+        assert d["Bb"] == pytest.approx(sol.f_Bb, abs=1e-9)
+        for w in ("+x", "-x", "+y", "-y"):
+            assert d[w] == pytest.approx(sol.f_Cv, abs=1e-9)
+        assert r.axial_length[n] / 2 == pytest.approx(sol.L_B_over_2R0, abs=1e-9)
+    # the top contact (against the cap) reaches f ≈ 0.84 = 20 (4π/3) Bo
+    assert bubble_forces(r, 19)["cap"] == pytest.approx(20 * 4 * math.pi / 3 * BO, abs=1e-9)
+    assert r.validity.ok
+
+
+def test_tilted_train_reproduces_appendix_a(tilted):
+    """β = 30°: the +x wall is the top wall. Appendix A assumes neighbour contacts exactly
+    along the axis; in the engine the bubbles' lateral offsets differ slightly along the
+    train (their wall forces differ), tilting the neighbour contacts by ~1e-4 rad, so the
+    agreement is ~1e-5 rather than round-off."""
+    r = tilted
+    assert r.converged, r.reason
+    sb, cb = math.sin(math.radians(30.0)), math.cos(math.radians(30.0))
+    for n in range(20):
+        sol = appendix_a.solve_train_bubble(n + 1, C, BO, 30.0)
+        d = bubble_forces(r, n)
+        top = d.get("cap", d.get("Bt"))
+        assert top == pytest.approx(sol.f_Bt, abs=2e-5)
+        assert d["Bb"] == pytest.approx(sol.f_Bb, abs=2e-5)
+        assert d["+x"] == pytest.approx(sol.f_Ct, abs=2e-5)
+        assert d["-x"] == pytest.approx(sol.f_Cb, abs=2e-5)
+        assert d["+y"] == pytest.approx(sol.f_Cv, abs=2e-5)
+        assert d["-y"] == pytest.approx(d["+y"], abs=1e-9)
+        assert r.axial_length[n] / 2 == pytest.approx(sol.L_B_over_2R0, abs=2e-5)
+        # eqs. constraint2–3, up to the slight tilt of the neighbour contacts
+        assert d["+x"] - d["-x"] == pytest.approx(4 * math.pi / 3 * BO * cb, abs=2e-5)
+        assert top - d["Bb"] == pytest.approx(4 * math.pi / 3 * BO * sb, abs=2e-5)
+    # the full vector balance of every bubble is exact
+    assert np.abs(r.residual_forces).max() < 1e-10
+
+
+def test_train_bubbles_stacked_with_bubble_zero_lowest(vertical):
+    z = vertical.positions[:, 2]
+    assert np.all(np.diff(z) > 0)
+    assert np.allclose(vertical.positions[:, :2], 0.0, atol=1e-9)

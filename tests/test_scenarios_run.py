@@ -1,0 +1,227 @@
+"""Every scenario file in scenarios/ runs (reduced sizes here) and its result is physics.
+
+Each check is independent of the engine: closed forms (mwsim.theory), the one-bubble
+Morse-Witten solve (mwsim.models.morse_witten.solve_bubble) on the engine's own geometry,
+symmetry and force balance.
+"""
+
+import json
+import math
+import pathlib
+import warnings
+
+import numpy as np
+import pytest
+
+from mwsim.models import morse_witten as mw
+from mwsim.runner import outcome_json, run_scenario
+from mwsim.scenes.scenario import apply_overrides
+from mwsim.scenes.schema import load
+
+SCEN = pathlib.Path(__file__).parents[1] / "scenarios"
+ALL = sorted(p.name for p in SCEN.glob("*.toml"))
+
+
+def run(name, tmp_path=None, **overrides):
+    path = SCEN / name
+    sc = load(path)
+    if overrides:
+        sc = apply_overrides(sc.text, overrides, str(path), str(SCEN))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        out = run_scenario(sc, trajectory=str(tmp_path / "t.h5") if tmp_path else "")
+    assert out.error is None, out.error
+    assert out.result.converged, out.result.reason
+    return out, outcome_json(out)
+
+
+def axial_film_force(res, lower):
+    """Axial (z) component of the film force between bubble ``lower`` and the next one up."""
+    t = res.contacts
+    for c in range(len(t)):
+        if {int(t.a[c]), int(t.b[c])} == {lower, lower + 1}:
+            return float(t.force[c] * abs(t.normal[c][2]) / res.radii[lower])
+    raise AssertionError(f"no film between {lower} and {lower + 1}")
+
+
+def contacts_of(js, bubble):
+    return js["bubbles"][bubble]["contacts"]
+
+
+def by_partner(contacts):
+    out = {}
+    for c in contacts:
+        out.setdefault(c["with"], []).append(c)
+    return out
+
+
+def test_every_scenario_file_is_checked_here():
+    checked = {"capillary_train.toml", "capillary_unit_cell.toml", "experiment_w0775.toml",
+               "monolayer_square.toml", "single_bubble_plates.toml", "fcc_crystal.toml",
+               "random_packing.toml", "compare_models.toml", "custom_box.toml"}
+    evolver = {n for n in ALL if n.startswith("evolver_")}
+    assert set(ALL) - evolver <= checked, set(ALL) - evolver - checked
+    assert evolver, "the Surface Evolver cross-check scenes are run in test_scenarios_evolver_scenes"
+
+
+def test_capillary_train_matches_appendix_a_bubble_by_bubble():
+    from mwsim.theory import appendix_a
+
+    out, js = run("capillary_train.toml")
+    Bo, beta = 0.06, 10.0
+    unit = 4 * math.pi / 3 * Bo * math.sin(math.radians(beta))
+    res = out.result
+    order = np.argsort(res.positions[:, 2])
+    assert list(order) == list(range(12)), "bubble 0 is the lowest"
+    for n in range(12):
+        cs = by_partner(contacts_of(js, n))
+        f_top = cs[n + 1][0]["force"] if n < 11 else cs["wall:cap"][0]["force"]
+        f_bot = cs[n - 1][0]["force"] if n > 0 else 0.0
+        # axial force balance: the film below carries the buoyancy of the bubbles below
+        if n < 11:
+            assert axial_film_force(res, n) == pytest.approx((n + 1) * unit, rel=1e-9)
+        # neighbours sit at slightly different heights across the tube (their wall loads
+        # differ), so films tilt by O(1e-4) rad and the force magnitude differs from its
+        # axial part at O(1e-8): Appendix A (films exactly axial) is compared to that order
+        assert f_top - f_bot == pytest.approx(unit, rel=1e-6)
+        sol = appendix_a.solve(f_bot + unit, f_bot, 0.91, Bo, beta, warn=False)
+        assert js["bubbles"][n]["axial_length"] / 2 == pytest.approx(sol.L_B_over_2R0, rel=2e-5)
+        assert cs["wall:+x"][0]["force"] == pytest.approx(sol.f_Ct, rel=2e-4, abs=1e-6)
+        assert cs["wall:+y"][0]["force"] == pytest.approx(sol.f_Cv, rel=2e-4)
+
+
+def test_unit_cell_follows_the_closed_form():
+    from mwsim.theory.capillary import force_from_length, wall_force
+
+    out, js = run("capillary_unit_cell.toml")
+    cs = by_partner(contacts_of(js, 0))
+    assert len(cs[0]) == 2, "the bubble touches its own image on both sides"
+    fB = force_from_length(0.95, 0.91)
+    for c in cs[0]:
+        assert c["force"] == pytest.approx(fB, rel=1e-8)
+    for w in ("+x", "-x", "+y", "-y"):
+        assert cs[f"wall:{w}"][0]["force"] == pytest.approx(wall_force(fB, 0.91), rel=1e-8)
+    assert js["bubbles"][0]["axial_length"] == pytest.approx(1.9, rel=1e-10)
+
+
+def test_experiment_example_in_millimetres():
+    out, js = run("experiment_w0775.toml", **{"bubbles.count": 8})
+    Bo = 998.2 * 9.80665 * 0.3875e-3 ** 2 / 0.034
+    assert out.scene.bond == pytest.approx(Bo)
+    unit = 4 * math.pi / 3 * Bo * 0.5
+    z = [b["position"][2] for b in js["bubbles"]]
+    assert np.all(np.diff(z) > 0) and js["bubbles"][0]["radius"] == pytest.approx(0.3875)
+    L = [b["axial_length"] for b in js["bubbles"]]
+    assert 0.6 < L[0] < 0.8 and np.all(np.diff(L) < 0), "lengths in mm, shorter up the train"
+    for n in range(1, 8):
+        assert axial_film_force(out.result, n - 1) == pytest.approx(n * unit, rel=1e-9)
+
+
+def _directions_and_x(js, bubble, res):
+    """The bubble's contact directions (unit) and x from the JSON/engine result."""
+    t = res.contacts
+    dirs, xs, fs = [], [], []
+    for c in range(len(t)):
+        for side, sign in ((t.a[c], 1.0), (t.b[c], -1.0)):
+            if side == bubble:
+                dirs.append(sign * t.normal[c])
+                xs.append(t.x_a[c] if sign > 0 else t.x_b[c])
+                fs.append(t.f_a[c] if sign > 0 else t.f_b[c])
+    return np.array(dirs), np.array(xs), np.array(fs)
+
+
+def test_square_monolayer_is_uniform_and_each_bubble_obeys_the_mw_law():
+    out, js = run("monolayer_square.toml")
+    res = out.result
+    plate = [c["force"] for b in js["bubbles"] for c in b["contacts"] if str(c["with"]).startswith("wall:")]
+    pair = [c["force"] for b in js["bubbles"] for c in b["contacts"] if not str(c["with"]).startswith("wall:")]
+    assert len(plate) == 18 and len(pair) == 36
+    np.testing.assert_allclose(plate, plate[0], rtol=1e-9)
+    np.testing.assert_allclose(pair, pair[0], rtol=1e-9)
+    n, x, f = _directions_and_x(js, 4, res)
+    np.testing.assert_allclose(x[np.abs(n[:, 2]) > 0.9], 1.86 / 2 - 1, atol=1e-12)
+    np.testing.assert_allclose(x[np.abs(n[:, 2]) < 0.1], 0.96 - 1, atol=1e-9)
+    np.testing.assert_allclose(mw.solve_bubble(n, x, warn=False).forces, f, rtol=1e-8)
+    assert js["pressure"] > 0
+
+
+def test_single_bubble_between_plates_closed_form():
+    from scipy.optimize import brentq
+
+    out, js = run("single_bubble_plates.toml")
+    x = 0.9 - 1
+    f = brentq(lambda f: f / (4 * np.pi) * np.log(f / (8 * np.pi)) - x, 1e-9, 3.0, xtol=1e-15)
+    forces = [c["force"] for c in js["bubbles"][0]["contacts"]]
+    np.testing.assert_allclose(forces, [f, f], rtol=1e-9)
+    assert js["pressure"] == pytest.approx(0.0, abs=1e-15)   # no in-plane contact
+
+
+def test_fcc_crystal_lattice_law_and_virial_pressure():
+    from mwsim.theory import lattices
+
+    out, js = run("fcc_crystal.toml")
+    f = [c["force"] for b in js["bubbles"] for c in b["contacts"]]
+    assert len(f) == 32 * 12
+    x = lattices.x_from_gas_fraction(0.80, "fcc")
+    np.testing.assert_allclose(f, lattices.force(x, "fcc"), rtol=1e-8)
+    assert js["pressure"] == pytest.approx(lattices.pressure(lattices.force(x, "fcc"), x, "fcc"),
+                                           rel=1e-8)
+
+
+def test_random_packing_reduced(tmp_path):
+    out, js = run("random_packing.toml", tmp_path, **{"bubbles.count": 48, "output.every": 200})
+    res = out.result
+    assert res.residual < 1e-10 and js["pressure"] > 0
+    assert np.isfinite(res.positions).all()
+    # radii are polydisperse with mean R0 = 1
+    r = np.array([b["radius"] for b in js["bubbles"]])
+    assert r.mean() == pytest.approx(1.0) and r.std() > 0.02
+    # every contact is listed under both bubbles with the same dimensional force
+    for b in js["bubbles"]:
+        for c in b["contacts"]:
+            other = js["bubbles"][c["with"]]
+            back = [d for d in other["contacts"] if d["with"] == b["id"]]
+            F = c["force"] * b["radius"]
+            assert any(abs(d["force"] * other["radius"] - F) < 1e-9 for d in back)
+
+
+def test_compare_models_scene_differs_between_models():
+    from mwsim.compare import compare_models
+
+    sc = load(SCEN / "compare_models.toml")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cmp = compare_models(sc, ["morse-witten", "two-body"])
+    L_mw = cmp.per_bubble["morse-witten"]["axial_length"]
+    L_tb = cmp.per_bubble["two-body"]["axial_length"]
+    assert np.all(np.diff(L_mw) < 0) and np.all(np.diff(L_tb) < 0)
+    d = cmp.differences()["two-body"]
+    assert d["axial_length"] > 1e-3 and d["contact_force"] > 1e-3
+
+
+def test_custom_box_is_mirror_symmetric():
+    out, js = run("custom_box.toml")
+    res = out.result
+    b0, b1 = js["bubbles"]
+    # mirror symmetry x → 3.9 − x (the two side walls) exchanges the bubbles
+    assert b0["position"][0] + b1["position"][0] == pytest.approx(3.9, abs=1e-9)
+    f0 = sorted(c["force"] for c in b0["contacts"])
+    f1 = sorted(c["force"] for c in b1["contacts"])
+    np.testing.assert_allclose(f0, f1, rtol=1e-8)
+    for b in (0, 1):
+        n, x, f = _directions_and_x(js, b, res)
+        np.testing.assert_allclose(mw.solve_bubble(n, x, warn=False).forces, f, rtol=1e-8)
+
+
+def test_json_contract_keys_and_no_nan(tmp_path, capsys):
+    from mwsim.cli import main
+
+    rc = main(["run", str(SCEN / "capillary_unit_cell.toml"), "--json", "--quiet"])
+    assert rc == 0
+    js = json.loads(capsys.readouterr().out)
+    assert {"converged", "residual", "iterations", "pressure", "validity", "bubbles"} <= set(js)
+    assert set(js["validity"]) == {"max_force", "contacts_above_1"}
+    b = js["bubbles"][0]
+    assert {"id", "position", "radius", "axial_length", "contacts"} <= set(b)
+    assert {"with", "force", "x"} == set(b["contacts"][0])
+    assert js["pressure"] is None and js["converged"] is True
