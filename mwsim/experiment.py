@@ -179,9 +179,11 @@ def figure_force_length(results: list[TrainResult], path: str) -> str:
                                         wall_force)
 
     confs = sorted({r.spec.confinement for r in results}, reverse=True)
-    fig, axes = plt.subplots(1, len(confs), figsize=(4.2 * len(confs), 4.0), squeeze=False)
+    ncol = 2 if len(confs) > 1 else 1
+    nrow = math.ceil(len(confs) / ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(5.2 * ncol, 3.9 * nrow), squeeze=False)
     cmap = plt.get_cmap("viridis")
-    for ax, c in zip(axes[0], confs):
+    for ax, c in zip(axes.flat, confs):
         fstar = validity_limit(c)
         fb = np.linspace(1e-4, 0.999 * fstar, 300)
         with warnings.catch_warnings():
@@ -192,28 +194,35 @@ def figure_force_length(results: list[TrainResult], path: str) -> str:
         ax.plot(L, fC, "k-", lw=1.2, label="MW theory f_C (eq. XCf3)")
         ok = fb <= 2.5
         tb = two_body_prediction(fb[ok], c)
-        ax.plot(np.asarray(tb.L_B_over_2R0), fb[ok], "r--", lw=1.2, label="two-body theory")
+        ax.plot(np.asarray(tb.L_B_over_2R0), fb[ok], "r--", lw=1.2, label="two-body theory f_B")
         for r in (r for r in results if r.spec.confinement == c):
             color = cmap(r.spec.tilt_deg / 30.0)
             valid = r.f_paper <= 1.0
             L_sim = r.L_B_over_2R0
             ax.plot(L_sim[valid], r.f_paper[valid], "o", ms=4, color=color)
             ax.plot(L_sim[~valid], r.f_paper[~valid], "o", ms=4, mfc="none", color=color)
+            ax.plot(L_sim, r.f_wall_sim, "s", ms=2.5, color=color, alpha=0.6)
         ax.axhline(1.0, color="0.6", lw=0.8, ls=":")
-        ax.set_title(f"W_C/2R0 = {c:g}")
+        ax.set_title(f"W_C/2R0 = {c:g}", fontsize=10)
         ax.set_xlabel("L_B / 2R0")
-        ax.set_ylim(0, min(2.0, 1.1 * fstar))
-    axes[0][0].set_ylabel("f = F/γR0")
-    handles, labels = axes[0][0].get_legend_handles_labels()
+        ax.set_ylabel("f = F/γR0")
+        ax.set_ylim(0, min(2.0, 1.08 * max(fstar, float(np.nanmax(fC)))))
+    for ax in list(axes.flat)[len(confs):]:
+        ax.set_visible(False)
     from matplotlib.lines import Line2D
-    handles += [Line2D([], [], marker="o", ls="", color="0.3", label="simulated (engine, MW), f ≤ 1"),
-                Line2D([], [], marker="o", ls="", mfc="none", color="0.3", label="simulated, f > 1 (past validity)")]
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    handles += [Line2D([], [], marker="o", ls="", color="0.3", label="simulated f(n), f ≤ 1"),
+                Line2D([], [], marker="o", ls="", mfc="none", color="0.3",
+                       label="simulated f(n), f > 1 (past validity)"),
+                Line2D([], [], marker="s", ms=3, ls="", color="0.3", label="simulated wall force")]
     fig.legend(handles=handles, loc="lower center", ncol=3, fontsize=8, frameon=False)
+    fig.subplots_adjust(bottom=0.16, top=0.9, wspace=0.28, hspace=0.38, right=0.86)
+    cax = fig.add_axes([0.89, 0.2, 0.018, 0.65])
     sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, 30))
-    fig.colorbar(sm, ax=axes[0].tolist(), label="tilt β (deg)", shrink=0.8)
-    fig.suptitle("Bubble trains in square capillaries: simulated per-bubble f(n) (paper's "
-                 "force calculation) vs simulated length; lines: theory", fontsize=10)
-    fig.subplots_adjust(bottom=0.27, top=0.85, wspace=0.3, right=0.88)
+    fig.colorbar(sm, cax=cax, label="tilt β (deg)")
+    fig.suptitle("Simulated bubble trains (Morse-Witten engine, gravity included): f(n) from the "
+                 "paper's force calculation\nagainst the simulated L_B/2R0; lines: theory (Bo → 0)",
+                 fontsize=10)
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path

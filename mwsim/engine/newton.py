@@ -42,6 +42,21 @@ log = logging.getLogger("mwsim.engine")
 #: systems up to this size are solved densely (LAPACK); larger ones by SuperLU.
 DENSE_BELOW = 3000
 
+_BLAS = {}
+
+
+def single_threaded_blas():
+    """Context limiting BLAS to one thread (threadpoolctl).
+
+    The dense solves here are small to moderate; multithreaded OpenBLAS on a 2-core
+    machine that is busy elsewhere (numba threads, other processes) was measured at
+    0.5 s for a 160×160 solve that takes 1 ms on one thread.
+    """
+    if "ctl" not in _BLAS:
+        from threadpoolctl import ThreadpoolController
+        _BLAS["ctl"] = ThreadpoolController()
+    return _BLAS["ctl"].limit(limits=1, user_api="blas")
+
 
 @njit(cache=True)
 def green_dcos(c):
@@ -237,7 +252,8 @@ def dense_jacobian(ev, n_bubbles: int) -> np.ndarray:
     C, D = M[nA:, :nA], M[nA:, nA:]
     if nA == 0:
         return D
-    return D - C @ np.linalg.solve(H, B)
+    with single_threaded_blas():
+        return D - C @ np.linalg.solve(H, B)
 
 
 def newton_step(ev, n_bubbles: int, mu: float) -> np.ndarray:
@@ -254,7 +270,8 @@ def newton_step(ev, n_bubbles: int, mu: float) -> np.ndarray:
         rhs = np.concatenate([np.zeros(nA), -r])
     if M.shape[0] <= DENSE_BELOW:
         # random 3D packings fill in almost completely under sparse LU: dense is faster
-        sol = np.linalg.solve(M.toarray(), rhs)
+        with single_threaded_blas():
+            sol = np.linalg.solve(M.toarray(), rhs)
     else:
         sol = spsolve(M, rhs)
     return np.asarray(sol[nA:]).reshape(n_bubbles, 3)
