@@ -31,7 +31,7 @@ __all__ = sorted(_LAZY)
 def __getattr__(name):
     if name in _LAZY:
         module = importlib.import_module(_LAZY[name])
-        value = module if _LAZY[name].endswith(name) else getattr(module, name)
+        value = getattr(module, name, module)   # a function/class, else the module itself
         globals()[name] = value
         return value
     raise AttributeError(f"module 'mwsim' has no attribute {name!r}")

@@ -17,7 +17,8 @@ with the ε-active set of Bertsekas (1982) and an Armijo arc search on Π*:
 
 1. contacts at F = 0 whose gradient asks for load (g_c > 0) are (re)started by an exact
    1-D maximisation of Π* along that coordinate (s'(0) = −∞: a Newton step cannot leave
-   F = 0); the simultaneous restart is itself backtracked until Π* increases;
+   F = 0); the simultaneous restart is itself backtracked until Π* increases, and if that
+   fails only the contact asking most is restarted (pure coordinate ascent);
 2. the Newton direction on the free set solves (−H_FF) d = g_F by conjugate gradients
    with a Jacobi (diagonal) preconditioner (relative tolerance max(1e-10, min(1e-2, pg)):
    inexact far from the solution, tight near it), matrix-free over the per-bubble blocks; a
@@ -481,10 +482,22 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
                                      F, g, c_ent, target)
         if n_started > 0:
             psi0 = objective(offsets, entry_contact, G, gofs, radii, F, gaps, work)
+            pg_before = _projected_gradient(F, g)
             for c in range(m):
                 d[c] = target[c] - F[c]
             ok, _ = _arc_search(offsets, entry_contact, G, gofs, radii, F, gaps, g, d,
-                                psi0, work, Ft, 0.0, xe_w, g_w)
+                                psi0, work, Ft, pg_before, xe_w, g_w)
+            if not ok:
+                # simultaneous restart rejected: restart only the contact asking most
+                # (an exact 1-D maximisation along one coordinate cannot lower Π*)
+                best = -1
+                for c in range(m):
+                    if F[c] <= 0.0 and g[c] > 0.0 and (best < 0 or g[c] > g[best]):
+                        best = c
+                for c in range(m):
+                    Ft[c] = F[c]
+                Ft[best] = target[best]
+                ok = True
             if ok:
                 for c in range(m):
                     F[c] = Ft[c]
