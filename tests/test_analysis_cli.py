@@ -109,3 +109,24 @@ def test_render_errors(tmp_path, capsys):
     rc = main(["render-experiment", str(tmp_path / "x.png"), "--width", "0.9", "--radius", "0.5",
                "--tilt-deg", "0", "--view", "3:1"])
     assert rc == 2 and "--view" in capsys.readouterr().err
+
+
+def test_engine_train_image_is_analysed_back_to_the_engine_lengths(tmp_path):
+    """The closed loop with the engine's shapes: relax a train, draw it, measure it."""
+    img = tmp_path / "engine.png"
+    rc = main(["render-experiment", str(img), "--count", "5", "--width", "0.9", "--radius", "0.5",
+               "--tilt-deg", "25", "--pixel-size", "0.01", "--noise", "0.01", "--source", "engine",
+               "--seed", "3"])
+    assert rc == 0
+    truth = json.loads((tmp_path / "engine.truth.json").read_text())
+    assert truth["source"].startswith("engine")
+    out = tmp_path / "res"
+    rc = main(["analyze", str(img), "--width", "0.9", "--pixel-size", "0.01", "--tilt-deg", "25",
+               "--radius", "0.5", "--out", str(out), "--no-plots"])
+    assert rc == 0
+    res = json.loads((out / "engine_analysis.json").read_text())
+    tl = {b["n"]: b["L_B_mm"] for b in truth["bubbles"]}
+    interior = [b for b in res["bubbles"] if b["kind"] == "interior"]
+    assert len(interior) == 3
+    for b in interior:
+        assert abs(b["L_B_mm"] - tl[b["n"]]) < 0.01          # within a pixel
