@@ -19,7 +19,8 @@ bubble, once per side). ``axial_length`` is null outside capillary scenes.
 
 Exactness of ``--resume``: each frame stores the FIRE state (positions, velocities, dt, α,
 steps since P < 0), the contact forces (the inner solve's warm start) and the contact
-margin, so a resumed FIRE run retraces the uninterrupted one bit for bit.
+margin and the inner tolerance, so a resumed FIRE run retraces the uninterrupted one (to
+round-off; tested to 1e-10 after kill -9).
 """
 
 from __future__ import annotations

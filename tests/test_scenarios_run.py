@@ -61,7 +61,8 @@ def test_every_scenario_file_is_checked_here():
                "random_packing.toml", "compare_models.toml", "custom_box.toml"}
     evolver = {n for n in ALL if n.startswith("evolver_")}
     assert set(ALL) - evolver <= checked, set(ALL) - evolver - checked
-    assert evolver, "the Surface Evolver cross-check scenes are run in test_scenarios_evolver_scenes"
+    assert evolver == {"evolver_capillary_cell.toml", "evolver_cuboid.toml",
+                       "evolver_isolated_capillary.toml", "evolver_plates.toml"}
 
 
 def test_capillary_train_matches_appendix_a_bubble_by_bubble():
@@ -225,3 +226,43 @@ def test_json_contract_keys_and_no_nan(tmp_path, capsys):
     assert {"id", "position", "radius", "axial_length", "contacts"} <= set(b)
     assert {"with", "force", "x"} == set(b["contacts"][0])
     assert js["pressure"] is None and js["converged"] is True
+
+
+# --- the Surface Evolver cross-check scenes also run in the engine --------------------------
+
+def test_evolver_plates_scene_closed_form():
+    from scipy.optimize import brentq
+
+    out, js = run("evolver_plates.toml")
+    f = brentq(lambda f: f / (4 * np.pi) * np.log(f / (8 * np.pi)) + 0.05, 1e-9, 3.0, xtol=1e-15)
+    np.testing.assert_allclose([c["force"] for c in js["bubbles"][0]["contacts"]], [f, f], rtol=1e-9)
+
+
+def test_evolver_unit_cell_scene_closed_form():
+    from mwsim.theory.capillary import force_from_length, wall_force
+
+    out, js = run("evolver_capillary_cell.toml")
+    cs = by_partner(contacts_of(js, 0))
+    fB = force_from_length(0.95, 0.95)
+    np.testing.assert_allclose([c["force"] for c in cs[0]], [fB, fB], rtol=1e-8)
+    assert cs["wall:+y"][0]["force"] == pytest.approx(wall_force(fB, 0.95), rel=1e-8)
+
+
+def test_evolver_isolated_bubble_scene_has_the_isolated_length():
+    from mwsim.theory.capillary import isolated_length, wall_force
+
+    out, js = run("evolver_isolated_capillary.toml")
+    b = js["bubbles"][0]
+    assert b["axial_length"] / 2 == pytest.approx(isolated_length(0.91), rel=1e-9)
+    assert len(b["contacts"]) == 4
+    for c in b["contacts"]:
+        assert c["force"] == pytest.approx(wall_force(0.0, 0.91), rel=1e-9)
+
+
+def test_evolver_cuboid_scene_follows_the_cuboid_law():
+    out, js = run("evolver_cuboid.toml")
+    f = {c["with"]: c["force"] for c in js["bubbles"][0]["contacts"]}
+    fk = np.array([f["wall:x-low"], f["wall:y-low"], f["wall:z-low"]])
+    assert f["wall:x-high"] == pytest.approx(fk[0], rel=1e-9)
+    xk = fk / (4 * np.pi) * np.log(fk / (8 * np.pi)) + (fk.sum() - fk) / (4 * np.pi)
+    np.testing.assert_allclose(xk, [-0.05, -0.03, -0.01], atol=1e-11)
