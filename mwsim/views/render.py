@@ -225,6 +225,11 @@ def build_scene(plotter, view, *, color_by: str = "max_force", cmap: str = "viri
     if not 0.0 < opacity <= 1.0:
         raise InputError(f"bubble_opacity must be in (0, 1], got {opacity}")
     actors = {"bubbles": None, "network": None, "walls": [], "box": None}
+    if clim is None and values is not None and len(values):
+        lo, hi = float(np.min(values)), float(np.max(values))
+        if hi - lo <= 1e-9 * max(1.0, abs(hi)):      # equal values (a crystal): one colour
+            pad = 0.05 * max(abs(hi), 1e-12)
+            clim = (lo - pad, hi + pad)
     if view.n_bubbles:
         kw = dict(cmap=cmap, clim=clim, show_scalar_bar=scalar_bar and values is not None,
                   opacity=opacity)
