@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mwsim.errors import ContactGeometryError, ConvergenceError, InputError, ModelValidityError
+from mwsim.errors import InputError
 from mwsim.sweeps.points import PointSpec
 
 #: outcomes of a point; only "failed" is retried
@@ -43,14 +43,6 @@ class PointOutcome:
     length_scale: float = 1.0      # R0 in the scene's length unit
 
 
-def _runner_ready() -> bool:
-    """Whether mwsim.engine.relax.relax has the arguments mwsim.runner needs."""
-    import inspect
-
-    from mwsim.engine.relax import relax
-    return "force_field" in inspect.signature(relax).parameters
-
-
 def run_point(scenario, trajectory: str | None = None, mode: str = "full") -> PointOutcome:
     """Relax one resolved ``scenario``; write its trajectory to ``trajectory`` (H5MD).
 
@@ -58,23 +50,20 @@ def run_point(scenario, trajectory: str | None = None, mode: str = "full") -> Po
     ``[output] every``), "final" only the relaxed state, "none" nothing. The scenario's own
     ``[output] trajectory`` is ignored (every point would write to the same file). Model
     errors (no solution of the inner problem) are returned in ``error``, as ``mwsim run``
-    does; anything else raises. While :func:`mwsim.engine.relax.relax` lacks the
-    ``force_field=`` argument that the runner needs, "full" writes the final frame only.
+    does; anything else raises.
     """
     if mode not in TRAJECTORY_MODES:
         raise InputError(f"trajectory mode {mode!r} not allowed; allowed: {', '.join(TRAJECTORY_MODES)}")
-    scenario = _without_trajectory(scenario)
-    if _runner_ready():
-        from mwsim.runner import run_scenario
+    from mwsim.runner import run_scenario
 
-        full = mode == "full" and trajectory is not None
-        out = run_scenario(scenario, trajectory=trajectory if full else None)
-        frames = out.frames
-        if mode == "final" and trajectory and out.result is not None:
-            frames = write_final_frame(trajectory, scenario, out.scene, out.result)
-        return PointOutcome(out.scene, out.result, out.error, list(out.warnings), frames,
-                            scenario.R0)
-    return _relax_point(scenario, trajectory if mode != "none" else None)
+    scenario = _without_trajectory(scenario)
+    full = mode == "full" and trajectory is not None
+    out = run_scenario(scenario, trajectory=trajectory if full else "")
+    frames = out.frames
+    if mode == "final" and trajectory and out.result is not None:
+        frames = write_final_frame(trajectory, scenario, out.scene, out.result)
+    return PointOutcome(out.scene, out.result, out.error, list(out.warnings), frames,
+                        scenario.R0)
 
 
 def _without_trajectory(scenario):
@@ -86,28 +75,6 @@ def _without_trajectory(scenario):
         return scenario
     cfg = dict(scenario.config, output={k: v for k, v in out.items() if k != "trajectory"})
     return replace(scenario, config=cfg)
-
-
-def _relax_point(scenario, trajectory):
-    """run_point without mwsim.runner (while relax lacks force_field=): final frame only."""
-    from mwsim.engine.relax import relax
-    from mwsim.scenes.scenario import build_scene, model_name
-
-    scene = build_scene(scenario)
-    solver = scenario.config["solver"]
-    result, error, caught = None, None, []
-    try:
-        with warnings.catch_warnings(record=True) as wlist:
-            warnings.simplefilter("always")
-            result = relax(scene, model_name(scenario), method=solver["method"],
-                           force_tol=solver["force_tol"], max_steps=int(solver["max_steps"]))
-        caught = [str(w.message) for w in wlist]
-    except (ModelValidityError, ContactGeometryError, ConvergenceError) as exc:
-        error = f"{type(exc).__name__}: {exc}"
-    frames = 0
-    if trajectory and result is not None:
-        frames = write_final_frame(trajectory, scenario, scene, result)
-    return PointOutcome(scene, result, error, caught, frames, scenario.R0)
 
 
 def write_final_frame(path: str, scenario, scene, result) -> int:
@@ -132,30 +99,17 @@ def write_final_frame(path: str, scenario, scene, result) -> int:
     return 1
 
 
-class _ContactView:
-    def __init__(self, table):
-        self.b, self.distance, self.normal = table.b, table.distance, table.normal
-
-
 def _pressure(scene, result):
     """Pressure (γ/R0) as ``mwsim run`` reports it (mwsim.runner.scene_pressure)."""
-    try:
-        from mwsim.runner import scene_pressure
-    except ImportError:        # pragma: no cover - the runner is part of mwsim
-        return result.pressure
+    from mwsim.runner import _ContactView, scene_pressure
+
     p = scene_pressure(scene, _ContactView(result.contacts), result.contacts.force)
     return None if p is None or not math.isfinite(p) else float(p)
 
 
 def _validity(report) -> tuple[float, int]:
-    """(largest f, contacts above f = 1) of a ValidityReport (either spelling of its fields)."""
-    worst = getattr(report, "max_force", None)
-    if worst is None:
-        worst = getattr(report, "worst", 0.0)
-    above = getattr(report, "contacts_above_1", None)
-    if above is None:
-        above = getattr(report, "n_above", 0)
-    return float(worst), int(above)
+    """(largest f, contacts above f = 1) of the engine's ValidityReport."""
+    return float(report.worst), int(report.n_above)
 
 
 def _finite(v):
