@@ -141,7 +141,7 @@ def comparison_table(cmp: Comparison, max_rows: int = 40) -> str:
     if n > max_rows:
         lines.append(f"... ({n - max_rows} more bubbles; --json for all)")
     lines.append("")
-    lines.append(f"pressure (γ/R0): " + ", ".join(
+    lines.append("pressure (γ/R0): " + ", ".join(
         f"{m} {'n/a' if cmp.pressure[m] is None else format(cmp.pressure[m], '.6g')}" for m in ms))
     for m, d in cmp.differences().items():
         parts = ", ".join(f"{q} {v:.3g}" for q, v in d.items() if v is not None)

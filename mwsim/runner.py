@@ -67,7 +67,7 @@ def _trajectory_path(scenario: Scenario, override) -> str | None:
     return path if os.path.isabs(path) or override else os.path.join(scenario.base_dir, path)
 
 
-def _frame_from(step, state, ev, residual, scene, ff) -> "Frame":
+def _frame_from(step, state, ev, residual, scene, ff):
     from mwsim.io.h5md import Frame
 
     cs = ev.contacts

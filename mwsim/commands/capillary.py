@@ -210,7 +210,6 @@ def two_body_point(f_B: float, c: float, gravity, z: int) -> dict:
 
 def isolated_point(c: float, model: str, gravity, method: str, z: int) -> dict:
     """The isolated bubble (f_B = 0): MW eq. aspectratio; two-body L_B/2R0 = 1."""
-    from mwsim.theory import capillary as cap
     if gravity is not None and gravity[1] != 0.0 and gravity[0] > 0.0:
         raise InputError("--isolated with --tilt-deg > 0: a lone bubble in a tilted capillary "
                          "has no axial equilibrium (f_Bt − f_Bb = (4π/3) Bo sin β); use "

@@ -424,7 +424,7 @@ def write_datafile(cell: EvolverCell, path=None, *, octant: bool = True,
            f"// source: {cell.source or 'API'}",
            f"// {'octant x,y,z >= 0 with mirror planes' if octant else 'full bubble'}; "
            f"R0 = 1, tension 1, volume 4pi/3, zero contact angle on every plane",
-           f"// planes: " + "; ".join(f"{k + 1}={p.name} (group {p.group})"
+           "// planes: " + "; ".join(f"{k + 1}={p.name} (group {p.group})"
                                        for k, p in enumerate(cell.planes)),
            ""]
     for g, name in enumerate(groups):

@@ -414,7 +414,6 @@ def _resolve_units(source, cfg, raw):
 def load(path) -> Scenario:
     """Read and validate a scenario file (TOML, tomllib); errors name the file."""
     import os
-    import tomllib
 
     path = os.fspath(path)
     try:

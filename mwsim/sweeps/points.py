@@ -132,7 +132,7 @@ def grid(vary, zip_mode: bool = False) -> list[dict]:
     if zip_mode:
         lengths = {k: len(v) for k, v in items}
         if len(set(lengths.values())) != 1:
-            raise InputError(f"--zip needs lists of one length, got "
+            raise InputError("--zip needs lists of one length, got "
                              + ", ".join(f"{k}: {n}" for k, n in lengths.items()))
         combos = list(zip(*lists))
     else:

@@ -9,7 +9,6 @@ import socket
 import time
 import traceback
 import uuid
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
