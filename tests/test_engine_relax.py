@@ -10,7 +10,7 @@ from scipy.special import lambertw
 from mwsim.engine.relax import ForceField, relax
 from mwsim.engine.state import Scene
 from mwsim.errors import InputError, ValidityWarning
-from mwsim.geometry import Box, find_contacts, plates
+from mwsim.geometry import find_contacts, plates
 from mwsim.scenes.builders import capillary_train, random_packing, single_bubble
 
 
@@ -169,21 +169,20 @@ def test_pairwise_force_is_minus_energy_gradient(model):
 def test_contacts_open_and_close_without_nan():
     """A harmonic packing relaxed under MW: contacts appear and vanish on the way."""
     sc = random_packing(40, 0.72, 0.1, seed=11)
-    counts = []
-    ff_counts = []
+    residuals = []
 
     def observer(step, positions, residual):
-        counts.append(residual)
+        residuals.append(residual)
 
     r = relax(sc, "mw", observer=observer, every=5)
     assert r.converged
-    assert np.all(np.isfinite(r.residual_history)) and np.all(np.isfinite(counts))
+    assert np.all(np.isfinite(r.residual_history)) and np.all(np.isfinite(residuals))
     start = ForceField(sc, "mw").evaluate(sc.positions)
     k0 = set(start.contacts.subset(start.forces > 0).keys())
     k1 = {(int(a), int(b), *map(int, s), int(w)) for a, b, s, w in
           zip(r.contacts.a, r.contacts.b, r.contacts.shift, r.contacts.wall)}
     assert k0 - k1 or k1 - k0                                # the contact network changed
-    assert len(counts) > 2
+    assert len(residuals) > 2                               # the observer hook ran
 
 
 def test_non_convergence_is_explicit():

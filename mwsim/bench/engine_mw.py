@@ -21,7 +21,6 @@ import sys
 import time
 import tracemalloc
 
-import numpy as np
 
 
 def _mw_scene(relaxed):
