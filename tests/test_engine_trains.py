@@ -87,3 +87,30 @@ def test_train_bubbles_stacked_with_bubble_zero_lowest(vertical):
     z = vertical.positions[:, 2]
     assert np.all(np.diff(z) > 0)
     assert np.allclose(vertical.positions[:, :2], 0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("confinement", [1.0, 0.93, 0.91, 0.83])
+def test_horizontal_train_matches_appendix_a_and_lifts_off_the_bottom_wall(confinement):
+    """β = 0: no axial load; buoyancy presses each bubble on the top (+x) wall.
+
+    The films between neighbours carry f → 0 (contacts at onset, s'(0) = −∞) and at
+    W_C/2R0 = 1 the bottom wall unloads (Appendix A) — a hard case for the inner solve.
+    """
+    from mwsim.engine.relax import relax
+    from mwsim.scenes.builders import capillary_train
+    from mwsim.theory import appendix_a
+
+    Bo = 0.0432
+    res = relax(capillary_train(6, confinement, tilt_deg=0.0, bond=Bo), "morse-witten",
+                method="newton", force_tol=1e-10)
+    assert res.converged
+    sol = appendix_a.solve(0.0, 0.0, confinement, Bo, 0.0, warn=False)
+    np.testing.assert_allclose(res.axial_length / 2, sol.L_B_over_2R0, rtol=1e-7)
+    t = res.contacts
+    top = t.f_a[np.array([n == "+x" for n in t.wall_name])]
+    np.testing.assert_allclose(top, sol.f_Ct, rtol=1e-6)
+    bottom = np.array([n == "-x" for n in t.wall_name])
+    if confinement == 1.0:
+        assert not bottom.any(), "the bottom wall lifts off at W_C/2R0 = 1"
+    else:
+        np.testing.assert_allclose(t.f_a[bottom], sol.f_Cb, rtol=1e-6)

@@ -541,6 +541,16 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
         ok, _ = _arc_search(offsets, entry_contact, G, gofs, radii, F, gaps, g, d, psi0,
                             work, Ft, pg, xe_w, g_w)
         if not ok:
+            # the Newton step acts on loaded contacts only; unloaded contacts that ask for
+            # load (g > 0 at F = 0: e.g. reached by the bulge of a contact just restarted)
+            # are started by the next iteration's restart, which always gains
+            asking = False
+            for c in range(m):
+                if F[c] <= 0.0 and g[c] > 0.0:
+                    asking = True
+                    break
+            if asking:
+                continue
             # no ascent possible in floating point: stationary to round-off?
             if pg < 1e3 * tol:
                 for c in range(m):
