@@ -6,7 +6,7 @@ dependencies (h5py, matplotlib, pyvista, dask) are imported only where used.
 
 from __future__ import annotations
 
-import importlib
+from mwsim._lazy import lazy_getattr
 
 __version__ = "0.1.0"
 
@@ -28,10 +28,4 @@ _LAZY = {
 __all__ = sorted(_LAZY)
 
 
-def __getattr__(name):
-    if name in _LAZY:
-        module = importlib.import_module(_LAZY[name])
-        value = getattr(module, name, module)   # a function/class, else the module itself
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'mwsim' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _LAZY)

@@ -67,23 +67,20 @@ def _trajectory_path(scenario: Scenario, override) -> str | None:
     return path if os.path.isabs(path) or override else os.path.join(scenario.base_dir, path)
 
 
+def frame_contacts(table) -> dict:
+    """The per-frame contact arrays of mwsim.io.h5md from an engine ContactTable."""
+    return {"a": table.a, "b": table.b, "wall": table.wall, "shift": table.shift,
+            "force": table.force, "x_a": table.x_a, "x_b": table.x_b, "gap": table.gap}
+
+
 def _frame_from(step, state, ev, residual, scene, ff):
+    """A trajectory frame (mwsim.io.h5md.Frame) of one evaluation, with its restart data."""
+    from mwsim.engine.relax import contact_table
     from mwsim.io.h5md import Frame
 
-    cs = ev.contacts
-    m = len(cs)
-    xa = np.zeros(m)
-    xb = np.zeros(m)
-    plus = ev.entry_sign > 0
-    xa[ev.entry_contact[plus]] = ev.x_entries[plus]
-    xb[ev.entry_contact[~plus]] = ev.x_entries[~plus]
-    keep = ev.forces > 0
-    contacts = {"a": cs.a[keep], "b": cs.b[keep], "wall": cs.wall[keep], "shift": cs.shift[keep],
-                "force": ev.forces[keep], "x_a": xa[keep], "x_b": xb[keep], "gap": cs.gap[keep]}
-    R = scene.radii
-    fa = ev.forces[keep] / R[cs.a[keep]]
-    fb = np.where(cs.b[keep] >= 0, ev.forces[keep] / R[np.maximum(cs.b[keep], 0)], 0.0)
-    maxf = float(max(fa.max(initial=0.0), fb.max(initial=0.0)))
+    t = contact_table(scene, ev)            # the loaded contacts, x on each side
+    contacts = frame_contacts(t)
+    maxf = float(max(t.f_a.max(initial=0.0), t.f_b.max(initial=0.0)))
     restart = {"velocities": state.velocities if state is not None else None,
                "dt": state.dt if state is not None else 0.0,
                "alpha": state.alpha if state is not None else 0.0,

@@ -7,7 +7,7 @@ ValidityReport, check_validity (validity). See docs/engine.md.
 
 from __future__ import annotations
 
-import importlib
+from mwsim._lazy import lazy_getattr
 
 _LAZY = {
     "Scene": "mwsim.engine.state",
@@ -25,9 +25,4 @@ _LAZY = {
 __all__ = sorted(_LAZY)
 
 
-def __getattr__(name):
-    if name in _LAZY:
-        value = getattr(importlib.import_module(_LAZY[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'mwsim.engine' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _LAZY)

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-import importlib
+from mwsim._lazy import lazy_getattr
 
 _LAZY = {name: "mwsim.scenes.builders" for name in (
     "capillary_train", "single_bubble", "plates_lattice", "periodic_lattice", "random_packing")}
@@ -11,9 +11,4 @@ _LAZY = {name: "mwsim.scenes.builders" for name in (
 __all__ = sorted(_LAZY)
 
 
-def __getattr__(name):
-    if name in _LAZY:
-        value = getattr(importlib.import_module(_LAZY[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'mwsim.scenes' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _LAZY)

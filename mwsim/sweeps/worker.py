@@ -83,9 +83,9 @@ def write_final_frame(path: str, scenario, scene, result) -> int:
     walls = scene.walls
     wtuple = ((), np.zeros((0, 3)), np.zeros((0, 3))) if walls is None or len(walls) == 0 \
         else (list(walls.names), walls.points, walls.normals)
-    t = result.contacts
-    contacts = {"a": t.a, "b": t.b, "wall": t.wall, "shift": t.shift, "force": t.force,
-                "x_a": t.x_a, "x_b": t.x_b, "gap": t.gap}
+    from mwsim.runner import frame_contacts
+
+    contacts = frame_contacts(result.contacts)
     obs = {"energy": float(result.energy), "residual": float(result.residual),
            "pressure": _pressure(scene, result), "max_force": _validity(result.validity)[0]}
     with TrajectoryWriter(path, scene.radii, np.where(scene.box.periodic, scene.box.lengths, 0.0),

@@ -15,7 +15,7 @@ See docs/views.md.
 
 from __future__ import annotations
 
-import importlib
+from mwsim._lazy import lazy_getattr
 
 _LAZY = {
     "bubble_shape": "mwsim.views.shapes",
@@ -37,9 +37,4 @@ _LAZY = {
 __all__ = sorted(_LAZY)
 
 
-def __getattr__(name):
-    if name in _LAZY:
-        value = getattr(importlib.import_module(_LAZY[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'mwsim.views' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _LAZY)
