@@ -266,3 +266,39 @@ def test_evolver_cuboid_scene_follows_the_cuboid_law():
     assert f["wall:x-high"] == pytest.approx(fk[0], rel=1e-9)
     xk = fk / (4 * np.pi) * np.log(fk / (8 * np.pi)) + (fk.sum() - fk) / (4 * np.pi)
     np.testing.assert_allclose(xk, [-0.05, -0.03, -0.01], atol=1e-11)
+
+
+def test_random_monolayer_form_builds_and_relaxes():
+    """[scene] kind = "monolayer" with a random [packing] (issue 4's form), reduced size."""
+    from mwsim.scenes.schema import loads
+
+    text = ('[scene]\nkind = "monolayer"\n[bubbles]\ncount = 12\npolydispersity = 0.05\n'
+            '[packing]\ngas_fraction = 0.80\nseed = 3\n[plates]\ngap = 1.8\n'
+            '[model]\nname = "morse-witten"\n[solver]\nmethod = "newton"\n')
+    sc = loads(text, "mono.toml")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        out = run_scenario(sc, trajectory="")
+    assert out.error is None and out.result.converged, out.error or out.result.reason
+    js = outcome_json(out)
+    # every bubble is squeezed by both plates (gap 1.8 < 2R for every radius drawn)
+    for b in js["bubbles"]:
+        walls = {c["with"] for c in b["contacts"] if str(c["with"]).startswith("wall:")}
+        assert walls == {"wall:bottom", "wall:top"}
+    assert js["pressure"] is not None and js["pressure"] >= 0
+    z = np.array([b["position"][2] for b in js["bubbles"]])
+    np.testing.assert_allclose(z, 0.9, atol=1e-9)       # mid-gap by symmetry
+
+
+def test_engine_trajectory_renders(tmp_path):
+    """A trajectory written by `mwsim run` opens in the views (render and export)."""
+    pytest.importorskip("pyvista")
+    from mwsim.views.export import export_frames
+    from mwsim.views.render import render_frame
+
+    out, js = run("capillary_unit_cell.toml", tmp_path)
+    png = tmp_path / "cell.png"
+    render_frame(str(tmp_path / "t.h5"), str(png))
+    assert png.stat().st_size > 5_000
+    files = export_frames(str(tmp_path / "t.h5"), str(tmp_path / "vtk"))
+    assert files
