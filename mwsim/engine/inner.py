@@ -697,9 +697,44 @@ def solve_contact_forces(problem: InnerProblem, F0=None, *, tol: float | None = 
             f"{np.array2string(f_b, precision=4)}): the inner problem has no solution "
             f"within the model's validity", bubble=int(bad), contacts=contacts)
     if status == MAXITER:
+        # An iteration that ends where Π* is not concave has crept toward a saddle (e.g. a
+        # bubble squeezed between plates to x ≈ −0.7: a stationary point exists, but no
+        # maximiser within the model): that is the model having no solution, named by
+        # bubble, not a budget problem (it used to surface as an anonymous ConvergenceError).
+        bad = _first_indefinite_bubble(p, F)
+        if bad >= 0:
+            contacts = tuple(c for c in p.global_contacts_of(bad) if F[c] > 0.0)
+            f_b = F[list(contacts)] / p.radii[bad]
+            raise ModelValidityError(
+                f"bubble {bad}: ∇²Φ is not negative definite on its loaded contacts after "
+                f"{maxiter} iterations (contacts {contacts}, f = "
+                f"{np.array2string(f_b, precision=4)}): the inner problem has no solution "
+                f"within the model's validity", bubble=int(bad), contacts=contacts)
+        worst = _worst_bubble(p, F, xe)
         raise ConvergenceError(f"inner contact-force solve did not converge in {maxiter} "
-                               f"Newton iterations ({m} contacts)")
+                               f"Newton iterations ({m} contacts; largest projected gradient "
+                               f"at bubble {worst})")
     return _energies(p, F, xe, pot, int(its), int(ncg))
+
+
+def _first_indefinite_bubble(p: InnerProblem, F) -> int:
+    """First bubble whose ∇²Φ_b on its loaded contacts is not negative definite (−1: none)."""
+    gofs, G = green_blocks(p.offsets, p.entry_dir)
+    Hb = np.empty(G.shape[0])
+    _hessian_blocks(p.offsets, p.entry_contact, G, gofs, p.radii, F, Hb)
+    nb = p.radii.shape[0]
+    kmax = max(1, int(np.diff(p.offsets).max())) if nb else 1
+    return int(_definite_shifts(p.offsets, p.entry_contact, Hb, gofs, F > 0.0, np.zeros(nb),
+                                kmax))
+
+
+def _worst_bubble(p: InnerProblem, F, xe) -> int:
+    """Bubble holding the contact with the largest projected gradient |P(g)_c| at F."""
+    g = np.bincount(p.entry_contact, weights=p.radii[p.entry_bubble] * xe,
+                    minlength=p.n_contacts) - p.gaps
+    pg = np.abs(np.where(F > 0.0, g, np.maximum(g, 0.0)))
+    c = int(np.argmax(pg))
+    return int(p.entry_bubble[p.c_ent[c, 0]])
 
 
 def _energies(p: InnerProblem, F, xe, pot, its, ncg) -> InnerSolution:

@@ -67,7 +67,9 @@ def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin):
     """Contacts with gap < margin among candidate pairs/images and walls.
 
     Same table as mwsim.geometry.find_contacts (pairs in candidate order, then walls
-    by (a, wall)); returns (a, b, wall, shift, normal, distance, gap).
+    by (a, wall)); returns (a, b, wall, shift, normal, distance, gap, coincident):
+    ``coincident`` is the first candidate index whose centres coincide (d = 0: no contact
+    direction), −1 if none — the caller raises for it, as find_contacts does.
     """
     nc = pi.shape[0]
     n = pos.shape[0]
@@ -81,6 +83,7 @@ def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin):
     dist = np.empty(cap)
     gap = np.empty(cap)
     m = 0
+    coincident = -1
     for c in range(nc):
         i = pi[c]
         j = pj[c]
@@ -89,7 +92,13 @@ def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin):
         d2 = pos[j, 2] + shifts[c, 2] * lengths[2] - pos[i, 2]
         d = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         g = d - radii[i] - radii[j]
-        if g < margin and d > 0.0:
+        if d == 0.0:
+            # coincident centres used to be skipped here: two bubbles at one point then
+            # relaxed "converged" without any contact (a silent wrong answer)
+            if coincident < 0:
+                coincident = c
+            continue
+        if g < margin:
             a[m] = i
             b[m] = j
             wall[m] = -1
@@ -118,7 +127,7 @@ def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin):
                 gap[m] = g
                 m += 1
     return (a[:m].copy(), b[:m].copy(), wall[:m].copy(), sh[:m].copy(), nrm[:m].copy(),
-            dist[:m].copy(), gap[:m].copy())
+            dist[:m].copy(), gap[:m].copy(), coincident)
 
 
 @njit(cache=True)
@@ -255,7 +264,12 @@ class ForceField:
                                np.ascontiguousarray(sh, np.int64),
                                np.ascontiguousarray(sc.box.lengths, np.float64),
                                self._wpts, self._wnrm, float(margin))
-        return ContactSet(*out)
+        k = out[7]
+        if k >= 0:
+            raise InputError(f"bubbles {int(pi[k])} and {int(pj[k])} (shift "
+                             f"{np.asarray(sh[k]).tolist()}) have coincident centres; contact "
+                             f"direction undefined")
+        return ContactSet(*out[:7])
 
     def _warm_start(self, keys):
         F0 = np.zeros(keys.shape[0])
@@ -510,6 +524,47 @@ def _check_args(force_tol, max_steps, method, every, log_every):
             raise InputError(f"{name} must be an integer ≥ 1, got {v!r}")
 
 
+def _residual_note(scene: Scene, ev: Evaluation) -> str:
+    """Suffix of a non-converged ``reason``: the bubble with the largest residual, and why
+    when it touches nothing while a body force acts on it (it rises for ever: there is no
+    equilibrium to converge to)."""
+    if not scene.n_bubbles:
+        return ""
+    mag = np.sqrt((ev.net * ev.net).sum(axis=1))
+    b = int(np.argmax(mag))
+    note = f"; largest residual {mag[b]:.3g} γR0 at bubble {b}"
+    cs = ev.contacts
+    touching = (ev.forces > 0) & ((cs.a == b) | (cs.b == b))
+    if not touching.any() and np.abs(ev.net[b] - scene.body_forces()[b]).max() == 0.0 \
+            and mag[b] > 0:
+        note += (", which touches nothing: no contact balances its buoyancy (no "
+                 "equilibrium; close the scene, e.g. a cap above a capillary train)")
+    return note
+
+
+def _check_centres_inside_walls(scene: Scene, ev: Evaluation, model: str) -> None:
+    """ModelValidityError naming the bubble whose relaxed centre lies on or behind a wall.
+
+    A pairwise law with a finite force at zero centre–wall distance (harmonic: k/R_a) cannot
+    hold a bubble pushed harder than that: its "equilibrium" lies behind the wall. Without
+    this check the result's Scene rejected those positions with an InputError blaming the
+    user's input (found with a vertical train at Bo = 0.5 under the harmonic law).
+    """
+    if not len(scene.walls) or not scene.n_bubbles:
+        return
+    dist = scene.walls.distances(ev.positions)
+    b, w = np.unravel_index(np.argmin(dist), dist.shape)
+    if dist[b, w] > 0:
+        return
+    F = ev.forces[(ev.contacts.a == b) & (ev.contacts.wall == w)]
+    raise ModelValidityError(
+        f"bubble {int(b)}: its centre was driven to the far side of wall "
+        f"{scene.walls.names[w]!r} (signed distance {dist[b, w]:.4g} R0, wall force "
+        f"{float(F.sum()):.4g} γR0): the {model} law cannot hold it inside the confined region",
+        bubble=int(b), contacts=tuple(int(c) for c in np.flatnonzero(
+            (ev.contacts.a == b) & (ev.contacts.wall == w) & (ev.forces > 0))))
+
+
 #: FIRE restarts allowed after a step into a configuration without MW solution
 MAX_RECOVERIES = 40
 
@@ -660,6 +715,8 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
             stage_tol = force_tol
     ff.adaptive_inner = False
     ev = ff.evaluate(positions)
+    if not converged:
+        reason += _residual_note(scene, ev)
     if frame_observer is not None:
         frame_observer(int(iterations), None, ev, float(ev.residual))
     wall_s = time.perf_counter() - t0
@@ -667,6 +724,7 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
         log.warning("relax did not converge: %s", reason)
     else:
         log.info("relax converged: %s", reason)
+    _check_centres_inside_walls(scene, ev, model)
     table = contact_table(scene, ev)
     validity = check_validity(table.force, scene.radii[table.a],
                               np.where(table.b >= 0, scene.radii[np.maximum(table.b, 0)], np.nan),

@@ -22,7 +22,9 @@ API
 ``validate_walls(walls, positions, radii, box)``
     InputError naming the wall/bubble for: a wall normal with a component along a periodic
     axis (its images would cut the box), two antiparallel walls facing away from each other or
-    coinciding (no centre fits between them), a bubble centre on the wrong side of (or on) a wall.
+    coinciding (no centre fits between them), two parallel walls facing the same side
+    (coincident or one hidden behind the other), a bubble centre on the wrong side of (or
+    on) a wall.
     Also checks positions (N,3) and radii (N,) are finite and radii positive.
 """
 
@@ -208,7 +210,8 @@ def validate_walls(walls, positions, radii, box) -> None:
 
     Checks, in order: positions/radii shapes and values; each wall normal orthogonal to
     every periodic axis; antiparallel wall pairs leave room between them (their planes face
-    each other and do not coincide); every bubble centre strictly on the bubbles' side of
+    each other and do not coincide); no two walls parallel and facing the same side; every
+    bubble centre strictly on the bubbles' side of
     every wall (a centre on or behind a wall is outside the confined region).
     """
     walls = as_walls(walls)
@@ -221,6 +224,17 @@ def validate_walls(walls, positions, radii, box) -> None:
                     f"periodic axis {'xyz'[k]}; a wall must be parallel to every periodic axis")
     for i, wi in enumerate(walls):
         for wj in list(walls)[i + 1:]:
+            if abs(float(wi.normal @ wj.normal) - 1.0) < ANTIPARALLEL_TOL:
+                # Parallel walls facing the same side: one lies behind the other (it bounds
+                # nothing) or they coincide. A bubble then felt the same plane twice: under a
+                # pairwise law the duplicated floor pushed twice (a silent wrong answer).
+                separation = float((wj.point - wi.point) @ wi.normal)
+                how = ("coincide" if abs(separation) <= 1e-12 * max(1.0, float(np.abs(wi.point).max()))
+                       else f"are parallel and face the same side ({separation:g} apart): the "
+                            f"one behind bounds nothing")
+                raise InputError(
+                    f"walls {wi.name!r} and {wj.name!r} {how}; a bubble touching both would "
+                    f"feel one plane twice. Remove one of them")
             if abs(float(wi.normal @ wj.normal) + 1.0) < ANTIPARALLEL_TOL:
                 separation = float((wj.point - wi.point) @ wi.normal)
                 if separation <= 0:
