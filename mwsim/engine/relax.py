@@ -728,7 +728,7 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
     table = contact_table(scene, ev)
     validity = check_validity(table.force, scene.radii[table.a],
                               np.where(table.b >= 0, scene.radii[np.maximum(table.b, 0)], np.nan),
-                              warn=warn, where=f"relax ({model})")
+                              warn=warn, where=f"relax ({model})", model=model)
     return RelaxResult(
         positions=positions, radii=scene.radii.copy(), model=model, method=method,
         contacts=table, bubble_energy=ev.bubble_energy, energy=float(ev.energy),

@@ -41,10 +41,13 @@ class ValidityReport:
 
 
 def check_validity(forces, radius_a, radius_b=None, *, bound: float = F_VALID,
-                   warn: bool = True, where: str = "result") -> ValidityReport:
+                   warn: bool = True, where: str = "result",
+                   model: str = "morse-witten") -> ValidityReport:
     """ValidityReport for contact forces F (γR0) with the radii of each side.
 
-    ``radius_b`` may hold NaN or be None for wall contacts (only side a counts).
+    ``radius_b`` may hold NaN or be None for wall contacts (only side a counts). The warning
+    names what the bound means for ``model``: the Morse-Witten law's own validity, or for a
+    pairwise law the weak-deformation regime in which bubbles are compared (f < 1).
     """
     F = np.asarray(forces, dtype=np.float64)
     fa = F / np.asarray(radius_a, dtype=np.float64)
@@ -59,6 +62,8 @@ def check_validity(forces, radius_a, radius_b=None, *, bound: float = F_VALID,
     worst_c = int(np.argmax(f))
     rep = ValidityReport(int(np.count_nonzero(f > bound)), float(f[worst_c]), worst_c, bound)
     if warn and not rep.ok:
-        warnings.warn(f"{where}: {rep}; the Morse-Witten law is meant for f < {bound:g}",
-                      ValidityWarning, stacklevel=3)
+        why = ("the Morse-Witten law is meant for f < {b:g}" if model == "morse-witten" else
+               "bubbles are this far outside the weak-deformation regime (f < {b:g}) in which "
+               "the Morse-Witten and pairwise pictures are compared")
+        warnings.warn(f"{where}: {rep}; {why.format(b=bound)}", ValidityWarning, stacklevel=3)
     return rep
