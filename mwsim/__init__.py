@@ -23,6 +23,7 @@ _LAZY = {
     "evolver": "mwsim.evolver",
     "views": "mwsim.views",
     "sweep": "mwsim.sweeps", "sweeps": "mwsim.sweeps",
+    "run_bench": "mwsim.bench.report",
 }
 
 __all__ = sorted(_LAZY)

@@ -21,7 +21,7 @@ COMMANDS = [
     "evolver",
     "analyze", "render_experiment",
     "render", "view", "export",
-    "sweep",
+    "sweep", "bench",
 ]
 
 

@@ -1,0 +1,83 @@
+"""``mwsim bench [--quick] [-o docs/]``: speed against error, scaling, model error (issue 6 §1).
+
+Writes ``benchmarks.md``, ``benchmarks.json`` and ``benchmarks/*.png`` into the output folder
+(see mwsim.bench.report). Progress goes to stderr.
+"""
+
+from __future__ import annotations
+
+from mwsim.errors import InputError
+
+
+def _floats(text, name):
+    try:
+        return tuple(float(t) for t in text.split(",") if t.strip())
+    except ValueError:
+        raise InputError(f"{name} must be comma-separated numbers, got {text!r}") from None
+
+
+def _ints(text, name):
+    try:
+        return tuple(int(t) for t in text.split(",") if t.strip())
+    except ValueError:
+        raise InputError(f"{name} must be comma-separated integers, got {text!r}") from None
+
+
+def register(sub):
+    from mwsim.bench.report import SECTIONS
+
+    p = sub.add_parser("bench", help="benchmarks: speed against error, scaling, model error",
+                       description="Run the benchmarks and write benchmarks.md, "
+                                   "benchmarks.json and PNG plots into the output folder. "
+                                   "--quick: under two minutes on a 2-core machine (N up to "
+                                   "4096); default: the full report (N up to 10^5, under "
+                                   "thirty minutes).")
+    p.add_argument("--quick", action="store_true", help="small sizes and mesh levels")
+    p.add_argument("-o", "--output", default="docs", help="output folder (default docs)")
+    p.add_argument("--repeats", type=int, default=None,
+                   help="timing repeats per figure (default 3; at least 1)")
+    p.add_argument("--sections", default=None,
+                   help=f"comma-separated subset of {','.join(SECTIONS)} (default all)")
+    p.add_argument("--tols", default=None,
+                   help="comma-separated force_tol values of the speed/error section")
+    p.add_argument("--pair-sizes", default=None, help="comma-separated N, pairwise scaling")
+    p.add_argument("--mw-sizes", default=None, help="comma-separated N, Morse-Witten scaling")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    import os
+
+    from mwsim.bench.report import SECTIONS, run_bench, write_report
+
+    if os.path.exists(args.output) and not os.path.isdir(args.output):
+        raise InputError(f"-o/--output {args.output!r} exists and is not a folder: give a "
+                         f"folder for benchmarks.md, benchmarks.json and benchmarks/*.png")
+    over = {}
+    if args.repeats is not None:
+        if args.repeats < 1:
+            raise InputError(f"--repeats must be ≥ 1, got {args.repeats}")
+        over["repeats"] = args.repeats
+    if args.sections is not None:
+        secs = tuple(s.strip() for s in args.sections.split(",") if s.strip())
+        bad = [s for s in secs if s not in SECTIONS]
+        if not secs or bad:
+            raise InputError(f"--sections: {args.sections!r} is not a subset of "
+                             f"{','.join(SECTIONS)}")
+        over["sections"] = secs
+    if args.tols is not None:
+        over["tols"] = _floats(args.tols, "--tols")
+    if args.pair_sizes is not None:
+        over["pair_sizes"] = _ints(args.pair_sizes, "--pair-sizes")
+    if args.mw_sizes is not None:
+        over["mw_sizes"] = _ints(args.mw_sizes, "--mw-sizes")
+    data = run_bench(quick=args.quick, progress=not args.no_progress, **over)
+    paths = write_report(data, args.output)
+    print(f"wrote {paths['markdown']}, {paths['json']}")
+    for f in paths["figures"].values():
+        print(f"figure: {f}")
+    failed = [n for n in SECTIONS if isinstance(data.get(n), dict) and "error" in data[n]]
+    for n in failed:
+        print(f"section {n} failed: {data[n]['error']}")
+    return 1 if failed else 0

@@ -1,0 +1,227 @@
+"""mwsim bench (issue 6 §1): the report machinery on a tiny configuration.
+
+No timed assertion: timings are only checked to be positive, finite numbers with an error.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+
+import numpy as np
+import pytest
+
+from mwsim.bench import report
+from mwsim.errors import InputError
+
+TINY = dict(tols=(1e-3, 1e-9), repeats=2, pair_sizes=(64, 128), mw_sizes=(32, 64),
+            pair_full_max=128, mw_full_max=32, pair_steps=30, mw_steps=3,
+            yardstick_sizes=(64,), evolver_lengths=(1.9,), evolver_level=0,
+            packing_count=16, train_count=2)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    data = report.run_bench(quick=True, progress=False, **TINY)
+    out = tmp_path_factory.mktemp("bench")
+    paths = report.write_report(data, out)
+    return data, paths, out
+
+
+def _numbers(obj):
+    if isinstance(obj, dict):
+        for v in obj.values():
+            yield from _numbers(v)
+    elif isinstance(obj, list):
+        for v in obj:
+            yield from _numbers(v)
+    elif isinstance(obj, (int, float)) and not isinstance(obj, bool):
+        yield obj
+
+
+def test_json_has_every_section_with_numbers_and_errors(tiny):
+    data, paths, _ = tiny
+    with open(paths["json"]) as fh:
+        text = fh.read()
+    assert "NaN" not in text and "Infinity" not in text
+    back = json.loads(text)
+    for name in report.SECTIONS:
+        assert name in back, name
+        assert "error" not in back[name], back[name]
+        assert all(math.isfinite(v) for v in _numbers(back[name]))
+    assert back["machine"]["cores"] >= 1 and len(back["machine"]["load_average"]) == 3
+    for r in back["speed_error"]["rows"]:
+        assert r["seconds"] > 0 and r["seconds_std"] >= 0 and r["repeats"] == 2
+    for model in ("pairwise", "morse-witten"):
+        rows = back["scaling"][model]["rows"]
+        assert [r["N"] for r in rows] == list(TINY["pair_sizes" if model == "pairwise"
+                                                   else "mw_sizes"])
+        for r in rows:
+            assert r["seconds_per_step"] > 0 and r["seconds_per_step_std"] >= 0
+            assert r["bytes_per_bubble"] > 0
+        full = [r for r in rows if "full_seconds" in r]
+        limit = TINY["pair_full_max" if model == "pairwise" else "mw_full_max"]
+        assert [r["N"] for r in full] == [r["N"] for r in rows if r["N"] <= limit]
+        assert all(r["full_converged"] and r["full_residual"] < 1e-10 for r in full)
+        assert back["scaling"][model]["growth"]["seconds_per_step"] is not None
+
+
+def test_markdown_names_every_figure_and_figures_exist(tiny):
+    data, paths, out = tiny
+    md = open(paths["markdown"]).read()
+    linked = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
+    expected = set(report.FIGURES) - ({"evolver"} if data["evolver"].get("skipped") else set())
+    assert set(paths["figures"]) == expected
+    for name in expected:
+        rel = f"benchmarks/{report.FIGURES[name]}"
+        assert rel in linked
+        png = out / rel
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "nan" not in md.lower().replace("nano", "")
+    assert data["machine"]["cpu"] in md and "load average" in md
+    assert "LAMMPS" in md
+
+
+def test_speed_error_converges_to_the_closed_form(tiny):
+    """The relaxed unit cell and train reproduce eqs. XBF4/XCf3 to about force_tol, and the
+    force error does not grow when force_tol shrinks."""
+    from mwsim.theory.capillary import force_from_length, wall_force
+
+    sec = tiny[0]["speed_error"]
+    f_B = float(force_from_length(sec["period"] / 2, sec["confinement"]))
+    assert sec["closed_form"]["f_B"] == pytest.approx(f_B, rel=1e-14)
+    assert sec["closed_form"]["f_C"] == pytest.approx(float(wall_force(f_B, sec["confinement"])),
+                                                      rel=1e-14)
+    by = {}
+    for r in sec["rows"]:
+        assert r["converged"] and r["residual"] < r["force_tol"]
+        # a residual r on a bubble moves its contact forces by O(r)
+        assert r["err_force"] < 20 * r["force_tol"]
+        by.setdefault((r["count"], r["method"]), []).append(r)
+    for rows in by.values():
+        rows.sort(key=lambda r: -r["force_tol"])
+        assert rows[-1]["err_force"] <= rows[0]["err_force"]
+        assert rows[-1]["err_force"] < 1e-8
+    cell = [r for r in sec["rows"] if r["count"] == 1]
+    assert all(r["err_L_B"] < 1e-12 for r in cell)   # L_B is the period in the unit cell
+
+
+def test_model_error_sections(tiny):
+    sec = tiny[0]["model_error"]
+    for cv in sec["capillary_closed_form"]["curves"]:
+        assert len(cv["f_B"]) == len(cv["L_B_mw"]) == len(cv["f_C_two_body"])
+        # the two-body law has no wall coupling: a visible error, not a tiny one
+        assert cv["max_err_L_B"] > 1e-3 and cv["max_rel_err_f_C"] > 1e-2
+        # MW lengths shorten as f_B grows on the stable branch (eq. XBF4)
+        assert np.all(np.diff(cv["L_B_mw"]) < 0)
+    pack = sec["engine"]["packing"]
+    assert pack["reference_converged"]
+    for m, e in pack["models"].items():
+        assert e["converged"], m
+        assert e["pressure_ref"] > 0 and e["pressure"] > 0
+        assert e["max_abs_force_err"] > 0
+        assert e["rel_pressure_err"] == pytest.approx(
+            abs(e["pressure"] - e["pressure_ref"]) / e["pressure_ref"])
+    train = sec["engine"]["capillary_train"]["models"]
+    assert all(e["contacts_ref"] == e["contacts"] for e in train.values())
+
+
+def test_evolver_section_matches_mw_or_says_why(tiny):
+    sec = tiny[0]["evolver"]
+    if sec["skipped"]:
+        assert "Evolver" in sec["note"]
+        return
+    (row,) = sec["rows"]
+    assert row["level"] == 0 and row["facets_full"] > 0
+    for g in row["groups"].values():
+        # level 0 is coarse (128 facets): MW and Evolver agree to a few tens of %
+        assert g["force_vw"] > 0 and abs(g["rel_err_mw"]) < 0.3
+
+
+def test_evolver_absent_is_a_note(monkeypatch):
+    import mwsim.evolver.run as run
+
+    def missing(explicit=None):
+        raise run.EvolverNotFound("no evolver on PATH")
+
+    monkeypatch.setattr(run, "find_evolver", missing)
+    sec = report.evolver_section((1.9,), 0)
+    assert sec["skipped"] and "no evolver on PATH" in sec["note"]
+    assert "Skipped" in report._md_evolver(sec)
+
+
+def test_lammps_absent_is_a_note(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "lammps", None)
+    ok, why = report.lammps_available()
+    assert not ok and "lammps" in why
+
+
+def test_lammps_relaxes_the_same_packing():
+    if not report.lammps_available()[0]:
+        pytest.skip("lammps is not importable (not installed in CI by design)")
+    out = report.lammps_yardstick(64)
+    assert out["fmax"] < 1e-10 and out["steps"] > 0 and out["energy"] > 0
+
+
+def test_growth_exponent_recovers_a_power_law():
+    N = np.array([100, 300, 1000, 3000, 10000])
+    rng = np.random.default_rng(0)
+    t = 2e-6 * N**1.3 * np.exp(rng.normal(0, 0.02, N.size))
+    g = report.growth_exponent(N, t)
+    assert g["exponent"] == pytest.approx(1.3, abs=3 * g["exponent_err"] + 1e-12)
+    assert 0 < g["exponent_err"] < 0.05
+    assert report.growth_exponent([100], [1.0]) is None
+
+
+def test_finite_json_has_no_nan():
+    out = report._finite_json({"a": float("nan"), "b": [np.float64(np.inf), np.int64(3)],
+                               "c": np.bool_(True)})
+    assert out == {"a": None, "b": [None, 3], "c": True}
+    json.dumps(out, allow_nan=False)
+
+
+@pytest.mark.parametrize("bad", [dict(tols=(2.0,)), dict(tols=("x",)), dict(repeats=0),
+                                 dict(sections=("nope",)), dict(colour="red"),
+                                 dict(pair_sizes=(4,))])
+def test_bad_options_raise_input_error(bad):
+    with pytest.raises(InputError):
+        if "pair_sizes" in bad:
+            report.scaling(bad["pair_sizes"], (32,))
+        else:
+            report.bench_config(True, **bad)
+
+
+@pytest.mark.parametrize("argv, word", [(["--repeats", "0"], "--repeats"),
+                                        (["--sections", "speed,oops"], "--sections"),
+                                        (["--tols", "abc"], "--tols"),
+                                        (["--tols", "5"], "tols")])
+def test_cli_bad_options_exit_2_with_message(argv, word, capsys, tmp_path):
+    from mwsim.cli import main
+
+    assert main(["bench", "--quick", "-o", str(tmp_path), *argv]) == 2
+    err = capsys.readouterr().err
+    assert "mwsim bench: error" in err and word in err
+
+
+def test_cli_output_must_be_a_folder(tmp_path, capsys):
+    from mwsim.cli import main
+
+    f = tmp_path / "file.txt"
+    f.write_text("x")
+    assert main(["bench", "--quick", "-o", str(f)]) == 2
+    assert "--output" in capsys.readouterr().err
+
+
+def test_cli_writes_the_report(tmp_path, capsys):
+    from mwsim.cli import main
+
+    rc = main(["bench", "--quick", "-o", str(tmp_path), "--sections", "speed_error",
+               "--tols", "1e-4", "--repeats", "1", "--no-progress"])
+    assert rc == 0
+    data = json.loads((tmp_path / "benchmarks.json").read_text())
+    assert data["config"]["sections"] == ["speed_error"] and data["quick"] is True
+    assert (tmp_path / "benchmarks" / "speed_error.png").is_file()
+    assert "speed_error.png" in (tmp_path / "benchmarks.md").read_text()
