@@ -100,10 +100,18 @@ def test_horizontal_train_matches_appendix_a_and_lifts_off_the_bottom_wall(confi
     from mwsim.scenes.builders import capillary_train
     from mwsim.theory import appendix_a
 
+    import warnings
+
+    from mwsim.errors import ValidityWarning
+
     Bo = 0.0432
-    res = relax(capillary_train(6, confinement, tilt_deg=0.0, bond=Bo), "morse-witten",
-                method="newton", force_tol=1e-10)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = relax(capillary_train(6, confinement, tilt_deg=0.0, bond=Bo), "morse-witten",
+                    method="newton", force_tol=1e-10)
     assert res.converged
+    warned = any(issubclass(w.category, ValidityWarning) for w in caught)
+    assert warned == (res.validity.worst > 1.0)      # at 0.83 the top wall passes f = 1
     sol = appendix_a.solve(0.0, 0.0, confinement, Bo, 0.0, warn=False)
     np.testing.assert_allclose(res.axial_length / 2, sol.L_B_over_2R0, rtol=1e-7)
     t = res.contacts
