@@ -141,16 +141,21 @@ def run_yardstick(sizes=(1000, 4096, 16384), threads=(1, 2), repeats: int = 3, s
     return rows
 
 
-def machine_description() -> str:
+def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo where it exists, else what platform reports)."""
     cpu = platform.processor() or platform.machine()
     try:
         with open("/proc/cpuinfo") as fh:
             for line in fh:
                 if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
+                    return line.split(":", 1)[1].strip()
     except OSError:
         pass
+    return cpu
+
+
+def machine_description() -> str:
+    cpu = cpu_model()
     import numba
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     return (f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, "

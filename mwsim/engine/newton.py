@@ -316,7 +316,6 @@ def _newton_loop(ff, x, n, force_tol, max_iter, max_step, observer, log_every, p
     ev = ff.evaluate(x)
     history = [ev.residual]
     mu = 1e-9
-    scale = 1.0
     for it in range(1, max_iter + 1):
         if ev.residual < force_tol:
             return NewtonResult(x, True, f"max |r| = {ev.residual:.3g} < force_tol = "
