@@ -39,17 +39,18 @@ def _count(value, name="count"):
 
 
 def isolated_half_length(confinement: float) -> float:
-    """L_B/2R0 of a lone bubble in the capillary (eq. aspectratio), 1 when it fits freely."""
-    from scipy.special import lambertw
+    """L_B/2R0 of a lone bubble in the capillary (eq. aspectratio), 1 when it fits freely.
 
-    x_C = float(confinement) - 1.0
-    if x_C >= 0:
-        return 1.0
-    arg = x_C * math.e / 2.0
-    if arg < -1.0 / math.e:
-        raise InputError(f"confinement W_C/2R0 = {confinement} is below 1 − 2/e²: the "
-                         f"Morse-Witten bubble cannot fit (eq. aspectratio has no real value)")
-    return 1.0 + 2.0 * x_C / float(lambertw(arg, -1).real)
+    The closed form of mwsim.theory.capillary.isolated_length (its W₋₁ is exact at the
+    branch point, where scipy's lambertw is not); below 1 − 2/e² no bubble fits: InputError.
+    """
+    from mwsim.errors import ModelValidityError
+    from mwsim.theory.capillary import isolated_length
+
+    try:
+        return float(isolated_length(float(confinement)))
+    except ModelValidityError as exc:
+        raise InputError(f"confinement W_C/2R0 = {confinement}: {exc}") from None
 
 
 def capillary_train(count: int, confinement: float, tilt_deg: float = 90.0, bond: float = 0.0,

@@ -67,16 +67,10 @@ CONTACTS = ("Bt", "Bb", "Ct", "Cb", "Cv")
 # the interaction law of one train bubble (eqs. Bt–xCb)
 # ---------------------------------------------------------------------------
 
-def _s(f: float) -> float:
-    return f / (4.0 * PI) * math.log(f / LAMBDA) if f > 0.0 else 0.0
-
-
-def _s_prime(f: float) -> float:
-    return (math.log(f / LAMBDA) + 1.0) / (4.0 * PI) if f > 0.0 else -math.inf
-
-
-def _phi(f: float) -> float:
-    return f * f * (1.0 + 3.0 * math.log(f / (8.0 * PI))) / (24.0 * PI) if f > 0.0 else 0.0
+# the self term s(f), its derivative and φ (φ' = s) are the Morse-Witten core's ufuncs
+from mwsim.models.morse_witten import phi as _phi  # noqa: E402
+from mwsim.models.morse_witten import s as _s  # noqa: E402
+from mwsim.models.morse_witten import s_prime as _s_prime  # noqa: E402
 
 
 @dataclass(frozen=True)

@@ -42,7 +42,7 @@ G_HALF_PI = -1.0 / (8.0 * PI)
 #: G(π) = 5/24π (eq. Gpi).
 G_PI = 5.0 / (24.0 * PI)
 #: Λ = 8π e^(−5/6) (Appendix A): s(f) = (f/4π) ln(f/Λ).
-LAMBDA = 8.0 * PI * math.exp(-5.0 / 6.0)
+from mwsim.models.morse_witten import LAMBDA  # noqa: E402  (8π e^(−5/6), the MW core's)
 #: Largest wall force on the W₋₁ branch: f_C = 8π/e² where a e/8π = −1/e.
 F_C_BRANCH = 8.0 * PI / E**2
 #: Smallest confinement with a real isolated-bubble solution: 1 − 2/e² ≈ 0.7293.
