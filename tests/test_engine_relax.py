@@ -109,7 +109,7 @@ def test_single_free_bubble_and_rattler():
 
 @pytest.fixture(scope="module")
 def packing():
-    return random_packing(64, 0.72, 0.1, seed=7)
+    return random_packing(300, 0.72, 0.1, seed=7)     # N ≈ 300, as issue 3 asks
 
 
 @pytest.mark.parametrize("model", ["morse-witten", "harmonic", "two-body", "hertz"])
