@@ -258,8 +258,16 @@ def _pair_forces_serial(x, radii, pi, pj, svec, law, p0, p1, wpts, wnrm, body, F
         F[i, 0] = body[i, 0]
         F[i, 1] = body[i, 1]
         F[i, 2] = body[i, 2]
+    U = _pair_range(x, radii, pi, pj, svec, law, p0, p1, 0, pi.shape[0], F)
+    U += _wall_forces(x, radii, law, p0, p1, wpts, wnrm, F)
+    return U
+
+
+@njit(cache=True)
+def _pair_range(x, radii, pi, pj, svec, law, p0, p1, lo, hi, F):
+    """Add the forces of candidate pairs lo:hi to F (a on −, b on +); return their energy."""
     U = 0.0
-    for c in range(pi.shape[0]):
+    for c in range(lo, hi):
         i = pi[c]
         j = pj[c]
         d0 = x[j, 0] + svec[c, 0] - x[i, 0]
@@ -278,7 +286,6 @@ def _pair_forces_serial(x, radii, pi, pj, svec, law, p0, p1, wpts, wnrm, body, F
             F[j, 0] += g * d0
             F[j, 1] += g * d1
             F[j, 2] += g * d2
-    U += _wall_forces(x, radii, law, p0, p1, wpts, wnrm, F)
     return U
 
 
@@ -319,27 +326,7 @@ def _pair_forces_parallel(x, radii, pi, pj, svec, law, p0, p1, wpts, wnrm, body,
                 Ft[i, 2] = 0.0
         lo = (m * t) // nchunk
         hi = (m * (t + 1)) // nchunk
-        U = 0.0
-        for c in range(lo, hi):
-            i = pi[c]
-            j = pj[c]
-            d0 = x[j, 0] + svec[c, 0] - x[i, 0]
-            d1 = x[j, 1] + svec[c, 1] - x[i, 1]
-            d2 = x[j, 2] + svec[c, 2] - x[i, 2]
-            sig = radii[i] + radii[j]
-            r2 = d0 * d0 + d1 * d1 + d2 * d2
-            if r2 < sig * sig:
-                d = math.sqrt(r2)
-                fc, uc, _ = pair_law(law, p0, p1, d, sig, 0.5 * sig)
-                U += uc
-                g = fc / d
-                Ft[i, 0] -= g * d0
-                Ft[i, 1] -= g * d1
-                Ft[i, 2] -= g * d2
-                Ft[j, 0] += g * d0
-                Ft[j, 1] += g * d1
-                Ft[j, 2] += g * d2
-        Ubuf[t] = U
+        Ubuf[t] = _pair_range(x, radii, pi, pj, svec, law, p0, p1, lo, hi, Ft)
     U = 0.0
     for t in range(nchunk):
         U += Ubuf[t]
