@@ -69,6 +69,24 @@ def green_dcos(c):
 
 
 @njit(cache=True)
+def _put_direction_terms(rows, cols, vals, n, row, col_partner, col_self, scale, u, v, c):
+    """Triplets of ∂/∂X of a unit direction v toward a partner: w_q = scale (u_q − c v_q)
+    on the partner's coordinates (col_partner + q) and −w_q on the bubble's own (col_self + q).
+    Returns the next free triplet index."""
+    for q in range(3):
+        w = scale * (u[q] - c * v[q])
+        rows[n] = row
+        cols[n] = col_partner + q
+        vals[n] = w
+        n += 1
+        rows[n] = row
+        cols[n] = col_self + q
+        vals[n] = -w
+        n += 1
+    return n
+
+
+@njit(cache=True)
 def _mw_bordered(offsets, entry_contact, entry_dir, entry_partner, entry_dist, F, Gflat,
                  gofs, Hb, ia, nA, mu):
     """COO triplets of [[H_AA, B], [C, D − μI]] (see the module docstring)."""
@@ -122,30 +140,12 @@ def _mw_bordered(offsets, entry_contact, entry_dir, entry_partner, entry_dist, F
                     c = ui[0] * uj[0] + ui[1] * uj[1] + ui[2] * uj[2]
                     coef = -green_dcos(c) * Fj
                     if mov_i:
-                        di = entry_dist[ei]
-                        for q in range(3):
-                            w = coef * (uj[q] - c * ui[q]) / di
-                            rows[n] = row
-                            cols[n] = nA + 3 * pi + q
-                            vals[n] = w
-                            n += 1
-                            rows[n] = row
-                            cols[n] = xb + q
-                            vals[n] = -w
-                            n += 1
+                        n = _put_direction_terms(rows, cols, vals, n, row, nA + 3 * pi, xb,
+                                                 coef / entry_dist[ei], uj, ui, c)
                     pj = entry_partner[ej]
                     if pj >= 0 and pj != b:
-                        dj = entry_dist[ej]
-                        for q in range(3):
-                            w = coef * (ui[q] - c * uj[q]) / dj
-                            rows[n] = row
-                            cols[n] = nA + 3 * pj + q
-                            vals[n] = w
-                            n += 1
-                            rows[n] = row
-                            cols[n] = xb + q
-                            vals[n] = -w
-                            n += 1
+                        n = _put_direction_terms(rows, cols, vals, n, row, nA + 3 * pj, xb,
+                                                 coef / entry_dist[ej], ui, uj, c)
                 # C block: ∂r_b/∂F_c = −u_e
                 for q in range(3):
                     rows[n] = xb + q
