@@ -156,3 +156,73 @@ def test_parallel_unloaded_candidate_gives_no_nan():
     sol = solve_contact_forces(one_bubble([[0, 0, 1], [0, 0, -1], [0, 0, 1]], [-0.05, -0.05, 0.2]))
     assert np.all(np.isfinite(sol.forces)) and np.all(np.isfinite(sol.x_entries))
     assert sol.forces[2] == 0.0
+
+
+def _packing_problem(n=150, seed=4):
+    from mwsim.engine.relax import ForceField, relax
+    from mwsim.scenes.builders import random_packing
+
+    sc = random_packing(n, 0.74, 0.1, seed=seed)
+    r = relax(sc, "mw", force_tol=1e-3)
+    ev = ForceField(sc, "mw").evaluate(r.positions)
+    return sc, r.positions, ev
+
+
+def test_solution_does_not_depend_on_the_thread_count():
+    """The per-bubble kernels run in parallel over bubbles but sum over contacts serially,
+    so one and two numba threads give the same forces bit for bit."""
+    import numba
+
+    _, _, ev = _packing_problem()
+    p = ev.problem
+    F0 = 0.9 * ev.forces
+    old = numba.get_num_threads()
+    try:
+        sols = []
+        for threads in (1, min(2, numba.config.NUMBA_NUM_THREADS)):
+            numba.set_num_threads(threads)
+            sols.append(solve_contact_forces(p, F0.copy()))
+    finally:
+        numba.set_num_threads(old)
+    assert np.array_equal(sols[0].forces, sols[1].forces)
+    assert np.array_equal(sols[0].bubble_energy, sols[1].bubble_energy)
+    assert sols[0].iterations == sols[1].iterations
+
+
+def test_loose_tolerance_is_met_and_tight_one_far_exceeded():
+    """The inexact-Newton forcing: a loose tolerance (FIRE far from equilibrium) is met,
+    and the default tight one lands below it; both maximise the same Π*."""
+    _, _, ev = _packing_problem()
+    p = ev.problem
+    rng = np.random.default_rng(2)
+    q = InnerProblem(p.radii, p.offsets, p.entry_contact, p.entry_dir,
+                     p.gaps + 1e-4 * rng.standard_normal(p.gaps.size))
+    loose = solve_contact_forces(q, ev.forces.copy(), tol=1e-5)
+    tight = solve_contact_forces(q, ev.forces.copy())
+    for sol, tol in ((loose, 1e-5), (tight, 1e-13 * p.radii.max())):
+        g = np.bincount(q.entry_contact, weights=q.radii[q.entry_bubble] * sol.x_entries,
+                        minlength=q.n_contacts) - q.gaps
+        pg = np.where(sol.forces > 0, g, np.maximum(g, 0.0))
+        assert np.abs(pg).max() < tol
+    assert np.abs(loose.forces - tight.forces).max() < 1e-3
+    assert tight.iterations >= loose.iterations
+
+
+def test_warm_start_by_candidate_index_equals_matching_by_identity():
+    """Between neighbour-list builds the warm start looks contacts up by candidate index;
+    it must give what matching the contact identities (a, b, wall, shift) gives."""
+    from mwsim.engine.relax import _contact_keys
+
+    sc, x, _ = _packing_problem(60, seed=7)
+    from mwsim.engine.relax import ForceField
+
+    ff = ForceField(sc, "mw")
+    ff.evaluate(x)
+    moved = x + np.random.default_rng(3).normal(0, 2e-3, x.shape)
+    cs = ff._find(moved, 0.6 * ff.margin)          # a smaller margin: a different table
+    keys = _contact_keys(cs, sc.n_bubbles, 0)
+    by_index = ff._warm_start(keys)
+    ff._prev_source = None
+    by_identity = ff._warm_start(keys)
+    assert np.array_equal(by_index, by_identity)
+    assert np.count_nonzero(by_index) > 0

@@ -75,3 +75,46 @@ def test_newton_and_fire_agree():
     assert a.converged and b.converged
     assert np.allclose(a.positions, b.positions, atol=1e-9)
     assert b.info["newton_iterations"] >= 1
+
+
+@pytest.fixture(scope="module")
+def medium_packing():
+    """A 3D packing near its MW equilibrium (FIRE to 1e-5, where relax hands over)."""
+    sc = random_packing(120, 0.74, 0.1, seed=3)
+    r = relax(sc, "mw", force_tol=1e-5)
+    return sc, r.positions
+
+
+def test_krylov_step_equals_the_dense_step(medium_packing):
+    """GMRES on the Schur complement J = D − C H⁻¹ B (KrylovSystem) solves the same system
+    as the dense bordered solve, for small and large Levenberg–Marquardt shifts μ (up to
+    a rigid translation: the null space of a periodic packing, fixed only by μ)."""
+    from mwsim.engine.newton import KrylovSystem, mw_system
+
+    sc, x0 = medium_packing
+    ev = ForceField(sc, "mw").evaluate(x0)
+    r = ev.net.ravel()
+    ks = KrylovSystem(ev, sc.n_bubbles)
+    for mu in (1e-9, 1e-2):
+        M, nA, _ = mw_system(ev, mu)
+        dense = np.linalg.solve(M.toarray(), np.concatenate([np.zeros(nA), -r]))[nA:]
+        krylov = ks.solve(r, mu, 1e-12)
+        diff = (krylov - dense).reshape(-1, 3)
+        diff -= diff.mean(axis=0)
+        assert np.abs(diff).max() < 1e-8 * np.abs(dense).max()
+    assert ks.gmres_iterations > 0
+
+
+def test_newton_krylov_converges_quadratically(medium_packing, monkeypatch):
+    """The Newton–Krylov path (forced here by DENSE_BELOW = 0; used above 3000 unknowns)
+    reaches 1e-10 from FIRE's hand-over point in a few iterations, as the dense one does."""
+    import mwsim.engine.newton as newton
+
+    sc, x0 = medium_packing
+    dense = newton_relax(ForceField(sc, "mw"), x0, force_tol=1e-10)
+    monkeypatch.setattr(newton, "DENSE_BELOW", 0)
+    kr = newton_relax(ForceField(sc, "mw"), x0, force_tol=1e-10)
+    assert dense.converged and kr.converged, (dense.reason, kr.reason)
+    assert kr.iterations <= dense.iterations + 1 <= 7
+    shift = kr.positions - dense.positions            # equal up to a rigid translation
+    assert np.abs(shift - shift.mean(axis=0)).max() < 1e-9

@@ -4,12 +4,14 @@ Protocol: the yardstick (mwsim.bench.yardstick: 50:50 radii 0.5/0.7, periodic cu
 φ = 0.70, uniform random start with numpy default_rng(seed), harmonic FIRE to 1e-10) is
 relaxed first with the fused pairwise FIRE (timed: the pairwise time). Its relaxed
 positions are then relaxed again under morse-witten with ``mwsim.relax`` (radii as bubble
-radii, gas fraction 0.70, force_tol 1e-10; method "fire" or "newton"). Reported: steps
-(FIRE steps + Newton iterations), total seconds, ms per step, µs per bubble-step, the
-ratio MW time / pairwise time (target ≤ 5), and memory per bubble (tracemalloc peak of
-the MW relaxation / N; target ≤ 2 KB). Compilation is excluded (a warm-up on N = 64).
+radii, gas fraction 0.70, force_tol 1e-10; method "fire", or "newton": FIRE to
+max |r| = NEWTON_START = 1e-5, then Newton — dense below 3000 unknowns, Newton–Krylov
+above). Reported: steps (FIRE steps + Newton iterations), total seconds, ms per step,
+µs per bubble-step, the ratio MW time / pairwise time (target ≤ 5), and memory per bubble
+(tracemalloc peak of the MW relaxation / N; target ≤ 2 KB). Compilation is excluded (a
+warm-up on N = 64).
 
-Command line: ``python -m mwsim.bench.engine_mw [--sizes 1000,4096] [--method fire]
+Command line: ``python -m mwsim.bench.engine_mw [--sizes 1000,4096] [--method fire,newton]
 [--max-steps 200000] [--seed 0]``.
 """
 
@@ -21,6 +23,10 @@ import sys
 import time
 import tracemalloc
 
+
+
+#: residual at which method "newton" hands over from FIRE (see mwsim.bench.report.MW_FULL)
+NEWTON_START = 1e-5
 
 
 def _mw_scene(relaxed):
@@ -40,7 +46,8 @@ def run_one(N: int, seed: int = 0, method: str = "fire", max_steps: int = 200_00
         tracemalloc.start()
     c0 = time.process_time()
     t0 = time.perf_counter()
-    res = relax(scene, "morse-witten", method=method, max_steps=max_steps, warn=False)
+    extra = {"newton_start": NEWTON_START} if method == "newton" else {}
+    res = relax(scene, "morse-witten", method=method, max_steps=max_steps, warn=False, **extra)
     seconds = time.perf_counter() - t0
     cpu = time.process_time() - c0
     peak = tracemalloc.get_traced_memory()[1] if memory else float("nan")
@@ -77,16 +84,23 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m mwsim.bench.engine_mw", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", default="1000,4096")
-    ap.add_argument("--method", default="fire", choices=("fire", "newton"))
+    ap.add_argument("--method", default="fire,newton",
+                    help="comma-separated: fire, newton (default both)")
     ap.add_argument("--max-steps", type=int, default=200_000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-memory", action="store_true", help="skip tracemalloc (it slows numpy)")
     a = ap.parse_args(argv)
-    run_one(64, a.seed, a.method, memory=False)          # compile everything first
+    methods = [m.strip() for m in a.method.split(",") if m.strip()]
+    bad = [m for m in methods if m not in ("fire", "newton")]
+    if bad:
+        ap.error(f"--method {','.join(bad)} not allowed; allowed: fire, newton")
+    for m in methods:
+        run_one(64, a.seed, m, memory=False)          # compile everything first
     rows = []
     for N in (int(s) for s in a.sizes.split(",")):
-        rows.append(run_one(N, a.seed, a.method, a.max_steps, memory=not a.no_memory))
-        print(format_rows(rows[-1:]).splitlines()[-1], flush=True)
+        for m in methods:
+            rows.append(run_one(N, a.seed, m, a.max_steps, memory=not a.no_memory))
+            print(format_rows(rows[-1:]).splitlines()[-1], flush=True)
     print(format_rows(rows))
     return 0
 

@@ -46,7 +46,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from mwsim.errors import ContactGeometryError, ConvergenceError, ModelValidityError
 from mwsim.models.morse_witten import (F_TURN, MIN_CONTACT_ANGLE_DEG, green_cos, phi, s,
@@ -60,29 +60,42 @@ RUNAWAY = 3
 #: cos of the smallest angle used inside G: directions closer than this are clamped in
 #: the iteration (G stays finite, no inf·0 = NaN) and reported if both are loaded.
 _COS_CLAMP = math.cos(math.radians(1e-3))
+FAST = {'reassoc', 'contract', 'nsz', 'arcp'}
 _COS_MIN_ANGLE = math.cos(math.radians(MIN_CONTACT_ANGLE_DEG))
 
 
 # ---------------------------------------------------------------------------
 # per-bubble Green blocks and evaluations over the CSR lists
+#
+# Every per-bubble loop runs in parallel over bubbles (numba prange) and writes only its
+# own bubble's entries; sums over contacts are serial gathers through ``c_ent``. So the
+# results do not depend on the number of threads, bit for bit.
 # ---------------------------------------------------------------------------
 
 @njit(cache=True)
-def green_blocks(offsets, entry_dir):
-    """Flat per-bubble Green matrices: block b is G[gofs[b]: gofs[b] + k_b²] (row-major)."""
+def _green_offsets(offsets):
     nb = offsets.shape[0] - 1
     gofs = np.zeros(nb + 1, dtype=np.int64)
     for b in range(nb):
         k = offsets[b + 1] - offsets[b]
         gofs[b + 1] = gofs[b] + k * k
+    return gofs
+
+
+@njit(cache=True, parallel=True, fastmath=FAST)
+def green_blocks(offsets, entry_dir):
+    """Flat per-bubble Green matrices G(cos θ_ee') (eq. green; zero diagonal): block b is
+    G[gofs[b]: gofs[b] + k_b²] (row-major)."""
+    nb = offsets.shape[0] - 1
+    gofs = _green_offsets(offsets)
     G = np.zeros(gofs[nb])
-    for b in range(nb):
+    for b in prange(nb):
         lo = offsets[b]
         k = offsets[b + 1] - lo
         base = gofs[b]
         for i in range(k):
+            u = entry_dir[lo + i]
             for j in range(i + 1, k):
-                u = entry_dir[lo + i]
                 v = entry_dir[lo + j]
                 c = u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
                 if c > _COS_CLAMP:
@@ -94,74 +107,21 @@ def green_blocks(offsets, entry_dir):
 
 
 @njit(cache=True)
-def entry_displacements(offsets, entry_contact, G, gofs, radii, F, xe):
-    """x_e = s(f_e) − Σ_{e'≠e} G_ee' f_e' per entry (eq. interactionlaw), f = F/R_b."""
-    nb = offsets.shape[0] - 1
-    for b in range(nb):
-        lo = offsets[b]
-        k = offsets[b + 1] - lo
-        R = radii[b]
-        base = gofs[b]
-        for i in range(k):
-            acc = s(F[entry_contact[lo + i]] / R)
-            for j in range(k):
-                if j != i:
-                    fj = F[entry_contact[lo + j]]
-                    if fj != 0.0:
-                        acc -= G[base + i * k + j] * fj / R
-            xe[lo + i] = acc
-
-
-@njit(cache=True)
-def gradient(offsets, entry_contact, G, gofs, radii, F, gaps, xe, g):
-    """g_c = ∂Π*/∂F_c = Σ_{e∈c} R_b x_e − δ_c (fills xe and g)."""
-    entry_displacements(offsets, entry_contact, G, gofs, radii, F, xe)
+def _gather_gradient(c_ent, entry_bubble, radii, xe, gaps, g):
+    """g_c = Σ_{e∈c} R_b x_e − δ_c from the entries' x (one or two entries per contact)."""
     for c in range(g.shape[0]):
-        g[c] = -gaps[c]
-    nb = offsets.shape[0] - 1
-    for b in range(nb):
-        R = radii[b]
-        for e in range(offsets[b], offsets[b + 1]):
-            g[entry_contact[e]] += R * xe[e]
-
-
-@njit(cache=True)
-def bubble_potentials(offsets, entry_contact, G, gofs, radii, F, out):
-    """R_b² Φ_b(F/R_b) per bubble (units γR0²)."""
-    nb = offsets.shape[0] - 1
-    for b in range(nb):
-        lo = offsets[b]
-        k = offsets[b + 1] - lo
-        R = radii[b]
-        base = gofs[b]
-        tot = 0.0
-        for i in range(k):
-            fi = F[entry_contact[lo + i]] / R
-            if fi == 0.0:
-                continue
-            tot += phi(fi)
-            for j in range(i + 1, k):
-                fj = F[entry_contact[lo + j]] / R
-                if fj != 0.0:
-                    tot -= G[base + i * k + j] * fi * fj
-        out[b] = R * R * tot
-
-
-@njit(cache=True)
-def objective(offsets, entry_contact, G, gofs, radii, F, gaps, work):
-    """Π*(F) = Σ_b R_b² Φ_b(F/R_b) − Σ_c F_c δ_c."""
-    bubble_potentials(offsets, entry_contact, G, gofs, radii, F, work)
-    tot = 0.0
-    for b in range(work.shape[0]):
-        tot += work[b]
-    for c in range(F.shape[0]):
-        tot -= F[c] * gaps[c]
-    return tot
+        e0 = c_ent[c, 0]
+        acc = -gaps[c] + radii[entry_bubble[e0]] * xe[e0]
+        e1 = c_ent[c, 1]
+        if e1 >= 0:
+            acc += radii[entry_bubble[e1]] * xe[e1]
+        g[c] = acc
 
 
 @njit(cache=True)
 def _hessian_blocks(offsets, entry_contact, G, gofs, radii, F, Hb):
-    """Per-bubble ∇²Φ_b = diag(s'(f_e)) − G (flat, same layout as G)."""
+    """Per-bubble ∇²Φ_b = diag(s'(f_e)) − G (flat, same layout as G); for the Newton
+    Jacobian. The inner solve itself keeps only the diagonal (:func:`_hessian_diagonal`)."""
     nb = offsets.shape[0] - 1
     for b in range(nb):
         lo = offsets[b]
@@ -175,104 +135,143 @@ def _hessian_blocks(offsets, entry_contact, G, gofs, radii, F, Hb):
             Hb[base + i * k + i] = s_prime(fi) if fi > 0.0 else -1e300
 
 
+@njit(cache=True, parallel=True)
+def _hessian_diagonal(offsets, entry_contact, radii, F, hd):
+    """hd_e = s'(f_e), the diagonal of ∇²Φ_b (its off-diagonal is −G); −1e300 at f = 0."""
+    nb = offsets.shape[0] - 1
+    for b in prange(nb):
+        R = radii[b]
+        for e in range(offsets[b], offsets[b + 1]):
+            fi = F[entry_contact[e]] / R
+            hd[e] = s_prime(fi) if fi > 0.0 else -1e300
+
+
 @njit(cache=True)
-def _block_cholesky_ok(Hb, base, k, lo, entry_contact, free, shift, L, idx):
-    """Cholesky of −(Hb + shift·I) restricted to entries whose contact is free."""
+def _block_cholesky_ok(G, hd, base, k, lo, entry_contact, free, shift, L, idx, inv):
+    """Cholesky of −(∇²Φ_b + shift·I) = G − diag(hd) + shift·I on the free entries."""
     n = 0
     for i in range(k):
         if free[entry_contact[lo + i]]:
             idx[n] = i
             n += 1
     for a in range(n):
+        ia = idx[a]
         for bb in range(a + 1):
-            acc = -Hb[base + idx[a] * k + idx[bb]]
+            ib = idx[bb]
             if a == bb:
-                acc += shift
+                acc = shift - hd[lo + ia]
+            else:
+                acc = G[base + ia * k + ib]
             for c in range(bb):
                 acc -= L[a, c] * L[bb, c]
             if a == bb:
                 if not (acc > 0.0):
                     return False
                 L[a, a] = math.sqrt(acc)
+                inv[a] = 1.0 / L[a, a]
             else:
-                L[a, bb] = acc / L[bb, bb]
+                L[a, bb] = acc * inv[bb]
     return True
 
 
-@njit(cache=True)
-def _definite_shifts(offsets, entry_contact, Hb, gofs, free, shifts, kmax):
+@njit(cache=True, parallel=True)
+def _definite_shifts(offsets, entry_contact, G, hd, gofs, free, shifts, kmax):
     """Per-bubble diagonal shift τ_b ≥ 0 making −(∇²Φ_b − τ_b I) SPD on free entries.
 
     Returns the first bubble needing a shift (−1 if none).
     """
     nb = offsets.shape[0] - 1
-    L = np.zeros((kmax, kmax))
-    idx = np.empty(kmax, dtype=np.int64)
-    first = -1
-    for b in range(nb):
-        lo = offsets[b]
-        k = offsets[b + 1] - lo
-        shifts[b] = 0.0
-        if k == 0:
-            continue
-        base = gofs[b]
-        tau = 0.0
-        while not _block_cholesky_ok(Hb, base, k, lo, entry_contact, free, tau, L, idx):
-            tau = 1e-3 if tau == 0.0 else 10.0 * tau
-            if tau > 1e14:
-                break
-        shifts[b] = tau
-        if tau > 0.0 and first < 0:
-            first = b
-    return first
-
-
-@njit(cache=True)
-def _neg_hess_matvec(offsets, entry_contact, Hb, gofs, shifts, free, v, y):
-    """y = −(H + shifts) v on the free contacts (matrix-free over bubble blocks)."""
-    for c in range(y.shape[0]):
-        y[c] = 0.0
-    nb = offsets.shape[0] - 1
-    for b in range(nb):
-        lo = offsets[b]
-        k = offsets[b + 1] - lo
-        base = gofs[b]
-        for i in range(k):
-            ci = entry_contact[lo + i]
-            if not free[ci]:
+    nchunk = min(nb, 16)
+    for t in prange(nchunk):
+        L = np.zeros((kmax, kmax))
+        idx = np.empty(kmax, dtype=np.int64)
+        inv = np.empty(kmax)
+        for b in range(t * nb // nchunk, (t + 1) * nb // nchunk):
+            lo = offsets[b]
+            k = offsets[b + 1] - lo
+            shifts[b] = 0.0
+            if k == 0:
                 continue
-            acc = shifts[b] * v[ci]
-            for j in range(k):
-                cj = entry_contact[lo + j]
-                if free[cj]:
-                    acc -= Hb[base + i * k + j] * v[cj]
-            y[ci] += acc
-
-
-@njit(cache=True)
-def _neg_hess_diagonal(offsets, entry_contact, Hb, gofs, shifts, diag):
-    """Diagonal of −(H + shifts): Σ over the contact's entries (and their cross terms)."""
-    for c in range(diag.shape[0]):
-        diag[c] = 0.0
-    nb = offsets.shape[0] - 1
+            base = gofs[b]
+            tau = 0.0
+            while not _block_cholesky_ok(G, hd, base, k, lo, entry_contact, free, tau, L,
+                                         idx, inv):
+                tau = 1e-3 if tau == 0.0 else 10.0 * tau
+                if tau > 1e14:
+                    break
+            shifts[b] = tau
     for b in range(nb):
+        if shifts[b] > 0.0:
+            return b
+    return -1
+
+
+@njit(cache=True, parallel=True, fastmath=FAST)
+def _neg_hess_entries(offsets, entry_contact, G, gofs, hd, shifts, free, v, vm, ye):
+    """Per entry e of a free contact: ye_e = (τ_b − s'(f_e)) v_e + Σ_e' G_ee' v_e' (free e')."""
+    nb = offsets.shape[0] - 1
+    for b in prange(nb):
         lo = offsets[b]
         k = offsets[b + 1] - lo
         base = gofs[b]
         for i in range(k):
-            ci = entry_contact[lo + i]
-            diag[ci] += shifts[b]
-            for j in range(k):
-                if entry_contact[lo + j] == ci:
-                    diag[ci] -= Hb[base + i * k + j]
+            c = entry_contact[lo + i]
+            vm[lo + i] = v[c] if free[c] else 0.0
+        for i in range(k):
+            if not free[entry_contact[lo + i]]:
+                ye[lo + i] = 0.0
+                continue
+            acc = (shifts[b] - hd[lo + i]) * vm[lo + i]
+            row = base + i * k
+            for j in range(k):               # G_ii = 0
+                acc += G[row + j] * vm[lo + j]
+            ye[lo + i] = acc
 
 
 @njit(cache=True)
-def pcg(offsets, entry_contact, Hb, gofs, shifts, free, rhs, out, rtol, maxiter):
+def _neg_hess_matvec(offsets, entry_contact, c_ent, G, gofs, hd, shifts, free, v, vm, ye, y):
+    """y = −(H + shifts) v on the free contacts (matrix-free over bubble blocks)."""
+    _neg_hess_entries(offsets, entry_contact, G, gofs, hd, shifts, free, v, vm, ye)
+    for c in range(y.shape[0]):
+        if free[c]:
+            acc = ye[c_ent[c, 0]]
+            e1 = c_ent[c, 1]
+            if e1 >= 0:
+                acc += ye[e1]
+            y[c] = acc
+        else:
+            y[c] = 0.0
+
+
+@njit(cache=True)
+def _neg_hess_diagonal(offsets, c_ent, entry_bubble, G, gofs, hd, shifts, diag):
+    """Diagonal of −(H + shifts): Σ over the contact's entries (and, for a self-image
+    contact, the G coupling between its two entries)."""
+    for c in range(diag.shape[0]):
+        e0 = c_ent[c, 0]
+        b0 = entry_bubble[e0]
+        acc = shifts[b0] - hd[e0]
+        e1 = c_ent[c, 1]
+        if e1 >= 0:
+            b1 = entry_bubble[e1]
+            acc += shifts[b1] - hd[e1]
+            if b1 == b0:
+                lo = offsets[b0]
+                k = offsets[b0 + 1] - lo
+                acc += 2.0 * G[gofs[b0] + (e0 - lo) * k + (e1 - lo)]
+        diag[c] = acc
+
+
+@njit(cache=True)
+def pcg(offsets, entry_contact, c_ent, entry_bubble, G, gofs, hd, shifts, free, rhs, out,
+        rtol, maxiter):
     """Solve −(H + shifts)_FF out = rhs_F by Jacobi-preconditioned CG; returns iterations."""
     m = rhs.shape[0]
+    ne = entry_contact.shape[0]
     diag = np.empty(m)
-    _neg_hess_diagonal(offsets, entry_contact, Hb, gofs, shifts, diag)
+    _neg_hess_diagonal(offsets, c_ent, entry_bubble, G, gofs, hd, shifts, diag)
+    vm = np.empty(ne)
+    ye = np.empty(ne)
     r = np.zeros(m)
     z = np.zeros(m)
     p = np.zeros(m)
@@ -292,7 +291,7 @@ def pcg(offsets, entry_contact, Hb, gofs, shifts, free, rhs, out, rtol, maxiter)
             p[c] = z[c]
             rz += r[c] * z[c]
     for it in range(maxiter):
-        _neg_hess_matvec(offsets, entry_contact, Hb, gofs, shifts, free, p, q)
+        _neg_hess_matvec(offsets, entry_contact, c_ent, G, gofs, hd, shifts, free, p, vm, ye, q)
         pq = 0.0
         for c in range(m):
             pq += p[c] * q[c]
@@ -398,6 +397,44 @@ def _restart_targets(offsets, entry_contact, entry_bubble, G, gofs, radii, F, g,
 # the solver
 # ---------------------------------------------------------------------------
 
+@njit(cache=True, parallel=True, fastmath=FAST)
+def _bubble_terms(offsets, entry_contact, G, gofs, radii, F, xe, pot):
+    """One pass per bubble: x_e = s(f_e) − Σ_e' G_ee' f_e' (eq. interactionlaw) and
+    R_b² Φ_b = R_b² [Σ_e φ(f_e) − ½ Σ_e f_e Σ_e' G_ee' f_e'] (the potential whose gradient is x)."""
+    nb = offsets.shape[0] - 1
+    for b in prange(nb):
+        lo = offsets[b]
+        k = offsets[b + 1] - lo
+        R = radii[b]
+        base = gofs[b]
+        tot = 0.0
+        for i in range(k):
+            acc = 0.0
+            row = base + i * k
+            for j in range(k):              # G_ii = 0
+                acc += G[row + j] * F[entry_contact[lo + j]]
+            fi = F[entry_contact[lo + i]] / R
+            acc /= R
+            xe[lo + i] = s(fi) - acc
+            if fi != 0.0:
+                tot += phi(fi) - 0.5 * fi * acc
+        pot[b] = R * R * tot
+
+
+@njit(cache=True)
+def _evaluate(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, gaps, xe, g,
+              pot):
+    """Π*(F) = Σ_b R_b² Φ_b − Σ_c F_c δ_c, filling x per entry, g = ∇Π* and R_b² Φ_b."""
+    _bubble_terms(offsets, entry_contact, G, gofs, radii, F, xe, pot)
+    _gather_gradient(c_ent, entry_bubble, radii, xe, gaps, g)
+    tot = 0.0
+    for b in range(pot.shape[0]):
+        tot += pot[b]
+    for c in range(F.shape[0]):
+        tot -= F[c] * gaps[c]
+    return tot
+
+
 @njit(cache=True)
 def _projected_gradient(F, g):
     m = 0.0
@@ -409,9 +446,10 @@ def _projected_gradient(F, g):
 
 
 @njit(cache=True)
-def _arc_search(offsets, entry_contact, G, gofs, radii, F, gaps, g, d, psi0, work, Ft,
-                pg0, xe_work, g_work):
-    """Armijo backtracking along the projected arc P(F + t d); True if accepted.
+def _arc_search(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, gaps, g, d,
+                psi0, pg0, Ft, xe_t, g_t, pot_t):
+    """Armijo backtracking along the projected arc P(F + t d). Returns (accepted, Π*(Ft));
+    on acceptance Ft, xe_t, g_t, pot_t hold the new point and its evaluation.
 
     Near the solution the gain g·ΔF falls below the round-off of Π* (1e-13 |Π*|); a step
     is then accepted when Π* did not drop beyond round-off AND the projected gradient
@@ -426,17 +464,38 @@ def _arc_search(offsets, entry_contact, G, gofs, radii, F, gaps, g, d, psi0, wor
             v = F[c] + t * d[c]
             Ft[c] = v if v > 0.0 else 0.0
             gain += g[c] * (Ft[c] - F[c])
-        psi = objective(offsets, entry_contact, G, gofs, radii, Ft, gaps, work)
+        psi = _evaluate(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, Ft, gaps,
+                        xe_t, g_t, pot_t)
         if gain < noise:
             # round-off regime: Π* cannot resolve the gain; the projected gradient must fall
             if pg0 > 0.0 and psi >= psi0 - noise:
-                gradient(offsets, entry_contact, G, gofs, radii, Ft, gaps, xe_work, g_work)
-                if _projected_gradient(Ft, g_work) < (1.0 - 1e-3) * pg0:
+                if _projected_gradient(Ft, g_t) < (1.0 - 1e-3) * pg0:
                     return True, psi
         elif psi >= psi0 + 1e-4 * gain:
             return True, psi
         t *= 0.5
     return False, psi0
+
+
+@njit(cache=True)
+def _cg_forcing(pg, tol, cg_rtol):
+    """Relative CG tolerance of one inexact Newton step (Eisenstat–Walker-like).
+
+    η = min(1e-2, pg) gives quadratic convergence and lands far below a tight ``tol``
+    (the default 1e-13 R̄ is near round-off, and Newton on the outer problem needs the
+    forces to ~1e-15). A loose ``tol`` (> 1e-11: FIRE far from equilibrium) is met in one
+    step with η = 0.05 tol/pg, so CG stops there instead (fewer iterations per step).
+    """
+    eta = pg
+    if tol > 1e-11 and pg > 0.0:
+        eta = max(pg, 0.05 * tol / pg)
+    return max(cg_rtol, min(1e-2, eta))
+
+
+@njit(cache=True)
+def _copy_into(dst, src):
+    for i in range(dst.shape[0]):
+        dst[i] = src[i]
 
 
 @njit(cache=True)
@@ -451,23 +510,24 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
     turning point: no bounded maximiser, i.e. no solution within the model).
     """
     m = F.shape[0]
+    ne = entry_contact.shape[0]
     nb = offsets.shape[0] - 1
     gofs, G = green_blocks(offsets, entry_dir)
     kmax = 1
     for b in range(nb):
         kmax = max(kmax, offsets[b + 1] - offsets[b])
-    xe_w = np.empty(entry_contact.shape[0])
     g = np.empty(m)
-    g_w = np.empty(m)
     d = np.zeros(m)
-    Ft = np.empty(m)
     target = np.empty(m)
     rhs = np.empty(m)
     sol = np.empty(m)
     free = np.zeros(m, dtype=np.bool_)
     shifts = np.zeros(nb)
-    Hb = np.empty(G.shape[0])
-    work = np.empty(nb)
+    hd = np.empty(ne)
+    Ft = np.empty(m)                 # trial point of the arc search and its evaluation
+    xe_t = np.empty(ne)
+    g_t = np.empty(m)
+    pot_t = np.empty(nb)
     rmax = 0.0
     for b in range(nb):
         rmax = max(rmax, radii[b])
@@ -475,18 +535,18 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
     for c in range(m):
         if not (F[c] > 0.0):
             F[c] = 0.0
+    psi = _evaluate(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, gaps, xe,
+                    g, pot)
     for it in range(maxiter):
-        gradient(offsets, entry_contact, G, gofs, radii, F, gaps, xe, g)
         # 1. restart unloaded contacts that ask for load (backtracked simultaneous restart)
         n_started = _restart_targets(offsets, entry_contact, entry_bubble, G, gofs, radii,
                                      F, g, c_ent, target)
         if n_started > 0:
-            psi0 = objective(offsets, entry_contact, G, gofs, radii, F, gaps, work)
             pg_before = _projected_gradient(F, g)
             for c in range(m):
                 d[c] = target[c] - F[c]
-            ok, _ = _arc_search(offsets, entry_contact, G, gofs, radii, F, gaps, g, d,
-                                psi0, work, Ft, pg_before, xe_w, g_w)
+            ok, psi_t = _arc_search(offsets, entry_contact, c_ent, entry_bubble, G, gofs,
+                                    radii, F, gaps, g, d, psi, pg_before, Ft, xe_t, g_t, pot_t)
             if not ok:
                 # simultaneous restart rejected: restart only the contact asking most
                 # (an exact 1-D maximisation along one coordinate cannot lower Π*)
@@ -497,32 +557,33 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
                 for c in range(m):
                     Ft[c] = F[c]
                 Ft[best] = target[best]
-                ok = True
-            if ok:
-                for c in range(m):
-                    F[c] = Ft[c]
-                gradient(offsets, entry_contact, G, gofs, radii, F, gaps, xe, g)
+                psi_t = _evaluate(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii,
+                                  Ft, gaps, xe_t, g_t, pot_t)
+            _copy_into(F, Ft)
+            _copy_into(xe, xe_t)
+            _copy_into(g, g_t)
+            _copy_into(pot, pot_t)
+            psi = psi_t
         pg = _projected_gradient(F, g)
+        _hessian_diagonal(offsets, entry_contact, radii, F, hd)
         if pg < tol:
-            _hessian_blocks(offsets, entry_contact, G, gofs, radii, F, Hb)
             for c in range(m):
                 free[c] = F[c] > 0.0
-            bad = _definite_shifts(offsets, entry_contact, Hb, gofs, free, shifts, kmax)
-            bubble_potentials(offsets, entry_contact, G, gofs, radii, F, pot)
+            bad = _definite_shifts(offsets, entry_contact, G, hd, gofs, free, shifts, kmax)
             if bad >= 0:
                 return NOT_DEFINITE, it, bad, cg_total
             return OK, it, -1, cg_total
         # 2. ε-active set: loaded contacts about to unload go straight to zero
-        _hessian_blocks(offsets, entry_contact, G, gofs, radii, F, Hb)
         eps = min(1e-6 * rmax, 10.0 * pg)
         for c in range(m):
             free[c] = F[c] > 0.0 and not (F[c] <= eps and g[c] < 0.0)
-        _definite_shifts(offsets, entry_contact, Hb, gofs, free, shifts, kmax)
+        _definite_shifts(offsets, entry_contact, G, hd, gofs, free, shifts, kmax)
         for c in range(m):
             rhs[c] = g[c] if free[c] else 0.0
-        # inexact Newton (Eisenstat–Walker-like forcing): loose CG far from the solution
-        eta = max(cg_rtol, min(1e-2, pg))
-        ncg = pcg(offsets, entry_contact, Hb, gofs, shifts, free, rhs, sol, eta, 4 * m + 50)
+        # inexact Newton: loose CG far from the solution and when tol is loose
+        eta = _cg_forcing(pg, tol, cg_rtol)
+        ncg = pcg(offsets, entry_contact, c_ent, entry_bubble, G, gofs, hd, shifts, free, rhs,
+                  sol, eta, 4 * m + 50)
         if ncg < 0:
             # negative curvature despite the shifts (round-off): fall back to the
             # diagonally scaled gradient, still an ascent direction
@@ -537,9 +598,8 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
                 d[c] = -F[c]
             else:
                 d[c] = 0.0
-        psi0 = objective(offsets, entry_contact, G, gofs, radii, F, gaps, work)
-        ok, _ = _arc_search(offsets, entry_contact, G, gofs, radii, F, gaps, g, d, psi0,
-                            work, Ft, pg, xe_w, g_w)
+        ok, psi_t = _arc_search(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F,
+                                gaps, g, d, psi, pg, Ft, xe_t, g_t, pot_t)
         if not ok:
             # the Newton step acts on loaded contacts only; unloaded contacts that ask for
             # load (g > 0 at F = 0: e.g. reached by the bulge of a contact just restarted)
@@ -555,15 +615,16 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
             if pg < 1e3 * tol:
                 for c in range(m):
                     free[c] = F[c] > 0.0
-                bad = _definite_shifts(offsets, entry_contact, Hb, gofs, free, shifts, kmax)
-                gradient(offsets, entry_contact, G, gofs, radii, F, gaps, xe, g)
-                bubble_potentials(offsets, entry_contact, G, gofs, radii, F, pot)
+                bad = _definite_shifts(offsets, entry_contact, G, hd, gofs, free, shifts, kmax)
                 if bad >= 0:
                     return NOT_DEFINITE, it, bad, cg_total
                 return OK, it, -1, cg_total
             return MAXITER, it, -1, cg_total
-        for c in range(m):
-            F[c] = Ft[c]
+        _copy_into(F, Ft)
+        _copy_into(xe, xe_t)
+        _copy_into(g, g_t)
+        _copy_into(pot, pot_t)
+        psi = psi_t
         # runaway past the turning point: the maximiser is unbounded
         for b in range(nb):
             for e in range(offsets[b], offsets[b + 1]):
@@ -720,11 +781,11 @@ def solve_contact_forces(problem: InnerProblem, F0=None, *, tol: float | None = 
 def _first_indefinite_bubble(p: InnerProblem, F) -> int:
     """First bubble whose ∇²Φ_b on its loaded contacts is not negative definite (−1: none)."""
     gofs, G = green_blocks(p.offsets, p.entry_dir)
-    Hb = np.empty(G.shape[0])
-    _hessian_blocks(p.offsets, p.entry_contact, G, gofs, p.radii, F, Hb)
+    hd = np.empty(p.entry_contact.shape[0])
+    _hessian_diagonal(p.offsets, p.entry_contact, p.radii, F, hd)
     nb = p.radii.shape[0]
     kmax = max(1, int(np.diff(p.offsets).max())) if nb else 1
-    return int(_definite_shifts(p.offsets, p.entry_contact, Hb, gofs, F > 0.0, np.zeros(nb),
+    return int(_definite_shifts(p.offsets, p.entry_contact, G, hd, gofs, F > 0.0, np.zeros(nb),
                                 kmax))
 
 
@@ -761,9 +822,8 @@ def finish_solution(p: InnerProblem, F, its=0, ncg=0) -> InnerSolution:
     """x per entry and energies R_b² E_b = R_b² (Φ_b − f·x_b) at forces F."""
     gofs, G = green_blocks(p.offsets, p.entry_dir)
     xe = np.empty(p.entry_contact.shape[0])
-    entry_displacements(p.offsets, p.entry_contact, G, gofs, p.radii, F, xe)
     pot = np.empty(p.radii.shape[0])
-    bubble_potentials(p.offsets, p.entry_contact, G, gofs, p.radii, F, pot)
+    _bubble_terms(p.offsets, p.entry_contact, G, gofs, p.radii, F, xe, pot)
     R_e = p.radii[p.entry_bubble]
     fx = np.bincount(p.entry_bubble, weights=F[p.entry_contact] * R_e * xe,
                      minlength=p.radii.shape[0])

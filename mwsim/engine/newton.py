@@ -39,7 +39,8 @@ from mwsim.engine.inner import green_blocks, _hessian_blocks
 
 log = logging.getLogger("mwsim.engine")
 
-#: systems up to this size are solved densely (LAPACK); larger ones by SuperLU.
+#: systems up to this size are solved densely (LAPACK); larger ones by SuperLU (pairwise)
+#: or Newton–Krylov (Morse-Witten, :class:`KrylovSystem`).
 DENSE_BELOW = 3000
 
 _BLAS = {}
@@ -256,8 +257,97 @@ def dense_jacobian(ev, n_bubbles: int) -> np.ndarray:
         return D - C @ np.linalg.solve(H, B)
 
 
-def newton_step(ev, n_bubbles: int, mu: float) -> np.ndarray:
-    """dX (N,3) solving (J − μI) dX = −r (bordered system for MW)."""
+class KrylovSystem:
+    r"""Newton–Krylov form of the MW step for systems too large to factor (> DENSE_BELOW).
+
+    The bordered matrix of a random 3D packing fills in almost completely under sparse LU
+    (measured: 1.8 M of 4.5 M entries at N = 300), so above DENSE_BELOW the step solves
+    (J − μI) dX = −r by GMRES on the Schur complement, matrix-free:
+
+        J v = D v − C (H_AA⁻¹ (B v)),   H_AA⁻¹ by Jacobi-preconditioned CG on −H_AA (SPD at
+        a solution: a sum of the bubbles' negative definite ∇²Φ_b blocks),
+
+    preconditioned by the radial, pairwise-like part P = D + B₀ᵀ diag(1/H_cc) B₀ (B₀: the
+    ±u_e terms of B only; P has the sparsity of a pairwise stiffness matrix), factored
+    once per evaluation by an incomplete LU (drop 1e-3, fill ≤ 5×; at N = 1000 about 55
+    GMRES iterations per step, 0.3 s). Built once per evaluation and reused for every μ
+    the Levenberg–Marquardt loop tries.
+    """
+
+    def __init__(self, ev, n_bubbles: int):
+        import scipy.sparse as sp
+        from scipy.sparse.linalg import spilu
+
+        M, nA, active = mw_system(ev, 0.0)
+        M = M.tocsr()
+        self.n = 3 * n_bubbles
+        self.nA = nA
+        self.negH = (-M[:nA, :nA]).tocsr()
+        self.B = M[:nA, nA:].tocsr()
+        self.C = M[nA:, :nA].tocsr()
+        self.D = M[nA:, nA:].tocsr()
+        p = ev.problem
+        ia = -np.ones(p.n_contacts, np.int64)
+        ia[active] = np.arange(nA)
+        e = np.flatnonzero(ia[p.entry_contact] >= 0)
+        rows = np.repeat(ia[p.entry_contact[e]], 3)
+        cols = (3 * p.entry_bubble[e][:, None] + np.arange(3)).ravel()
+        B0 = sp.csr_matrix((p.entry_dir[e].ravel(), (rows, cols)), shape=(nA, self.n))
+        self.h_inv = 1.0 / self.negH.diagonal() if nA else np.zeros(0)
+        P = self.D - B0.T @ sp.diags(self.h_inv) @ B0
+        scale = float(np.abs(P.diagonal()).max()) if self.n else 1.0
+        # a small shift keeps rattlers (empty rows) and the translation modes factorable
+        P = (P - max(1e-10 * scale, 1e-300) * sp.identity(self.n)).tocsc()
+        self.ilu = spilu(P, drop_tol=1e-3, fill_factor=5, permc_spec="MMD_AT_PLUS_A")
+        self.gmres_iterations = 0
+
+    def _h_solve(self, w, rtol):
+        from scipy.sparse.linalg import cg
+
+        if not np.any(w):
+            return np.zeros_like(w)
+        y, _info = cg(self.negH, w, rtol=rtol, maxiter=10 * self.nA + 100,
+                      M=_diag_operator(self.h_inv))
+        return y
+
+    def solve(self, r, mu: float, rtol: float) -> np.ndarray:
+        """dX with ‖(J − μI) dX + r‖ ≤ rtol ‖r‖ (GMRES; NaN where it breaks down)."""
+        from scipy.sparse.linalg import LinearOperator, gmres
+
+        inner_rtol = max(1e-13, 1e-3 * rtol)
+
+        def jv(v):
+            # H_AA y = B v  ⇔  (−H_AA) y = −B v
+            return self.D @ v + self.C @ self._h_solve(self.B @ v, inner_rtol) - mu * v
+
+        J = LinearOperator((self.n, self.n), matvec=jv, dtype=np.float64)
+        Pinv = LinearOperator((self.n, self.n), matvec=self.ilu.solve, dtype=np.float64)
+        count = [0]
+
+        def tick(_rk):
+            count[0] += 1
+
+        dx, info = gmres(J, -r, M=Pinv, rtol=rtol, restart=80, maxiter=10, callback=tick,
+                         callback_type="pr_norm")
+        self.gmres_iterations += count[0]
+        if info < 0:
+            dx = np.full_like(r, np.nan)
+        return dx
+
+
+def _diag_operator(d):
+    from scipy.sparse.linalg import LinearOperator
+
+    return LinearOperator((d.shape[0], d.shape[0]), matvec=lambda v: d * v, dtype=np.float64)
+
+
+def newton_step(ev, n_bubbles: int, mu: float, cache: dict | None = None) -> np.ndarray:
+    """dX (N,3) solving (J − μI) dX = −r (bordered system for MW).
+
+    Pairwise: sparse J (dense below DENSE_BELOW). MW: the bordered system densely up to
+    DENSE_BELOW unknowns, above that :class:`KrylovSystem` (kept in ``cache`` for the
+    evaluation ``ev`` so the μ trials of one iteration share it).
+    """
     from scipy.sparse.linalg import spsolve
 
     r = ev.net.ravel()
@@ -266,6 +356,20 @@ def newton_step(ev, n_bubbles: int, mu: float) -> np.ndarray:
         rhs = -r
         nA = 0
     else:
+        n_active = int(np.count_nonzero(ev.forces > 0))
+        if n_active + 3 * n_bubbles > DENSE_BELOW:
+            if cache is None:
+                cache = {}
+            if cache.get("ev") is not ev:
+                cache["ev"], cache["system"] = ev, KrylovSystem(ev, n_bubbles)
+            # forcing: quadratic convergence (η ~ 0.1 |r|), but no tighter than what lands
+            # the next residual 100× below the caller's target (cache["target"])
+            rnorm = float(np.linalg.norm(r))
+            eta = 0.1 * float(ev.residual)
+            if cache.get("target", 0.0) > 0.0 and rnorm > 0.0:
+                eta = max(eta, 0.01 * cache["target"] / rnorm)
+            rtol = min(1e-3, max(1e-12, eta))
+            return cache["system"].solve(r, mu, rtol).reshape(n_bubbles, 3)
         M, nA, _ = mw_system(ev, mu)
         rhs = np.concatenate([np.zeros(nA), -r])
     if M.shape[0] <= DENSE_BELOW:
@@ -324,11 +428,12 @@ def _newton_loop(ff, x, n, force_tol, max_iter, max_step, observer, log_every, p
         r0 = ev.net.ravel()
         U0 = ev.energy
         accepted = False
+        cache: dict = {"target": force_tol}
         for _try in range(40):
             if mu > 1e12:
                 break
             try:
-                dx = newton_step(ev, n, mu)
+                dx = newton_step(ev, n, mu, cache)
             except Exception as exc:   # singular factorisation: more damping
                 log.debug("newton: factorisation failed (%s)", exc)
                 mu = max(10.0 * mu, 1e-8)

@@ -56,6 +56,10 @@ BULGE_PER_FORCE = 0.0475
 #: smallest candidate margin for open MW contacts (units R0).
 MIN_MARGIN = 0.02
 METHODS = ("fire", "newton")
+#: FIRE stages solve the MW inner problem to this fraction of the last residual ...
+FIRE_INNER_FRACTION = 1e-2
+#: ... but never looser than this (a length, R0).
+FIRE_INNER_TOL_MAX = 1e-5
 
 
 # ---------------------------------------------------------------------------
@@ -67,9 +71,11 @@ def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin):
     """Contacts with gap < margin among candidate pairs/images and walls.
 
     Same table as mwsim.geometry.find_contacts (pairs in candidate order, then walls
-    by (a, wall)); returns (a, b, wall, shift, normal, distance, gap, coincident):
+    by (a, wall)); returns (a, b, wall, shift, normal, distance, gap, coincident, source):
     ``coincident`` is the first candidate index whose centres coincide (d = 0: no contact
-    direction), −1 if none — the caller raises for it, as find_contacts does.
+    direction), −1 if none — the caller raises for it, as find_contacts does; ``source``
+    the candidate index of each contact (walls: n_candidates + a · n_walls + wall), which
+    identifies a contact among evaluations on the same neighbour list.
     """
     nc = pi.shape[0]
     n = pos.shape[0]
@@ -82,6 +88,7 @@ def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin):
     nrm = np.empty((cap, 3))
     dist = np.empty(cap)
     gap = np.empty(cap)
+    src = np.empty(cap, np.int64)
     m = 0
     coincident = -1
     for c in range(nc):
@@ -110,6 +117,7 @@ def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin):
             nrm[m, 2] = d2 / d
             dist[m] = d
             gap[m] = g
+            src[m] = c
             m += 1
     for i in range(n):
         for w in range(nw):
@@ -125,9 +133,10 @@ def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin):
                 nrm[m, 2] = -wnrm[w, 2]
                 dist[m] = d
                 gap[m] = g
+                src[m] = nc + i * nw + w
                 m += 1
     return (a[:m].copy(), b[:m].copy(), wall[:m].copy(), sh[:m].copy(), nrm[:m].copy(),
-            dist[:m].copy(), gap[:m].copy(), coincident)
+            dist[:m].copy(), gap[:m].copy(), coincident, src[:m].copy(), cap)
 
 
 @njit(cache=True)
@@ -190,11 +199,71 @@ class Evaluation:
     problem: InnerProblem | None = None   # MW
 
 
+@njit(cache=True)
+def _keys_kernel(a, b, wall, shift, n_bubbles, n_walls):
+    m = a.shape[0]
+    out = np.empty(m, np.int64)
+    for c in range(m):
+        key = a[c] * (n_bubbles + 1) + (b[c] + 1)
+        key = key * (n_walls + 1) + (wall[c] + 1)
+        s0 = min(6, max(0, shift[c, 0] + 3))
+        s1 = min(6, max(0, shift[c, 1] + 3))
+        s2 = min(6, max(0, shift[c, 2] + 3))
+        out[c] = key * 343 + s0 * 49 + s1 * 7 + s2
+    return out
+
+
 def _contact_keys(cs, n_bubbles: int, n_walls: int) -> np.ndarray:
-    s = np.clip(cs.shift + 3, 0, 6)
-    key = cs.a.astype(np.int64) * (n_bubbles + 1) + (cs.b + 1)
-    key = key * (n_walls + 1) + (cs.wall + 1)
-    return key * 343 + s[:, 0] * 49 + s[:, 1] * 7 + s[:, 2]
+    """One int64 per contact identity (a, b, wall, periodic shift of b)."""
+    return _keys_kernel(np.ascontiguousarray(cs.a, np.int64), np.ascontiguousarray(cs.b, np.int64),
+                        np.ascontiguousarray(cs.wall, np.int64),
+                        np.ascontiguousarray(cs.shift, np.int64).reshape(-1, 3),
+                        int(n_bubbles), int(n_walls))
+
+
+@njit(cache=True)
+def _match_keys(prev_sorted, prev_F_sorted, keys):
+    """Warm start: F of each key in the previous (sorted) table, 0 for a new contact."""
+    out = np.zeros(keys.shape[0])
+    n = prev_sorted.shape[0]
+    if n == 0:
+        return out
+    for c in range(keys.shape[0]):
+        i = np.searchsorted(prev_sorted, keys[c])
+        if i < n and prev_sorted[i] == keys[c]:
+            out[c] = prev_F_sorted[i]
+    return out
+
+
+@njit(cache=True)
+def _largest_load(offsets, entry_contact, F):
+    """max_b Σ_{c of b} F_c (what bounds the free-surface bulge of any bubble)."""
+    best = 0.0
+    for b in range(offsets.shape[0] - 1):
+        tot = 0.0
+        for e in range(offsets[b], offsets[b + 1]):
+            tot += F[entry_contact[e]]
+        best = max(best, tot)
+    return best
+
+
+@njit(cache=True)
+def _net_kernel(body, a, b, normal, F):
+    """r_b = F_buoy,b − Σ_c F_c u_{b,c}: −F n on a, +F n on b (b ≥ 0), and max_b |r_b|."""
+    net = body.copy()
+    for c in range(a.shape[0]):
+        f = F[c]
+        if f == 0.0:
+            continue
+        for q in range(3):
+            v = f * normal[c, q]
+            net[a[c], q] -= v
+            if b[c] >= 0:
+                net[b[c], q] += v
+    res = 0.0
+    for i in range(net.shape[0]):
+        res = max(res, math.sqrt(net[i, 0] ** 2 + net[i, 1] ** 2 + net[i, 2] ** 2))
+    return net, res
 
 
 class ForceField:
@@ -228,6 +297,8 @@ class ForceField:
         self.nl = NeighbourList(scene.box, cutoff=cutoff, skin=self.skin, method=neighbours)
         self._prev_keys = np.empty(0, np.int64)
         self._prev_F = np.empty(0)
+        self._prev_source = None          # (neighbour-list build, candidate index, size)
+        self._last_source = None
         self.n_evaluations = 0
         self.inner_iterations = 0
         self._wpts = np.ascontiguousarray(scene.walls.points, np.float64).reshape(-1, 3)
@@ -246,6 +317,7 @@ class ForceField:
                         np.zeros((len(a), 3)), np.zeros(len(a)), np.zeros(len(a)))
         self._prev_keys = _contact_keys(cs, self.scene.n_bubbles, len(self.scene.walls))
         self._prev_F = np.asarray(forces, np.float64).copy()
+        self._prev_source = None
         if margin is not None and margin > 0:
             self.margin = float(margin)
         self._next_tol = None if inner_tol is None or not inner_tol > 0 else float(inner_tol)
@@ -269,27 +341,31 @@ class ForceField:
             raise InputError(f"bubbles {int(pi[k])} and {int(pj[k])} (shift "
                              f"{np.asarray(sh[k]).tolist()}) have coincident centres; contact "
                              f"direction undefined")
+        self._last_source = ((id(self.nl), self.nl.n_builds), out[8], out[9])
         return ContactSet(*out[:7])
 
     def _warm_start(self, keys):
-        F0 = np.zeros(keys.shape[0])
-        if self._prev_keys.size and keys.size:
-            order = np.argsort(self._prev_keys)
-            pk = self._prev_keys[order]
-            pos = np.clip(np.searchsorted(pk, keys), 0, pk.size - 1)
-            hit = pk[pos] == keys
-            F0[hit] = self._prev_F[order][pos[hit]]
-        return F0
+        """Forces of the last evaluation on the contacts ``keys`` (0 for new contacts)."""
+        prev = self._prev_keys
+        if prev.shape == keys.shape and np.array_equal(prev, keys):
+            return self._prev_F.copy()        # same contact table as the last evaluation
+        ps, cur = self._prev_source, self._last_source
+        if ps is not None and cur is not None and ps[0] == cur[0] and ps[2] == cur[2]:
+            # same neighbour list: contacts are identified by their candidate index
+            lookup = np.zeros(cur[2])
+            lookup[ps[1]] = self._prev_F
+            return lookup[cur[1]]
+        order = np.argsort(prev, kind="stable")
+        return _match_keys(prev[order], self._prev_F[order], keys)
 
     def _net(self, positions, cs, F):
-        n = positions.shape[0]
-        net = self.body.copy()
-        vec = F[:, None] * cs.normal
-        pair = cs.b >= 0
-        for k in range(3):
-            net[:, k] -= np.bincount(cs.a, weights=vec[:, k], minlength=n)
-            net[:, k] += np.bincount(cs.b[pair], weights=vec[pair, k], minlength=n)
-        return net
+        """(residual forces (N, 3), max_b |r_b|)."""
+        net, res = _net_kernel(np.ascontiguousarray(self.body, np.float64),
+                               np.ascontiguousarray(cs.a, np.int64),
+                               np.ascontiguousarray(cs.b, np.int64),
+                               np.ascontiguousarray(cs.normal, np.float64),
+                               np.ascontiguousarray(F, np.float64))
+        return net, float(res)
 
     # -- evaluation ----------------------------------------------------------
     def evaluate(self, positions) -> Evaluation:
@@ -299,11 +375,13 @@ class ForceField:
         n = pos.shape[0]
         self.n_evaluations += 1
         if self.mw:
-            ev = self._evaluate_mw(pos)
+            ev, keys = self._evaluate_mw(pos)
         else:
             ev = self._evaluate_pairwise(pos)
-        self._prev_keys = _contact_keys(ev.contacts, n, len(sc.walls))
+            keys = _contact_keys(ev.contacts, n, len(sc.walls))
+        self._prev_keys = keys
         self._prev_F = ev.forces.copy()
+        self._prev_source = self._last_source
         self._last_residual = ev.residual
         return ev
 
@@ -323,22 +401,20 @@ class ForceField:
             if self.adaptive_inner:
                 # FIRE far from equilibrium needs forces only to a fraction of the residual
                 # (the inner gradient is a length; forces follow with stiffness ~ 1)
-                tol = min(1e-7, max(tol, 1e-4 * self._last_residual))
+                tol = min(FIRE_INNER_TOL_MAX, max(tol, FIRE_INNER_FRACTION * self._last_residual))
             if self._next_tol is not None:
                 tol, self._next_tol = self._next_tol, None
             self.last_inner_tol = tol
             sol = solve_contact_forces(problem, self._warm_start(keys), tol=tol)
             self.inner_iterations += sol.iterations
-            load = np.bincount(problem.entry_bubble, weights=sol.forces[cidx], minlength=n)
-            need = 2.0 * BULGE_PER_FORCE * (float(load.max()) if n else 0.0)
+            need = 2.0 * BULGE_PER_FORCE * _largest_load(offsets, cidx, sol.forces)
             if need <= margin:
                 break
             margin = 1.5 * need
         self.margin = max(MIN_MARGIN, 1.25 * need)
-        net = self._net(pos, cs, sol.forces)
-        res = float(np.sqrt((net * net).sum(axis=1)).max()) if n else 0.0
+        net, res = self._net(pos, cs, sol.forces)
         return Evaluation(pos, cs, sol.forces, offsets, cidx, sign, dirs, sol.x_entries,
-                          sol.bubble_energy, sol.energy, net, res, None, problem)
+                          sol.bubble_energy, sol.energy, net, res, None, problem), keys
 
     def _evaluate_pairwise(self, pos) -> Evaluation:
         sc = self.scene
@@ -356,8 +432,7 @@ class ForceField:
         # each contact's energy split between its bubbles in proportion to their radii
         share = np.where(wall[cidx], 1.0, sc.radii[owner] / sigma[cidx]) if cidx.size else np.zeros(0)
         be = np.bincount(owner, weights=U[cidx] * share, minlength=n) if cidx.size else np.zeros(n)
-        net = self._net(pos, cs, F)
-        res = float(np.sqrt((net * net).sum(axis=1)).max()) if n else 0.0
+        net, res = self._net(pos, cs, F)
         return Evaluation(pos, cs, F, offsets, cidx, sign, dirs, xe, be, float(U.sum()),
                           net, res, dF, None)
 
