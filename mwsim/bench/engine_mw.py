@@ -23,6 +23,8 @@ import sys
 import time
 import tracemalloc
 
+import numba
+
 
 
 #: residual at which method "newton" hands over from FIRE (see mwsim.bench.report.MW_FULL)
@@ -54,7 +56,7 @@ def run_one(N: int, seed: int = 0, method: str = "fire", max_steps: int = 200_00
     if memory:
         tracemalloc.stop()
     steps = max(res.iterations, 1)
-    return dict(N=N, method=method, pair_steps=pw.result.steps, pair_seconds=pw.seconds,
+    return dict(N=N, method=method, threads=numba.get_num_threads(), pair_steps=pw.result.steps, pair_seconds=pw.seconds,
                 mw_steps=res.iterations, mw_converged=res.converged, mw_residual=res.residual,
                 mw_seconds=seconds, mw_cpu_seconds=cpu, ms_per_step=seconds / steps * 1e3,
                 us_per_bubble_step=seconds / (steps * N) * 1e6,
@@ -67,12 +69,12 @@ def run_one(N: int, seed: int = 0, method: str = "fire", max_steps: int = 200_00
 
 
 def format_rows(rows) -> str:
-    head = ("| N | method | pairwise steps | pairwise s | MW steps | MW s | ms/step | "
+    head = ("| N | method | threads | pairwise steps | pairwise s | MW steps | MW s | ms/step | "
             "µs/bubble-step | MW/pairwise | bytes/bubble | converged | max f | load |")
-    sep = "|" + "---|" * 13
+    sep = "|" + "---|" * 14
     lines = [head, sep]
     for r in rows:
-        lines.append(f"| {r['N']} | {r['method']} | {r['pair_steps']} | {r['pair_seconds']:.2f} | "
+        lines.append(f"| {r['N']} | {r['method']} | {r['threads']} | {r['pair_steps']} | {r['pair_seconds']:.2f} | "
                      f"{r['mw_steps']} | {r['mw_seconds']:.1f} | {r['ms_per_step']:.2f} | "
                      f"{r['us_per_bubble_step']:.2f} | {r['ratio']:.0f} | "
                      f"{r['bytes_per_bubble']:.0f} | {r['mw_converged']} "
@@ -88,8 +90,12 @@ def main(argv=None) -> int:
                     help="comma-separated: fire, newton (default both)")
     ap.add_argument("--max-steps", type=int, default=200_000)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=0,
+                    help="numba threads for the MW kernels (default: numba's, all cores)")
     ap.add_argument("--no-memory", action="store_true", help="skip tracemalloc (it slows numpy)")
     a = ap.parse_args(argv)
+    if a.threads > 0:
+        numba.set_num_threads(min(a.threads, numba.config.NUMBA_NUM_THREADS))
     methods = [m.strip() for m in a.method.split(",") if m.strip()]
     bad = [m for m in methods if m not in ("fire", "newton")]
     if bad:

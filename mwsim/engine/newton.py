@@ -94,11 +94,15 @@ def _mw_bordered(offsets, entry_contact, entry_dir, entry_partner, entry_dist, F
     nb = offsets.shape[0] - 1
     cap = 0
     for b in range(nb):
-        k = offsets[b + 1] - offsets[b]
-        cap += k * k * 13 + k * 30
+        # loaded entries bound every block: H k_A², direction terms 12 k_A², B, C, D 24 k_A
+        kA = 0
+        for e in range(offsets[b], offsets[b + 1]):
+            if F[entry_contact[e]] > 0.0:
+                kA += 1
+        cap += kA * kA * 13 + kA * 24
     cap += 3 * nb
-    rows = np.empty(cap, dtype=np.int64)
-    cols = np.empty(cap, dtype=np.int64)
+    rows = np.empty(cap, dtype=np.int32)
+    cols = np.empty(cap, dtype=np.int32)
     vals = np.empty(cap)
     n = 0
     for b in range(nb):

@@ -81,14 +81,8 @@ def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin):
     n = pos.shape[0]
     nw = wpts.shape[0]
     cap = nc + n * nw
-    a = np.empty(cap, np.int64)
-    b = np.empty(cap, np.int64)
-    wall = np.empty(cap, np.int64)
-    sh = np.zeros((cap, 3), np.int64)
-    nrm = np.empty((cap, 3))
-    dist = np.empty(cap)
-    gap = np.empty(cap)
-    src = np.empty(cap, np.int64)
+    # first pass: which candidates are contacts (so the table is allocated at its size)
+    keep = np.zeros(nc, np.bool_)
     m = 0
     coincident = -1
     for c in range(nc):
@@ -98,31 +92,53 @@ def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin):
         d1 = pos[j, 1] + shifts[c, 1] * lengths[1] - pos[i, 1]
         d2 = pos[j, 2] + shifts[c, 2] * lengths[2] - pos[i, 2]
         d = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-        g = d - radii[i] - radii[j]
         if d == 0.0:
             # coincident centres used to be skipped here: two bubbles at one point then
             # relaxed "converged" without any contact (a silent wrong answer)
             if coincident < 0:
                 coincident = c
             continue
-        if g < margin:
-            a[m] = i
-            b[m] = j
-            wall[m] = -1
-            sh[m, 0] = shifts[c, 0]
-            sh[m, 1] = shifts[c, 1]
-            sh[m, 2] = shifts[c, 2]
-            nrm[m, 0] = d0 / d
-            nrm[m, 1] = d1 / d
-            nrm[m, 2] = d2 / d
-            dist[m] = d
-            gap[m] = g
-            src[m] = c
+        if d - radii[i] - radii[j] < margin:
+            keep[c] = True
             m += 1
     for i in range(n):
         for w in range(nw):
-            d = ((pos[i, 0] - wpts[w, 0]) * wnrm[w, 0] + (pos[i, 1] - wpts[w, 1]) * wnrm[w, 1]
-                 + (pos[i, 2] - wpts[w, 2]) * wnrm[w, 2])
+            if _wall_distance(pos, wpts, wnrm, i, w) - radii[i] < margin:
+                m += 1
+    a = np.empty(m, np.int64)
+    b = np.empty(m, np.int64)
+    wall = np.empty(m, np.int64)
+    sh = np.zeros((m, 3), np.int64)
+    nrm = np.empty((m, 3))
+    dist = np.empty(m)
+    gap = np.empty(m)
+    src = np.empty(m, np.int64)
+    m = 0
+    for c in range(nc):
+        if not keep[c]:
+            continue
+        i = pi[c]
+        j = pj[c]
+        d0 = pos[j, 0] + shifts[c, 0] * lengths[0] - pos[i, 0]
+        d1 = pos[j, 1] + shifts[c, 1] * lengths[1] - pos[i, 1]
+        d2 = pos[j, 2] + shifts[c, 2] * lengths[2] - pos[i, 2]
+        d = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        a[m] = i
+        b[m] = j
+        wall[m] = -1
+        sh[m, 0] = shifts[c, 0]
+        sh[m, 1] = shifts[c, 1]
+        sh[m, 2] = shifts[c, 2]
+        nrm[m, 0] = d0 / d
+        nrm[m, 1] = d1 / d
+        nrm[m, 2] = d2 / d
+        dist[m] = d
+        gap[m] = d - radii[i] - radii[j]
+        src[m] = c
+        m += 1
+    for i in range(n):
+        for w in range(nw):
+            d = _wall_distance(pos, wpts, wnrm, i, w)
             g = d - radii[i]
             if g < margin:
                 a[m] = i
@@ -135,8 +151,13 @@ def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin):
                 gap[m] = g
                 src[m] = nc + i * nw + w
                 m += 1
-    return (a[:m].copy(), b[:m].copy(), wall[:m].copy(), sh[:m].copy(), nrm[:m].copy(),
-            dist[:m].copy(), gap[:m].copy(), coincident, src[:m].copy(), cap)
+    return a, b, wall, sh, nrm, dist, gap, coincident, src, cap
+
+
+@njit(cache=True)
+def _wall_distance(pos, wpts, wnrm, i, w):
+    return ((pos[i, 0] - wpts[w, 0]) * wnrm[w, 0] + (pos[i, 1] - wpts[w, 1]) * wnrm[w, 1]
+            + (pos[i, 2] - wpts[w, 2]) * wnrm[w, 2])
 
 
 @njit(cache=True)
@@ -705,6 +726,7 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
     last = {}
 
     def force_fn(x):
+        last.pop("ev", None)        # not kept alive while the next one is built (peak memory)
         ev = ff.evaluate(x)
         last["ev"] = ev
         return ev.net, ev.energy
@@ -789,6 +811,8 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
         if n_newton >= max_newton:
             stage_tol = force_tol
     ff.adaptive_inner = False
+    last.clear()
+    good.clear()
     ev = ff.evaluate(positions)
     if not converged:
         reason += _residual_note(scene, ev)
