@@ -56,7 +56,7 @@ QUICK = dict(pair_sizes=(128, 512, 1024, 4096), mw_sizes=(64, 128, 512, 1024, 40
              evolver_lengths=(1.9, 1.85, 1.8), packing_count=32, train_count=4)
 FULL = dict(pair_sizes=(100, 316, 1000, 3162, 10_000, 31_623, 100_000),
             mw_sizes=(100, 316, 1000, 3162, 10_000, 16_384),
-            pair_full_max=16_384, mw_full_max=3162, pair_steps=100, mw_steps=10,
+            pair_full_max=16_384, mw_full_max=1000, pair_steps=100, mw_steps=10,
             yardstick_sizes=(1000, 4096, 16_384), yardstick_threads=(1, 2), evolver_level=3,
             evolver_lengths=(1.9, 1.85, 1.8, 1.75), packing_count=64, train_count=8)
 #: How the MW scaling rows relax fully: FIRE down to max |r| = 1e-5 (where a packing has

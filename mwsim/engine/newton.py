@@ -70,20 +70,18 @@ def green_dcos(c):
 
 
 @njit(cache=True)
-def _put_direction_terms(rows, cols, vals, n, row, col_partner, col_self, scale, u, v, c):
-    """Triplets of ∂/∂X of a unit direction v toward a partner: w_q = scale (u_q − c v_q)
-    on the partner's coordinates (col_partner + q) and −w_q on the bubble's own (col_self + q).
-    Returns the next free triplet index."""
+def _put_direction_terms(rows, cols, vals, n, row, col_partner, self_acc, scale, u, v, c):
+    """∂/∂X of a unit direction v toward a partner: w_q = scale (u_q − c v_q) on the
+    partner's coordinates (triplets at col_partner + q) and −w_q on the bubble's own,
+    accumulated in ``self_acc`` (written once per row by the caller, so the matrix is
+    assembled from fewer triplets). Returns the next free triplet index."""
     for q in range(3):
         w = scale * (u[q] - c * v[q])
         rows[n] = row
         cols[n] = col_partner + q
         vals[n] = w
         n += 1
-        rows[n] = row
-        cols[n] = col_self + q
-        vals[n] = -w
-        n += 1
+        self_acc[q] -= w
     return n
 
 
@@ -94,16 +92,17 @@ def _mw_bordered(offsets, entry_contact, entry_dir, entry_partner, entry_dist, F
     nb = offsets.shape[0] - 1
     cap = 0
     for b in range(nb):
-        # loaded entries bound every block: H k_A², direction terms 12 k_A², B, C, D 24 k_A
+        # loaded entries bound every block: H k_A², direction terms 6 k_A², B, C, D 24 k_A
         kA = 0
         for e in range(offsets[b], offsets[b + 1]):
             if F[entry_contact[e]] > 0.0:
                 kA += 1
-        cap += kA * kA * 13 + kA * 24
+        cap += kA * kA * 7 + kA * 24
     cap += 3 * nb
     rows = np.empty(cap, dtype=np.int32)
     cols = np.empty(cap, dtype=np.int32)
     vals = np.empty(cap)
+    self_acc = np.zeros(3)
     n = 0
     for b in range(nb):
         lo = offsets[b]
@@ -127,12 +126,9 @@ def _mw_bordered(offsets, entry_contact, entry_dir, entry_partner, entry_dist, F
                         cols[n] = ia[cj]
                         vals[n] = Hb[base + i * k + j]
                         n += 1
-                # −∂δ_c/∂X: +u_e on the bubble of entry e
+                # −∂δ_c/∂X: +u_e on the bubble of entry e (its own-coordinate terms below)
                 for q in range(3):
-                    rows[n] = row
-                    cols[n] = xb + q
-                    vals[n] = ui[q]
-                    n += 1
+                    self_acc[q] = ui[q]
                 # ∂(R x_e)/∂X from G(θ) changing with the directions
                 for j in range(k):
                     if j == i:
@@ -145,12 +141,17 @@ def _mw_bordered(offsets, entry_contact, entry_dir, entry_partner, entry_dist, F
                     c = ui[0] * uj[0] + ui[1] * uj[1] + ui[2] * uj[2]
                     coef = -green_dcos(c) * Fj
                     if mov_i:
-                        n = _put_direction_terms(rows, cols, vals, n, row, nA + 3 * pi, xb,
-                                                 coef / entry_dist[ei], uj, ui, c)
+                        n = _put_direction_terms(rows, cols, vals, n, row, nA + 3 * pi,
+                                                 self_acc, coef / entry_dist[ei], uj, ui, c)
                     pj = entry_partner[ej]
                     if pj >= 0 and pj != b:
-                        n = _put_direction_terms(rows, cols, vals, n, row, nA + 3 * pj, xb,
-                                                 coef / entry_dist[ej], ui, uj, c)
+                        n = _put_direction_terms(rows, cols, vals, n, row, nA + 3 * pj,
+                                                 self_acc, coef / entry_dist[ej], ui, uj, c)
+                for q in range(3):
+                    rows[n] = row
+                    cols[n] = xb + q
+                    vals[n] = self_acc[q]
+                    n += 1
                 # C block: ∂r_b/∂F_c = −u_e
                 for q in range(3):
                     rows[n] = xb + q

@@ -51,10 +51,14 @@ from mwsim.models.pairwise import PairwiseLaw
 
 log = logging.getLogger("mwsim.engine")
 
+_EMPTY = np.zeros(0)
 #: |min G(θ)|: the largest outward bulge per unit force of the MW free surface.
 BULGE_PER_FORCE = 0.0475
 #: smallest candidate margin for open MW contacts (units R0).
 MIN_MARGIN = 0.02
+#: an open gap is a candidate while it is below this many times the largest bulge its two
+#: surfaces reached at the last evaluation (checked after every solve, see _reach_covers).
+REACH_SAFETY = 1.25
 METHODS = ("fire", "newton")
 #: FIRE stages solve the MW inner problem to this fraction of the last residual ...
 FIRE_INNER_FRACTION = 1e-2
@@ -67,8 +71,12 @@ FIRE_INNER_TOL_MAX = 1e-5
 # ---------------------------------------------------------------------------
 
 @njit(cache=True)
-def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin):
-    """Contacts with gap < margin among candidate pairs/images and walls.
+def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin, reach):
+    """Contacts with gap < threshold among candidate pairs/images and walls.
+
+    Threshold of a pair: min(margin, max(MIN_MARGIN, reach_a + reach_b)); of a wall contact
+    min(margin, max(MIN_MARGIN, reach_a)); ``reach`` (N,) empty means ``margin`` for all
+    (see :func:`_gap_threshold`).
 
     Same table as mwsim.geometry.find_contacts (pairs in candidate order, then walls
     by (a, wall)); returns (a, b, wall, shift, normal, distance, gap, coincident, source):
@@ -88,22 +96,20 @@ def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin):
     for c in range(nc):
         i = pi[c]
         j = pj[c]
-        d0 = pos[j, 0] + shifts[c, 0] * lengths[0] - pos[i, 0]
-        d1 = pos[j, 1] + shifts[c, 1] * lengths[1] - pos[i, 1]
-        d2 = pos[j, 2] + shifts[c, 2] * lengths[2] - pos[i, 2]
-        d = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        d0, d1, d2, d = _pair_vector(pos, i, j, shifts, lengths, c)
         if d == 0.0:
             # coincident centres used to be skipped here: two bubbles at one point then
             # relaxed "converged" without any contact (a silent wrong answer)
             if coincident < 0:
                 coincident = c
             continue
-        if d - radii[i] - radii[j] < margin:
+        if d - radii[i] - radii[j] < _gap_threshold(margin, reach, i, j):
             keep[c] = True
             m += 1
     for i in range(n):
         for w in range(nw):
-            if _wall_distance(pos, wpts, wnrm, i, w) - radii[i] < margin:
+            if _wall_distance(pos, wpts, wnrm, i, w) - radii[i] < _gap_threshold(margin, reach,
+                                                                                  i, -1):
                 m += 1
     a = np.empty(m, np.int64)
     b = np.empty(m, np.int64)
@@ -119,10 +125,7 @@ def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin):
             continue
         i = pi[c]
         j = pj[c]
-        d0 = pos[j, 0] + shifts[c, 0] * lengths[0] - pos[i, 0]
-        d1 = pos[j, 1] + shifts[c, 1] * lengths[1] - pos[i, 1]
-        d2 = pos[j, 2] + shifts[c, 2] * lengths[2] - pos[i, 2]
-        d = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        d0, d1, d2, d = _pair_vector(pos, i, j, shifts, lengths, c)
         a[m] = i
         b[m] = j
         wall[m] = -1
@@ -140,7 +143,7 @@ def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin):
         for w in range(nw):
             d = _wall_distance(pos, wpts, wnrm, i, w)
             g = d - radii[i]
-            if g < margin:
+            if g < _gap_threshold(margin, reach, i, -1):
                 a[m] = i
                 b[m] = -1
                 wall[m] = w
@@ -152,6 +155,42 @@ def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin):
                 src[m] = nc + i * nw + w
                 m += 1
     return a, b, wall, sh, nrm, dist, gap, coincident, src, cap
+
+
+@njit(cache=True)
+def _gap_threshold(margin, reach, i, j):
+    """Largest gap kept as a candidate contact of i and j (j = −1: a wall)."""
+    if reach.shape[0] == 0:
+        return margin
+    r = reach[i] + (reach[j] if j >= 0 else 0.0)
+    return min(margin, max(MIN_MARGIN, r))
+
+
+@njit(cache=True)
+def _reach_covers(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin, reach, bulge):
+    """True when no candidate left out by (margin, reach) has a gap that the bulges
+    ``bulge`` (N,) of its two surfaces could close (gap < bulge_a + bulge_b)."""
+    for c in range(pi.shape[0]):
+        i = pi[c]
+        j = pj[c]
+        g = _pair_vector(pos, i, j, shifts, lengths, c)[3] - radii[i] - radii[j]
+        if g >= _gap_threshold(margin, reach, i, j) and g < bulge[i] + bulge[j]:
+            return False
+    for i in range(pos.shape[0]):
+        for w in range(wpts.shape[0]):
+            g = _wall_distance(pos, wpts, wnrm, i, w) - radii[i]
+            if g >= _gap_threshold(margin, reach, i, -1) and g < bulge[i]:
+                return False
+    return True
+
+
+@njit(cache=True)
+def _pair_vector(pos, i, j, shifts, lengths, c):
+    """Vector from i to the image of j of candidate c, and its length."""
+    d0 = pos[j, 0] + shifts[c, 0] * lengths[0] - pos[i, 0]
+    d1 = pos[j, 1] + shifts[c, 1] * lengths[1] - pos[i, 1]
+    d2 = pos[j, 2] + shifts[c, 2] * lengths[2] - pos[i, 2]
+    return d0, d1, d2, math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
 
 
 @njit(cache=True)
@@ -257,15 +296,16 @@ def _match_keys(prev_sorted, prev_F_sorted, keys):
 
 
 @njit(cache=True)
-def _largest_load(offsets, entry_contact, F):
-    """max_b Σ_{c of b} F_c (what bounds the free-surface bulge of any bubble)."""
-    best = 0.0
-    for b in range(offsets.shape[0] - 1):
+def _bubble_loads(offsets, entry_contact, F):
+    """L_b = Σ_{c of b} F_c: bubble b's free surface bulges out by at most |G_min| L_b."""
+    nb = offsets.shape[0] - 1
+    out = np.zeros(nb)
+    for b in range(nb):
         tot = 0.0
         for e in range(offsets[b], offsets[b + 1]):
             tot += F[entry_contact[e]]
-        best = max(best, tot)
-    return best
+        out[b] = tot
+    return out
 
 
 @njit(cache=True)
@@ -292,9 +332,11 @@ class ForceField:
 
     ``neighbours``: "auto" | "cells" | "brute" (mwsim.geometry.NeighbourList);
     ``inner_tol``: projected-gradient tolerance of the MW inner solve (a length, default
-    1e-13 · max R); ``adaptive_inner``: loosen it to 1e-4 × the last residual (at most
-    1e-7) while far from equilibrium (relax's FIRE stages). Keeps the last forces to
-    warm-start the next evaluation.
+    1e-13 · max R); ``adaptive_inner``: loosen it to FIRE_INNER_FRACTION = 1e-2 × the last
+    residual (at most FIRE_INNER_TOL_MAX = 1e-5) while far from equilibrium (relax's FIRE
+    stages). Keeps the last forces to warm-start the next evaluation, and each bubble's
+    load Σ_c F_c, which bounds how far its free surface can bulge (the reach that decides
+    which open gaps are candidates).
     """
 
     def __init__(self, scene: Scene, model: str = "morse-witten", *, neighbours: str = "auto",
@@ -319,6 +361,7 @@ class ForceField:
         self._prev_keys = np.empty(0, np.int64)
         self._prev_F = np.empty(0)
         self._prev_source = None          # (neighbour-list build, candidate index, size)
+        self._reach = None                # per-bubble reach of the free surface (MW)
         self._last_source = None
         self.n_evaluations = 0
         self.inner_iterations = 0
@@ -339,13 +382,19 @@ class ForceField:
         self._prev_keys = _contact_keys(cs, self.scene.n_bubbles, len(self.scene.walls))
         self._prev_F = np.asarray(forces, np.float64).copy()
         self._prev_source = None
+        if self.mw:
+            # the reach the evaluation that produced ``forces`` hands on (same sums, same order)
+            offsets, cidx, _, _ = self._csr(cs, self.scene.n_bubbles)
+            self._reach = REACH_SAFETY * BULGE_PER_FORCE * _bubble_loads(offsets, cidx,
+                                                                         self._prev_F)
         if margin is not None and margin > 0:
             self.margin = float(margin)
         self._next_tol = None if inner_tol is None or not inner_tol > 0 else float(inner_tol)
 
     # -- helpers -------------------------------------------------------------
-    def _find(self, positions, margin):
-        """ContactSet of gaps < margin (numba kernel over the neighbour-list candidates)."""
+    def _find(self, positions, margin, reach=None):
+        """ContactSet of gaps below the threshold (numba kernel over the neighbour-list
+        candidates; ``reach`` per bubble, see _gap_threshold)."""
         sc = self.scene
         if margin > self.nl.cutoff:
             self.nl = NeighbourList(sc.box, cutoff=1.5 * margin, skin=self.skin,
@@ -356,7 +405,8 @@ class ForceField:
                                np.ascontiguousarray(pj, np.int64),
                                np.ascontiguousarray(sh, np.int64),
                                np.ascontiguousarray(sc.box.lengths, np.float64),
-                               self._wpts, self._wnrm, float(margin))
+                               self._wpts, self._wnrm, float(margin),
+                               _EMPTY if reach is None else reach)
         k = out[7]
         if k >= 0:
             raise InputError(f"bubbles {int(pi[k])} and {int(pj[k])} (shift "
@@ -364,6 +414,15 @@ class ForceField:
                              f"direction undefined")
         self._last_source = ((id(self.nl), self.nl.n_builds), out[8], out[9])
         return ContactSet(*out[:7])
+
+    def _reach_covers(self, pos, margin, reach, bulge):
+        sc = self.scene
+        pi, pj, sh = self.nl.candidates
+        return _reach_covers(pos, sc.radii, np.ascontiguousarray(pi, np.int64),
+                             np.ascontiguousarray(pj, np.int64),
+                             np.ascontiguousarray(sh, np.int64),
+                             np.ascontiguousarray(sc.box.lengths, np.float64), self._wpts,
+                             self._wnrm, float(margin), reach, bulge)
 
     def _warm_start(self, keys):
         """Forces of the last evaluation on the contacts ``keys`` (0 for new contacts)."""
@@ -413,8 +472,9 @@ class ForceField:
         sc = self.scene
         n = pos.shape[0]
         margin = self.margin
+        reach = self._reach
         for _attempt in range(8):
-            cs = self._find(pos, margin)
+            cs = self._find(pos, margin, reach)
             offsets, cidx, sign, dirs = self._csr(cs, n)
             problem = InnerProblem(sc.radii, offsets, cidx, dirs, cs.gap)
             keys = _contact_keys(cs, n, len(sc.walls))
@@ -428,11 +488,16 @@ class ForceField:
             self.last_inner_tol = tol
             sol = solve_contact_forces(problem, self._warm_start(keys), tol=tol)
             self.inner_iterations += sol.iterations
-            need = 2.0 * BULGE_PER_FORCE * _largest_load(offsets, cidx, sol.forces)
-            if need <= margin:
+            bulge = BULGE_PER_FORCE * _bubble_loads(offsets, cidx, sol.forces)
+            need = 2.0 * float(bulge.max()) if n else 0.0
+            if need <= margin and (reach is None or self._reach_covers(pos, margin, reach,
+                                                                       bulge)):
                 break
-            margin = 1.5 * need
+            # the forces found could close a gap left out: widen and solve again
+            margin = max(margin, 1.5 * need)
+            reach = 1.5 * bulge
         self.margin = max(MIN_MARGIN, 1.25 * need)
+        self._reach = REACH_SAFETY * bulge
         net, res = self._net(pos, cs, sol.forces)
         return Evaluation(pos, cs, sol.forces, offsets, cidx, sign, dirs, sol.x_entries,
                           sol.bubble_energy, sol.energy, net, res, None, problem), keys
