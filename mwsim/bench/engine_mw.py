@@ -25,8 +25,6 @@ import tracemalloc
 
 import numba
 
-
-
 #: residual at which method "newton" hands over from FIRE (see mwsim.bench.report.MW_FULL)
 NEWTON_START = 1e-5
 

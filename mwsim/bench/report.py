@@ -84,7 +84,7 @@ def machine_info() -> dict:
     return {"cpu": cpu_model(), "cores": os.cpu_count(), "python": platform.python_version(),
             "numpy": np.__version__, "numba": numba.__version__,
             "utc": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%S"),
-            "load_average": load_average()}
+            "load_average": load_average(), "numba_threads": numba.get_num_threads()}
 
 
 def mean_std(values) -> tuple[float, float]:
@@ -729,7 +729,10 @@ def _plot_scaling(sec, path):
         ax.set_ylabel(ylab)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle("Scaling on the yardstick packing (one thread)")
+    import numba
+
+    fig.suptitle("Scaling on the yardstick packing (pairwise: one thread; Morse-Witten: "
+                 f"{numba.get_num_threads()} numba threads)")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -972,7 +975,9 @@ def render_markdown(data: dict, figures: dict) -> str:
         f"numba {m['numba']}; run at {m['utc']} UTC; load average (1, 5, 15 min) {load} at the "
         f"start, {load_end} at the end; total {data['total_seconds']:.0f} s. Timings: wall "
         f"clock, mean ± sample sd over {data['config']['repeats']} repeats, numba compilation "
-        f"excluded, one thread unless stated. The machine is shared, so a figure is no better "
+        f"excluded; pairwise on one thread unless stated, the Morse-Witten inner solve on "
+        f"numba's {m.get('numba_threads', '?')} threads. The machine is shared, so a figure "
+        f"is no better "
         f"than the load allows (see docs/performance.md: ±30 % between runs).\n",
     ]
     for name in SECTIONS:
