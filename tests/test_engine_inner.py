@@ -226,3 +226,30 @@ def test_warm_start_by_candidate_index_equals_matching_by_identity():
     by_identity = ff._warm_start(keys)
     assert np.array_equal(by_index, by_identity)
     assert np.count_nonzero(by_index) > 0
+
+
+def test_a_gap_left_out_by_the_reach_is_found_once_the_bulges_could_close_it():
+    """Two bubbles squeezed between plates, side by side with an open gap of 0.03 R0 at
+    their equators: each surface bulges out there by f/4π per plate. Starting with no
+    reach (only gaps < MIN_MARGIN = 0.02 are candidates) the engine must notice that the
+    forces it finds could close the gap, widen and solve again — and agree with a solve
+    that had every gap as a candidate."""
+    from mwsim.engine.relax import ForceField
+    from mwsim.engine.state import Scene
+    from mwsim.geometry import plates
+
+    pos = np.array([[0.0, 0.0, 0.85], [2.03, 0.0, 0.85]])
+    sc = Scene(pos, np.ones(2), walls=plates(1.7))
+    ff = ForceField(sc, "mw")
+    ff._reach = np.zeros(2)
+    ev = ff.evaluate(pos)
+    full = ForceField(sc, "mw")
+    full.margin = 0.5
+    ref = full.evaluate(pos)
+    pair = ev.contacts.b >= 0
+    assert pair.sum() == 1, "the side gap must be a candidate after the check"
+    assert ev.contacts.gap[pair][0] == pytest.approx(0.03)
+    assert ev.forces[pair][0] > 0.01                   # and the bulges do close it
+    for key in ("a", "b", "wall"):
+        assert np.array_equal(getattr(ev.contacts, key), getattr(ref.contacts, key))
+    assert np.allclose(ev.forces, ref.forces, rtol=0, atol=1e-12)

@@ -13,9 +13,11 @@ Models, one engine (:class:`ForceField`):
 * ``morse-witten``: at every configuration the inner problem
   (:mod:`mwsim.engine.inner`) gives all contact forces at once, warm-started from the
   previous configuration's forces (matched by contact identity (a, b, wall, shift)).
-  Candidate contacts include open gaps up to the largest possible free-surface bulge,
-  2 · 0.0475 · max_b Σ_c F_c (|G| ≤ 0.0475 where G < 0; checked after every solve and the
-  solve repeated with a wider margin when the forces found could close more gaps).
+  Candidate contacts include open gaps that the free surfaces could close: below
+  REACH_SAFETY · 0.0475 · (L_a + L_b) per pair (L_b = Σ_c F_c of bubble b at the previous
+  evaluation; |G| ≤ 0.0475 where G < 0), never below MIN_MARGIN nor above the global
+  margin 2 · 0.0475 · max_b L_b that sizes the neighbour list; both are checked after every
+  solve and the solve repeated with wider ones when the forces found could close more gaps.
 * ``two-body`` (Lacasse κ(z), α(z) with z = ``scene.z``, default 6; lattice builders
   set 6/8/12), ``harmonic`` (U = (k/2)(1 − d/σ)², k = ``scene.k`` = 1 γR0² by default) and
   ``hertz``: F_c = law(d_c) per contact through mwsim.models.pairwise.PairwiseLaw.evaluate
