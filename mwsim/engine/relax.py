@@ -734,10 +734,12 @@ MAX_RECOVERIES = 40
 
 def default_fire_params(model: str):
     """FireParams used by relax: max_step 0.1 R0 pairwise, 0.02 R0 for morse-witten (a
-    step larger than the MW range of x would jump outside the model's validity)."""
+    step larger than the MW range of x would jump outside the model's validity), and for
+    morse-witten dt_max 1.0 instead of 0.5 (yardstick re-relaxation: 7605 instead of 8746
+    FIRE steps at N = 1000, 2870 instead of 3164 at N = 300; 2.0 gains nothing more)."""
     from mwsim.engine.fire import FireParams
     if canonical_model_name(model) == "morse-witten":
-        return FireParams(max_step=0.02)
+        return FireParams(max_step=0.02, dt_max=1.0)
     return FireParams()
 
 
