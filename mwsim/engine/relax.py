@@ -365,6 +365,7 @@ class ForceField:
         self._prev_source = None          # (neighbour-list build, candidate index, size)
         self._reach = None                # per-bubble reach of the free surface (MW)
         self._last_source = None
+        self._nl_generation = 0           # counts neighbour-list objects (a new cutoff)
         self.n_evaluations = 0
         self.inner_iterations = 0
         self._wpts = np.ascontiguousarray(scene.walls.points, np.float64).reshape(-1, 3)
@@ -401,6 +402,7 @@ class ForceField:
         if margin > self.nl.cutoff:
             self.nl = NeighbourList(sc.box, cutoff=1.5 * margin, skin=self.skin,
                                     method=self.neighbours)
+            self._nl_generation += 1
         self.nl.update(positions, sc.radii)
         pi, pj, sh = self.nl.candidates
         out = _contacts_kernel(positions, sc.radii, np.ascontiguousarray(pi, np.int64),
@@ -414,7 +416,7 @@ class ForceField:
             raise InputError(f"bubbles {int(pi[k])} and {int(pj[k])} (shift "
                              f"{np.asarray(sh[k]).tolist()}) have coincident centres; contact "
                              f"direction undefined")
-        self._last_source = ((id(self.nl), self.nl.n_builds), out[8], out[9])
+        self._last_source = ((self._nl_generation, self.nl.n_builds), out[8], out[9])
         return ContactSet(*out[:7])
 
     def _reach_covers(self, pos, margin, reach, bulge):
