@@ -20,10 +20,12 @@ with the ε-active set of Bertsekas (1982) and an Armijo arc search on Π*:
    F = 0); the simultaneous restart is itself backtracked until Π* increases, and if that
    fails only the contact asking most is restarted (pure coordinate ascent);
 2. the Newton direction on the free set solves (−H_FF) d = g_F by conjugate gradients
-   with a Jacobi (diagonal) preconditioner (relative tolerance max(1e-10, min(1e-2, pg)):
-   inexact far from the solution, tight near it), matrix-free over the per-bubble blocks; a
-   bubble whose block is not negative definite on its free contacts (possible far from
-   the solution) gets a diagonal shift (modified Newton), so −H_FF is always SPD;
+   with a Jacobi (diagonal) preconditioner (relative tolerance from :func:`_cg_forcing`:
+   min(1e-2, pg) for a tight tolerance, 0.05 tol/pg when a loose one is reached in one
+   step), matrix-free over the per-bubble blocks: only G is stored, ∇²Φ_b = diag(s') − G
+   is applied from G and the per-entry diagonal; a bubble whose block is not negative
+   definite on its free contacts (possible far from the solution) gets a diagonal shift
+   (modified Newton), so −H_FF is always SPD;
 3. contacts with 0 < F_c ≤ ε and g_c < 0 are moved straight to 0 (ε-active set) so a
    contact that unloads cannot stall the arc search;
 4. converged when the projected gradient max_c |P(g)_c| < tol (a length, default 1e-13
@@ -37,7 +39,9 @@ coupling between its two entries.
 Layout: per-bubble CSR lists (``offsets``, ``entry_contact``, ``entry_dir``: direction
 from the bubble's centre toward the contact) as given by
 ``ContactSet.bubble_csr``; ``gaps`` per contact. Everything hot is a numba kernel in this
-module; no Python loop over bubbles or contacts.
+module; no Python loop over bubbles or contacts. Per-bubble kernels run in parallel over
+bubbles (prange) and write only their bubble's entries; sums over contacts are serial
+gathers through ``c_ent``, so results do not depend on the thread count.
 """
 
 from __future__ import annotations
