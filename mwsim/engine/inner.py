@@ -53,8 +53,8 @@ import numpy as np
 from numba import njit, prange
 
 from mwsim.errors import ContactGeometryError, ConvergenceError, ModelValidityError
-from mwsim.models.morse_witten import (F_TURN, MIN_CONTACT_ANGLE_DEG, green_cos, phi, s,
-                                       s_prime)
+from mwsim.models.morse_witten import (F_TURN, MIN_CONTACT_ANGLE_DEG, green_cos, phi,
+                                       projected_gradient_norm, s, s_prime)
 
 OK = 0
 MAXITER = 1
@@ -440,16 +440,6 @@ def _evaluate(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, ga
 
 
 @njit(cache=True)
-def _projected_gradient(F, g):
-    m = 0.0
-    for c in range(F.shape[0]):
-        gi = g[c] if F[c] > 0.0 else max(g[c], 0.0)
-        if abs(gi) > m:
-            m = abs(gi)
-    return m
-
-
-@njit(cache=True)
 def _arc_search(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, gaps, g, d,
                 psi0, pg0, Ft, xe_t, g_t, pot_t):
     """Armijo backtracking along the projected arc P(F + t d). Returns (accepted, Π*(Ft));
@@ -473,7 +463,7 @@ def _arc_search(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, 
         if gain < noise:
             # round-off regime: Π* cannot resolve the gain; the projected gradient must fall
             if pg0 > 0.0 and psi >= psi0 - noise:
-                if _projected_gradient(Ft, g_t) < (1.0 - 1e-3) * pg0:
+                if projected_gradient_norm(Ft, g_t) < (1.0 - 1e-3) * pg0:
                     return True, psi
         elif psi >= psi0 + 1e-4 * gain:
             return True, psi
@@ -494,12 +484,6 @@ def _cg_forcing(pg, tol, cg_rtol):
     if tol > 1e-11 and pg > 0.0:
         eta = max(pg, 0.05 * tol / pg)
     return max(cg_rtol, min(1e-2, eta))
-
-
-@njit(cache=True)
-def _copy_into(dst, src):
-    for i in range(dst.shape[0]):
-        dst[i] = src[i]
 
 
 @njit(cache=True)
@@ -546,7 +530,7 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
         n_started = _restart_targets(offsets, entry_contact, entry_bubble, G, gofs, radii,
                                      F, g, c_ent, target)
         if n_started > 0:
-            pg_before = _projected_gradient(F, g)
+            pg_before = projected_gradient_norm(F, g)
             for c in range(m):
                 d[c] = target[c] - F[c]
             ok, psi_t = _arc_search(offsets, entry_contact, c_ent, entry_bubble, G, gofs,
@@ -563,12 +547,12 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
                 Ft[best] = target[best]
                 psi_t = _evaluate(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii,
                                   Ft, gaps, xe_t, g_t, pot_t)
-            _copy_into(F, Ft)
-            _copy_into(xe, xe_t)
-            _copy_into(g, g_t)
-            _copy_into(pot, pot_t)
+            F[:] = Ft
+            xe[:] = xe_t
+            g[:] = g_t
+            pot[:] = pot_t
             psi = psi_t
-        pg = _projected_gradient(F, g)
+        pg = projected_gradient_norm(F, g)
         _hessian_diagonal(offsets, entry_contact, radii, F, hd)
         if pg < tol:
             for c in range(m):
@@ -624,10 +608,10 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
                     return NOT_DEFINITE, it, bad, cg_total
                 return OK, it, -1, cg_total
             return MAXITER, it, -1, cg_total
-        _copy_into(F, Ft)
-        _copy_into(xe, xe_t)
-        _copy_into(g, g_t)
-        _copy_into(pot, pot_t)
+        F[:] = Ft
+        xe[:] = xe_t
+        g[:] = g_t
+        pot[:] = pot_t
         psi = psi_t
         # runaway past the turning point: the maximiser is unbounded
         for b in range(nb):

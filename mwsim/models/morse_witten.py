@@ -272,7 +272,8 @@ def _objective(f, Gm, x):
 
 
 @njit(cache=True)
-def _projected_gradient_norm(f, g):
+def projected_gradient_norm(f, g):
+    """max_i |P(g)_i| under f ≥ 0: g_i where f_i > 0, max(g_i, 0) at the bound f_i = 0."""
     m = 0.0
     for i in range(f.shape[0]):
         gi = g[i] if f[i] > 0.0 else max(g[i], 0.0)
@@ -323,7 +324,7 @@ def solve_bubble_kernel(Gm, x, f, tol, maxiter):
             xf = bubble_displacements(f, Gm)
             for i in range(k):
                 g[i] = xf[i] - x[i]
-        pg = _projected_gradient_norm(f, g)
+        pg = projected_gradient_norm(f, g)
         if pg < tol:
             if is_negative_definite(f, Gm):
                 return OK, it
