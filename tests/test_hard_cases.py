@@ -458,7 +458,7 @@ def test_vertical_train_past_f_b_star_names_the_top_bubble(bond, count, tmp_path
     assert count * 4 * math.pi / 3 * bond > capillary.validity_limit(C)
     with pytest.raises(ModelValidityError):
         appendix_a.solve_train_bubble(count, C, bond, 90.0, warn=False)
-    for method in ("fire", "newton"):
+    for method in ("fire", "newton", "lbfgs"):
         with pytest.raises(ModelValidityError, match=f"bubble {top}:") as info:
             relax(capillary_train(count, C, 90.0, bond), "mw", method=method)
         assert info.value.bubble == top and len(info.value.contacts) >= 5

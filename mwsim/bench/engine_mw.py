@@ -4,14 +4,15 @@ Protocol: the yardstick (mwsim.bench.yardstick: 50:50 radii 0.5/0.7, periodic cu
 φ = 0.70, uniform random start with numpy default_rng(seed), harmonic FIRE to 1e-10) is
 relaxed first with the fused pairwise FIRE (timed: the pairwise time). Its relaxed
 positions are then relaxed again under morse-witten with ``mwsim.relax`` (radii as bubble
-radii, gas fraction 0.70, force_tol 1e-10; method "fire", or "newton": FIRE to
+radii, gas fraction 0.70, force_tol 1e-10; method "fire"; "newton": FIRE to
 max |r| = NEWTON_START = 1e-5, then Newton — dense below 3000 unknowns, Newton–Krylov
-above). Reported: steps (FIRE steps + Newton iterations), total seconds, ms per step,
+above; or "lbfgs": L-BFGS on the radial residual, mwsim.engine.lbfgs). Reported: steps
+(FIRE or L-BFGS steps + Newton iterations), total seconds, ms per step,
 µs per bubble-step, the ratio MW time / pairwise time (target ≤ 5), and memory per bubble
 (tracemalloc peak of the MW relaxation / N; target ≤ 2 KB). Compilation is excluded (a
 warm-up on N = 64).
 
-Command line: ``python -m mwsim.bench.engine_mw [--sizes 1000,4096] [--method fire,newton]
+Command line: ``python -m mwsim.bench.engine_mw [--sizes 1000,4096] [--method lbfgs,fire,newton]
 [--max-steps 200000] [--seed 0]``.
 """
 
@@ -25,8 +26,9 @@ import tracemalloc
 
 import numba
 
-#: residual at which method "newton" hands over from FIRE (see mwsim.bench.report.MW_FULL)
+#: residual at which method "newton" hands over from FIRE to Newton
 NEWTON_START = 1e-5
+METHODS = ("lbfgs", "fire", "newton")
 
 
 def _mw_scene(relaxed):
@@ -84,8 +86,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m mwsim.bench.engine_mw", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", default="1000,4096")
-    ap.add_argument("--method", default="fire,newton",
-                    help="comma-separated: fire, newton (default both)")
+    ap.add_argument("--method", default="lbfgs,fire,newton",
+                    help="comma-separated: lbfgs, fire, newton (default all three)")
     ap.add_argument("--max-steps", type=int, default=200_000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=0,
@@ -95,9 +97,9 @@ def main(argv=None) -> int:
     if a.threads > 0:
         numba.set_num_threads(min(a.threads, numba.config.NUMBA_NUM_THREADS))
     methods = [m.strip() for m in a.method.split(",") if m.strip()]
-    bad = [m for m in methods if m not in ("fire", "newton")]
+    bad = [m for m in methods if m not in METHODS]
     if bad:
-        ap.error(f"--method {','.join(bad)} not allowed; allowed: fire, newton")
+        ap.error(f"--method {','.join(bad)} not allowed; allowed: {', '.join(METHODS)}")
     for m in methods:
         run_one(64, a.seed, m, memory=False)          # compile everything first
     rows = []

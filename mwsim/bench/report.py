@@ -59,10 +59,12 @@ FULL = dict(pair_sizes=(100, 316, 1000, 3162, 10_000, 31_623, 100_000),
             pair_full_max=16_384, mw_full_max=1000, pair_steps=100, mw_steps=10,
             yardstick_sizes=(1000, 4096, 16_384), yardstick_threads=(1, 2), evolver_level=3,
             evolver_lengths=(1.9, 1.85, 1.8, 1.75), packing_count=64, train_count=8)
-#: How the MW scaling rows relax fully: FIRE down to max |r| = 1e-5 (where a packing has
-#: settled into its final basin: Newton from 1e-4 still meets rearrangements), then Newton
-#: (dense below 3000 unknowns, Newton–Krylov above).
-MW_FULL = dict(method="newton", newton_start=1e-5)
+#: How the MW scaling rows relax fully: L-BFGS on the radial residual to 1e-10
+#: (mwsim.engine.lbfgs; N = 1000: 1374 steps, 4–5× faster than FIRE to 1e-5 then Newton).
+MW_FULL = dict(method="lbfgs")
+MW_FULL_TEXT = {"lbfgs": "L-BFGS on the radial residual (mwsim.engine.lbfgs) to 1e-10",
+                "newton": "FIRE to max |r| = 1e-5, then Newton",
+                "fire": "FIRE to 1e-10"}
 SECTIONS = ("speed_error", "scaling", "yardstick", "model_error", "evolver")
 FIGURES = {"speed_error": "speed_error.png", "scaling": "scaling.png",
            "model_error": "model_error.png", "evolver": "evolver.png"}
@@ -274,7 +276,7 @@ def scaling_pairwise(sizes, steps: int, full_max: int, repeats: int, progress=No
 def scaling_mw(sizes, steps: int, full_max: int, repeats: int, progress=None) -> list:
     """Morse-Witten re-relaxation of the relaxed yardstick (radii 0.5/0.7 as bubble radii):
     time per FIRE step over ``steps`` steps, the full relaxation to 1e-10 for
-    N ≤ ``full_max`` (FIRE to 1e-5, then Newton: MW_FULL), tracemalloc peak of the
+    N ≤ ``full_max`` (L-BFGS: MW_FULL), tracemalloc peak of the
     fixed-step run per bubble. Full relaxations from N = 1000 up run once (minutes each)."""
     from mwsim.bench.yardstick import relax_yardstick
     from mwsim.engine.relax import relax
@@ -307,6 +309,7 @@ def scaling_mw(sizes, steps: int, full_max: int, repeats: int, progress=None) ->
             fm, fs, _, fres = timed_repeats(full, repeats if N < 1000 else 1)
             row.update(full_seconds=fm, full_seconds_std=fs, full_steps=int(fres.iterations),
                        full_fire_steps=int(fres.info["fire_steps"]),
+                       full_lbfgs_steps=int(fres.info.get("lbfgs_steps", 0)),
                        full_newton_iterations=int(fres.info["newton_iterations"]),
                        full_converged=bool(fres.converged), full_residual=float(fres.residual))
         rows.append(row)
@@ -835,9 +838,11 @@ def _md_scaling(sec):
             full = ("—", "—", "not run")
             if "full_seconds" in r:
                 steps = str(r["full_steps"])
-                if r.get("full_newton_iterations"):
-                    steps = (f"{r['full_fire_steps']} FIRE + {r['full_newton_iterations']} "
-                             f"Newton")
+                parts = [f"{r[k]} {name}" for k, name in (
+                    ("full_lbfgs_steps", "L-BFGS"), ("full_fire_steps", "FIRE"),
+                    ("full_newton_iterations", "Newton")) if r.get(k)]
+                if parts:
+                    steps = " + ".join(parts)
                 full = (_pm(r["full_seconds"], r["full_seconds_std"]), steps,
                         f"{r['full_converged']} ({_g(r['full_residual'], '.1e')})")
             lines.append(f"| {r['N']} | {r['steps']} | "
@@ -845,8 +850,8 @@ def _md_scaling(sec):
                          f"{r['seconds_per_step'] / r['N'] * 1e6:.3f} | {full[0]} | {full[1]} | "
                          f"{full[2]} | {r['bytes_per_bubble']:.0f} |")
         if model == "morse-witten":
-            lines.append(f"\nFull MW relaxations: {MW_FULL['method']} (FIRE to max |r| = "
-                         f"{MW_FULL['newton_start']:g}, then Newton). Time per step is a FIRE "
+            lines.append(f"\nFull MW relaxations: method {MW_FULL['method']!r} "
+                         f"({MW_FULL_TEXT[MW_FULL['method']]}). Time per step is a FIRE "
                          f"step with its inner solve.")
         g = sec[model]["growth"]
         lines.append(f"\nGrowth exponents b (t ∝ N^b, least squares on log–log, ± its standard "

@@ -1,4 +1,4 @@
-"""The engine: scene state, the inner contact-force solve, relaxation (FIRE, Newton).
+"""The engine: scene state, the inner contact-force solve, relaxation (FIRE, Newton, L-BFGS).
 
 Public names (imported lazily): Scene, gravity_from_tilt (state); relax, RelaxResult,
 ContactTable, ForceField (relax); solve_contact_forces, InnerProblem (inner);

@@ -25,9 +25,11 @@ Models, one engine (:class:`ForceField`):
   a pairwise contact is the overlap x = d/σ − 1 on both sides: the film sits at R_a(1+x)
   from a and R_b(1+x) from b (the overlap split in proportion to the radii).
 
-Methods: ``"fire"`` (mwsim.engine.fire.fire_relax with a per-bubble step cap) and
+Methods: ``"fire"`` (mwsim.engine.fire.fire_relax with a per-bubble step cap),
 ``"newton"`` (FIRE down to ``newton_start`` then Newton on the residual with the implicit
-derivative of the inner solve, :mod:`mwsim.engine.newton`). Non-convergence is a result
+derivative of the inner solve, :mod:`mwsim.engine.newton`) and ``"lbfgs"`` (L-BFGS on the
+radial residual with a per-bubble step cap, :mod:`mwsim.engine.lbfgs`; FIRE takes over if
+it stalls). Non-convergence is a result
 (``converged=False`` with ``reason``), never silent; a log line every ``log_every`` steps
 goes to the ``mwsim.engine`` logger; ``observer(step, positions, residual)`` is called
 every ``every`` steps.
@@ -61,7 +63,7 @@ MIN_MARGIN = 0.02
 #: an open gap is a candidate while it is below this many times the largest bulge its two
 #: surfaces reached at the last evaluation (checked after every solve, see _reach_covers).
 REACH_SAFETY = 1.25
-METHODS = ("fire", "newton")
+METHODS = ("fire", "newton", "lbfgs")
 #: FIRE stages solve the MW inner problem to this fraction of the last residual ...
 FIRE_INNER_FRACTION = 1e-2
 #: ... but never looser than this (a length, R0).
@@ -745,22 +747,36 @@ def default_fire_params(model: str):
     return FireParams()
 
 
+def default_lbfgs_params(model: str):
+    """LbfgsParams used by relax: max_step 0.02 R0 for morse-witten (as FIRE's), 0.1 R0
+    pairwise; memory 10 (N = 1000 yardstick: 1374 steps; memory 5: 2625, 20: 1345, each
+    step dearer) and a first step of 0.01 R0."""
+    from mwsim.engine.lbfgs import LbfgsParams
+    if canonical_model_name(model) == "morse-witten":
+        return LbfgsParams(max_step=0.02)
+    return LbfgsParams()
+
+
 def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
           force_tol: float = 1e-10, max_steps: int = 100_000, fire=None, observer=None,
           every: int = 1, log_every: int = 500, neighbours: str = "auto",
           inner_tol: float | None = None, newton_start: float = 1e-3,
           max_newton: int = 60, warn: bool = True, force_field=None, fire_state=None,
-          frame_observer=None) -> RelaxResult:
+          frame_observer=None, lbfgs=None) -> RelaxResult:
     """Relax ``scene`` under ``model`` until max_b |r_b| < ``force_tol`` (γR0, default 1e-10).
 
     Parameters
     ----------
     model : "morse-witten" (alias "mw"), "two-body", "harmonic" or "hertz".
-    method : "fire" (default) or "newton": FIRE to ``newton_start`` (γR0, default 1e-3),
-        then Newton; when Newton does not converge quadratically, FIRE resumes to a 100×
-        tighter stage and Newton is tried again (at most ``max_newton`` iterations in all).
-    max_steps : FIRE step budget (default 100 000); ``max_newton`` Newton iterations.
+    method : "fire" (default), "newton" or "lbfgs". "newton": FIRE to ``newton_start``
+        (γR0, default 1e-3), then Newton; when Newton does not converge quadratically, FIRE
+        resumes to a 100× tighter stage and Newton is tried again (at most ``max_newton``
+        iterations in all). "lbfgs": L-BFGS on the radial residual
+        (:mod:`mwsim.engine.lbfgs`) to ``force_tol``; if it stalls, FIRE goes on from where
+        it stopped. For MW packings "lbfgs" is the fastest (docs/engine.md "Performance").
+    max_steps : FIRE + L-BFGS step budget (default 100 000); ``max_newton`` Newton iterations.
     fire : mwsim.engine.fire.FireParams (default :func:`default_fire_params`).
+    lbfgs : mwsim.engine.lbfgs.LbfgsParams (default :func:`default_lbfgs_params`).
     observer : callable(step, positions, residual), every ``every`` steps.
     neighbours : neighbour-list method, "auto" | "cells" | "brute".
     inner_tol : MW inner-solve tolerance (length; default 1e-13 · max R).
@@ -821,15 +837,37 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
     iterations = int(state.step)        # a restart continues the count (and the budget)
     fire_steps = int(state.step)
     n_newton = 0
-    stage_tol = force_tol if method == "fire" else max(force_tol, newton_start)
+    stage_tol = force_tol if method != "newton" else max(force_tol, newton_start)
     reason = ""
     converged = False
     recoveries = 0
-    while True:
+    lbfgs_steps = 0
+    if method == "lbfgs":
+        lr = _lbfgs_stage(force_fn, state, lbfgs or default_lbfgs_params(model), params,
+                          force_tol, max_steps, log_every, every, observer, frame_observer,
+                          last)
+        history.extend(lr.history)
+        lbfgs_steps = lr.steps          # one budget (max_steps) for L-BFGS and FIRE
+        iterations += lr.steps
+        recoveries += lr.recoveries
+        positions = lr.positions
+        state = FireState(lr.positions.copy(), np.zeros_like(lr.positions),
+                          float(params.dt_start), float(params.alpha_start), 0,
+                          int(state.step) + lr.steps)
+        if lr.converged:
+            converged = True
+            reason = lr.reason
+        elif fire_steps + lbfgs_steps >= max_steps:
+            reason = lr.reason + f" (max_steps = {max_steps}, force_tol = {force_tol:g})"
+        else:
+            log.info("%s; FIRE goes on from there", lr.reason)
+    skip_fire = converged or (method == "lbfgs" and fire_steps + lbfgs_steps >= max_steps)
+    while not skip_fire:
         good["state"], good["history"] = None, []
         try:
             fr = fire_relax(force_fn, state, params, force_tol=stage_tol,
-                            max_steps=max_steps - fire_steps, observer=fire_observer, every=1)
+                            max_steps=max_steps - fire_steps - lbfgs_steps,
+                            observer=fire_observer, every=1)
         except ModelValidityError:
             # FIRE's momentum can carry bubbles past the point where the MW inner problem
             # has a solution although the relaxed state has one (soft contacts at onset):
@@ -860,8 +898,9 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
         if fr.residual < force_tol:
             converged = True
             reason = (f"max |r| = {fr.residual:.3g} < force_tol = {force_tol:g} after "
-                      f"{fire_steps} FIRE steps" + (f" and {n_newton} Newton iterations"
-                                                    if n_newton else ""))
+                      + (f"{lbfgs_steps} L-BFGS steps and " if lbfgs_steps else "")
+                      + f"{fire_steps} FIRE steps" + (f" and {n_newton} Newton iterations"
+                                                      if n_newton else ""))
             break
         from mwsim.engine.newton import newton_relax
         nr = newton_relax(ff, positions, force_tol=force_tol,
@@ -908,4 +947,30 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
         axial_length=axial_lengths(scene, ev, ff.mw), scene=scene.with_positions(positions),
         info={"wall_s": wall_s, "evaluations": ff.n_evaluations,
               "inner_iterations": ff.inner_iterations, "fire_steps": fire_steps,
-              "newton_iterations": n_newton, "fire_recoveries": recoveries})
+              "newton_iterations": n_newton, "fire_recoveries": recoveries,
+              "lbfgs_steps": lbfgs_steps})
+
+
+def _lbfgs_stage(force_fn, state, lparams, fparams, force_tol, max_steps, log_every, every,
+                 observer, frame_observer, last):
+    """relax's L-BFGS stage from ``state.positions``; observers see a FireState at rest at
+    the current positions (a trajectory restart from such a frame starts L-BFGS afresh
+    there: its memory is not saved)."""
+    from mwsim.engine.fire import FireState
+    from mwsim.engine.lbfgs import lbfgs_relax
+
+    def lbfgs_observer(step, x, residual, energy):
+        if step % log_every == 0:
+            log.info("lbfgs step %d  energy %.12g  residual %.3e", step, energy, residual)
+        if step % every == 0:
+            if observer is not None:
+                observer(step, x, residual)
+            if frame_observer is not None:
+                frame_observer(step, FireState(x.copy(), np.zeros_like(x),
+                                               float(fparams.dt_start),
+                                               float(fparams.alpha_start), 0, step),
+                               last["ev"], residual)
+
+    return lbfgs_relax(force_fn, state.positions, lparams, force_tol=force_tol,
+                       max_steps=max(0, max_steps - int(state.step)),
+                       observer=lbfgs_observer, step0=int(state.step))

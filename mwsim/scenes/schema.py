@@ -80,7 +80,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "k": Key("float", "harmonic/hertz stiffness in γR0²", default=1.0, min=0.0, min_open=True),
     },
     "solver": {
-        "method": Key("str", "outer relaxation", default="fire", choices=("fire", "newton")),
+        "method": Key("str", "outer relaxation", default="fire", choices=("fire", "newton", "lbfgs")),
         "force_tol": Key("float", "largest per-bubble force residual at convergence (γR0)",
                          default=1e-10, min=0.0, min_open=True),
         "max_steps": Key("int", "iteration budget of the outer relaxation", default=200000, min=1),
