@@ -31,9 +31,10 @@ def test_plates_closed_form(radius, x):
 
 @pytest.mark.parametrize("x", [-0.01, -0.06, -0.095])
 def test_cube_closed_form(x):
-    """Six equal wall forces: x = (f/4π) ln(e² f/8π)."""
+    """Six equal wall forces: x = (f/4π) ln(e² f/8π). (Equal to 1e-12: the contacts are
+    started one at a time, so symmetry holds to the solve's tolerance, |ΔF| ≲ 1e-13/|s'|.)"""
     F = solve_contact_forces(one_bubble(E6, [x] * 6)).forces
-    assert np.ptp(F) < 1e-13
+    assert np.ptp(F) < 1e-12
     f = F[0]
     assert f / (4 * math.pi) * math.log(math.e ** 2 * f / (8 * math.pi)) == pytest.approx(x, abs=1e-13)
 

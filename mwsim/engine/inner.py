@@ -17,8 +17,11 @@ with the ε-active set of Bertsekas (1982) and an Armijo arc search on Π*:
 
 1. contacts at F = 0 whose gradient asks for load (g_c > 0) are (re)started by an exact
    1-D maximisation of Π* along that coordinate (s'(0) = −∞: a Newton step cannot leave
-   F = 0); the simultaneous restart is itself backtracked until Π* increases, and if that
-   fails only the contact asking most is restarted (pure coordinate ascent);
+   F = 0), all at once, each to w_c = 1/max(n_a, n_b) of its 1-D maximiser (n_b: how many
+   contacts of bubble b restart): by concavity of each bubble's Φ_b this raises Π*
+   without a line search (:func:`_restart_damped`). The full simultaneous restart it
+   replaces needed a backtracking search whose length grew with N (10 evaluations per
+   solve at N = 4096, 17 at 10 000, each a pass over all bubbles);
 2. the Newton direction on the free set solves (−H_FF) d = g_F by conjugate gradients
    with a Jacobi (diagonal) preconditioner (relative tolerance from :func:`_cg_forcing`:
    min(1e-2, pg) for a tight tolerance, 0.05 tol/pg when a loose one is reached in one
@@ -367,23 +370,45 @@ def restart_force(rs, nr, a, c0):
 
 
 @njit(cache=True)
-def _restart_targets(offsets, entry_contact, entry_bubble, G, gofs, radii, F, g, c_ent,
-                     target):
-    """target_c = exact 1-D maximiser for contacts with F_c = 0 and g_c > 0 (else F_c)."""
+def _restart_damped(offsets, entry_contact, entry_bubble, G, gofs, radii, F, g, c_ent, Ft,
+                    count):
+    """Ft = F with every contact that asks for load (F_c = 0, g_c > 0) set to w_c times its
+    exact 1-D maximiser Δ_c of Π*, w_c = 1 / max(n_a, n_b), n_b the number of such
+    contacts on bubble b. Returns how many were started.
+
+    Π* increases without a line search: Π* = Σ_b R_b² Φ_b − Σ F δ with Φ_b concave in the
+    forces of b's contacts only, and on each bubble the step is a combination of the single
+    moves Δ_c e_c with weights Σ_{c∈b} w_c ≤ 1, so by concavity ΔΠ* ≥ Σ_c w_c (gain of the
+    single move c) > 0. A contact alone on its bubbles gets its full 1-D maximiser."""
     m = F.shape[0]
-    rs = np.empty(2)
-    n_started = 0
+    for b in range(count.shape[0]):
+        count[b] = 0
+    asking = 0
     for c in range(m):
-        target[c] = F[c]
+        if F[c] > 0.0 or not (g[c] > 0.0):
+            continue
+        asking += 1
+        e0 = c_ent[c, 0]
+        e1 = c_ent[c, 1]
+        count[entry_bubble[e0]] += 1
+        if e1 >= 0 and entry_bubble[e1] != entry_bubble[e0]:
+            count[entry_bubble[e1]] += 1
+    if asking == 0:
+        return 0
+    rs = np.empty(2)
+    for c in range(m):
+        Ft[c] = F[c]
         if F[c] > 0.0 or not (g[c] > 0.0):
             continue
         nr = 0
         a = 0.0
+        n_max = 1
         for q in range(2):
             e = c_ent[c, q]
             if e < 0:
                 continue
             b = entry_bubble[e]
+            n_max = max(n_max, count[b])
             rs[nr] = radii[b]
             nr += 1
             lo = offsets[b]
@@ -392,9 +417,8 @@ def _restart_targets(offsets, entry_contact, entry_bubble, G, gofs, radii, F, g,
             for j in range(k):
                 if j != i and entry_contact[lo + j] == c:
                     a -= G[gofs[b] + i * k + j]
-        target[c] = restart_force(rs, nr, a, g[c])
-        n_started += 1
-    return n_started
+        Ft[c] = restart_force(rs, nr, a, g[c]) / n_max
+    return asking
 
 
 # ---------------------------------------------------------------------------
@@ -506,7 +530,6 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
         kmax = max(kmax, offsets[b + 1] - offsets[b])
     g = np.empty(m)
     d = np.zeros(m)
-    target = np.empty(m)
     rhs = np.empty(m)
     sol = np.empty(m)
     free = np.zeros(m, dtype=np.bool_)
@@ -516,6 +539,7 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
     xe_t = np.empty(ne)
     g_t = np.empty(m)
     pot_t = np.empty(nb)
+    count = np.zeros(nb, dtype=np.int64)
     rmax = 0.0
     for b in range(nb):
         rmax = max(rmax, radii[b])
@@ -526,32 +550,12 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
     psi = _evaluate(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, gaps, xe,
                     g, pot)
     for it in range(maxiter):
-        # 1. restart unloaded contacts that ask for load (backtracked simultaneous restart)
-        n_started = _restart_targets(offsets, entry_contact, entry_bubble, G, gofs, radii,
-                                     F, g, c_ent, target)
-        if n_started > 0:
-            pg_before = projected_gradient_norm(F, g)
-            for c in range(m):
-                d[c] = target[c] - F[c]
-            ok, psi_t = _arc_search(offsets, entry_contact, c_ent, entry_bubble, G, gofs,
-                                    radii, F, gaps, g, d, psi, pg_before, Ft, xe_t, g_t, pot_t)
-            if not ok:
-                # simultaneous restart rejected: restart only the contact asking most
-                # (an exact 1-D maximisation along one coordinate cannot lower Π*)
-                best = -1
-                for c in range(m):
-                    if F[c] <= 0.0 and g[c] > 0.0 and (best < 0 or g[c] > g[best]):
-                        best = c
-                for c in range(m):
-                    Ft[c] = F[c]
-                Ft[best] = target[best]
-                psi_t = _evaluate(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii,
-                                  Ft, gaps, xe_t, g_t, pot_t)
+        # 1. restart the unloaded contacts that ask for load (damped: Π* increases)
+        if _restart_damped(offsets, entry_contact, entry_bubble, G, gofs, radii, F, g,
+                           c_ent, Ft, count) > 0:
+            psi = _evaluate(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, Ft,
+                            gaps, xe, g, pot)
             F[:] = Ft
-            xe[:] = xe_t
-            g[:] = g_t
-            pot[:] = pot_t
-            psi = psi_t
         pg = projected_gradient_norm(F, g)
         _hessian_diagonal(offsets, entry_contact, radii, F, hd)
         if pg < tol:
