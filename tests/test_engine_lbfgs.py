@@ -1,6 +1,7 @@
 """L-BFGS on the radial residual (mwsim.engine.lbfgs) and relax(method="lbfgs")."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -145,36 +146,22 @@ def test_no_solution_past_the_fcc_turning_point_is_reported():
     assert info.value.bubble in range(4) and len(info.value.contacts) == 12
 
 
-TRAIN = """
-[scene]
-kind = "capillary_train"
-[bubbles]
-count = 6
-[capillary]
-confinement = 0.93
-tilt_deg = 60.0
-end_cap = true
-[gravity]
-bond = 0.03
-[model]
-name = "morse-witten"
-[solver]
-method = "lbfgs"
-force_tol = 1e-11
-[output]
-every = 5
-"""
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 
 
 def test_scenario_method_lbfgs_runs_and_resumes(tmp_path):
-    """[solver] method = "lbfgs" from a scenario file: a run stopped by its step budget
-    resumes from its last frame (L-BFGS restarts there with an empty memory) and ends in
+    """[solver] method = "lbfgs" in a scenario file (the shipped train, 6 bubbles): a run
+    stopped by its step budget resumes from its last frame (L-BFGS restarts there with an empty memory) and ends in
     the equilibrium of an uninterrupted run."""
     from mwsim.io.h5md import read_static
     from mwsim.runner import outcome_json, run_scenario
-    from mwsim.scenes.schema import loads
+    from mwsim.scenes.scenario import apply_overrides
+    from mwsim.scenes.schema import load
 
-    sc = loads(TRAIN, str(tmp_path / "train.toml"))
+    path = SCENARIOS / "capillary_train.toml"
+    sc = apply_overrides(load(path).text, {"solver.method": "lbfgs", "solver.force_tol": 1e-11,
+                                           "bubbles.count": 6, "output.every": 5},
+                         str(path), str(SCENARIOS))
     ref = run_scenario(sc, trajectory=str(tmp_path / "ref.h5"))
     assert ref.error is None and ref.result.converged, ref.error or ref.result.reason
     assert ref.result.info["lbfgs_steps"] == ref.result.iterations > 0

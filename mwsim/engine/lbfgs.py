@@ -1,9 +1,9 @@
 r"""L-BFGS on the radial-force residual, with a per-bubble step cap (no line search).
 
 The Morse-Witten radial residual r(X) (PHYSICS.md "An energy for the engine") is not the
-gradient of any energy: −∂U/∂X also holds the terms of G(θ_ij) moving, ~1 % of the forces
-in the yardstick packing. It is close to one, though, and that is all a quasi-Newton
-method needs. Each step (Nocedal & Wright, Numerical Optimization, Algorithm 7.4):
+gradient of any energy: −∂U/∂X also holds the terms of G(θ_ij) moving, ~2 % of the forces
+in the yardstick packing (L2 norms, N = 300). It is close to one, though, and that is all
+a quasi-Newton method needs. Each step (Nocedal & Wright, Numerical Optimization, Algorithm 7.4):
 
     p = H_k r_k                      two-loop recursion over the last m pairs
     s_k = x_{k+1} − x_k,  y_k = r_k − r_{k+1}      (r plays −∇U)
@@ -23,8 +23,9 @@ curvature) is not stored. Safeguards:
 * the best residual not halving over ``patience`` steps ends the run with converged
   False and the reason ("stalled"): the caller goes on with FIRE.
 
-Yardstick re-relaxation under Morse-Witten (N = 1000, same machine, one run): FIRE + Newton
-7605 steps, 49.9 s; this L-BFGS 1359 steps to 1e-10, 11.1 s (docs/engine.md "Performance").
+Yardstick re-relaxation under Morse-Witten (N = 1000, one run): FIRE 10 698 steps, 102.6 s;
+FIRE + Newton 7493 steps, 63.4 s; this L-BFGS 1371 steps to 1e-10, 15.3 s (docs/engine.md
+"Performance").
 """
 
 from __future__ import annotations
