@@ -56,13 +56,13 @@ QUICK = dict(pair_sizes=(128, 512, 1024, 4096), mw_sizes=(64, 128, 512, 1024, 40
              evolver_lengths=(1.9, 1.85, 1.8), packing_count=32, train_count=4)
 FULL = dict(pair_sizes=(100, 316, 1000, 3162, 10_000, 31_623, 100_000),
             mw_sizes=(100, 316, 1000, 3162, 10_000, 16_384),
-            pair_full_max=16_384, mw_full_max=3162, pair_steps=100, mw_steps=10,
+            pair_full_max=16_384, mw_full_max=10_000, pair_steps=100, mw_steps=10,
             yardstick_sizes=(1000, 4096, 16_384), yardstick_threads=(1, 2), evolver_level=3,
             evolver_lengths=(1.9, 1.85, 1.8, 1.75), packing_count=64, train_count=8)
 #: How the MW scaling rows relax fully: L-BFGS on the radial residual to 1e-10
 #: (mwsim.engine.lbfgs; N = 1000: 1371 steps, 4.1× faster than FIRE to 1e-5 then Newton).
-#: The full report relaxes fully up to N = 3162 (~1 min); 10 000 would take ~6 min more and
-#: 16 384 ~15, past the report's 30-minute budget (docs/engine.md "Performance").
+#: The full report relaxes fully up to N = 10 000 (333 s of its 1204 s on 2026-12-14);
+#: 16 384 would add ~15 min, past the report's 30-minute budget.
 MW_FULL = dict(method="lbfgs")
 MW_FULL_TEXT = {"lbfgs": "L-BFGS on the radial residual (mwsim.engine.lbfgs) to 1e-10",
                 "newton": "FIRE to max |r| = 1e-5, then Newton",

@@ -577,7 +577,7 @@ class RelaxResult:
     positions (N,3); radii (N,); model; method; contacts (ContactTable, loaded only);
     bubble_energy (N,) and energy U; residual_forces (N,3); residual (max |r_b|);
     residual_history (one value per force evaluation); converged (bool) and reason;
-    iterations (FIRE steps + Newton iterations); validity (ValidityReport); pressure
+    iterations (L-BFGS + FIRE steps + Newton iterations); validity (ValidityReport); pressure
     (virial Σ_c F_c d_c / 3V for fully periodic scenes, else None); axial_length (N,) L_B
     for scenes with an axis (else None); info (timings, evaluations, inner iterations).
     """
@@ -749,7 +749,7 @@ def default_fire_params(model: str):
 
 def default_lbfgs_params(model: str):
     """LbfgsParams used by relax: max_step 0.02 R0 for morse-witten (as FIRE's), 0.1 R0
-    pairwise; memory 10 (N = 1000 yardstick: 1374 steps; memory 5: 2625, 20: 1345, each
+    pairwise; memory 10 (N = 1000 yardstick: 1371 steps; memory 5: 2625, 20: 1345, each
     step dearer) and a first step of 0.01 R0."""
     from mwsim.engine.lbfgs import LbfgsParams
     if canonical_model_name(model) == "morse-witten":
@@ -841,7 +841,7 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
     reason = ""
     converged = False
     recoveries = 0
-    lbfgs_steps = 0
+    lbfgs_steps = lbfgs_recoveries = 0
     if method == "lbfgs":
         lr = _lbfgs_stage(force_fn, state, lbfgs or default_lbfgs_params(model), params,
                           force_tol, max_steps, log_every, every, observer, frame_observer,
@@ -849,7 +849,7 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
         history.extend(lr.history)
         lbfgs_steps = lr.steps          # one budget (max_steps) for L-BFGS and FIRE
         iterations += lr.steps
-        recoveries += lr.recoveries
+        lbfgs_recoveries = lr.recoveries
         positions = lr.positions
         state = FireState(lr.positions.copy(), np.zeros_like(lr.positions),
                           float(params.dt_start), float(params.alpha_start), 0,
@@ -948,7 +948,7 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
         info={"wall_s": wall_s, "evaluations": ff.n_evaluations,
               "inner_iterations": ff.inner_iterations, "fire_steps": fire_steps,
               "newton_iterations": n_newton, "fire_recoveries": recoveries,
-              "lbfgs_steps": lbfgs_steps})
+              "lbfgs_steps": lbfgs_steps, "lbfgs_recoveries": lbfgs_recoveries})
 
 
 def _lbfgs_stage(force_fn, state, lparams, fparams, force_tol, max_steps, log_every, every,
