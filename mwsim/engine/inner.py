@@ -535,7 +535,7 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
     free = np.zeros(m, dtype=np.bool_)
     shifts = np.zeros(nb)
     hd = np.empty(ne)
-    Ft = np.empty(m)                 # trial point of the arc search and its evaluation
+    Ft = np.empty(m)                 # trial point (arc search, restart) and its evaluation
     xe_t = np.empty(ne)
     g_t = np.empty(m)
     pot_t = np.empty(nb)

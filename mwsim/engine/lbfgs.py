@@ -119,19 +119,14 @@ def _two_loop(S, Y, rho, order, count, q, gamma):
 
 
 @njit(cache=True)
-def _largest_bubble_step(p):
-    """max_b |p_b| over (N, 3) rows."""
+def _largest_row_norm(p):
+    """max_b |p_b| over (N, 3) rows: the largest bubble step, or the residual max_b |r_b|."""
     m = 0.0
     for b in range(p.shape[0]):
         v = p[b, 0] * p[b, 0] + p[b, 1] * p[b, 1] + p[b, 2] * p[b, 2]
         if v > m:
             m = v
     return math.sqrt(m)
-
-
-@njit(cache=True)
-def _largest_row_norm(r):
-    return _largest_bubble_step(r)
 
 
 class _Memory:
@@ -173,7 +168,7 @@ class _Memory:
 
 
 def _capped(p, cap):
-    big = _largest_bubble_step(p)
+    big = _largest_row_norm(p)
     return p * (cap / big) if big > cap else p
 
 
