@@ -139,13 +139,15 @@ class FireState:
     list_origin: np.ndarray | None = None
 
     @classmethod
-    def start(cls, positions, params: FireParams | None = None) -> "FireState":
-        """At rest at ``positions`` with dt = dt_start, α = alpha_start."""
+    def start(cls, positions, params: FireParams | None = None, step: int = 0) -> "FireState":
+        """At rest at ``positions`` with dt = dt_start, α = alpha_start (``step``: the step
+        count it continues, e.g. after another method's stage)."""
         params = params or FireParams()
         pos = np.array(positions, dtype=np.float64)
         if pos.ndim != 2 or pos.shape[1] != 3:
             raise InputError(f"positions must have shape (N, 3), got {pos.shape}")
-        return cls(pos, np.zeros_like(pos), float(params.dt_start), float(params.alpha_start), 0, 0)
+        return cls(pos, np.zeros_like(pos), float(params.dt_start), float(params.alpha_start), 0,
+                   int(step))
 
     def copy(self) -> "FireState":
         return FireState(self.positions.copy(), self.velocities.copy(), float(self.dt),

@@ -851,9 +851,7 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
         iterations += lr.steps
         lbfgs_recoveries = lr.recoveries
         positions = lr.positions
-        state = FireState(lr.positions.copy(), np.zeros_like(lr.positions),
-                          float(params.dt_start), float(params.alpha_start), 0,
-                          int(state.step) + lr.steps)
+        state = FireState.start(lr.positions, params, int(state.step) + lr.steps)
         if lr.converged:
             converged = True
             reason = lr.reason
@@ -966,10 +964,7 @@ def _lbfgs_stage(force_fn, state, lparams, fparams, force_tol, max_steps, log_ev
             if observer is not None:
                 observer(step, x, residual)
             if frame_observer is not None:
-                frame_observer(step, FireState(x.copy(), np.zeros_like(x),
-                                               float(fparams.dt_start),
-                                               float(fparams.alpha_start), 0, step),
-                               last["ev"], residual)
+                frame_observer(step, FireState.start(x, fparams, step), last["ev"], residual)
 
     return lbfgs_relax(force_fn, state.positions, lparams, force_tol=force_tol,
                        max_steps=max(0, max_steps - int(state.step)),
