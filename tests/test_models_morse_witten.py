@@ -54,6 +54,17 @@ def test_phi_prime_is_s_and_s_prime_by_finite_differences(f):
     assert (mw.s(f + h) - mw.s(f - h)) / (2 * h) == pytest.approx(mw.s_prime(f), rel=1e-6)
 
 
+def test_fused_terms_equal_the_three_laws():
+    """s_terms (one logarithm, used by the inner solve) gives s, s' and φ of the paper's
+    forms, φ through ln(f/8π) = ln(f/Λ) − 5/6, over eight decades of force."""
+    for f in np.logspace(-8, 0.5, 60):
+        s_, ds, ph = mw.s_terms(f)
+        assert s_ == pytest.approx(mw.s(f), rel=1e-13, abs=1e-300)
+        assert ds == pytest.approx(mw.s_prime(f), rel=1e-13)
+        assert ph == pytest.approx(f * f * (1 + 3 * math.log(f / (8 * math.pi))) / (24 * math.pi),
+                                   rel=1e-12)
+
+
 def test_s_inverse_on_the_loading_branch():
     f = np.concatenate([np.logspace(-10, 0, 30), [2.0, 3.5, mw.F_TURN * 0.999]])
     for fi in f:

@@ -26,9 +26,11 @@ with the ε-active set of Bertsekas (1982) and an Armijo arc search on Π*:
    with a Jacobi (diagonal) preconditioner (relative tolerance from :func:`_cg_forcing`:
    min(1e-2, pg) for a tight tolerance, 0.05 tol/pg when a loose one is reached in one
    step), matrix-free over the per-bubble blocks: only G is stored, ∇²Φ_b = diag(s') − G
-   is applied from G and the per-entry diagonal; a bubble whose block is not negative
-   definite on its free contacts (possible far from the solution) gets a diagonal shift
-   (modified Newton), so −H_FF is always SPD;
+   is applied from G and the per-entry diagonal (s' comes with every evaluation, one
+   logarithm per entry for s, s' and φ). While CG meets only positive curvature its
+   iterate is an ascent direction; when it does not (possible far from the solution),
+   every bubble whose block is not negative definite on its free contacts gets a
+   diagonal shift (modified Newton, a Cholesky per bubble) and CG runs again;
 3. contacts with 0 < F_c ≤ ε and g_c < 0 are moved straight to 0 (ε-active set) so a
    contact that unloads cannot stall the arc search;
 4. converged when the projected gradient max_c |P(g)_c| < tol (a length, default 1e-13
@@ -56,8 +58,8 @@ import numpy as np
 from numba import njit, prange
 
 from mwsim.errors import ContactGeometryError, ConvergenceError, ModelValidityError
-from mwsim.models.morse_witten import (F_TURN, MIN_CONTACT_ANGLE_DEG, green_cos, phi,
-                                       projected_gradient_norm, s, s_prime)
+from mwsim.models.morse_witten import (F_TURN, MIN_CONTACT_ANGLE_DEG, green_cos,
+                                       projected_gradient_norm, s, s_prime, s_terms)
 
 OK = 0
 MAXITER = 1
@@ -92,25 +94,31 @@ def _green_offsets(offsets):
 @njit(cache=True, parallel=True, fastmath=FAST)
 def green_blocks(offsets, entry_dir):
     """Flat per-bubble Green matrices G(cos θ_ee') (eq. green; zero diagonal): block b is
-    G[gofs[b]: gofs[b] + k_b²] (row-major)."""
+    G[gofs[b]: gofs[b] + k_b²] (row-major). Also returns cmax (N,): the largest cos θ
+    between two entries of each bubble (−1 with fewer than two), which lets the contact
+    geometry check skip every bubble whose directions are all far apart."""
     nb = offsets.shape[0] - 1
     gofs = _green_offsets(offsets)
-    G = np.zeros(gofs[nb])
+    G = np.empty(gofs[nb])
+    cmax = np.full(nb, -1.0)
     for b in prange(nb):
         lo = offsets[b]
         k = offsets[b + 1] - lo
         base = gofs[b]
         for i in range(k):
+            G[base + i * k + i] = 0.0
             u = entry_dir[lo + i]
             for j in range(i + 1, k):
                 v = entry_dir[lo + j]
                 c = u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+                if c > cmax[b]:
+                    cmax[b] = c
                 if c > _COS_CLAMP:
                     c = _COS_CLAMP
                 g = green_cos(c)
                 G[base + i * k + j] = g
                 G[base + j * k + i] = g
-    return gofs, G
+    return gofs, G, cmax
 
 
 @njit(cache=True)
@@ -181,6 +189,23 @@ def _block_cholesky_ok(G, hd, base, k, lo, entry_contact, free, shift, L, idx, i
     return True
 
 
+@njit(cache=True)
+def _diagonally_dominant(G, hd, base, k, lo, entry_contact, free):
+    """−∇²Φ_b = G − diag(hd) on the free entries is strictly diagonally dominant with a
+    positive diagonal, hence SPD (Gershgorin): −hd_i > Σ_j |G_ij| over free i, j."""
+    for i in range(k):
+        if not free[entry_contact[lo + i]]:
+            continue
+        acc = 0.0
+        row = base + i * k
+        for j in range(k):
+            if j != i and free[entry_contact[lo + j]]:
+                acc += abs(G[row + j])
+        if not (-hd[lo + i] > acc):
+            return False
+    return True
+
+
 @njit(cache=True, parallel=True)
 def _definite_shifts(offsets, entry_contact, G, hd, gofs, free, shifts, kmax):
     """Per-bubble diagonal shift τ_b ≥ 0 making −(∇²Φ_b − τ_b I) SPD on free entries.
@@ -201,6 +226,8 @@ def _definite_shifts(offsets, entry_contact, G, hd, gofs, free, shifts, kmax):
                 continue
             base = gofs[b]
             tau = 0.0
+            if _diagonally_dominant(G, hd, base, k, lo, entry_contact, free):
+                continue                # SPD by Gershgorin: no factorisation needed
             while not _block_cholesky_ok(G, hd, base, k, lo, entry_contact, free, tau, L,
                                          idx, inv):
                 tau = 1e-3 if tau == 0.0 else 10.0 * tau
@@ -213,26 +240,46 @@ def _definite_shifts(offsets, entry_contact, G, hd, gofs, free, shifts, kmax):
     return -1
 
 
+@njit(cache=True)
+def _max_block(offsets):
+    """Largest number of entries of one bubble (≥ 1)."""
+    kmax = 1
+    for b in range(offsets.shape[0] - 1):
+        kmax = max(kmax, offsets[b + 1] - offsets[b])
+    return kmax
+
+
 @njit(cache=True, parallel=True, fastmath=FAST)
 def _neg_hess_entries(offsets, entry_contact, G, gofs, hd, shifts, free, v, vm, ye):
-    """Per entry e of a free contact: ye_e = (τ_b − s'(f_e)) v_e + Σ_e' G_ee' v_e' (free e')."""
+    """Per entry e of a free contact: ye_e = (τ_b − s'(f_e)) v_e + Σ_e' G_ee' v_e' (free e').
+
+    Column order (G is symmetric): acc += v_e' G[e', :] into a local buffer, so the k
+    products of a row are independent instead of one chain of k dependent adds; the
+    bubbles are split into fixed chunks, one buffer each."""
     nb = offsets.shape[0] - 1
-    for b in prange(nb):
-        lo = offsets[b]
-        k = offsets[b + 1] - lo
-        base = gofs[b]
-        for i in range(k):
-            c = entry_contact[lo + i]
-            vm[lo + i] = v[c] if free[c] else 0.0
-        for i in range(k):
-            if not free[entry_contact[lo + i]]:
-                ye[lo + i] = 0.0
-                continue
-            acc = (shifts[b] - hd[lo + i]) * vm[lo + i]
-            row = base + i * k
-            for j in range(k):               # G_ii = 0
-                acc += G[row + j] * vm[lo + j]
-            ye[lo + i] = acc
+    kmax = _max_block(offsets)
+    nchunk = min(nb, 16)
+    for t in prange(nchunk):
+        acc = np.empty(kmax)
+        for b in range(t * nb // nchunk, (t + 1) * nb // nchunk):
+            lo = offsets[b]
+            k = offsets[b + 1] - lo
+            base = gofs[b]
+            sb = shifts[b]
+            for i in range(k):
+                c = entry_contact[lo + i]
+                vi = v[c] if free[c] else 0.0
+                vm[lo + i] = vi
+                acc[i] = (sb - hd[lo + i]) * vi
+            for j in range(k):
+                vj = vm[lo + j]
+                if vj == 0.0:
+                    continue
+                row = base + j * k
+                for i in range(k):          # G_jj = 0
+                    acc[i] += G[row + i] * vj
+            for i in range(k):
+                ye[lo + i] = acc[i] if free[entry_contact[lo + i]] else 0.0
 
 
 @njit(cache=True)
@@ -272,7 +319,9 @@ def _neg_hess_diagonal(offsets, c_ent, entry_bubble, G, gofs, hd, shifts, diag):
 @njit(cache=True)
 def pcg(offsets, entry_contact, c_ent, entry_bubble, G, gofs, hd, shifts, free, rhs, out,
         rtol, maxiter):
-    """Solve −(H + shifts)_FF out = rhs_F by Jacobi-preconditioned CG; returns iterations."""
+    """Solve −(H + shifts)_FF out = rhs_F by Jacobi-preconditioned CG; returns iterations,
+    or −1 − (iterations done) when it meets a non-positive diagonal or curvature p·q ≤ 0
+    (``out`` then holds the last iterate)."""
     m = rhs.shape[0]
     ne = entry_contact.shape[0]
     diag = np.empty(m)
@@ -294,6 +343,8 @@ def pcg(offsets, entry_contact, c_ent, entry_bubble, G, gofs, hd, shifts, free, 
     rz = 0.0
     for c in range(m):
         if free[c]:
+            if not (diag[c] > 0.0):
+                return -1               # −H_FF not positive definite (its diagonal is not)
             z[c] = r[c] / diag[c]
             p[c] = z[c]
             rz += r[c] * z[c]
@@ -426,34 +477,54 @@ def _restart_damped(offsets, entry_contact, entry_bubble, G, gofs, radii, F, g, 
 # ---------------------------------------------------------------------------
 
 @njit(cache=True, parallel=True, fastmath=FAST)
-def _bubble_terms(offsets, entry_contact, G, gofs, radii, F, xe, pot):
-    """One pass per bubble: x_e = s(f_e) − Σ_e' G_ee' f_e' (eq. interactionlaw) and
-    R_b² Φ_b = R_b² [Σ_e φ(f_e) − ½ Σ_e f_e Σ_e' G_ee' f_e'] (the potential whose gradient is x)."""
+def _bubble_terms(offsets, entry_contact, G, gofs, radii, F, xe, pot, hd):
+    """One pass per bubble: x_e = s(f_e) − Σ_e' G_ee' f_e' (eq. interactionlaw),
+    R_b² Φ_b = R_b² [Σ_e φ(f_e) − ½ Σ_e f_e Σ_e' G_ee' f_e'] (the potential whose gradient is x)
+    and the Hessian diagonal hd_e = s'(f_e) (−1e300 at f = 0, as :func:`_hessian_diagonal`),
+    s, s' and φ from one logarithm per entry (:func:`s_terms`). G·F in column order into a
+    local buffer, as :func:`_neg_hess_entries`."""
     nb = offsets.shape[0] - 1
-    for b in prange(nb):
-        lo = offsets[b]
-        k = offsets[b + 1] - lo
-        R = radii[b]
-        base = gofs[b]
-        tot = 0.0
-        for i in range(k):
-            acc = 0.0
-            row = base + i * k
-            for j in range(k):              # G_ii = 0
-                acc += G[row + j] * F[entry_contact[lo + j]]
-            fi = F[entry_contact[lo + i]] / R
-            acc /= R
-            xe[lo + i] = s(fi) - acc
-            if fi != 0.0:
-                tot += phi(fi) - 0.5 * fi * acc
-        pot[b] = R * R * tot
+    kmax = _max_block(offsets)
+    nchunk = min(nb, 16)
+    for t in prange(nchunk):
+        acc = np.empty(kmax)
+        fl = np.empty(kmax)
+        for b in range(t * nb // nchunk, (t + 1) * nb // nchunk):
+            lo = offsets[b]
+            k = offsets[b + 1] - lo
+            R = radii[b]
+            base = gofs[b]
+            for j in range(k):
+                fl[j] = F[entry_contact[lo + j]]
+                acc[j] = 0.0
+            for j in range(k):
+                fj = fl[j]
+                if fj == 0.0:
+                    continue
+                row = base + j * k
+                for i in range(k):          # G_jj = 0
+                    acc[i] += G[row + i] * fj
+            tot = 0.0
+            for i in range(k):
+                fi = fl[i] / R
+                a = acc[i] / R
+                if fi > 0.0:
+                    si, dsi, phii = s_terms(fi)
+                    xe[lo + i] = si - a
+                    hd[lo + i] = dsi
+                    tot += phii - 0.5 * fi * a
+                else:
+                    xe[lo + i] = -a
+                    hd[lo + i] = -1e300
+            pot[b] = R * R * tot
 
 
 @njit(cache=True)
 def _evaluate(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, gaps, xe, g,
-              pot):
-    """Π*(F) = Σ_b R_b² Φ_b − Σ_c F_c δ_c, filling x per entry, g = ∇Π* and R_b² Φ_b."""
-    _bubble_terms(offsets, entry_contact, G, gofs, radii, F, xe, pot)
+              pot, hd):
+    """Π*(F) = Σ_b R_b² Φ_b − Σ_c F_c δ_c, filling x per entry, g = ∇Π*, R_b² Φ_b and the
+    Hessian diagonal hd."""
+    _bubble_terms(offsets, entry_contact, G, gofs, radii, F, xe, pot, hd)
     _gather_gradient(c_ent, entry_bubble, radii, xe, gaps, g)
     tot = 0.0
     for b in range(pot.shape[0]):
@@ -465,9 +536,9 @@ def _evaluate(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, ga
 
 @njit(cache=True)
 def _arc_search(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, gaps, g, d,
-                psi0, pg0, Ft, xe_t, g_t, pot_t):
+                psi0, pg0, Ft, xe_t, g_t, pot_t, hd_t):
     """Armijo backtracking along the projected arc P(F + t d). Returns (accepted, Π*(Ft));
-    on acceptance Ft, xe_t, g_t, pot_t hold the new point and its evaluation.
+    on acceptance Ft, xe_t, g_t, pot_t, hd_t hold the new point and its evaluation.
 
     Near the solution the gain g·ΔF falls below the round-off of Π* (1e-13 |Π*|); a step
     is then accepted when Π* did not drop beyond round-off AND the projected gradient
@@ -483,7 +554,7 @@ def _arc_search(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, 
             Ft[c] = v if v > 0.0 else 0.0
             gain += g[c] * (Ft[c] - F[c])
         psi = _evaluate(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, Ft, gaps,
-                        xe_t, g_t, pot_t)
+                        xe_t, g_t, pot_t, hd_t)
         if gain < noise:
             # round-off regime: Π* cannot resolve the gain; the projected gradient must fall
             if pg0 > 0.0 and psi >= psi0 - noise:
@@ -516,7 +587,8 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
     """Maximise Π* under F ≥ 0 (see module docstring). ``F`` is the warm start, in place.
 
     On return ``xe`` (E,) holds x of every entry and ``pot`` (N,) R_b² Φ_b at the final F.
-    Returns (status, iterations, bad_bubble, cg_iterations_total).
+    Returns (status, iterations, bad_bubble, cg_iterations_total, cos_max), cos_max the
+    largest cos θ between two entries of one bubble (see :func:`green_blocks`).
     status: OK, MAXITER, NOT_DEFINITE (∇²Φ_b of bubble bad_bubble is not negative
     definite on its loaded contacts at the solution) or RUNAWAY (forces past the
     turning point: no bounded maximiser, i.e. no solution within the model).
@@ -524,10 +596,11 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
     m = F.shape[0]
     ne = entry_contact.shape[0]
     nb = offsets.shape[0] - 1
-    gofs, G = green_blocks(offsets, entry_dir)
-    kmax = 1
+    gofs, G, cmax = green_blocks(offsets, entry_dir)
+    cos_max = -1.0
     for b in range(nb):
-        kmax = max(kmax, offsets[b + 1] - offsets[b])
+        cos_max = max(cos_max, cmax[b])
+    kmax = _max_block(offsets)
     g = np.empty(m)
     d = np.zeros(m)
     rhs = np.empty(m)
@@ -539,6 +612,7 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
     xe_t = np.empty(ne)
     g_t = np.empty(m)
     pot_t = np.empty(nb)
+    hd_t = np.empty(ne)
     count = np.zeros(nb, dtype=np.int64)
     rmax = 0.0
     for b in range(nb):
@@ -548,34 +622,41 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
         if not (F[c] > 0.0):
             F[c] = 0.0
     psi = _evaluate(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, gaps, xe,
-                    g, pot)
+                    g, pot, hd)
     for it in range(maxiter):
         # 1. restart the unloaded contacts that ask for load (damped: Π* increases)
         if _restart_damped(offsets, entry_contact, entry_bubble, G, gofs, radii, F, g,
                            c_ent, Ft, count) > 0:
             psi = _evaluate(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, Ft,
-                            gaps, xe, g, pot)
+                            gaps, xe, g, pot, hd)
             F[:] = Ft
         pg = projected_gradient_norm(F, g)
-        _hessian_diagonal(offsets, entry_contact, radii, F, hd)
         if pg < tol:
             for c in range(m):
                 free[c] = F[c] > 0.0
             bad = _definite_shifts(offsets, entry_contact, G, hd, gofs, free, shifts, kmax)
             if bad >= 0:
-                return NOT_DEFINITE, it, bad, cg_total
-            return OK, it, -1, cg_total
+                return NOT_DEFINITE, it, bad, cg_total, cos_max
+            return OK, it, -1, cg_total, cos_max
         # 2. ε-active set: loaded contacts about to unload go straight to zero
         eps = min(1e-6 * rmax, 10.0 * pg)
         for c in range(m):
             free[c] = F[c] > 0.0 and not (F[c] <= eps and g[c] < 0.0)
-        _definite_shifts(offsets, entry_contact, G, hd, gofs, free, shifts, kmax)
         for c in range(m):
             rhs[c] = g[c] if free[c] else 0.0
-        # inexact Newton: loose CG far from the solution and when tol is loose
+        # Newton direction (inexact): loose CG far from the solution and when tol is loose. CG runs
+        # on −H_FF itself; as long as it meets only positive curvature every iterate is an
+        # ascent direction (g·d = Σ α_i r_i·z_i > 0, as in Steihaug's truncated CG), so the
+        # per-bubble shifts (a Cholesky per bubble) are computed only when it does not
         eta = _cg_forcing(pg, tol, cg_rtol)
+        shifts[:] = 0.0
         ncg = pcg(offsets, entry_contact, c_ent, entry_bubble, G, gofs, hd, shifts, free, rhs,
                   sol, eta, 4 * m + 50)
+        if ncg < 0:
+            cg_total -= ncg
+            _definite_shifts(offsets, entry_contact, G, hd, gofs, free, shifts, kmax)
+            ncg = pcg(offsets, entry_contact, c_ent, entry_bubble, G, gofs, hd, shifts, free,
+                      rhs, sol, eta, 4 * m + 50)
         if ncg < 0:
             # negative curvature despite the shifts (round-off): fall back to the
             # diagonally scaled gradient, still an ascent direction
@@ -591,7 +672,7 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
             else:
                 d[c] = 0.0
         ok, psi_t = _arc_search(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F,
-                                gaps, g, d, psi, pg, Ft, xe_t, g_t, pot_t)
+                                gaps, g, d, psi, pg, Ft, xe_t, g_t, pot_t, hd_t)
         if not ok:
             # the Newton step acts on loaded contacts only; unloaded contacts that ask for
             # load (g > 0 at F = 0: e.g. reached by the bulge of a contact just restarted)
@@ -609,20 +690,21 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
                     free[c] = F[c] > 0.0
                 bad = _definite_shifts(offsets, entry_contact, G, hd, gofs, free, shifts, kmax)
                 if bad >= 0:
-                    return NOT_DEFINITE, it, bad, cg_total
-                return OK, it, -1, cg_total
-            return MAXITER, it, -1, cg_total
+                    return NOT_DEFINITE, it, bad, cg_total, cos_max
+                return OK, it, -1, cg_total, cos_max
+            return MAXITER, it, -1, cg_total, cos_max
         F[:] = Ft
         xe[:] = xe_t
         g[:] = g_t
         pot[:] = pot_t
+        hd[:] = hd_t
         psi = psi_t
         # runaway past the turning point: the maximiser is unbounded
         for b in range(nb):
             for e in range(offsets[b], offsets[b + 1]):
                 if F[entry_contact[e]] > 50.0 * F_TURN * radii[b]:
-                    return RUNAWAY, it, b, cg_total
-    return MAXITER, maxiter, -1, cg_total
+                    return RUNAWAY, it, b, cg_total, cos_max
+    return MAXITER, maxiter, -1, cg_total, cos_max
 
 
 @njit(cache=True)
@@ -736,10 +818,11 @@ def solve_contact_forces(problem: InnerProblem, F0=None, *, tol: float | None = 
         return InnerSolution(F, np.zeros(0), np.zeros(p.radii.shape[0]), 0.0, 0, 0)
     xe = np.empty(p.entry_contact.shape[0])
     pot = np.zeros(p.radii.shape[0])
-    status, its, bad, ncg = solve_kernel(p.offsets, p.entry_contact, p.entry_bubble,
-                                         p.entry_dir, p.c_ent, p.radii, p.gaps, F, tol,
-                                         maxiter, cg_rtol, xe, pot)
-    _check_geometry(p, F)
+    status, its, bad, ncg, cos_max = solve_kernel(p.offsets, p.entry_contact, p.entry_bubble,
+                                                  p.entry_dir, p.c_ent, p.radii, p.gaps, F,
+                                                  tol, maxiter, cg_rtol, xe, pot)
+    if cos_max > _COS_MIN_ANGLE:
+        _check_geometry(p, F)          # some bubble has two entries closer than the limit
     if status in (NOT_DEFINITE, RUNAWAY):
         contacts = tuple(c for c in p.global_contacts_of(bad) if F[c] > 0.0)
         f_b = F[list(contacts)] / p.radii[bad] if contacts else np.zeros(0)
@@ -772,7 +855,7 @@ def solve_contact_forces(problem: InnerProblem, F0=None, *, tol: float | None = 
 
 def _first_indefinite_bubble(p: InnerProblem, F) -> int:
     """First bubble whose ∇²Φ_b on its loaded contacts is not negative definite (−1: none)."""
-    gofs, G = green_blocks(p.offsets, p.entry_dir)
+    gofs, G, _ = green_blocks(p.offsets, p.entry_dir)
     hd = np.empty(p.entry_contact.shape[0])
     _hessian_diagonal(p.offsets, p.entry_contact, p.radii, F, hd)
     nb = p.radii.shape[0]
@@ -790,11 +873,22 @@ def _worst_bubble(p: InnerProblem, F, xe) -> int:
     return int(p.entry_bubble[p.c_ent[c, 0]])
 
 
+@njit(cache=True)
+def _bubble_energies(offsets, entry_contact, radii, F, xe, pot):
+    """R_b² E_b = R_b² Φ_b − Σ_e F_e R_b x_e per bubble (PHYSICS.md: E = Φ − f·x)."""
+    nb = offsets.shape[0] - 1
+    be = np.empty(nb)
+    for b in range(nb):
+        fx = 0.0
+        for e in range(offsets[b], offsets[b + 1]):
+            fx += F[entry_contact[e]] * xe[e]
+        be[b] = pot[b] - radii[b] * fx
+    return be
+
+
 def _energies(p: InnerProblem, F, xe, pot, its, ncg) -> InnerSolution:
     """Per-bubble energies R_b² E_b = R_b² Φ_b − Σ_e F_e R_b x_e."""
-    fx = np.bincount(p.entry_bubble, weights=F[p.entry_contact] * p.radii[p.entry_bubble] * xe,
-                     minlength=p.radii.shape[0])
-    be = pot - fx
+    be = _bubble_energies(p.offsets, p.entry_contact, p.radii, F, xe, pot)
     return InnerSolution(F, xe, be, float(be.sum()), its, ncg)
 
 
@@ -812,12 +906,9 @@ def _check_geometry(p: InnerProblem, F) -> None:
 
 def finish_solution(p: InnerProblem, F, its=0, ncg=0) -> InnerSolution:
     """x per entry and energies R_b² E_b = R_b² (Φ_b − f·x_b) at forces F."""
-    gofs, G = green_blocks(p.offsets, p.entry_dir)
+    gofs, G, _ = green_blocks(p.offsets, p.entry_dir)
     xe = np.empty(p.entry_contact.shape[0])
     pot = np.empty(p.radii.shape[0])
-    _bubble_terms(p.offsets, p.entry_contact, G, gofs, p.radii, F, xe, pot)
-    R_e = p.radii[p.entry_bubble]
-    fx = np.bincount(p.entry_bubble, weights=F[p.entry_contact] * R_e * xe,
-                     minlength=p.radii.shape[0])
-    be = pot - fx
-    return InnerSolution(F, xe, be, float(be.sum()), its, ncg)
+    _bubble_terms(p.offsets, p.entry_contact, G, gofs, p.radii, F, xe, pot,
+                  np.empty(p.entry_contact.shape[0]))
+    return _energies(p, F, xe, pot, its, ncg)

@@ -200,7 +200,7 @@ def mw_system(ev, mu: float = 0.0):
     nA = active.size
     ia = -np.ones(F.shape[0], np.int64)
     ia[active] = np.arange(nA)
-    gofs, G = green_blocks(p.offsets, p.entry_dir)
+    gofs, G, _ = green_blocks(p.offsets, p.entry_dir)
     Hb = np.empty(G.shape[0])
     _hessian_blocks(p.offsets, p.entry_contact, G, gofs, p.radii, F, Hb)
     partner, dist = _partners(ev)

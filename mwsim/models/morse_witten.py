@@ -84,6 +84,16 @@ def phi(f):
     return f * f * (1.0 + 3.0 * math.log(f / (8.0 * PI))) / (24.0 * PI)
 
 
+@njit(cache=True)
+def s_terms(f):
+    """(s(f), s'(f), φ(f)) for f > 0 with one logarithm: with L = ln(f/Λ),
+    s = f L/(4π), s' = (L + 1)/(4π) and, since ln(f/8π) = L − 5/6 (Λ = 8π e^(−5/6)),
+    φ = f² (3L − 3/2)/(24π). The inner solve needs all three at every entry of every
+    evaluation; three calls cost three logarithms."""
+    L = math.log(f / LAMBDA)
+    return f * L / (4.0 * PI), (L + 1.0) / (4.0 * PI), f * f * (3.0 * L - 1.5) / (24.0 * PI)
+
+
 @vectorize(["float64(float64)"], cache=True)
 def green_cos(c):
     """G as a function of c = cos θ: −1/(4π)[1/2 + 4c/3 + c ln((1 − c)/2)] (eq. green).
