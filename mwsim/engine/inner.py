@@ -70,6 +70,7 @@ RUNAWAY = 3
 #: the iteration (G stays finite, no inf·0 = NaN) and reported if both are loaded.
 _COS_CLAMP = math.cos(math.radians(1e-3))
 FAST = {'reassoc', 'contract', 'nsz', 'arcp'}
+ETA_MAX = 1e-2
 _COS_MIN_ANGLE = math.cos(math.radians(MIN_CONTACT_ANGLE_DEG))
 
 
@@ -319,9 +320,11 @@ def _neg_hess_diagonal(offsets, c_ent, entry_bubble, G, gofs, hd, shifts, diag):
 @njit(cache=True)
 def pcg(offsets, entry_contact, c_ent, entry_bubble, G, gofs, hd, shifts, free, rhs, out,
         rtol, maxiter):
-    """Solve −(H + shifts)_FF out = rhs_F by Jacobi-preconditioned CG; returns iterations,
-    or −1 − (iterations done) when it meets a non-positive diagonal or curvature p·q ≤ 0
-    (``out`` then holds the last iterate)."""
+    """Solve −(H + shifts)_FF out = rhs_F by Jacobi-preconditioned CG (``rhs`` is read on
+    the free contacts only; ``out`` is 0 elsewhere); returns iterations, or
+    −1 − (iterations done) when it meets a non-positive diagonal or curvature p·q ≤ 0
+    (``out`` then holds the last iterate). The preconditioned residual z = r/diag is
+    formed on the fly, not stored."""
     m = rhs.shape[0]
     ne = entry_contact.shape[0]
     diag = np.empty(m)
@@ -329,7 +332,6 @@ def pcg(offsets, entry_contact, c_ent, entry_bubble, G, gofs, hd, shifts, free, 
     vm = np.empty(ne)
     ye = np.empty(ne)
     r = np.zeros(m)
-    z = np.zeros(m)
     p = np.zeros(m)
     q = np.zeros(m)
     bnorm = 0.0
@@ -345,9 +347,8 @@ def pcg(offsets, entry_contact, c_ent, entry_bubble, G, gofs, hd, shifts, free, 
         if free[c]:
             if not (diag[c] > 0.0):
                 return -1               # −H_FF not positive definite (its diagonal is not)
-            z[c] = r[c] / diag[c]
-            p[c] = z[c]
-            rz += r[c] * z[c]
+            p[c] = r[c] / diag[c]
+            rz += r[c] * p[c]
     for it in range(maxiter):
         _neg_hess_matvec(offsets, entry_contact, c_ent, G, gofs, hd, shifts, free, p, vm, ye, q)
         pq = 0.0
@@ -367,12 +368,12 @@ def pcg(offsets, entry_contact, c_ent, entry_bubble, G, gofs, hd, shifts, free, 
         rz_new = 0.0
         for c in range(m):
             if free[c]:
-                z[c] = r[c] / diag[c]
-                rz_new += r[c] * z[c]
+                rz_new += r[c] * r[c] / diag[c]
         beta = rz_new / rz
         rz = rz_new
         for c in range(m):
-            p[c] = z[c] + beta * p[c]
+            if free[c]:
+                p[c] = r[c] / diag[c] + beta * p[c]
     return maxiter
 
 
@@ -536,9 +537,12 @@ def _evaluate(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, ga
 
 @njit(cache=True)
 def _arc_search(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, gaps, g, d,
-                psi0, pg0, Ft, xe_t, g_t, pot_t, hd_t):
-    """Armijo backtracking along the projected arc P(F + t d). Returns (accepted, Π*(Ft));
-    on acceptance Ft, xe_t, g_t, pot_t, hd_t hold the new point and its evaluation.
+                psi0, pg0, Ft, g0, xe, pot, hd):
+    """Armijo backtracking along the projected arc P(F + t d). Returns (accepted, Π*(Ft)).
+
+    Each trial is evaluated in place into (xe, g, pot, hd): on acceptance they hold the
+    evaluation at Ft (the common case costs no copies); when every trial fails they are
+    restored by one evaluation at F. ``g0`` (m,) keeps the gradient at F meanwhile.
 
     Near the solution the gain g·ΔF falls below the round-off of Π* (1e-13 |Π*|); a step
     is then accepted when Π* did not drop beyond round-off AND the projected gradient
@@ -547,22 +551,25 @@ def _arc_search(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, 
     m = F.shape[0]
     t = 1.0
     noise = 1e-13 * (1.0 + abs(psi0))
+    g0[:] = g
     for _ls in range(80):
         gain = 0.0
         for c in range(m):
             v = F[c] + t * d[c]
             Ft[c] = v if v > 0.0 else 0.0
-            gain += g[c] * (Ft[c] - F[c])
+            gain += g0[c] * (Ft[c] - F[c])
         psi = _evaluate(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, Ft, gaps,
-                        xe_t, g_t, pot_t, hd_t)
+                        xe, g, pot, hd)
         if gain < noise:
             # round-off regime: Π* cannot resolve the gain; the projected gradient must fall
             if pg0 > 0.0 and psi >= psi0 - noise:
-                if projected_gradient_norm(Ft, g_t) < (1.0 - 1e-3) * pg0:
+                if projected_gradient_norm(Ft, g) < (1.0 - 1e-3) * pg0:
                     return True, psi
         elif psi >= psi0 + 1e-4 * gain:
             return True, psi
         t *= 0.5
+    _evaluate(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, gaps, xe, g, pot,
+              hd)
     return False, psi0
 
 
@@ -578,7 +585,7 @@ def _cg_forcing(pg, tol, cg_rtol):
     eta = pg
     if tol > 1e-11 and pg > 0.0:
         eta = max(pg, 0.05 * tol / pg)
-    return max(cg_rtol, min(1e-2, eta))
+    return max(cg_rtol, min(ETA_MAX, eta))
 
 
 @njit(cache=True)
@@ -603,16 +610,11 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
     kmax = _max_block(offsets)
     g = np.empty(m)
     d = np.zeros(m)
-    rhs = np.empty(m)
-    sol = np.empty(m)
     free = np.zeros(m, dtype=np.bool_)
     shifts = np.zeros(nb)
     hd = np.empty(ne)
-    Ft = np.empty(m)                 # trial point (arc search, restart) and its evaluation
-    xe_t = np.empty(ne)
-    g_t = np.empty(m)
-    pot_t = np.empty(nb)
-    hd_t = np.empty(ne)
+    Ft = np.empty(m)                 # trial point (arc search, restart)
+    g0 = np.empty(m)                 # the gradient at F during the arc search
     count = np.zeros(nb, dtype=np.int64)
     rmax = 0.0
     for b in range(nb):
@@ -642,37 +644,31 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
         eps = min(1e-6 * rmax, 10.0 * pg)
         for c in range(m):
             free[c] = F[c] > 0.0 and not (F[c] <= eps and g[c] < 0.0)
-        for c in range(m):
-            rhs[c] = g[c] if free[c] else 0.0
         # Newton direction (inexact): loose CG far from the solution and when tol is loose. CG runs
         # on −H_FF itself; as long as it meets only positive curvature every iterate is an
         # ascent direction (g·d = Σ α_i r_i·z_i > 0, as in Steihaug's truncated CG), so the
         # per-bubble shifts (a Cholesky per bubble) are computed only when it does not
         eta = _cg_forcing(pg, tol, cg_rtol)
         shifts[:] = 0.0
-        ncg = pcg(offsets, entry_contact, c_ent, entry_bubble, G, gofs, hd, shifts, free, rhs,
-                  sol, eta, 4 * m + 50)
+        ncg = pcg(offsets, entry_contact, c_ent, entry_bubble, G, gofs, hd, shifts, free, g,
+                  d, eta, 4 * m + 50)
         if ncg < 0:
             cg_total -= ncg
             _definite_shifts(offsets, entry_contact, G, hd, gofs, free, shifts, kmax)
             ncg = pcg(offsets, entry_contact, c_ent, entry_bubble, G, gofs, hd, shifts, free,
-                      rhs, sol, eta, 4 * m + 50)
+                      g, d, eta, 4 * m + 50)
         if ncg < 0:
             # negative curvature despite the shifts (round-off): fall back to the
             # diagonally scaled gradient, still an ascent direction
             for c in range(m):
-                sol[c] = rhs[c] * 1e-3
+                d[c] = g[c] * 1e-3 if free[c] else 0.0
             ncg = -ncg
         cg_total += ncg
-        for c in range(m):
-            if free[c]:
-                d[c] = sol[c]
-            elif F[c] > 0.0:
+        for c in range(m):              # d holds CG's solution on the free set, 0 elsewhere
+            if not free[c] and F[c] > 0.0:
                 d[c] = -F[c]
-            else:
-                d[c] = 0.0
         ok, psi_t = _arc_search(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F,
-                                gaps, g, d, psi, pg, Ft, xe_t, g_t, pot_t, hd_t)
+                                gaps, g, d, psi, pg, Ft, g0, xe, pot, hd)
         if not ok:
             # the Newton step acts on loaded contacts only; unloaded contacts that ask for
             # load (g > 0 at F = 0: e.g. reached by the bulge of a contact just restarted)
@@ -693,11 +689,7 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
                     return NOT_DEFINITE, it, bad, cg_total, cos_max
                 return OK, it, -1, cg_total, cos_max
             return MAXITER, it, -1, cg_total, cos_max
-        F[:] = Ft
-        xe[:] = xe_t
-        g[:] = g_t
-        pot[:] = pot_t
-        hd[:] = hd_t
+        F[:] = Ft                       # xe, g, pot, hd already hold the evaluation at Ft
         psi = psi_t
         # runaway past the turning point: the maximiser is unbounded
         for b in range(nb):

@@ -89,7 +89,7 @@ def _dot(a, b):
     parallel kernels (2 cores: the N = 4096 MW step went from 60 to 220 ms with np.dot here)."""
     t = 0.0
     for i in range(a.shape[0]):
-        t += a[i] * b[i]
+        t += np.float64(a[i]) * np.float64(b[i])     # float32 pairs: products in float64
     return t
 
 
@@ -130,11 +130,16 @@ def _largest_row_norm(p):
 
 
 class _Memory:
-    """The last ``m`` pairs (s, y) as a ring buffer of flat arrays."""
+    """The last ``m`` pairs (s, y) as a ring buffer of flat float32 arrays.
+
+    Single precision halves the history (240 instead of 480 B per bubble at m = 10): the
+    pairs only shape the search direction, the residual that decides convergence stays in
+    float64, and ρ = 1/(s·y) is taken from the stored (rounded) pair, so the two-loop
+    matrix stays positive definite exactly as with float64 pairs."""
 
     def __init__(self, m: int, size: int):
-        self.S = np.zeros((m, size))
-        self.Y = np.zeros((m, size))
+        self.S = np.zeros((m, size), np.float32)
+        self.Y = np.zeros((m, size), np.float32)
         self.rho = np.zeros(m)
         self.m = m
         self.count = 0
@@ -145,12 +150,14 @@ class _Memory:
         self.head = 0
 
     def push(self, s, y) -> bool:
-        sy = _dot(s, y)
-        if not sy > 1e-12 * math.sqrt(_dot(s, s) * _dot(y, y)):
-            return False
         i = self.head
-        self.S[i] = s
-        self.Y[i] = y
+        s32 = s.astype(np.float32)
+        y32 = y.astype(np.float32)
+        sy = _dot(s32, y32)
+        if not sy > 1e-12 * math.sqrt(_dot(s32, s32) * _dot(y32, y32)):
+            return False
+        self.S[i] = s32
+        self.Y[i] = y32
         self.rho[i] = 1.0 / sy
         self.head = (i + 1) % self.m
         self.count = min(self.count + 1, self.m)

@@ -218,7 +218,7 @@ def _csr_kernel(a, b, normal, n):
     fill = count[:n].copy()
     E = offsets[n]
     cidx = np.empty(E, np.int64)
-    sign = np.empty(E, np.int64)
+    sign = np.empty(E, np.int8)          # +1: bubble a of the contact, −1: bubble b
     dirs = np.empty((E, 3))
     for c in range(m):
         e = fill[a[c]]

@@ -316,6 +316,14 @@ class CellWork:
             self.pj = np.empty(cap, np.int64)
             self.sh = np.empty((cap, 3), np.int64)
 
+    def release_output(self):
+        """Drop the candidate buffers (40 B per slot, ~320 B per bubble) once their contents
+        have been copied out; the next build allocates them again (np.empty, no zeroing).
+        A NeighbourList rebuilds every few tens of steps, and keeping them would add their
+        size to the peak of every step in between (the MW inner solve's)."""
+        self.cap = 0
+        self.pi = self.pj = self.sh = None
+
 
 def cell_candidates_into(pos, rad, box, extra, work: CellWork):
     """Cell-list candidates written into ``work``'s buffers; returns m (views work.pi[:m] ...)."""
@@ -433,6 +441,7 @@ class NeighbourList:
         method = self._choose_method(pos.shape[0], rad)
         if method == "cells":
             self.candidates = cell_candidates(pos, rad, self.box, self.extra, self._work)
+            self._work.release_output()
         else:
             self.candidates = brute_candidates(pos, rad, self.box, self.extra)
         self.method_used = method
