@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from mwsim.bench import yardstick as ys
 from mwsim.bench.yardstick import format_table, relax_yardstick, run_yardstick, yardstick_packing
 from mwsim.engine.fire import pairwise_force_fn
 
@@ -31,3 +32,25 @@ def test_run_yardstick_row_and_memory():
     assert row["N"] == 160 and row["steps"] > 0 and row["residual"] < 1e-10
     assert row["us_per_particle_step"] > 0 and row["bytes_per_bubble"] < 2048 * 4
     assert "| 160 | 1 |" in format_table(rows)
+
+
+def test_tiled_yardstick_is_exactly_as_relaxed_with_every_force_copied():
+    """t³ copies of a relaxed periodic packing in a box t times as wide: the same packing,
+    so the forces vanish as in the original (force balance on every copy), the packing
+    fraction and energy per bubble are the original's, and the contact count is t³ times."""
+    base = ys.relaxed_yardstick(160, seed=2)
+    assert ys.relaxed_yardstick(160, seed=2) is base            # computed once per process
+    pos, rad, box = ys.tiled_yardstick(160, 2, seed=2)
+    assert pos.shape == (8 * 160, 3) and rad.shape == (8 * 160,)
+    assert np.allclose(box.lengths, 2 * base.box.lengths)
+    assert np.all((pos >= 0) & (pos < box.lengths))
+    F0, U0 = pairwise_force_fn(base.radii, base.box, "harmonic", method="brute")(base.positions)
+    F, U = pairwise_force_fn(rad, box, "harmonic", method="cells")(pos)
+    assert np.max(np.linalg.norm(F, axis=1)) < 1e-10
+    assert U == pytest.approx(8 * U0, rel=1e-12)
+    np.testing.assert_allclose(F.reshape(8, 160, 3), np.broadcast_to(F0, (8, 160, 3)),
+                               atol=1e-12)
+    phi = np.sum(4 / 3 * np.pi * rad**3) / box.volume
+    assert phi == pytest.approx(0.70, rel=1e-13)
+    with pytest.raises(ys.InputError, match="tiles"):
+        ys.tiled_yardstick(160, 0, seed=2)

@@ -9,8 +9,8 @@ max |r| = NEWTON_START = 1e-5, then Newton — dense below 3000 unknowns, Newton
 above; or "lbfgs": L-BFGS on the radial residual, mwsim.engine.lbfgs). Reported: steps
 (FIRE or L-BFGS steps + Newton iterations), total seconds, ms per step,
 µs per bubble-step, the ratio MW time / pairwise time (target ≤ 5), and memory per bubble
-(tracemalloc peak of the MW relaxation / N; target ≤ 2 KB). Compilation is excluded (a
-warm-up on N = 64).
+(tracemalloc peak / N of a separate MW run of MEMORY_STEPS = 300 steps, since tracemalloc
+slows the run it watches; target ≤ 2 KB). Compilation is excluded (a warm-up on N = 64).
 
 Command line: ``python -m mwsim.bench.engine_mw [--sizes 1000,4096] [--method lbfgs,fire,newton]
 [--max-steps 200000] [--seed 0]``.
@@ -28,6 +28,8 @@ import numba
 
 #: residual at which method "newton" hands over from FIRE to Newton
 NEWTON_START = 1e-5
+#: steps of the (separate) tracemalloc run that measures the peak memory
+MEMORY_STEPS = 300
 METHODS = ("lbfgs", "fire", "newton")
 
 
@@ -44,17 +46,24 @@ def run_one(N: int, seed: int = 0, method: str = "fire", max_steps: int = 200_00
 
     pw = relax_yardstick(N, seed)
     scene = _mw_scene(pw)
-    if memory:
-        tracemalloc.start()
     c0 = time.process_time()
     t0 = time.perf_counter()
     extra = {"newton_start": NEWTON_START} if method == "newton" else {}
     res = relax(scene, "morse-witten", method=method, max_steps=max_steps, warn=False, **extra)
     seconds = time.perf_counter() - t0
     cpu = time.process_time() - c0
-    peak = tracemalloc.get_traced_memory()[1] if memory else float("nan")
+    peak = float("nan")
     if memory:
-        tracemalloc.stop()
+        # a second, shorter run under tracemalloc (which slows every numpy allocation, so
+        # the timed run above goes without it); the per-step arrays do not grow along a
+        # relaxation, so MEMORY_STEPS steps reach the same peak
+        tracemalloc.start()
+        try:
+            relax(scene, "morse-witten", method=method, max_steps=min(max_steps, MEMORY_STEPS),
+                  warn=False, **extra)
+            peak = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
     steps = max(res.iterations, 1)
     return dict(N=N, method=method, threads=numba.get_num_threads(), pair_steps=pw.result.steps, pair_seconds=pw.seconds,
                 mw_steps=res.iterations, mw_converged=res.converged, mw_residual=res.residual,

@@ -55,19 +55,26 @@ QUICK = dict(pair_sizes=(128, 512, 1024, 4096), mw_sizes=(64, 128, 512, 1024, 40
              yardstick_sizes=(1000,), yardstick_threads=(1,), evolver_level=2,
              evolver_lengths=(1.9, 1.85, 1.8), packing_count=32, train_count=4)
 FULL = dict(pair_sizes=(100, 316, 1000, 3162, 10_000, 31_623, 100_000),
-            mw_sizes=(100, 316, 1000, 3162, 10_000, 16_384),
-            pair_full_max=16_384, mw_full_max=10_000, pair_steps=100, mw_steps=10,
+            mw_sizes=(100, 316, 1000, 3162, 16_384, 131_072),
+            pair_full_max=16_384, mw_full_max=16_384, pair_steps=100, mw_steps=10,
             yardstick_sizes=(1000, 4096, 16_384), yardstick_threads=(1, 2), evolver_level=3,
             evolver_lengths=(1.9, 1.85, 1.8, 1.75), packing_count=64, train_count=8)
 #: How the MW scaling rows relax fully: L-BFGS on the radial residual to 1e-10
 #: (mwsim.engine.lbfgs; N = 1000: 1371 steps, 4.1× faster than FIRE to 1e-5 then Newton).
-#: The full report relaxes fully up to N = 10 000 (333 s of its 1204 s on 2026-12-14);
-#: 16 384 would add ~15 min, past the report's 30-minute budget.
+#: The full report relaxes fully up to N = 16 384, the yardstick's largest size; its MW grid
+#: skips 10 000 (full there: 333 s of a 1204 s report on 2026-12-14) to stay in 30 minutes.
 MW_FULL = dict(method="lbfgs")
+#: MW sizes above this are tiles³ copies of the relaxed yardstick of this size (exactly as
+#: relaxed: the same periodic packing), since relaxing 10⁵ bubbles pairwise first would take
+#: longer than their fixed-step MW rows; other sizes start from their own relaxed yardstick.
+MW_TILE_BASE = 16_384
 MW_FULL_TEXT = {"lbfgs": "L-BFGS on the radial residual (mwsim.engine.lbfgs) to 1e-10",
                 "newton": "FIRE to max |r| = 1e-5, then Newton",
                 "fire": "FIRE to 1e-10"}
 SECTIONS = ("speed_error", "scaling", "yardstick", "model_error", "evolver")
+#: the order the sections run in: the yardstick's one-thread relaxations are kept
+#: (mwsim.bench.yardstick.relaxed_yardstick) and are the MW scaling rows' starts
+RUN_ORDER = ("speed_error", "yardstick", "scaling", "model_error", "evolver")
 FIGURES = {"speed_error": "speed_error.png", "scaling": "scaling.png",
            "model_error": "model_error.png", "evolver": "evolver.png"}
 
@@ -280,18 +287,12 @@ def scaling_mw(sizes, steps: int, full_max: int, repeats: int, progress=None) ->
     time per FIRE step over ``steps`` steps, the full relaxation to 1e-10 for
     N ≤ ``full_max`` (L-BFGS: MW_FULL), tracemalloc peak of the
     fixed-step run per bubble. Full relaxations from N = 1000 up run once (minutes each)."""
-    from mwsim.bench.yardstick import relax_yardstick
     from mwsim.engine.relax import relax
-    from mwsim.engine.state import Scene
 
-    def scene_of(N):
-        pw = relax_yardstick(N, 0)
-        return Scene(pw.positions, pw.radii, box=pw.box, r0=1.0)
-
-    relax(scene_of(32), "morse-witten", max_steps=20, warn=False)
+    relax(_mw_start(32)[0], "morse-witten", max_steps=20, warn=False)
     rows = []
     for N in sizes:
-        sc = scene_of(N)
+        sc, start = _mw_start(N)
 
         def run(sc=sc):
             return relax(sc, "morse-witten", max_steps=steps, force_tol=1e-300, warn=False)
@@ -302,7 +303,7 @@ def scaling_mw(sizes, steps: int, full_max: int, repeats: int, progress=None) ->
         row = {"N": N, "steps": int(res.iterations), "seconds_per_step": pm,
                "seconds_per_step_std": ps, "repeats": repeats,
                "bytes_per_bubble": _peak_bytes(run) / N,
-               "max_f": float(res.validity.worst)}
+               "max_f": float(res.validity.worst), "start": start}
         if N <= full_max:
             def full(sc=sc):
                 return relax(sc, "morse-witten", force_tol=1e-10, max_steps=200_000,
@@ -318,6 +319,21 @@ def scaling_mw(sizes, steps: int, full_max: int, repeats: int, progress=None) ->
         if progress:
             progress(f"scaling MW N={N}")
     return rows
+
+
+def _mw_start(N: int):
+    """(Scene, how it was made) for a MW scaling row: the relaxed yardstick of size N, or for
+    N = MW_TILE_BASE · t³ above MW_TILE_BASE, t³ copies of the relaxed MW_TILE_BASE packing."""
+    from mwsim.bench.yardstick import relaxed_yardstick, tiled_yardstick
+    from mwsim.engine.state import Scene
+
+    t = round((N / MW_TILE_BASE) ** (1.0 / 3.0)) if N > MW_TILE_BASE else 1
+    if t > 1 and MW_TILE_BASE * t ** 3 == N:
+        pos, rad, box = tiled_yardstick(MW_TILE_BASE, t)
+        return (Scene(pos, rad, box=box, r0=1.0),
+                f"{t}³ copies of the relaxed yardstick N = {MW_TILE_BASE}")
+    pw = relaxed_yardstick(N, 0)
+    return Scene(pw.positions, pw.radii, box=pw.box, r0=1.0), "relaxed yardstick"
 
 
 def scaling(pair_sizes, mw_sizes, *, pair_steps=200, mw_steps=10, pair_full_max=1024,
@@ -620,7 +636,7 @@ def run_bench(quick: bool = True, progress: bool = True, **overrides) -> dict:
                                            progress=bar.step),
     }
     try:
-        for name in SECTIONS:
+        for name in RUN_ORDER:
             if name not in secs:
                 continue
             t0 = time.perf_counter()
@@ -855,6 +871,11 @@ def _md_scaling(sec):
             lines.append(f"\nFull MW relaxations: method {MW_FULL['method']!r} "
                          f"({MW_FULL_TEXT[MW_FULL['method']]}). Time per step is a FIRE "
                          f"step with its inner solve.")
+            tiled = [f"N = {r['N']}: {r['start']}" for r in rows
+                     if r.get("start", "relaxed yardstick") != "relaxed yardstick"]
+            lines.append("Each row starts from the pairwise-relaxed yardstick of its size"
+                         + (f" except {'; '.join(tiled)} (an exactly relaxed periodic packing "
+                            f"of that size, see MW_TILE_BASE)." if tiled else "."))
         g = sec[model]["growth"]
         lines.append(f"\nGrowth exponents b (t ∝ N^b, least squares on log–log, ± its standard "
                      f"error): time per step {_growth_text(g['seconds_per_step'])}, full "

@@ -11,8 +11,9 @@ deviation over repeats, with the fastest repeat alongside, in wall-clock time an
 CPU time (time.process_time: on a shared machine, the CPU time of a one-thread run is the
 honest per-core figure; with two threads it also counts the threads' spin-waiting). The load
 average at the end of each row is printed too.
-Memory per bubble is the tracemalloc peak of one relaxation divided by N (every array the
-fast path uses is allocated by numpy, which tracemalloc sees), with the growth of ru_maxrss.
+Memory per bubble is the tracemalloc peak of a separate run of MEMORY_STEPS = 2000 steps
+divided by N (every array the fast path uses is allocated by numpy, which tracemalloc sees;
+none grows along a relaxation), with the growth of ru_maxrss.
 
 API
 ---
@@ -20,6 +21,8 @@ API
 ``relax_yardstick(N, seed=0, threads=1, force_tol=1e-10, params=None) -> YardstickRelaxed``
     ``.positions, .radii, .box, .result`` (FireResult), ``.seconds``; ENGINE re-relaxes it under
     Morse-Witten.
+``relaxed_yardstick(N, seed=0)`` the same, one thread, computed once per process;
+``tiled_yardstick(N, tiles, seed=0) -> (positions, radii, box)`` tiles³ copies of it.
 ``run_yardstick(sizes=(1000, 4096, 16384), threads=(1, 2), repeats=3, seed=0) -> list[dict]``
 ``format_table(rows) -> str`` (markdown).
 Command line: ``python -m mwsim.bench.yardstick [--sizes 1000,4096,16384] [--threads 1,2]
@@ -86,6 +89,39 @@ def relax_yardstick(N: int, seed: int = 0, threads: int = 1, force_tol: float = 
     return YardstickRelaxed(box.wrap(res.positions), rad, box, res, seconds, cpu)
 
 
+#: relaxed packings of this process by (N, seed), one-thread runs only (deterministic):
+#: the report's Morse-Witten scaling rows start from the packings its yardstick rows relaxed
+_RELAXED: dict = {}
+#: steps of the (separate) tracemalloc run that measures memory: the fused FIRE's arrays
+#: are allocated at the start and at each list build, none grows along a relaxation
+MEMORY_STEPS = 2000
+
+
+def relaxed_yardstick(N: int, seed: int = 0) -> YardstickRelaxed:
+    """``relax_yardstick(N, seed)`` (one thread), computed once per process."""
+    key = (int(N), int(seed))
+    if key not in _RELAXED:
+        _RELAXED[key] = relax_yardstick(N, seed)
+    return _RELAXED[key]
+
+
+def tiled_yardstick(N: int, tiles: int, seed: int = 0):
+    """(positions, radii, box) of tiles³ copies of the relaxed N-packing side by side in a
+    periodic cube tiles times as wide: every bubble has the same neighbours as in the
+    original periodic packing, so it is exactly as relaxed, with tiles³ N bubbles."""
+    from mwsim.geometry import Box
+
+    if not (isinstance(tiles, (int, np.integer)) and tiles >= 1):
+        raise InputError(f"tiles must be an integer ≥ 1, got {tiles!r}")
+    base = relaxed_yardstick(N, seed)
+    L = float(base.box.lengths[0])
+    shifts = np.array([(i, j, k) for i in range(tiles) for j in range(tiles)
+                       for k in range(tiles)], dtype=np.float64) * L
+    pos = (base.positions[None, :, :] + shifts[:, None, :]).reshape(-1, 3)
+    radii = np.tile(base.radii, tiles ** 3)
+    return pos, radii, Box.periodic_cube(tiles * L)
+
+
 def _warm_up(threads):
     for th in threads:
         relax_yardstick(256, seed=12345, threads=th)
@@ -95,7 +131,7 @@ def _memory_per_bubble(N, seed, threads):
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     tracemalloc.start()
     try:
-        relax_yardstick(N, seed, threads)
+        relax_yardstick(N, seed, threads, max_steps=MEMORY_STEPS)
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
@@ -120,6 +156,8 @@ def run_yardstick(sizes=(1000, 4096, 16384), threads=(1, 2), repeats: int = 3, s
                     raise RuntimeError(f"yardstick N={N} threads={th} did not converge "
                                        f"(residual {out.result.residual:g})")
                 steps = out.result.steps
+                if th == 1:
+                    _RELAXED.setdefault((int(N), int(seed)), out)
                 secs.append(out.seconds)
                 per.append(out.seconds / (steps * N) * 1e6)
                 cpu_per.append(out.cpu_seconds / (steps * N) * 1e6)

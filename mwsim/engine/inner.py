@@ -25,7 +25,8 @@ with the ε-active set of Bertsekas (1982) and an Armijo arc search on Π*:
 2. the Newton direction on the free set solves (−H_FF) d = g_F by conjugate gradients
    with a Jacobi (diagonal) preconditioner (relative tolerance from :func:`_cg_forcing`:
    min(1e-2, pg) for a tight tolerance, 0.05 tol/pg when a loose one is reached in one
-   step), matrix-free over the per-bubble blocks: only G is stored, ∇²Φ_b = diag(s') − G
+   step), matrix-free over the per-bubble blocks: only G is stored (packed, i < j: see
+   :func:`green_blocks`), ∇²Φ_b = diag(s') − G
    is applied from G and the per-entry diagonal (s' comes with every evaluation, one
    logarithm per entry for s, s' and φ). While CG meets only positive curvature its
    iterate is an ascent direction; when it does not (possible far from the solution),
@@ -35,7 +36,8 @@ with the ε-active set of Bertsekas (1982) and an Armijo arc search on Π*:
    contact that unloads cannot stall the arc search;
 4. converged when the projected gradient max_c |P(g)_c| < tol (a length, default 1e-13
    R̄); then each bubble's ∇²Φ_b on its loaded contacts must be negative definite
-   (per-bubble Cholesky), otherwise the model has no solution there.
+   (per-bubble Gershgorin test, Cholesky where it is not conclusive), otherwise the model
+   has no solution there.
 
 A SELF-IMAGE contact (one-bubble periodic cell) appears twice in its bubble's list (+n
 and −n): its gradient is R x_+ + R x_− − δ and its 1-D restart includes the G(π)
@@ -70,6 +72,8 @@ RUNAWAY = 3
 #: the iteration (G stays finite, no inf·0 = NaN) and reported if both are loaded.
 _COS_CLAMP = math.cos(math.radians(1e-3))
 FAST = {'reassoc', 'contract', 'nsz', 'arcp'}
+#: largest relative CG residual of one inexact Newton step (:func:`_cg_forcing`; 1e-1 was
+#: tried: fewer CG iterations, more Newton ones, no faster)
 ETA_MAX = 1e-2
 _COS_MIN_ANGLE = math.cos(math.radians(MIN_CONTACT_ANGLE_DEG))
 
@@ -84,18 +88,40 @@ _COS_MIN_ANGLE = math.cos(math.radians(MIN_CONTACT_ANGLE_DEG))
 
 @njit(cache=True)
 def _green_offsets(offsets):
+    """Start of each bubble's packed Green block: k_b (k_b − 1)/2 values (i < j)."""
     nb = offsets.shape[0] - 1
     gofs = np.zeros(nb + 1, dtype=np.int64)
     for b in range(nb):
         k = offsets[b + 1] - offsets[b]
-        gofs[b + 1] = gofs[b] + k * k
+        gofs[b + 1] = gofs[b] + k * (k - 1) // 2
     return gofs
+
+
+@njit(cache=True)
+def _square_offsets(offsets):
+    """Start of each bubble's full k_b × k_b block (the Newton Jacobian's ∇²Φ_b)."""
+    nb = offsets.shape[0] - 1
+    hofs = np.zeros(nb + 1, dtype=np.int64)
+    for b in range(nb):
+        k = offsets[b + 1] - offsets[b]
+        hofs[b + 1] = hofs[b] + k * k
+    return hofs
+
+
+@njit(cache=True)
+def _pk(i, j, k):
+    """Index of G_ij (i ≠ j) in a bubble's packed block (upper triangle, row by row)."""
+    if i > j:
+        i, j = j, i
+    return i * k - (i * (i + 1)) // 2 + j - i - 1
 
 
 @njit(cache=True, parallel=True, fastmath=FAST)
 def green_blocks(offsets, entry_dir):
-    """Flat per-bubble Green matrices G(cos θ_ee') (eq. green; zero diagonal): block b is
-    G[gofs[b]: gofs[b] + k_b²] (row-major). Also returns cmax (N,): the largest cos θ
+    """Per-bubble Green matrices G(cos θ_ee') (eq. green), packed: G is symmetric with a
+    zero diagonal, so block b holds its k_b (k_b − 1)/2 values G_ij, i < j, row by row from
+    G[gofs[b]] (:func:`_pk`; half the memory and half the reads of full blocks, the
+    largest array of the inner solve). Also returns cmax (N,): the largest cos θ
     between two entries of each bubble (−1 with fewer than two), which lets the contact
     geometry check skip every bubble whose directions are all far apart."""
     nb = offsets.shape[0] - 1
@@ -107,7 +133,6 @@ def green_blocks(offsets, entry_dir):
         k = offsets[b + 1] - lo
         base = gofs[b]
         for i in range(k):
-            G[base + i * k + i] = 0.0
             u = entry_dir[lo + i]
             for j in range(i + 1, k):
                 v = entry_dir[lo + j]
@@ -116,9 +141,7 @@ def green_blocks(offsets, entry_dir):
                     cmax[b] = c
                 if c > _COS_CLAMP:
                     c = _COS_CLAMP
-                g = green_cos(c)
-                G[base + i * k + j] = g
-                G[base + j * k + i] = g
+                G[base + _pk(i, j, k)] = green_cos(c)
     return gofs, G, cmax
 
 
@@ -135,20 +158,26 @@ def _gather_gradient(c_ent, entry_bubble, radii, xe, gaps, g):
 
 
 @njit(cache=True)
-def _hessian_blocks(offsets, entry_contact, G, gofs, radii, F, Hb):
-    """Per-bubble ∇²Φ_b = diag(s'(f_e)) − G (flat, same layout as G); for the Newton
-    Jacobian. The inner solve itself keeps only the diagonal (:func:`_hessian_diagonal`)."""
+def _hessian_blocks(offsets, entry_contact, G, gofs, radii, F):
+    """(hofs, Hb): per-bubble ∇²Φ_b = diag(s'(f_e)) − G as full row-major k_b × k_b blocks
+    from Hb[hofs[b]]; for the Newton Jacobian. The inner solve itself keeps only the
+    diagonal and the packed G."""
     nb = offsets.shape[0] - 1
+    hofs = _square_offsets(offsets)
+    Hb = np.empty(hofs[nb])
     for b in range(nb):
         lo = offsets[b]
         k = offsets[b + 1] - lo
         base = gofs[b]
+        hb = hofs[b]
         R = radii[b]
         for i in range(k):
             for j in range(k):
-                Hb[base + i * k + j] = -G[base + i * k + j]
+                if j != i:
+                    Hb[hb + i * k + j] = -G[base + _pk(i, j, k)]
             fi = F[entry_contact[lo + i]] / R
-            Hb[base + i * k + i] = s_prime(fi) if fi > 0.0 else -1e300
+            Hb[hb + i * k + i] = s_prime(fi) if fi > 0.0 else -1e300
+    return hofs, Hb
 
 
 @njit(cache=True, parallel=True)
@@ -177,7 +206,7 @@ def _block_cholesky_ok(G, hd, base, k, lo, entry_contact, free, shift, L, idx, i
             if a == bb:
                 acc = shift - hd[lo + ia]
             else:
-                acc = G[base + ia * k + ib]
+                acc = G[base + _pk(ib, ia, k)]
             for c in range(bb):
                 acc -= L[a, c] * L[bb, c]
             if a == bb:
@@ -198,10 +227,9 @@ def _diagonally_dominant(G, hd, base, k, lo, entry_contact, free):
         if not free[entry_contact[lo + i]]:
             continue
         acc = 0.0
-        row = base + i * k
         for j in range(k):
             if j != i and free[entry_contact[lo + j]]:
-                acc += abs(G[row + j])
+                acc += abs(G[base + _pk(i, j, k)])
         if not (-hd[lo + i] > acc):
             return False
     return True
@@ -241,6 +269,21 @@ def _definite_shifts(offsets, entry_contact, G, hd, gofs, free, shifts, kmax):
     return -1
 
 
+@njit(cache=True, fastmath=FAST)
+def _packed_symv(G, base, k, v, vlo, acc):
+    """acc[i] += Σ_j G_ij v[vlo + j] for one bubble's packed block (zero diagonal)."""
+    pos = base
+    for i in range(k):
+        vi = v[vlo + i]
+        ai = 0.0
+        for j in range(i + 1, k):
+            g = G[pos]
+            ai += g * v[vlo + j]
+            acc[j] += g * vi
+            pos += 1
+        acc[i] += ai
+
+
 @njit(cache=True)
 def _max_block(offsets):
     """Largest number of entries of one bubble (≥ 1)."""
@@ -254,9 +297,8 @@ def _max_block(offsets):
 def _neg_hess_entries(offsets, entry_contact, G, gofs, hd, shifts, free, v, vm, ye):
     """Per entry e of a free contact: ye_e = (τ_b − s'(f_e)) v_e + Σ_e' G_ee' v_e' (free e').
 
-    Column order (G is symmetric): acc += v_e' G[e', :] into a local buffer, so the k
-    products of a row are independent instead of one chain of k dependent adds; the
-    bubbles are split into fixed chunks, one buffer each."""
+    Over the packed pairs i < j (each G_ij read once, for both rows) into a local buffer;
+    the bubbles are split into fixed chunks, one buffer each."""
     nb = offsets.shape[0] - 1
     kmax = _max_block(offsets)
     nchunk = min(nb, 16)
@@ -272,13 +314,7 @@ def _neg_hess_entries(offsets, entry_contact, G, gofs, hd, shifts, free, v, vm, 
                 vi = v[c] if free[c] else 0.0
                 vm[lo + i] = vi
                 acc[i] = (sb - hd[lo + i]) * vi
-            for j in range(k):
-                vj = vm[lo + j]
-                if vj == 0.0:
-                    continue
-                row = base + j * k
-                for i in range(k):          # G_jj = 0
-                    acc[i] += G[row + i] * vj
+            _packed_symv(G, base, k, vm, lo, acc)
             for i in range(k):
                 ye[lo + i] = acc[i] if free[entry_contact[lo + i]] else 0.0
 
@@ -313,7 +349,7 @@ def _neg_hess_diagonal(offsets, c_ent, entry_bubble, G, gofs, hd, shifts, diag):
             if b1 == b0:
                 lo = offsets[b0]
                 k = offsets[b0 + 1] - lo
-                acc += 2.0 * G[gofs[b0] + (e0 - lo) * k + (e1 - lo)]
+                acc += 2.0 * G[gofs[b0] + _pk(e0 - lo, e1 - lo, k)]
         diag[c] = acc
 
 
@@ -468,7 +504,7 @@ def _restart_damped(offsets, entry_contact, entry_bubble, G, gofs, radii, F, g, 
             i = e - lo
             for j in range(k):
                 if j != i and entry_contact[lo + j] == c:
-                    a -= G[gofs[b] + i * k + j]
+                    a -= G[gofs[b] + _pk(i, j, k)]
         Ft[c] = restart_force(rs, nr, a, g[c]) / n_max
     return asking
 
@@ -498,13 +534,7 @@ def _bubble_terms(offsets, entry_contact, G, gofs, radii, F, xe, pot, hd):
             for j in range(k):
                 fl[j] = F[entry_contact[lo + j]]
                 acc[j] = 0.0
-            for j in range(k):
-                fj = fl[j]
-                if fj == 0.0:
-                    continue
-                row = base + j * k
-                for i in range(k):          # G_jj = 0
-                    acc[i] += G[row + i] * fj
+            _packed_symv(G, base, k, fl, 0, acc)
             tot = 0.0
             for i in range(k):
                 fi = fl[i] / R

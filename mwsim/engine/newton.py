@@ -88,7 +88,8 @@ def _put_direction_terms(rows, cols, vals, n, row, col_partner, self_acc, scale,
 @njit(cache=True)
 def _mw_bordered(offsets, entry_contact, entry_dir, entry_partner, entry_dist, F, Gflat,
                  gofs, Hb, ia, nA, mu):
-    """COO triplets of [[H_AA, B], [C, D − μI]] (see the module docstring)."""
+    """COO triplets of [[H_AA, B], [C, D − μI]] (see the module docstring); ``gofs`` are the
+    offsets of Hb's full k_b × k_b blocks (inner._hessian_blocks), not G's packed ones."""
     nb = offsets.shape[0] - 1
     cap = 0
     for b in range(nb):
@@ -201,11 +202,10 @@ def mw_system(ev, mu: float = 0.0):
     ia = -np.ones(F.shape[0], np.int64)
     ia[active] = np.arange(nA)
     gofs, G, _ = green_blocks(p.offsets, p.entry_dir)
-    Hb = np.empty(G.shape[0])
-    _hessian_blocks(p.offsets, p.entry_contact, G, gofs, p.radii, F, Hb)
+    hofs, Hb = _hessian_blocks(p.offsets, p.entry_contact, G, gofs, p.radii, F)
     partner, dist = _partners(ev)
     rows, cols, vals = _mw_bordered(p.offsets, p.entry_contact, p.entry_dir, partner, dist,
-                                    F, G, gofs, Hb, ia, nA, float(mu))
+                                    F, G, hofs, Hb, ia, nA, float(mu))
     N = p.radii.shape[0]
     M = sp.csc_matrix((vals, (rows, cols)), shape=(nA + 3 * N, nA + 3 * N))
     return M, nA, active
