@@ -61,6 +61,22 @@ def test_budget_and_stall_are_results_not_silence():
     assert not r.converged and "stalled" in r.reason and r.steps == 6
 
 
+def test_falling_energy_is_progress_a_flat_one_is_not():
+    """A residual that never halves is not a stall while the energy keeps falling (a
+    packing rearranging); with the energy flat it is."""
+    def downhill(x):              # constant force, E = −Σx falls along it
+        return np.ones_like(x), -float(x.sum())
+    r = lbfgs_relax(downhill, np.zeros((2, 3)), LbfgsParams(patience=5), force_tol=1e-10,
+                    max_steps=40)
+    assert not r.converged and "max_steps" in r.reason and r.steps == 40
+
+    def level(x):                 # same forces, energy that does not move
+        return np.ones_like(x), 1.0
+    r = lbfgs_relax(level, np.zeros((2, 3)), LbfgsParams(patience=5), force_tol=1e-10,
+                    max_steps=40)
+    assert not r.converged and "nor did the energy fall" in r.reason and r.steps == 6
+
+
 def test_no_solution_regions_are_stepped_back_from_then_reraised():
     fn, target = quadratic_field(3, 3)
     limit = float(np.abs(target).max()) + 0.05

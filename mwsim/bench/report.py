@@ -71,6 +71,8 @@ MW_TILE_BASE = 16_384
 MW_FULL_TEXT = {"lbfgs": "L-BFGS on the radial residual (mwsim.engine.lbfgs) to 1e-10",
                 "newton": "FIRE to max |r| = 1e-5, then Newton",
                 "fire": "FIRE to 1e-10"}
+#: outer methods of the speed-against-error section
+SPEED_METHODS = ("fire", "newton", "lbfgs")
 SECTIONS = ("speed_error", "scaling", "yardstick", "model_error", "evolver")
 #: the order the sections run in: the yardstick's one-thread relaxations are kept
 #: (mwsim.bench.yardstick.relaxed_yardstick) and are the MW scaling rows' starts
@@ -202,7 +204,7 @@ def capillary_errors(res, f_B: float, f_C: float, period: float) -> dict:
 
 
 def speed_error(tols=DEFAULT_TOLS, repeats: int = 3, *, counts=(1, 4),
-                methods=("fire", "newton", "lbfgs"), confinement: float = CONFINEMENT,
+                methods=SPEED_METHODS, confinement: float = CONFINEMENT,
                 period: float = PERIOD, progress=None) -> dict:
     """Wall time and error against the closed form for each (scene, method, force_tol).
 
@@ -274,7 +276,8 @@ def scaling_pairwise(sizes, steps: int, full_max: int, repeats: int, progress=No
                "bytes_per_bubble": _peak_bytes(lambda N=N: _pair_run(N, steps, 1e-300)) / N}
         if N <= full_max:
             fm, fs, _, fres = timed_repeats(lambda N=N: _pair_run(N, 1_000_000), repeats)
-            row.update(full_seconds=fm, full_seconds_std=fs, full_steps=int(fres.steps),
+            row.update(full_seconds=fm, full_seconds_std=fs, full_repeats=repeats,
+                       full_steps=int(fres.steps),
                        full_converged=bool(fres.converged), full_residual=float(fres.residual))
         rows.append(row)
         if progress:
@@ -309,8 +312,10 @@ def scaling_mw(sizes, steps: int, full_max: int, repeats: int, progress=None) ->
                 return relax(sc, "morse-witten", force_tol=1e-10, max_steps=200_000,
                              warn=False, **MW_FULL)
 
-            fm, fs, _, fres = timed_repeats(full, repeats if N < 1000 else 1)
-            row.update(full_seconds=fm, full_seconds_std=fs, full_steps=int(fres.iterations),
+            n_full = repeats if N < 1000 else 1
+            fm, fs, _, fres = timed_repeats(full, n_full)
+            row.update(full_seconds=fm, full_seconds_std=fs, full_repeats=n_full,
+                       full_steps=int(fres.iterations),
                        full_fire_steps=int(fres.info["fire_steps"]),
                        full_lbfgs_steps=int(fres.info.get("lbfgs_steps", 0)),
                        full_newton_iterations=int(fres.info["newton_iterations"]),
@@ -610,7 +615,7 @@ def run_bench(quick: bool = True, progress: bool = True, **overrides) -> dict:
     of stopping the others (``{"error": message}``)."""
     cfg = bench_config(quick, **overrides)
     secs = cfg["sections"]
-    n_tasks = ((len(cfg["tols"]) * 2 * 2 if "speed_error" in secs else 0)
+    n_tasks = ((len(cfg["tols"]) * 2 * len(SPEED_METHODS) if "speed_error" in secs else 0)
                + (len(cfg["pair_sizes"]) + len(cfg["mw_sizes"]) if "scaling" in secs else 0)
                + ("yardstick" in secs) + ("model_error" in secs)
                + (len(cfg["evolver_lengths"]) if "evolver" in secs else 0))
@@ -861,7 +866,9 @@ def _md_scaling(sec):
                     ("full_newton_iterations", "Newton")) if r.get(k)]
                 if parts:
                     steps = " + ".join(parts)
-                full = (_pm(r["full_seconds"], r["full_seconds_std"]), steps,
+                once = r.get("full_repeats", 0) == 1
+                full = (f"{r['full_seconds']:.3g} (one run)" if once
+                        else _pm(r["full_seconds"], r["full_seconds_std"]), steps,
                         f"{r['full_converged']} ({_g(r['full_residual'], '.1e')})")
             lines.append(f"| {r['N']} | {r['steps']} | "
                          f"{_pm(r['seconds_per_step'] * 1e3, r['seconds_per_step_std'] * 1e3)} | "
@@ -971,9 +978,10 @@ NOTES = """## How to read these figures
   model really starts from: the pairwise FIRE from the random yardstick start, Morse-Witten
   from the relaxed pairwise packing (its first steps solve the inner problem from zero and
   take more projected-Newton iterations than later ones, so these ms/step are above the
-  per-step cost late in a relaxation; docs/engine.md gives ≈ 13 ms at N = 1000 over a whole
-  relaxation). Full relaxations (force_tol 1e-10) only up to the sizes shown; above that the
-  time to converge is not measured, not extrapolated.
+  per-step cost late in a relaxation: full relaxation seconds / full steps in the same row
+  is the average over a whole one, with the L-BFGS method). Full relaxations (force_tol
+  1e-10) only up to the sizes shown; above that the time to converge is not measured, not
+  extrapolated.
 * **Memory**: tracemalloc peak of one fixed-step run divided by N (tracemalloc sees every
   numpy array the kernels use; it slows numpy, so it is a separate run from the timings).
 * **Growth exponent**: least squares of log t on log N over the rows shown, ± the standard

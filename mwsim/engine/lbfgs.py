@@ -20,8 +20,14 @@ curvature) is not stored. Safeguards:
   without solution) is taken back, the memory dropped and the cap divided by four (again
   at each failure) until ``patience // 10`` steps have passed without one; after
   MAX_RECOVERIES the error propagates (a scene that truly has no solution);
-* the best residual not halving over ``patience`` steps ends the run with converged
-  False and the reason ("stalled"): the caller goes on with FIRE.
+* no progress over ``patience`` steps ends the run with converged False and the reason
+  ("stalled"): the caller goes on with FIRE. Progress is the best residual halving OR
+  the energy (when force_fn gives one) reaching a new low by more than ENERGY_PROGRESS
+  (relative): a large glassy packing rearranges for thousands of steps with its residual
+  wandering around 1e-2 while its energy keeps falling (the MW yardstick at N = 16 384:
+  23.43 → 20.69 γR0² in 2500 steps), which is progress the residual alone does not see
+  (with it alone that run was handed to FIRE at step 2500, which then took 2250 steps to
+  bring the energy down as far as L-BFGS does in 500: 20.69 → 20.51).
 
 Yardstick re-relaxation under Morse-Witten (N = 1000, one run): FIRE 10 698 steps, 102.6 s;
 FIRE + Newton 7493 steps, 63.4 s; this L-BFGS 1371 steps to 1e-10, 15.3 s (docs/engine.md
@@ -40,6 +46,9 @@ from mwsim.errors import InputError, ModelValidityError
 
 #: ModelValidityError recoveries (step taken back, cap divided by four) before re-raising
 MAX_RECOVERIES = 8
+#: a new energy low counts as progress (against a stall) when it is below the previous low
+#: by more than this fraction of |E|
+ENERGY_PROGRESS = 1e-6
 
 
 @dataclass
@@ -197,6 +206,7 @@ def lbfgs_relax(force_fn, positions, params: LbfgsParams | None = None, *,
     history = [res]
     evaluations = 1
     best, best_step = res, 0
+    low_E, low_step = E, 0
     resets = recoveries = 0
     cap_until = -1
     cap_scale = 1.0
@@ -213,9 +223,10 @@ def lbfgs_relax(force_fn, positions, params: LbfgsParams | None = None, *,
         if steps >= max_steps:
             reason = f"L-BFGS reached max_steps with max |r| = {res:.3g}"
             break
-        if steps - best_step > params.patience:
+        if steps - max(best_step, low_step) > params.patience:
             reason = (f"L-BFGS stalled: max |r| did not halve in {params.patience} steps "
-                      f"(best {best:.3g}, now {res:.3g})")
+                      f"(best {best:.3g}, now {res:.3g})"
+                      + (" nor did the energy fall" if E is not None else ""))
             break
         if steps >= cap_until:
             cap_scale = 1.0
@@ -251,6 +262,8 @@ def lbfgs_relax(force_fn, positions, params: LbfgsParams | None = None, *,
         history.append(res)
         if res < 0.5 * best:
             best, best_step = res, steps
+        if E is not None and low_E is not None and E < low_E - ENERGY_PROGRESS * abs(low_E):
+            low_E, low_step = E, steps
         if observer is not None:
             observer(step0 + steps, x, res, E)
     return LbfgsResult(x, converged, res, steps, evaluations, np.asarray(history), reason,
