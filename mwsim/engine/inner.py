@@ -87,25 +87,15 @@ _COS_MIN_ANGLE = math.cos(math.radians(MIN_CONTACT_ANGLE_DEG))
 # ---------------------------------------------------------------------------
 
 @njit(cache=True)
-def _green_offsets(offsets):
-    """Start of each bubble's packed Green block: k_b (k_b − 1)/2 values (i < j)."""
+def _block_offsets(offsets, packed):
+    """Start of each bubble's block: packed Green values, k_b (k_b − 1)/2 (i < j), or a full
+    k_b × k_b block (the Newton Jacobian's ∇²Φ_b)."""
     nb = offsets.shape[0] - 1
-    gofs = np.zeros(nb + 1, dtype=np.int64)
+    bofs = np.zeros(nb + 1, dtype=np.int64)
     for b in range(nb):
         k = offsets[b + 1] - offsets[b]
-        gofs[b + 1] = gofs[b] + k * (k - 1) // 2
-    return gofs
-
-
-@njit(cache=True)
-def _square_offsets(offsets):
-    """Start of each bubble's full k_b × k_b block (the Newton Jacobian's ∇²Φ_b)."""
-    nb = offsets.shape[0] - 1
-    hofs = np.zeros(nb + 1, dtype=np.int64)
-    for b in range(nb):
-        k = offsets[b + 1] - offsets[b]
-        hofs[b + 1] = hofs[b] + k * k
-    return hofs
+        bofs[b + 1] = bofs[b] + (k * (k - 1) // 2 if packed else k * k)
+    return bofs
 
 
 @njit(cache=True)
@@ -125,7 +115,7 @@ def green_blocks(offsets, entry_dir):
     between two entries of each bubble (−1 with fewer than two), which lets the contact
     geometry check skip every bubble whose directions are all far apart."""
     nb = offsets.shape[0] - 1
-    gofs = _green_offsets(offsets)
+    gofs = _block_offsets(offsets, True)
     G = np.empty(gofs[nb])
     cmax = np.full(nb, -1.0)
     for b in prange(nb):
@@ -163,7 +153,7 @@ def _hessian_blocks(offsets, entry_contact, G, gofs, radii, F):
     from Hb[hofs[b]]; for the Newton Jacobian. The inner solve itself keeps only the
     diagonal and the packed G."""
     nb = offsets.shape[0] - 1
-    hofs = _square_offsets(offsets)
+    hofs = _block_offsets(offsets, False)
     Hb = np.empty(hofs[nb])
     for b in range(nb):
         lo = offsets[b]
