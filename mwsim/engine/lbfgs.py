@@ -56,7 +56,8 @@ class LbfgsParams:
     """memory : pairs (s, y) kept, default 10.   max_step : largest displacement of any one
     bubble in one step (R0), default 0.1.   first_step : the largest displacement of the
     first step (and after a memory reset), default 0.01 R0.   patience : steps without
-    halving the best residual before the run is declared stalled, default 2000."""
+    progress (the best residual halving or a new energy low, module docstring) before the
+    run is declared stalled, default 2000."""
 
     memory: int = 10
     max_step: float = 0.1
