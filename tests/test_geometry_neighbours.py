@@ -124,3 +124,21 @@ def test_bulge_cutoff_bounds_the_mw_free_surface():
     assert bulge_cutoff([1.0], [2.67]) <= 0.25
     with pytest.raises(InputError, match="force_sums"):
         bulge_cutoff([1.0], [-1.0])
+
+
+def test_candidates_are_stored_compact_and_exact():
+    """int32 indices and int8 shifts, the same candidates as the int64 enumeration; values
+    that do not fit keep int64."""
+    from mwsim.geometry.neighbours import brute_candidates, compact_candidates
+
+    pos, rad, box = scene(seed=5)
+    nl = NeighbourList(box, cutoff=0.25, skin=0.2, method="brute")
+    nl.update(pos, rad)
+    pi, pj, sh = nl.candidates
+    assert pi.dtype == np.int32 and pj.dtype == np.int32 and sh.dtype == np.int8
+    ref = brute_candidates(pos, rad, box, nl.extra)
+    assert ref[0].dtype == np.int64
+    for got, want in zip((pi, pj, sh), ref):
+        np.testing.assert_array_equal(got, want)
+    big = compact_candidates(np.array([0]), np.array([1]), np.array([[0, 0, 300]]))
+    assert big[2].dtype == np.int64 and big[2][0, 2] == 300 and big[0].dtype == np.int32

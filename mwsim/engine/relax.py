@@ -407,9 +407,9 @@ class ForceField:
             self._nl_generation += 1
         self.nl.update(positions, sc.radii)
         pi, pj, sh = self.nl.candidates
-        out = _contacts_kernel(positions, sc.radii, np.ascontiguousarray(pi, np.int64),
-                               np.ascontiguousarray(pj, np.int64),
-                               np.ascontiguousarray(sh, np.int64),
+        # the candidates' own dtypes (int32, int8: compact_candidates), no int64 copies
+        out = _contacts_kernel(positions, sc.radii, np.ascontiguousarray(pi),
+                               np.ascontiguousarray(pj), np.ascontiguousarray(sh),
                                np.ascontiguousarray(sc.box.lengths, np.float64),
                                self._wpts, self._wnrm, float(margin),
                                _EMPTY if reach is None else reach)
@@ -424,9 +424,8 @@ class ForceField:
     def _reach_covers(self, pos, margin, reach, bulge):
         sc = self.scene
         pi, pj, sh = self.nl.candidates
-        return _reach_covers(pos, sc.radii, np.ascontiguousarray(pi, np.int64),
-                             np.ascontiguousarray(pj, np.int64),
-                             np.ascontiguousarray(sh, np.int64),
+        return _reach_covers(pos, sc.radii, np.ascontiguousarray(pi),
+                             np.ascontiguousarray(pj), np.ascontiguousarray(sh),
                              np.ascontiguousarray(sc.box.lengths, np.float64), self._wpts,
                              self._wnrm, float(margin), reach, bulge)
 

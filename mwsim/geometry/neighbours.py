@@ -6,7 +6,8 @@ API
     ``update(positions, radii) -> bool`` rebuilds only when some bubble moved more than
     skin/2 since the last build (raw displacement, so re-wrapping positions also triggers a
     rebuild), or N or the radii changed; returns True if it rebuilt.
-    ``candidates`` → ``(pi, pj, shifts)``: int64 (m,), int64 (m,), int64 (m,3); every
+    ``candidates`` → ``(pi, pj, shifts)``: int32 (m,), int32 (m,), int8 (m,3) (int64 where a
+    value would not fit: :func:`compact_candidates`); every
     pair/image with |pos[pj] + shifts·L − pos[pi]| < R_i + R_j + cutoff + skin at build time,
     each unordered (i, j, shift) once (pi < pj, or pi == pj with the shift's first non-zero
     component > 0: a bubble and its own periodic image). Pass it to
@@ -370,6 +371,23 @@ def bulge_cutoff(radii, force_sums) -> float:
     return float(2.0 * abs(G_MIN) * np.max(rad * fs))
 
 
+def compact_candidates(pi, pj, shifts):
+    """The candidate list in the smallest exact dtypes: int32 bubble indices and int8 image
+    shifts (int64 kept where a value does not fit). It stays allocated through every step
+    between list builds: 13 instead of 40 bytes per candidate, ~190 B per bubble less at a
+    MW relaxation's peak; the numba kernels that read it compile for either dtype."""
+    pi = np.asarray(pi)
+    pj = np.asarray(pj)
+    sh = np.asarray(shifts).reshape(-1, 3)
+    n_max = max(int(pi.max()) if pi.size else 0, int(pj.max()) if pj.size else 0)
+    if n_max < 2**31 - 1:
+        pi = pi.astype(np.int32)
+        pj = pj.astype(np.int32)
+    if sh.size == 0 or int(np.abs(sh).max()) <= 127:
+        sh = sh.astype(np.int8)
+    return pi, pj, sh
+
+
 class NeighbourList:
     """Verlet candidate list with a skin, built by a numba cell list or brute force.
 
@@ -400,8 +418,8 @@ class NeighbourList:
         self._ref_positions = None
         self._ref_radii = None
         self._work = CellWork()
-        self.candidates = (np.empty(0, np.int64), np.empty(0, np.int64),
-                           np.empty((0, 3), np.int64))
+        self.candidates = (np.empty(0, np.int32), np.empty(0, np.int32),
+                           np.empty((0, 3), np.int8))
 
     @property
     def extra(self) -> float:
@@ -440,10 +458,11 @@ class NeighbourList:
         rad = np.array(rad, dtype=np.float64)
         method = self._choose_method(pos.shape[0], rad)
         if method == "cells":
-            self.candidates = cell_candidates(pos, rad, self.box, self.extra, self._work)
+            cands = cell_candidates(pos, rad, self.box, self.extra, self._work)
             self._work.release_output()
         else:
-            self.candidates = brute_candidates(pos, rad, self.box, self.extra)
+            cands = brute_candidates(pos, rad, self.box, self.extra)
+        self.candidates = compact_candidates(*cands)
         self.method_used = method
         self._ref_positions = pos
         self._ref_radii = rad
