@@ -140,5 +140,9 @@ def test_candidates_are_stored_compact_and_exact():
     assert ref[0].dtype == np.int64
     for got, want in zip((pi, pj, sh), ref):
         np.testing.assert_array_equal(got, want)
+    cells = NeighbourList(box, cutoff=0.25, skin=0.2, method="cells")
+    cells.update(pos, rad)
+    assert [a.dtype for a in cells.candidates] == [np.int32, np.int32, np.int8]
+    assert len(cells.candidates[0]) == len(pi)
     big = compact_candidates(np.array([0]), np.array([1]), np.array([[0, 0, 300]]))
     assert big[2].dtype == np.int64 and big[2][0, 2] == 300 and big[0].dtype == np.int32

@@ -341,8 +341,11 @@ def cell_candidates_into(pos, rad, box, extra, work: CellWork):
         work.ensure(n, int(1.25 * m) + 16)
 
 
-def cell_candidates(positions, radii, box, extra, work: CellWork | None = None):
-    """Cell-list candidates (requires :func:`cells_possible`); same set as brute force."""
+def cell_candidates(positions, radii, box, extra, work: CellWork | None = None,
+                    compact: bool = False):
+    """Cell-list candidates (requires :func:`cells_possible`); same set as brute force.
+    ``compact``: copied out of the work buffers straight into :func:`compact_candidates`'s
+    dtypes (int64 otherwise)."""
     pos = np.ascontiguousarray(positions, dtype=np.float64)
     rad = np.ascontiguousarray(radii, dtype=np.float64)
     n = pos.shape[0]
@@ -353,6 +356,8 @@ def cell_candidates(positions, radii, box, extra, work: CellWork | None = None):
                          "use method='brute' (or 'auto') for this box")
     work = work or CellWork()
     m = cell_candidates_into(pos, rad, box, extra, work)
+    if compact:
+        return compact_candidates(work.pi[:m], work.pj[:m], work.sh[:m])
     return work.pi[:m].copy(), work.pj[:m].copy(), work.sh[:m].copy()
 
 
@@ -375,17 +380,15 @@ def compact_candidates(pi, pj, shifts):
     """The candidate list in the smallest exact dtypes: int32 bubble indices and int8 image
     shifts (int64 kept where a value does not fit). It stays allocated through every step
     between list builds: 13 instead of 40 bytes per candidate, ~190 B per bubble less at a
-    MW relaxation's peak; the numba kernels that read it compile for either dtype."""
+    MW relaxation's peak; the numba kernels that read it compile for either dtype. Always
+    new arrays (never views of the inputs, which may be reused work buffers)."""
     pi = np.asarray(pi)
     pj = np.asarray(pj)
     sh = np.asarray(shifts).reshape(-1, 3)
     n_max = max(int(pi.max()) if pi.size else 0, int(pj.max()) if pj.size else 0)
-    if n_max < 2**31 - 1:
-        pi = pi.astype(np.int32)
-        pj = pj.astype(np.int32)
-    if sh.size == 0 or int(np.abs(sh).max()) <= 127:
-        sh = sh.astype(np.int8)
-    return pi, pj, sh
+    index = np.int32 if n_max < 2**31 - 1 else np.int64
+    shift = np.int8 if sh.size == 0 or int(np.abs(sh).max()) <= 127 else np.int64
+    return pi.astype(index), pj.astype(index), sh.astype(shift)
 
 
 class NeighbourList:
@@ -458,11 +461,12 @@ class NeighbourList:
         rad = np.array(rad, dtype=np.float64)
         method = self._choose_method(pos.shape[0], rad)
         if method == "cells":
-            cands = cell_candidates(pos, rad, self.box, self.extra, self._work)
+            self.candidates = cell_candidates(pos, rad, self.box, self.extra, self._work,
+                                              compact=True)
             self._work.release_output()
         else:
-            cands = brute_candidates(pos, rad, self.box, self.extra)
-        self.candidates = compact_candidates(*cands)
+            self.candidates = compact_candidates(*brute_candidates(pos, rad, self.box,
+                                                                   self.extra))
         self.method_used = method
         self._ref_positions = pos
         self._ref_radii = rad
