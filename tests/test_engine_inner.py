@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from mwsim.engine.inner import InnerProblem, solve_contact_forces
-from mwsim.errors import ContactGeometryError, ModelValidityError
+from mwsim.errors import ContactGeometryError, InputError, ModelValidityError
 
 E6 = np.vstack([np.eye(3), -np.eye(3)])
 
@@ -196,7 +196,7 @@ def test_loose_tolerance_is_met_and_tight_one_far_exceeded():
     _, _, ev = _packing_problem()
     p = ev.problem
     rng = np.random.default_rng(2)
-    q = InnerProblem(p.radii, p.offsets, p.entry_contact, p.entry_dir,
+    q = InnerProblem(p.radii, p.offsets, p.entry_contact, p.directions(),
                      p.gaps + 1e-4 * rng.standard_normal(p.gaps.size))
     loose = solve_contact_forces(q, ev.forces.copy(), tol=1e-5)
     tight = solve_contact_forces(q, ev.forces.copy())
@@ -254,3 +254,27 @@ def test_a_gap_left_out_by_the_reach_is_found_once_the_bulges_could_close_it():
     for key in ("a", "b", "wall"):
         assert np.array_equal(getattr(ev.contacts, key), getattr(ref.contacts, key))
     assert np.allclose(ev.forces, ref.forces, rtol=0, atol=1e-12)
+
+
+def test_directions_from_contact_normals_equal_per_entry_directions():
+    """The engine hands the inner solve its contacts' normals and a sign per entry (no
+    (E, 3) copy); that problem is the same as the one with every entry's direction given,
+    to the bit, and its compact index arrays are int32."""
+    _, _, ev = _packing_problem()
+    p = ev.problem
+    assert p.entry_dir is None and p.entry_contact.dtype == np.int32
+    assert p.c_ent.dtype == np.int32 and p.entry_bubble.dtype == np.int32
+    dirs = p.directions()
+    # the direction of an entry points from its bubble toward the contact: +n on a, −n on b
+    cs = ev.contacts
+    side_a = ev.entry_sign > 0
+    assert np.array_equal(dirs[side_a], cs.normal[p.entry_contact[side_a]])
+    assert np.array_equal(dirs[~side_a], -cs.normal[p.entry_contact[~side_a]])
+    q = InnerProblem(p.radii, p.offsets, p.entry_contact.astype(np.int64), dirs, p.gaps)
+    F0 = 0.9 * ev.forces
+    a = solve_contact_forces(p, F0.copy())
+    b = solve_contact_forces(q, F0.copy())
+    assert np.array_equal(a.forces, b.forces) and a.iterations == b.iterations
+    assert np.array_equal(a.bubble_energy, b.bubble_energy)
+    with pytest.raises(InputError, match="entry_dir"):
+        InnerProblem(p.radii, p.offsets, p.entry_contact, None, p.gaps)

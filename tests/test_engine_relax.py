@@ -148,6 +148,11 @@ def test_neighbour_list_matches_brute_force():
     cs = ff._find(sc.positions, 0.0)
     ref = find_contacts(sc.positions, sc.radii, sc.box, margin=0.0)
     assert sorted(cs.keys()) == sorted(ref.keys())
+    # ... in compact dtypes (int32 indices, int8 shifts: it lives through the inner solve),
+    # while a result's contact table is int64 as find_contacts'
+    assert cs.a.dtype == cs.b.dtype == cs.wall.dtype == np.int32 and cs.shift.dtype == np.int8
+    table = relax(sc, "harmonic", max_steps=1, warn=False).contacts
+    assert table.a.dtype == table.b.dtype == table.wall.dtype == table.shift.dtype == np.int64
 
 
 @pytest.mark.parametrize("model", ["harmonic", "hertz", "two-body"])

@@ -43,9 +43,9 @@ A SELF-IMAGE contact (one-bubble periodic cell) appears twice in its bubble's li
 and −n): its gradient is R x_+ + R x_− − δ and its 1-D restart includes the G(π)
 coupling between its two entries.
 
-Layout: per-bubble CSR lists (``offsets``, ``entry_contact``, ``entry_dir``: direction
-from the bubble's centre toward the contact) as given by
-``ContactSet.bubble_csr``; ``gaps`` per contact. Everything hot is a numba kernel in this
+Layout: per-bubble CSR lists (``offsets``, ``entry_contact``; the direction of an entry
+from the bubble's centre toward the contact is sign · normal of its contact, or a row per
+entry: :class:`InnerProblem`) as given by ``ContactSet.bubble_csr``; ``gaps`` per contact. Everything hot is a numba kernel in this
 module; no Python loop over bubbles or contacts. Per-bubble kernels run in parallel over
 bubbles (prange) and write only their bubble's entries; sums over contacts are serial
 gathers through ``c_ent``, so results do not depend on the thread count.
@@ -59,7 +59,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from mwsim.errors import ContactGeometryError, ConvergenceError, ModelValidityError
+from mwsim.errors import ContactGeometryError, ConvergenceError, InputError, ModelValidityError
 from mwsim.models.morse_witten import (F_TURN, MIN_CONTACT_ANGLE_DEG, green_cos,
                                        projected_gradient_norm, s, s_prime, s_terms)
 
@@ -106,12 +106,22 @@ def _pk(i, j, k):
     return i * k - (i * (i + 1)) // 2 + j - i - 1
 
 
+@njit(cache=True, inline="always")
+def _direction(rows, index, sign, e):
+    """Unit direction of entry e from its bubble's centre toward the contact:
+    sign[e] · rows[index[e]] (the contact's normal, −1 on its b side; or a row per entry)."""
+    r = index[e]
+    s = float(sign[e])
+    return s * rows[r, 0], s * rows[r, 1], s * rows[r, 2]
+
+
 @njit(cache=True, parallel=True, fastmath=FAST)
-def green_blocks(offsets, entry_dir):
+def green_blocks(offsets, rows, index, sign):
     """Per-bubble Green matrices G(cos θ_ee') (eq. green), packed: G is symmetric with a
     zero diagonal, so block b holds its k_b (k_b − 1)/2 values G_ij, i < j, row by row from
     G[gofs[b]] (:func:`_pk`; half the memory and half the reads of full blocks, the
-    largest array of the inner solve). Also returns cmax (N,): the largest cos θ
+    largest array of the inner solve). Entry directions from (rows, index, sign), see
+    :func:`_direction`. Also returns cmax (N,): the largest cos θ
     between two entries of each bubble (−1 with fewer than two), which lets the contact
     geometry check skip every bubble whose directions are all far apart."""
     nb = offsets.shape[0] - 1
@@ -121,17 +131,17 @@ def green_blocks(offsets, entry_dir):
     for b in prange(nb):
         lo = offsets[b]
         k = offsets[b + 1] - lo
-        base = gofs[b]
+        pos = gofs[b]
+        cm = -1.0
         for i in range(k):
-            u = entry_dir[lo + i]
+            u0, u1, u2 = _direction(rows, index, sign, lo + i)
             for j in range(i + 1, k):
-                v = entry_dir[lo + j]
-                c = u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
-                if c > cmax[b]:
-                    cmax[b] = c
-                if c > _COS_CLAMP:
-                    c = _COS_CLAMP
-                G[base + _pk(i, j, k)] = green_cos(c)
+                v0, v1, v2 = _direction(rows, index, sign, lo + j)
+                c = u0 * v0 + u1 * v1 + u2 * v2
+                cm = max(cm, c)
+                G[pos] = green_cos(min(c, _COS_CLAMP))
+                pos += 1
+        cmax[b] = cm
     return gofs, G, cmax
 
 
@@ -284,16 +294,18 @@ def _max_block(offsets):
 
 
 @njit(cache=True, parallel=True, fastmath=FAST)
-def _neg_hess_entries(offsets, entry_contact, G, gofs, hd, shifts, free, v, vm, ye):
+def _neg_hess_entries(offsets, entry_contact, G, gofs, hd, shifts, free, v, ye):
     """Per entry e of a free contact: ye_e = (τ_b − s'(f_e)) v_e + Σ_e' G_ee' v_e' (free e').
 
-    Over the packed pairs i < j (each G_ij read once, for both rows) into a local buffer;
-    the bubbles are split into fixed chunks, one buffer each."""
+    Over the packed pairs i < j (each G_ij read once, for both rows), the bubble's v
+    gathered into a local buffer; the bubbles are split into fixed chunks, one pair of
+    buffers each."""
     nb = offsets.shape[0] - 1
     kmax = _max_block(offsets)
     nchunk = min(nb, 16)
     for t in prange(nchunk):
         acc = np.empty(kmax)
+        vl = np.empty(kmax)
         for b in range(t * nb // nchunk, (t + 1) * nb // nchunk):
             lo = offsets[b]
             k = offsets[b + 1] - lo
@@ -302,17 +314,17 @@ def _neg_hess_entries(offsets, entry_contact, G, gofs, hd, shifts, free, v, vm, 
             for i in range(k):
                 c = entry_contact[lo + i]
                 vi = v[c] if free[c] else 0.0
-                vm[lo + i] = vi
+                vl[i] = vi
                 acc[i] = (sb - hd[lo + i]) * vi
-            _packed_symv(G, base, k, vm, lo, acc)
+            _packed_symv(G, base, k, vl, 0, acc)
             for i in range(k):
                 ye[lo + i] = acc[i] if free[entry_contact[lo + i]] else 0.0
 
 
 @njit(cache=True)
-def _neg_hess_matvec(offsets, entry_contact, c_ent, G, gofs, hd, shifts, free, v, vm, ye, y):
+def _neg_hess_matvec(offsets, entry_contact, c_ent, G, gofs, hd, shifts, free, v, ye, y):
     """y = −(H + shifts) v on the free contacts (matrix-free over bubble blocks)."""
-    _neg_hess_entries(offsets, entry_contact, G, gofs, hd, shifts, free, v, vm, ye)
+    _neg_hess_entries(offsets, entry_contact, G, gofs, hd, shifts, free, v, ye)
     for c in range(y.shape[0]):
         if free[c]:
             acc = ye[c_ent[c, 0]]
@@ -355,7 +367,6 @@ def pcg(offsets, entry_contact, c_ent, entry_bubble, G, gofs, hd, shifts, free, 
     ne = entry_contact.shape[0]
     diag = np.empty(m)
     _neg_hess_diagonal(offsets, c_ent, entry_bubble, G, gofs, hd, shifts, diag)
-    vm = np.empty(ne)
     ye = np.empty(ne)
     r = np.zeros(m)
     p = np.zeros(m)
@@ -376,7 +387,7 @@ def pcg(offsets, entry_contact, c_ent, entry_bubble, G, gofs, hd, shifts, free, 
             p[c] = r[c] / diag[c]
             rz += r[c] * p[c]
     for it in range(maxiter):
-        _neg_hess_matvec(offsets, entry_contact, c_ent, G, gofs, hd, shifts, free, p, vm, ye, q)
+        _neg_hess_matvec(offsets, entry_contact, c_ent, G, gofs, hd, shifts, free, p, ye, q)
         pq = 0.0
         for c in range(m):
             pq += p[c] * q[c]
@@ -557,21 +568,24 @@ def _evaluate(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, ga
 
 @njit(cache=True)
 def _arc_search(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, gaps, g, d,
-                psi0, pg0, Ft, g0, xe, pot, hd):
-    """Armijo backtracking along the projected arc P(F + t d). Returns (accepted, Π*(Ft)).
+                psi0, pg0, xe, pot, hd):
+    """Armijo backtracking along the projected arc P(F + t d). Returns (accepted, Π*).
 
-    Each trial is evaluated in place into (xe, g, pot, hd): on acceptance they hold the
-    evaluation at Ft (the common case costs no copies); when every trial fails they are
-    restored by one evaluation at F. ``g0`` (m,) keeps the gradient at F meanwhile.
+    Each trial Ft is evaluated in place into (xe, g, pot, hd): on acceptance F becomes Ft and
+    they hold its evaluation (the common case costs no copies); when every trial fails F is
+    kept and they are restored by one evaluation at F. The trial point and the gradient at
+    F are allocated here, after CG has returned its work arrays, so they do not add to the
+    solve's peak memory.
 
     Near the solution the gain g·ΔF falls below the round-off of Π* (1e-13 |Π*|); a step
     is then accepted when Π* did not drop beyond round-off AND the projected gradient
     decreased (pg0 → smaller), so the iteration cannot cycle.
     """
     m = F.shape[0]
+    Ft = np.empty(m)
+    g0 = g.copy()
     t = 1.0
     noise = 1e-13 * (1.0 + abs(psi0))
-    g0[:] = g
     for _ls in range(80):
         gain = 0.0
         for c in range(m):
@@ -580,12 +594,15 @@ def _arc_search(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, 
             gain += g0[c] * (Ft[c] - F[c])
         psi = _evaluate(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, Ft, gaps,
                         xe, g, pot, hd)
+        accept = False
         if gain < noise:
             # round-off regime: Π* cannot resolve the gain; the projected gradient must fall
             if pg0 > 0.0 and psi >= psi0 - noise:
-                if projected_gradient_norm(Ft, g) < (1.0 - 1e-3) * pg0:
-                    return True, psi
-        elif psi >= psi0 + 1e-4 * gain:
+                accept = projected_gradient_norm(Ft, g) < (1.0 - 1e-3) * pg0
+        else:
+            accept = psi >= psi0 + 1e-4 * gain
+        if accept:
+            F[:] = Ft
             return True, psi
         t *= 0.5
     _evaluate(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, gaps, xe, g, pot,
@@ -609,11 +626,11 @@ def _cg_forcing(pg, tol, cg_rtol):
 
 
 @njit(cache=True)
-def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, gaps, F,
-                 tol, maxiter, cg_rtol, xe, pot):
+def solve_kernel(offsets, entry_contact, entry_bubble, rows, index, sign, c_ent, radii,
+                 gaps, F, tol, maxiter, cg_rtol, xe, pot):
     """Maximise Π* under F ≥ 0 (see module docstring). ``F`` is the warm start, in place.
 
-    On return ``xe`` (E,) holds x of every entry and ``pot`` (N,) R_b² Φ_b at the final F.
+    Entry directions from (rows, index, sign) (:func:`_direction`). On return ``xe`` (E,) holds x of every entry and ``pot`` (N,) R_b² Φ_b at the final F.
     Returns (status, iterations, bad_bubble, cg_iterations_total, cos_max), cos_max the
     largest cos θ between two entries of one bubble (see :func:`green_blocks`).
     status: OK, MAXITER, NOT_DEFINITE (∇²Φ_b of bubble bad_bubble is not negative
@@ -623,7 +640,7 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
     m = F.shape[0]
     ne = entry_contact.shape[0]
     nb = offsets.shape[0] - 1
-    gofs, G, cmax = green_blocks(offsets, entry_dir)
+    gofs, G, cmax = green_blocks(offsets, rows, index, sign)
     cos_max = -1.0
     for b in range(nb):
         cos_max = max(cos_max, cmax[b])
@@ -633,9 +650,7 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
     free = np.zeros(m, dtype=np.bool_)
     shifts = np.zeros(nb)
     hd = np.empty(ne)
-    Ft = np.empty(m)                 # trial point (arc search, restart)
-    g0 = np.empty(m)                 # the gradient at F during the arc search
-    count = np.zeros(nb, dtype=np.int64)
+    count = np.zeros(nb, dtype=np.int32)
     rmax = 0.0
     for b in range(nb):
         rmax = max(rmax, radii[b])
@@ -647,11 +662,12 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
                     g, pot, hd)
     for it in range(maxiter):
         # 1. restart the unloaded contacts that ask for load (damped: Π* increases)
+        # (d, free until CG fills it, holds the restarted point)
         if _restart_damped(offsets, entry_contact, entry_bubble, G, gofs, radii, F, g,
-                           c_ent, Ft, count) > 0:
-            psi = _evaluate(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, Ft,
+                           c_ent, d, count) > 0:
+            psi = _evaluate(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, d,
                             gaps, xe, g, pot, hd)
-            F[:] = Ft
+            F[:] = d
         pg = projected_gradient_norm(F, g)
         if pg < tol:
             for c in range(m):
@@ -688,7 +704,7 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
             if not free[c] and F[c] > 0.0:
                 d[c] = -F[c]
         ok, psi_t = _arc_search(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F,
-                                gaps, g, d, psi, pg, Ft, g0, xe, pot, hd)
+                                gaps, g, d, psi, pg, xe, pot, hd)
         if not ok:
             # the Newton step acts on loaded contacts only; unloaded contacts that ask for
             # load (g > 0 at F = 0: e.g. reached by the bulge of a contact just restarted)
@@ -709,8 +725,7 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
                     return NOT_DEFINITE, it, bad, cg_total, cos_max
                 return OK, it, -1, cg_total, cos_max
             return MAXITER, it, -1, cg_total, cos_max
-        F[:] = Ft                       # xe, g, pot, hd already hold the evaluation at Ft
-        psi = psi_t
+        psi = psi_t                     # F, xe, g, pot, hd: the accepted trial and its evaluation
         # runaway past the turning point: the maximiser is unbounded
         for b in range(nb):
             for e in range(offsets[b], offsets[b + 1]):
@@ -721,10 +736,11 @@ def solve_kernel(offsets, entry_contact, entry_bubble, entry_dir, c_ent, radii, 
 
 @njit(cache=True)
 def contact_entries(offsets, entry_contact, m):
-    """(m, 2) table of the entries of each contact (−1 where a contact has one entry)."""
-    c_ent = -np.ones((m, 2), dtype=np.int64)
+    """(m, 2) table of the entries of each contact (−1 where a contact has one entry) and
+    the bubble of each entry, int32 (entries and bubbles are counted far below 2³¹)."""
+    c_ent = -np.ones((m, 2), dtype=np.int32)
     nb = offsets.shape[0] - 1
-    entry_bubble = np.empty(entry_contact.shape[0], dtype=np.int64)
+    entry_bubble = np.empty(entry_contact.shape[0], dtype=np.int32)
     for b in range(nb):
         for e in range(offsets[b], offsets[b + 1]):
             entry_bubble[e] = b
@@ -737,7 +753,7 @@ def contact_entries(offsets, entry_contact, m):
 
 
 @njit(cache=True)
-def close_loaded_pair(offsets, entry_contact, entry_dir, F, cos_min):
+def close_loaded_pair(offsets, entry_contact, rows, index, sign, F, cos_min):
     """First (bubble, entry i, entry j, cos) of two LOADED contacts closer than the limit."""
     nb = offsets.shape[0] - 1
     for b in range(nb):
@@ -746,12 +762,12 @@ def close_loaded_pair(offsets, entry_contact, entry_dir, F, cos_min):
         for i in range(lo, hi):
             if not (F[entry_contact[i]] > 0.0):
                 continue
+            u0, u1, u2 = _direction(rows, index, sign, i)
             for j in range(i + 1, hi):
                 if not (F[entry_contact[j]] > 0.0):
                     continue
-                u = entry_dir[i]
-                v = entry_dir[j]
-                c = u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+                v0, v1, v2 = _direction(rows, index, sign, j)
+                c = u0 * v0 + u1 * v1 + u2 * v2
                 if c > cos_min:
                     return b, i, j, c
     return -1, -1, -1, 1.0
@@ -782,24 +798,57 @@ class InnerSolution:
 class InnerProblem:
     """The CSR description of a packing's contacts for the inner solve.
 
-    radii (N,); offsets (N+1,); entry_contact (E,); entry_dir (E, 3) unit directions from
-    each bubble toward its contact; gaps (m,) δ_c. Derived: c_ent, entry_bubble.
+    radii (N,); offsets (N+1,); entry_contact (E,); gaps (m,) δ_c; the unit direction of
+    each entry from its bubble's centre toward the contact, given either as ``entry_dir``
+    (E, 3) or, as the engine does, by the contacts' normals ``contact_normal`` (m, 3) and
+    ``entry_sign`` (E,) (+1 on a contact's bubble a, −1 on its b: the direction is
+    sign · normal, and no (E, 3) copy is kept; :meth:`directions` builds one on demand).
+    Derived: c_ent, entry_bubble. Index arrays are held as int32, offsets as int64.
     """
 
     radii: np.ndarray
     offsets: np.ndarray
     entry_contact: np.ndarray
-    entry_dir: np.ndarray
+    entry_dir: np.ndarray | None
     gaps: np.ndarray
+    contact_normal: np.ndarray | None = None
+    entry_sign: np.ndarray | None = None
 
     def __post_init__(self):
         self.radii = np.ascontiguousarray(self.radii, dtype=np.float64)
         self.offsets = np.ascontiguousarray(self.offsets, dtype=np.int64)
-        self.entry_contact = np.ascontiguousarray(self.entry_contact, dtype=np.int64)
-        self.entry_dir = np.ascontiguousarray(np.reshape(self.entry_dir, (-1, 3)), dtype=np.float64)
+        self.entry_contact = np.ascontiguousarray(self.entry_contact, dtype=np.int32)
         self.gaps = np.ascontiguousarray(self.gaps, dtype=np.float64)
+        n_entries = self.entry_contact.shape[0]
+        if self.entry_dir is not None:
+            self.entry_dir = np.ascontiguousarray(np.reshape(self.entry_dir, (-1, 3)),
+                                                  dtype=np.float64)
+            self._rows = self.entry_dir
+            self._index = np.arange(n_entries, dtype=np.int32)
+            self._sign = np.ones(n_entries, dtype=np.int8)
+        elif self.contact_normal is not None and self.entry_sign is not None:
+            self.contact_normal = np.ascontiguousarray(
+                np.reshape(self.contact_normal, (-1, 3)), dtype=np.float64)
+            self.entry_sign = np.ascontiguousarray(self.entry_sign, dtype=np.int8)
+            self._rows = self.contact_normal
+            self._index = self.entry_contact
+            self._sign = self.entry_sign
+        else:
+            raise InputError("InnerProblem needs entry_dir (E, 3), or contact_normal (m, 3) "
+                             "and entry_sign (E,)")
         self.c_ent, self.entry_bubble = contact_entries(self.offsets, self.entry_contact,
                                                         self.gaps.shape[0])
+
+    @property
+    def direction_arrays(self) -> tuple:
+        """(rows, index, sign): entry e points along sign[e] · rows[index[e]]."""
+        return self._rows, self._index, self._sign
+
+    def directions(self) -> np.ndarray:
+        """(E, 3) unit direction of every entry (a copy where only normals are kept)."""
+        if self.entry_dir is not None:
+            return self.entry_dir
+        return self._sign[:, None] * self._rows[self._index]
 
     @property
     def n_contacts(self) -> int:
@@ -831,8 +880,8 @@ def solve_contact_forces(problem: InnerProblem, F0=None, *, tol: float | None = 
     xe = np.empty(p.entry_contact.shape[0])
     pot = np.zeros(p.radii.shape[0])
     status, its, bad, ncg, cos_max = solve_kernel(p.offsets, p.entry_contact, p.entry_bubble,
-                                                  p.entry_dir, p.c_ent, p.radii, p.gaps, F,
-                                                  tol, maxiter, cg_rtol, xe, pot)
+                                                  *p.direction_arrays, p.c_ent, p.radii,
+                                                  p.gaps, F, tol, maxiter, cg_rtol, xe, pot)
     if cos_max > _COS_MIN_ANGLE:
         _check_geometry(p, F)          # some bubble has two entries closer than the limit
     if status in (NOT_DEFINITE, RUNAWAY):
@@ -867,7 +916,7 @@ def solve_contact_forces(problem: InnerProblem, F0=None, *, tol: float | None = 
 
 def _first_indefinite_bubble(p: InnerProblem, F) -> int:
     """First bubble whose ∇²Φ_b on its loaded contacts is not negative definite (−1: none)."""
-    gofs, G, _ = green_blocks(p.offsets, p.entry_dir)
+    gofs, G, _ = green_blocks(p.offsets, *p.direction_arrays)
     hd = np.empty(p.entry_contact.shape[0])
     _hessian_diagonal(p.offsets, p.entry_contact, p.radii, F, hd)
     nb = p.radii.shape[0]
@@ -905,7 +954,8 @@ def _energies(p: InnerProblem, F, xe, pot, its, ncg) -> InnerSolution:
 
 
 def _check_geometry(p: InnerProblem, F) -> None:
-    b, i, j, c = close_loaded_pair(p.offsets, p.entry_contact, p.entry_dir, F, _COS_MIN_ANGLE)
+    b, i, j, c = close_loaded_pair(p.offsets, p.entry_contact, *p.direction_arrays, F,
+                                   _COS_MIN_ANGLE)
     if b >= 0:
         ang = math.degrees(math.acos(min(1.0, max(-1.0, c))))
         ci, cj = int(p.entry_contact[i]), int(p.entry_contact[j])
@@ -918,7 +968,7 @@ def _check_geometry(p: InnerProblem, F) -> None:
 
 def finish_solution(p: InnerProblem, F, its=0, ncg=0) -> InnerSolution:
     """x per entry and energies R_b² E_b = R_b² (Φ_b − f·x_b) at forces F."""
-    gofs, G, _ = green_blocks(p.offsets, p.entry_dir)
+    gofs, G, _ = green_blocks(p.offsets, *p.direction_arrays)
     xe = np.empty(p.entry_contact.shape[0])
     pot = np.empty(p.radii.shape[0])
     _bubble_terms(p.offsets, p.entry_contact, G, gofs, p.radii, F, xe, pot,

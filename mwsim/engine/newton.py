@@ -201,10 +201,10 @@ def mw_system(ev, mu: float = 0.0):
     nA = active.size
     ia = -np.ones(F.shape[0], np.int64)
     ia[active] = np.arange(nA)
-    gofs, G, _ = green_blocks(p.offsets, p.entry_dir)
+    gofs, G, _ = green_blocks(p.offsets, *p.direction_arrays)
     hofs, Hb = _hessian_blocks(p.offsets, p.entry_contact, G, gofs, p.radii, F)
     partner, dist = _partners(ev)
-    rows, cols, vals = _mw_bordered(p.offsets, p.entry_contact, p.entry_dir, partner, dist,
+    rows, cols, vals = _mw_bordered(p.offsets, p.entry_contact, p.directions(), partner, dist,
                                     F, G, hofs, Hb, ia, nA, float(mu))
     N = p.radii.shape[0]
     M = sp.csc_matrix((vals, (rows, cols)), shape=(nA + 3 * N, nA + 3 * N))
@@ -297,7 +297,7 @@ class KrylovSystem:
         e = np.flatnonzero(ia[p.entry_contact] >= 0)
         rows = np.repeat(ia[p.entry_contact[e]], 3)
         cols = (3 * p.entry_bubble[e][:, None] + np.arange(3)).ravel()
-        B0 = sp.csr_matrix((p.entry_dir[e].ravel(), (rows, cols)), shape=(nA, self.n))
+        B0 = sp.csr_matrix((p.directions()[e].ravel(), (rows, cols)), shape=(nA, self.n))
         self.h_inv = 1.0 / self.negH.diagonal() if nA else np.zeros(0)
         P = self.D - B0.T @ sp.diags(self.h_inv) @ B0
         scale = float(np.abs(P.diagonal()).max()) if self.n else 1.0

@@ -55,6 +55,8 @@ from mwsim.models.pairwise import PairwiseLaw
 
 log = logging.getLogger("mwsim.engine")
 
+_SRC32 = np.empty(0, np.int32)
+_SRC64 = np.empty(0, np.int64)
 _EMPTY = np.zeros(0)
 #: |min G(θ)|: the largest outward bulge per unit force of the MW free surface.
 BULGE_PER_FORCE = 0.0475
@@ -75,7 +77,7 @@ FIRE_INNER_TOL_MAX = 1e-5
 # ---------------------------------------------------------------------------
 
 @njit(cache=True)
-def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin, reach):
+def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin, reach, src_like):
     """Contacts with gap < threshold among candidate pairs/images and walls.
 
     Threshold of a pair: min(margin, max(MIN_MARGIN, reach_a + reach_b)); of a wall contact
@@ -83,11 +85,15 @@ def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin, re
     (see :func:`_gap_threshold`).
 
     Same table as mwsim.geometry.find_contacts (pairs in candidate order, then walls
-    by (a, wall)); returns (a, b, wall, shift, normal, distance, gap, coincident, source):
+    by (a, wall)); returns (a, b, wall, shift, normal, distance, gap, coincident, source, cap):
     ``coincident`` is the first candidate index whose centres coincide (d = 0: no contact
     direction), −1 if none — the caller raises for it, as find_contacts does; ``source``
     the candidate index of each contact (walls: n_candidates + a · n_walls + wall), which
     identifies a contact among evaluations on the same neighbour list.
+
+    Compact table (it lives through the inner solve, at the step's peak memory): a, b and
+    wall are int32, the shifts keep the candidates' dtype (int8 from compact_candidates),
+    ``source`` takes the dtype of ``src_like`` (int32 unless cap ≥ 2³¹).
     """
     nc = pi.shape[0]
     n = pos.shape[0]
@@ -115,14 +121,14 @@ def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin, re
             if _wall_distance(pos, wpts, wnrm, i, w) - radii[i] < _gap_threshold(margin, reach,
                                                                                   i, -1):
                 m += 1
-    a = np.empty(m, np.int64)
-    b = np.empty(m, np.int64)
-    wall = np.empty(m, np.int64)
-    sh = np.zeros((m, 3), np.int64)
+    a = np.empty(m, np.int32)
+    b = np.empty(m, np.int32)
+    wall = np.empty(m, np.int32)
+    sh = np.zeros((m, 3), shifts.dtype)
     nrm = np.empty((m, 3))
     dist = np.empty(m)
     gap = np.empty(m)
-    src = np.empty(m, np.int64)
+    src = np.empty(m, src_like.dtype)
     m = 0
     for c in range(nc):
         if not keep[c]:
@@ -204,8 +210,9 @@ def _wall_distance(pos, wpts, wnrm, i, w):
 
 
 @njit(cache=True)
-def _csr_kernel(a, b, normal, n):
-    """Per-bubble entries as ContactSet.bubble_csr: (offsets, contact, sign, direction)."""
+def _csr_kernel(a, b, n):
+    """Per-bubble entries as ContactSet.bubble_csr: (offsets, contact, sign); an entry's
+    direction is sign · normal of its contact (no (E, 3) copy: Evaluation.entry_dir)."""
     m = a.shape[0]
     count = np.zeros(n + 1, np.int64)
     for c in range(m):
@@ -217,26 +224,19 @@ def _csr_kernel(a, b, normal, n):
     offsets = count.copy()
     fill = count[:n].copy()
     E = offsets[n]
-    cidx = np.empty(E, np.int64)
+    cidx = np.empty(E, np.int32)
     sign = np.empty(E, np.int8)          # +1: bubble a of the contact, −1: bubble b
-    dirs = np.empty((E, 3))
     for c in range(m):
         e = fill[a[c]]
         fill[a[c]] += 1
         cidx[e] = c
         sign[e] = 1
-        dirs[e, 0] = normal[c, 0]
-        dirs[e, 1] = normal[c, 1]
-        dirs[e, 2] = normal[c, 2]
         if b[c] >= 0:
             e = fill[b[c]]
             fill[b[c]] += 1
             cidx[e] = c
             sign[e] = -1
-            dirs[e, 0] = -normal[c, 0]
-            dirs[e, 1] = -normal[c, 1]
-            dirs[e, 2] = -normal[c, 2]
-    return offsets, cidx, sign, dirs
+    return offsets, cidx, sign
 
 
 # ---------------------------------------------------------------------------
@@ -251,9 +251,8 @@ class Evaluation:
     contacts: object            # ContactSet
     forces: np.ndarray          # (m,) F_c ≥ 0, γR0
     offsets: np.ndarray         # CSR per bubble
-    entry_contact: np.ndarray
-    entry_sign: np.ndarray
-    entry_dir: np.ndarray       # (E, 3)
+    entry_contact: np.ndarray   # (E,) int32
+    entry_sign: np.ndarray      # (E,) int8: +1 on a contact's bubble a, −1 on its b
     x_entries: np.ndarray       # (E,) x of each side, units of that bubble's R
     bubble_energy: np.ndarray   # (N,) γR0²
     energy: float
@@ -262,26 +261,33 @@ class Evaluation:
     stiffness: np.ndarray | None = None   # pairwise dF/dd per contact
     problem: InnerProblem | None = None   # MW
 
+    @property
+    def entry_dir(self) -> np.ndarray:
+        """(E, 3) unit direction of each entry from its bubble toward the contact:
+        sign · normal (built on demand; the evaluation keeps only the normals)."""
+        return self.entry_sign[:, None] * self.contacts.normal[self.entry_contact]
+
 
 @njit(cache=True)
 def _keys_kernel(a, b, wall, shift, n_bubbles, n_walls):
     m = a.shape[0]
     out = np.empty(m, np.int64)
     for c in range(m):
-        key = a[c] * (n_bubbles + 1) + (b[c] + 1)
-        key = key * (n_walls + 1) + (wall[c] + 1)
-        s0 = min(6, max(0, shift[c, 0] + 3))
-        s1 = min(6, max(0, shift[c, 1] + 3))
-        s2 = min(6, max(0, shift[c, 2] + 3))
+        key = np.int64(a[c]) * (n_bubbles + 1) + (np.int64(b[c]) + 1)
+        key = key * (n_walls + 1) + (np.int64(wall[c]) + 1)
+        s0 = min(6, max(0, np.int64(shift[c, 0]) + 3))
+        s1 = min(6, max(0, np.int64(shift[c, 1]) + 3))
+        s2 = min(6, max(0, np.int64(shift[c, 2]) + 3))
         out[c] = key * 343 + s0 * 49 + s1 * 7 + s2
     return out
 
 
 def _contact_keys(cs, n_bubbles: int, n_walls: int) -> np.ndarray:
     """One int64 per contact identity (a, b, wall, periodic shift of b)."""
-    return _keys_kernel(np.ascontiguousarray(cs.a, np.int64), np.ascontiguousarray(cs.b, np.int64),
-                        np.ascontiguousarray(cs.wall, np.int64),
-                        np.ascontiguousarray(cs.shift, np.int64).reshape(-1, 3),
+    # the table's own dtypes (int32 / int8 from the engine, int64 elsewhere): no copies
+    return _keys_kernel(np.ascontiguousarray(cs.a), np.ascontiguousarray(cs.b),
+                        np.ascontiguousarray(cs.wall),
+                        np.ascontiguousarray(cs.shift).reshape(-1, 3),
                         int(n_bubbles), int(n_walls))
 
 
@@ -389,7 +395,7 @@ class ForceField:
         self._prev_source = None
         if self.mw:
             # the reach the evaluation that produced ``forces`` hands on (same sums, same order)
-            offsets, cidx, _, _ = self._csr(cs, self.scene.n_bubbles)
+            offsets, cidx, _ = self._csr(cs, self.scene.n_bubbles)
             self._reach = REACH_SAFETY * BULGE_PER_FORCE * _bubble_loads(offsets, cidx,
                                                                          self._prev_F)
         if margin is not None and margin > 0:
@@ -408,11 +414,13 @@ class ForceField:
         self.nl.update(positions, sc.radii)
         pi, pj, sh = self.nl.candidates
         # the candidates' own dtypes (int32, int8: compact_candidates), no int64 copies
+        cap = pi.shape[0] + positions.shape[0] * self._wpts.shape[0]
         out = _contacts_kernel(positions, sc.radii, np.ascontiguousarray(pi),
                                np.ascontiguousarray(pj), np.ascontiguousarray(sh),
                                np.ascontiguousarray(sc.box.lengths, np.float64),
                                self._wpts, self._wnrm, float(margin),
-                               _EMPTY if reach is None else reach)
+                               _EMPTY if reach is None else reach,
+                               _SRC32 if cap < 2**31 - 1 else _SRC64)
         k = out[7]
         if k >= 0:
             raise InputError(f"bubbles {int(pi[k])} and {int(pj[k])} (shift "
@@ -446,8 +454,8 @@ class ForceField:
     def _net(self, positions, cs, F):
         """(residual forces (N, 3), max_b |r_b|)."""
         net, res = _net_kernel(np.ascontiguousarray(self.body, np.float64),
-                               np.ascontiguousarray(cs.a, np.int64),
-                               np.ascontiguousarray(cs.b, np.int64),
+                               np.ascontiguousarray(cs.a),
+                               np.ascontiguousarray(cs.b),
                                np.ascontiguousarray(cs.normal, np.float64),
                                np.ascontiguousarray(F, np.float64))
         return net, float(res)
@@ -471,7 +479,7 @@ class ForceField:
         return ev
 
     def _csr(self, cs, n):
-        return _csr_kernel(cs.a, cs.b, np.ascontiguousarray(cs.normal), n)
+        return _csr_kernel(np.ascontiguousarray(cs.a), np.ascontiguousarray(cs.b), n)
 
     def _evaluate_mw(self, pos) -> Evaluation:
         sc = self.scene
@@ -480,8 +488,9 @@ class ForceField:
         reach = self._reach
         for _attempt in range(8):
             cs = self._find(pos, margin, reach)
-            offsets, cidx, sign, dirs = self._csr(cs, n)
-            problem = InnerProblem(sc.radii, offsets, cidx, dirs, cs.gap)
+            offsets, cidx, sign = self._csr(cs, n)
+            problem = InnerProblem(sc.radii, offsets, cidx, None, cs.gap,
+                                   contact_normal=cs.normal, entry_sign=sign)
             keys = _contact_keys(cs, n, len(sc.walls))
             tol = self.inner_tol
             if self.adaptive_inner:
@@ -504,7 +513,7 @@ class ForceField:
         self.margin = max(MIN_MARGIN, 1.25 * need)
         self._reach = REACH_SAFETY * bulge
         net, res = self._net(pos, cs, sol.forces)
-        return Evaluation(pos, cs, sol.forces, offsets, cidx, sign, dirs, sol.x_entries,
+        return Evaluation(pos, cs, sol.forces, offsets, cidx, sign, sol.x_entries,
                           sol.bubble_energy, sol.energy, net, res, None, problem), keys
 
     def _evaluate_pairwise(self, pos) -> Evaluation:
@@ -516,7 +525,7 @@ class ForceField:
         sigma = np.where(wall, ra, ra + sc.radii[np.maximum(cs.b, 0)])
         rbar = np.where(wall, ra, 0.5 * sigma)
         F, U, dF = self.law.evaluate(cs.distance, sigma, rbar)
-        offsets, cidx, sign, dirs = self._csr(cs, n)
+        offsets, cidx, sign = self._csr(cs, n)
         x_c = cs.distance / sigma - 1.0
         xe = x_c[cidx]
         owner = np.repeat(np.arange(n), np.diff(offsets))
@@ -524,7 +533,7 @@ class ForceField:
         share = np.where(wall[cidx], 1.0, sc.radii[owner] / sigma[cidx]) if cidx.size else np.zeros(0)
         be = np.bincount(owner, weights=U[cidx] * share, minlength=n) if cidx.size else np.zeros(n)
         net, res = self._net(pos, cs, F)
-        return Evaluation(pos, cs, F, offsets, cidx, sign, dirs, xe, be, float(U.sum()),
+        return Evaluation(pos, cs, F, offsets, cidx, sign, xe, be, float(U.sum()),
                           net, res, dF, None)
 
 
@@ -617,12 +626,15 @@ def contact_table(scene: Scene, ev: Evaluation) -> ContactTable:
     xa[ev.entry_contact[plus]] = ev.x_entries[plus]
     xb[ev.entry_contact[~plus]] = ev.x_entries[~plus]
     keep = ev.forces > 0
-    wall = cs.wall[keep]
+    # the result's table in int64 whatever the engine's compact dtypes (int32, int8)
+    a = cs.a[keep].astype(np.int64)
+    b = cs.b[keep].astype(np.int64)
+    wall = cs.wall[keep].astype(np.int64)
     names = [scene.walls.names[w] if w >= 0 else "" for w in wall]
     F = ev.forces[keep]
-    ra = scene.radii[cs.a[keep]]
-    rb = np.where(cs.b[keep] >= 0, scene.radii[np.maximum(cs.b[keep], 0)], np.inf)
-    return ContactTable(cs.a[keep], cs.b[keep], wall, names, cs.shift[keep], cs.normal[keep],
+    ra = scene.radii[a]
+    rb = np.where(b >= 0, scene.radii[np.maximum(b, 0)], np.inf)
+    return ContactTable(a, b, wall, names, cs.shift[keep].astype(np.int64), cs.normal[keep],
                         cs.distance[keep], cs.gap[keep], F, F / ra,
                         np.where(np.isfinite(rb), F / rb, 0.0), xa[keep], xb[keep])
 
@@ -653,10 +665,11 @@ def axial_lengths(scene: Scene, ev: Evaluation, mw: bool) -> np.ndarray | None:
     ax[scene.axis] = 1.0
     out = np.zeros(n)
     F_e = ev.forces[ev.entry_contact]
+    dirs = ev.entry_dir
     for b in range(n):
         lo, hi = ev.offsets[b], ev.offsets[b + 1]
         R = scene.radii[b]
-        u = ev.entry_dir[lo:hi]
+        u = dirs[lo:hi]
         f = F_e[lo:hi] / R
         loaded = f > 0
         total = 0.0
