@@ -278,3 +278,38 @@ def test_directions_from_contact_normals_equal_per_entry_directions():
     assert np.array_equal(a.bubble_energy, b.bubble_energy)
     with pytest.raises(InputError, match="entry_dir"):
         InnerProblem(p.radii, p.offsets, p.entry_contact, None, p.gaps)
+
+
+def test_gershgorin_shortcut_only_passes_definite_blocks():
+    """The per-bubble definiteness shortcut (plain or diagonally scaled Gershgorin, before
+    any Cholesky) never calls an indefinite −∇²Φ_b definite, and the scaled form passes
+    blocks the plain one cannot (very unequal diagonal)."""
+    from mwsim.engine.inner import _diagonally_dominant, _pk
+
+    rng = np.random.default_rng(7)
+    passed = 0
+    for trial in range(400):
+        k = int(rng.integers(2, 9))
+        G = rng.normal(0.0, 0.15, k * (k - 1) // 2)
+        hd = -rng.uniform(0.05, 1.0, k) * (10.0 ** rng.uniform(-1, 1, k))
+        free = rng.random(k) < 0.85
+        M = np.diag(-hd)
+        for i in range(k):
+            for j in range(i + 1, k):
+                M[i, j] = M[j, i] = G[_pk(i, j, k)]
+        idx = np.flatnonzero(free)
+        ok = _diagonally_dominant(G, hd, 0, k, 0, np.arange(k, dtype=np.int32), free,
+                                  np.empty(k), np.empty(2 * k))
+        if ok and idx.size:
+            passed += 1
+            assert np.linalg.eigvalsh(M[np.ix_(idx, idx)]).min() > 0.0
+    assert passed > 50
+    # diag (100, 0.01), coupling 0.5: not dominant row by row (0.01 < 0.5), but the scaled
+    # off-diagonal 0.5 / sqrt(100 · 0.01) = 0.5 < 1: SPD, and the shortcut sees it
+    G = np.array([0.5])
+    hd = np.array([-100.0, -0.01])
+    free = np.ones(2, bool)
+    assert _diagonally_dominant(G, hd, 0, 2, 0, np.arange(2, dtype=np.int32), free,
+                                np.empty(2), np.empty(4))
+    assert not _diagonally_dominant(np.array([1.5]), hd, 0, 2, 0, np.arange(2, dtype=np.int32),
+                                    free, np.empty(2), np.empty(4))

@@ -219,20 +219,50 @@ def _block_cholesky_ok(G, hd, base, k, lo, entry_contact, free, shift, L, idx, i
     return True
 
 
-@njit(cache=True)
-def _diagonally_dominant(G, hd, base, k, lo, entry_contact, free):
-    """−∇²Φ_b = G − diag(hd) on the free entries is strictly diagonally dominant with a
-    positive diagonal, hence SPD (Gershgorin): −hd_i > Σ_j |G_ij| over free i, j."""
+@njit(cache=True, fastmath=FAST)
+def _diagonally_dominant(G, hd, base, k, lo, entry_contact, free, w, rsum):
+    """−∇²Φ_b = G − diag(hd) on the free entries is SPD by a Gershgorin test, plain or
+    after the symmetric scaling D^(−1/2) (·) D^(−1/2), D = diag(−hd) (a congruence: same
+    definiteness): positive diagonal and, for every free i, −hd_i > Σ_j |G_ij| or
+    Σ_j |G_ij| w_j < 1/w_i with w = (−hd)^(−1/2). One pass over the packed pairs for
+    both sums (``w``, ``rsum``: work buffers of length ≥ 2k)."""
     for i in range(k):
-        if not free[entry_contact[lo + i]]:
+        if free[entry_contact[lo + i]]:
+            if not (hd[lo + i] < 0.0):
+                return False
+            w[i] = 1.0 / math.sqrt(-hd[lo + i])
+        else:
+            w[i] = 0.0                  # a fixed entry takes no part in either sum
+        rsum[i] = 0.0
+        rsum[k + i] = 0.0
+    pos = base
+    for i in range(k):
+        wi = w[i]
+        if wi == 0.0:
+            pos += k - 1 - i
             continue
-        acc = 0.0
-        for j in range(k):
-            if j != i and free[entry_contact[lo + j]]:
-                acc += abs(G[base + _pk(i, j, k)])
-        if not (-hd[lo + i] > acc):
-            return False
-    return True
+        ai = 0.0                        # row i's sums in registers, the columns' in memory
+        bi = 0.0
+        for j in range(i + 1, k):
+            a = abs(G[pos])
+            pos += 1
+            wj = w[j]
+            if wj > 0.0:
+                ai += a
+                bi += a * wj
+                rsum[j] += a
+                rsum[k + j] += a * wi
+        rsum[i] += ai
+        rsum[k + i] += bi
+    plain = True
+    scaled = True
+    for i in range(k):
+        if w[i] > 0.0:
+            if not (-hd[lo + i] > rsum[i]):
+                plain = False
+            if not (rsum[k + i] * w[i] < 1.0):
+                scaled = False
+    return plain or scaled
 
 
 @njit(cache=True, parallel=True)
@@ -247,6 +277,8 @@ def _definite_shifts(offsets, entry_contact, G, hd, gofs, free, shifts, kmax):
         L = np.zeros((kmax, kmax))
         idx = np.empty(kmax, dtype=np.int64)
         inv = np.empty(kmax)
+        w = np.empty(kmax)
+        rsum = np.empty(2 * kmax)
         for b in range(t * nb // nchunk, (t + 1) * nb // nchunk):
             lo = offsets[b]
             k = offsets[b + 1] - lo
@@ -255,7 +287,7 @@ def _definite_shifts(offsets, entry_contact, G, hd, gofs, free, shifts, kmax):
                 continue
             base = gofs[b]
             tau = 0.0
-            if _diagonally_dominant(G, hd, base, k, lo, entry_contact, free):
+            if _diagonally_dominant(G, hd, base, k, lo, entry_contact, free, w, rsum):
                 continue                # SPD by Gershgorin: no factorisation needed
             while not _block_cholesky_ok(G, hd, base, k, lo, entry_contact, free, tau, L,
                                          idx, inv):

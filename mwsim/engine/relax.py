@@ -179,12 +179,17 @@ def _gap_threshold(margin, reach, i, j):
 @njit(cache=True)
 def _reach_covers(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin, reach, bulge):
     """True when no candidate left out by (margin, reach) has a gap that the bulges
-    ``bulge`` (N,) of its two surfaces could close (gap < bulge_a + bulge_b)."""
+    ``bulge`` (N,) of its two surfaces could close (gap < bulge_a + bulge_b). A pair whose
+    bulges sum to no more than its threshold is skipped without its distance (nearly all:
+    the reach is REACH_SAFETY times the last bulges)."""
     for c in range(pi.shape[0]):
         i = pi[c]
         j = pj[c]
+        close = bulge[i] + bulge[j]
+        if close <= _gap_threshold(margin, reach, i, j):
+            continue                    # whatever its gap, the two bulges cannot close it
         g = _pair_vector(pos, i, j, shifts, lengths, c)[3] - radii[i] - radii[j]
-        if g >= _gap_threshold(margin, reach, i, j) and g < bulge[i] + bulge[j]:
+        if g >= _gap_threshold(margin, reach, i, j) and g < close:
             return False
     for i in range(pos.shape[0]):
         for w in range(wpts.shape[0]):

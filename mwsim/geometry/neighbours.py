@@ -263,6 +263,19 @@ def _cell_kernel(pos, radii, lengths, periodic, extra, rc_cell, max_cells,
 # ---------------------------------------------------------------------------
 # Python API
 # ---------------------------------------------------------------------------
+@njit(cache=True)
+def _moved_more_than(pos, ref, limit):
+    """True when some row of pos is farther than ``limit`` from the same row of ref."""
+    lim2 = limit * limit
+    for i in range(pos.shape[0]):
+        d0 = pos[i, 0] - ref[i, 0]
+        d1 = pos[i, 1] - ref[i, 1]
+        d2 = pos[i, 2] - ref[i, 2]
+        if d0 * d0 + d1 * d1 + d2 * d2 > lim2:
+            return True
+    return False
+
+
 def _box_arrays(box):
     return (np.ascontiguousarray(box.lengths, dtype=np.float64),
             np.ascontiguousarray(box.periodic, dtype=np.bool_))
@@ -437,9 +450,8 @@ class NeighbourList:
             return True
         if positions.shape[0] == 0:
             return False
-        disp2 = np.einsum("ij,ij->i", positions - self._ref_positions,
-                          positions - self._ref_positions)
-        return bool(disp2.max() > (0.5 * self.skin) ** 2)
+        return bool(_moved_more_than(np.ascontiguousarray(positions, dtype=np.float64),
+                                     self._ref_positions, 0.5 * self.skin))
 
     def _choose_method(self, n, radii) -> str:
         if self.method == "brute":
