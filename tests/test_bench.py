@@ -241,3 +241,16 @@ def test_mw_rows_above_the_tile_base_start_from_copies_of_its_relaxed_packing(mo
                                np.broadcast_to([0, 0, base.box.lengths[0]], (64, 3)), atol=1e-12)
     sc2, how2 = report._mw_start(100)
     assert sc2.n_bubbles == 100 and how2 == "relaxed yardstick"
+
+
+def test_engine_mw_two_body_start_row():
+    """python -m mwsim.bench.engine_mw --method two-body+lbfgs: the MW re-relaxation of the
+    yardstick with a two-body stage first converges to 1e-10 and reports that stage."""
+    from mwsim.bench.engine_mw import format_rows, run_one
+
+    row = run_one(64, 0, "two-body+lbfgs", memory=False)
+    assert row["mw_converged"] and row["mw_residual"] < 1e-10
+    assert row["pre_steps"] > 0 and row["mw_steps"] > 0
+    assert row["ms_per_step"] * row["mw_steps"] < 1e3 * row["mw_seconds"]
+    line = format_rows([row]).splitlines()[-1]
+    assert "two-body+lbfgs" in line and f"| {row['pre_steps']} |" in line

@@ -208,3 +208,29 @@ def test_bad_input_is_named():
         Scene(np.zeros((1, 3)), bond=-0.1)
     with pytest.raises(InputError):
         Scene(np.zeros((2, 3)), radii=[1.0, -1.0])
+
+
+def test_two_body_prerelax_then_morse_witten_reaches_mw_equilibrium():
+    """relax(..., prerelax="two-body"): the two-body stage ends below PRERELAX_TOL, and the
+    MW stage from its positions ends in MW force balance to force_tol (checked by a fresh
+    evaluation); the stage is reported, and bad combinations are named."""
+    from mwsim.engine import relax as relax_module
+    from mwsim.engine.fire import FireState
+
+    sc = random_packing(60, 0.72, 0.1, seed=3)
+    r = relax(sc, "mw", method="lbfgs", prerelax="two-body", warn=False)
+    pre = r.info["prerelax"]
+    assert pre["model"] == "two-body" and pre["converged"] and pre["steps"] > 0
+    assert pre["residual"] < relax_module.PRERELAX_TOL
+    assert r.converged and r.residual < 1e-10
+    ev = ForceField(sc, "mw").evaluate(r.positions)
+    assert ev.residual < 1e-10
+    # the two-body stage alone is the pairwise relaxation of the same scene
+    r2 = relax(sc, "two-body", method="lbfgs", force_tol=relax_module.PRERELAX_TOL, warn=False)
+    assert r2.iterations == pre["steps"]
+    for model, bad, match in (("mw", "mw", "prerelax must be"), ("mw", "lattice", "unknown model"),
+                              ("two-body", "two-body", "model itself")):
+        with pytest.raises(InputError, match=match):
+            relax(sc, model, method="lbfgs", prerelax=bad)
+    with pytest.raises(InputError, match="fire_state"):
+        relax(sc, "mw", prerelax="two-body", fire_state=FireState.start(sc.positions))

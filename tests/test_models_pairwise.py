@@ -76,3 +76,24 @@ def test_model_names_and_alias():
     assert canonical_model_name("two-body") == "two-body"
     with pytest.raises(InputError, match="did you mean 'harmonic'"):
         canonical_model_name("harmonik")
+
+
+@pytest.mark.parametrize("z", sorted(LACASSE))
+def test_two_body_law_is_accurate_near_contact(z):
+    """F, U and dF/dd of eq. masonlaw against long-double arithmetic, down to overlaps of
+    1e-11: P = (1+x)^−3 − 1 is formed without the cancellation of y^−3 − 1."""
+    kappa, alpha = LACASSE[z]
+    sigma, rbar = 1.2, 0.6
+    d = sigma * (1.0 - np.array([0.3, 0.05, 1e-3, 1e-7, 1e-11]))
+    F, U, dF = PairwiseLaw("two-body", z=z).evaluate(d, sigma, rbar)
+    L = np.longdouble
+    u = (L(sigma) - d.astype(L)) / L(sigma)         # 1 − y, exact in the subtraction
+    y = L(1) - u
+    P = u * (1 + y + y * y) / y ** 3
+    a = L(alpha)
+    F_ref = L(rbar) * L(kappa) * a * P ** (a - 1) / y ** 4
+    U_ref = L(kappa) * L(sigma) * L(rbar) / 3 * P ** a
+    dF_ref = L(rbar) * L(kappa) * a * ((a - 1) * P ** (a - 2) * (-3) / y ** 8
+                                       - 4 * P ** (a - 1) / y ** 5) / L(sigma)
+    for got, ref in ((F, F_ref), (U, U_ref), (dF, dF_ref)):
+        assert np.all(np.abs(got - ref.astype(float)) <= 1e-13 * np.abs(ref.astype(float)))

@@ -6,9 +6,12 @@ relaxed first with the fused pairwise FIRE (timed: the pairwise time). Its relax
 positions are then relaxed again under morse-witten with ``mwsim.relax`` (radii as bubble
 radii, gas fraction 0.70, force_tol 1e-10; method "fire"; "newton": FIRE to
 max |r| = NEWTON_START = 1e-5, then Newton — dense below 3000 unknowns, Newton–Krylov
-above; or "lbfgs": L-BFGS on the radial residual, mwsim.engine.lbfgs). Reported: steps
+above; "lbfgs": L-BFGS on the radial residual, mwsim.engine.lbfgs; or "two-body+lbfgs":
+``relax(..., method="lbfgs", prerelax="two-body")``, the two-body law relaxed first by
+L-BFGS to PRERELAX_TOL = 1e-6, then MW L-BFGS from there, both stages in the MW time and
+the two-body steps in their own column). Reported: steps
 (FIRE or L-BFGS steps + Newton iterations), total seconds, ms per step,
-µs per bubble-step, the ratio MW time / pairwise time (target ≤ 5), and memory per bubble
+µs per bubble-step (of the MW stage), the ratio MW time / pairwise time (target ≤ 5), and memory per bubble
 (tracemalloc peak / N of a separate MW run of MEMORY_STEPS = 300 steps, since tracemalloc
 slows the run it watches; target ≤ 2 KB). Compilation is excluded (a warm-up on N = 64).
 
@@ -30,7 +33,7 @@ import numba
 NEWTON_START = 1e-5
 #: steps of the (separate) tracemalloc run that measures the peak memory
 MEMORY_STEPS = 300
-METHODS = ("lbfgs", "fire", "newton")
+METHODS = ("lbfgs", "fire", "newton", "two-body+lbfgs")
 
 
 def _mw_scene(relaxed):
@@ -49,7 +52,10 @@ def run_one(N: int, seed: int = 0, method: str = "fire", max_steps: int = 200_00
     c0 = time.process_time()
     t0 = time.perf_counter()
     extra = {"newton_start": NEWTON_START} if method == "newton" else {}
-    res = relax(scene, "morse-witten", method=method, max_steps=max_steps, warn=False, **extra)
+    outer = method
+    if method == "two-body+lbfgs":
+        outer, extra = "lbfgs", {"prerelax": "two-body"}
+    res = relax(scene, "morse-witten", method=outer, max_steps=max_steps, warn=False, **extra)
     seconds = time.perf_counter() - t0
     cpu = time.process_time() - c0
     peak = float("nan")
@@ -59,16 +65,19 @@ def run_one(N: int, seed: int = 0, method: str = "fire", max_steps: int = 200_00
         # relaxation, so MEMORY_STEPS steps reach the same peak
         tracemalloc.start()
         try:
-            relax(scene, "morse-witten", method=method, max_steps=min(max_steps, MEMORY_STEPS),
+            relax(scene, "morse-witten", method=outer, max_steps=min(max_steps, MEMORY_STEPS),
                   warn=False, **extra)
             peak = tracemalloc.get_traced_memory()[1]
         finally:
             tracemalloc.stop()
     steps = max(res.iterations, 1)
+    # per MW step: the MW stage's own time (a two-body stage is in mw_seconds, not here)
+    stage = seconds - res.info.get("prerelax", {}).get("seconds", 0.0)
     return dict(N=N, method=method, threads=numba.get_num_threads(), pair_steps=pw.result.steps, pair_seconds=pw.seconds,
                 mw_steps=res.iterations, mw_converged=res.converged, mw_residual=res.residual,
-                mw_seconds=seconds, mw_cpu_seconds=cpu, ms_per_step=seconds / steps * 1e3,
-                us_per_bubble_step=seconds / (steps * N) * 1e6,
+                pre_steps=int(res.info.get("prerelax", {}).get("steps", 0)),
+                mw_seconds=seconds, mw_cpu_seconds=cpu, ms_per_step=stage / steps * 1e3,
+                us_per_bubble_step=stage / (steps * N) * 1e6,
                 ratio=seconds / pw.seconds, bytes_per_bubble=peak / N,
                 contacts_per_bubble=2 * len(res.contacts) / N,
                 max_f=res.validity.worst, n_above=res.validity.n_above,
@@ -78,12 +87,14 @@ def run_one(N: int, seed: int = 0, method: str = "fire", max_steps: int = 200_00
 
 
 def format_rows(rows) -> str:
-    head = ("| N | method | threads | pairwise steps | pairwise s | MW steps | MW s | ms/step | "
-            "µs/bubble-step | MW/pairwise | bytes/bubble | converged | max f | load |")
-    sep = "|" + "---|" * 14
+    head = ("| N | method | threads | pairwise steps | pairwise s | two-body steps | MW steps | "
+            "MW s | ms/step | µs/bubble-step | MW/pairwise | bytes/bubble | converged | max f | "
+            "load |")
+    sep = "|" + "---|" * 15
     lines = [head, sep]
     for r in rows:
         lines.append(f"| {r['N']} | {r['method']} | {r['threads']} | {r['pair_steps']} | {r['pair_seconds']:.2f} | "
+                     f"{r.get('pre_steps', 0) or '–'} | "
                      f"{r['mw_steps']} | {r['mw_seconds']:.1f} | {r['ms_per_step']:.2f} | "
                      f"{r['us_per_bubble_step']:.2f} | {r['ratio']:.0f} | "
                      f"{r['bytes_per_bubble']:.0f} | {r['mw_converged']} "
@@ -96,7 +107,8 @@ def main(argv=None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", default="1000,4096")
     ap.add_argument("--method", default="lbfgs,fire,newton",
-                    help="comma-separated: lbfgs, fire, newton (default all three)")
+                    help="comma-separated: lbfgs, fire, newton, two-body+lbfgs (default the "
+                         "first three)")
     ap.add_argument("--max-steps", type=int, default=200_000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=0,

@@ -51,13 +51,14 @@ from mwsim.engine.validity import ValidityReport, check_validity
 from mwsim.errors import InputError, ModelValidityError
 from mwsim.geometry import DEFAULT_CUTOFF, DEFAULT_SKIN, ContactSet, NeighbourList
 from mwsim.models import canonical_model_name
-from mwsim.models.pairwise import PairwiseLaw
+from mwsim.models.pairwise import PairwiseLaw, pair_law
 
 log = logging.getLogger("mwsim.engine")
 
 _SRC32 = np.empty(0, np.int32)
 _SRC64 = np.empty(0, np.int64)
 _EMPTY = np.zeros(0)
+_NO_KEYS = np.empty(0, np.int64)
 #: |min G(θ)|: the largest outward bulge per unit force of the MW free surface.
 BULGE_PER_FORCE = 0.0475
 #: smallest candidate margin for open MW contacts (units R0).
@@ -476,7 +477,7 @@ class ForceField:
             ev, keys = self._evaluate_mw(pos)
         else:
             ev = self._evaluate_pairwise(pos)
-            keys = _contact_keys(ev.contacts, n, len(sc.walls))
+            keys = _NO_KEYS                   # contact identities serve the MW warm start only
         self._prev_keys = keys
         self._prev_F = ev.forces.copy()
         self._prev_source = self._last_source
@@ -525,21 +526,48 @@ class ForceField:
         sc = self.scene
         n = pos.shape[0]
         cs = self._find(pos, 0.0)
-        wall = cs.wall >= 0
-        ra = sc.radii[cs.a]
-        sigma = np.where(wall, ra, ra + sc.radii[np.maximum(cs.b, 0)])
-        rbar = np.where(wall, ra, 0.5 * sigma)
-        F, U, dF = self.law.evaluate(cs.distance, sigma, rbar)
         offsets, cidx, sign = self._csr(cs, n)
-        x_c = cs.distance / sigma - 1.0
-        xe = x_c[cidx]
-        owner = np.repeat(np.arange(n), np.diff(offsets))
-        # each contact's energy split between its bubbles in proportion to their radii
-        share = np.where(wall[cidx], 1.0, sc.radii[owner] / sigma[cidx]) if cidx.size else np.zeros(0)
-        be = np.bincount(owner, weights=U[cidx] * share, minlength=n) if cidx.size else np.zeros(n)
+        p0, p1 = self.law.params
+        F, U, dF, xe, be = _pairwise_kernel(cs.a, cs.b, cs.distance, sc.radii, offsets, cidx,
+                                            self.law.law_id, p0, p1)
         net, res = self._net(pos, cs, F)
-        return Evaluation(pos, cs, F, offsets, cidx, sign, xe, be, float(U.sum()),
+        return Evaluation(pos, cs, F, offsets, cidx, sign, xe, be, float(U),
                           net, res, dF, None)
+
+
+@njit(cache=True)
+def _pairwise_kernel(a, b, distance, radii, offsets, cidx, law, p0, p1):
+    """A pairwise law over a contact table in one pass: (F, U total, dF/dd, x per entry,
+    energy per bubble). Contact c: σ = R_a + R_b and R̄ = σ/2 for a pair, σ = R̄ = R_a for
+    a wall (b < 0); x = d/σ − 1 on both sides; each contact's energy is split between its
+    bubbles in proportion to their radii (R_b/σ; all of it to the bubble at a wall)."""
+    m = a.shape[0]
+    F = np.empty(m)
+    dF = np.empty(m)
+    Uc = np.empty(m)
+    x = np.empty(m)
+    U = 0.0
+    for c in range(m):
+        ra = radii[a[c]]
+        if b[c] >= 0:
+            sigma = ra + radii[b[c]]
+            rbar = 0.5 * sigma
+        else:
+            sigma = ra
+            rbar = ra
+        F[c], Uc[c], dF[c] = pair_law(law, p0, p1, distance[c], sigma, rbar)
+        U += Uc[c]
+        x[c] = distance[c] / sigma - 1.0
+    nb = offsets.shape[0] - 1
+    xe = np.empty(cidx.shape[0])
+    be = np.zeros(nb)
+    for q in range(nb):
+        Rq = radii[q]
+        for e in range(offsets[q], offsets[q + 1]):
+            c = cidx[e]
+            xe[e] = x[c]
+            be[q] += Uc[c] if b[c] < 0 else Uc[c] * Rq / (radii[a[c]] + radii[b[c]])
+    return F, U, dF, xe, be
 
 
 # ---------------------------------------------------------------------------
@@ -779,7 +807,7 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
           every: int = 1, log_every: int = 500, neighbours: str = "auto",
           inner_tol: float | None = None, newton_start: float = 1e-3,
           max_newton: int = 60, warn: bool = True, force_field=None, fire_state=None,
-          frame_observer=None, lbfgs=None) -> RelaxResult:
+          frame_observer=None, lbfgs=None, prerelax: str | None = None) -> RelaxResult:
     """Relax ``scene`` under ``model`` until max_b |r_b| < ``force_tol`` (γR0, default 1e-10).
 
     Parameters
@@ -805,6 +833,17 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
     frame_observer : callable(step, fire_state, evaluation, residual) every ``every``
         FIRE steps (what a trajectory frame and an exact restart need), and once at the
         end with ``fire_state`` None and the final evaluation.
+    prerelax : None (default) or a pairwise model ("two-body", "harmonic", "hertz") relaxed
+        first, by L-BFGS to max |r| < PRERELAX_TOL = 1e-6 γR0, from whose positions
+        ``model`` then relaxes to ``force_tol`` as usual: a continuation through a cheaper
+        model. "two-body" (the pairwise approximation of Morse-Witten) before
+        "morse-witten" makes many of the rearrangements that a harmonic packing needs to
+        become a MW one at pairwise cost: on the MW yardstick, 728 instead of 1369 MW
+        L-BFGS steps at N = 1000 and 2180 instead of 3361 at N = 4096, after ~1300 and
+        1645 two-body steps (docs/engine.md "Performance"). The final state is an
+        equilibrium of ``model``, often another local minimum than without the stage. ``info["prerelax"]`` holds its model, steps, seconds and residual; the
+        stage has its own budget of ``max_steps``. Not with ``fire_state`` (a restart
+        continues the main stage).
 
     Raises ModelValidityError / ContactGeometryError when the MW inner problem has no
     solution at some configuration (e.g. a crystal compressed past its turning point).
@@ -827,6 +866,9 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
         ff = ForceField(scene, model, neighbours=neighbours, inner_tol=inner_tol,
                         adaptive_inner=True)
     t0 = time.perf_counter()
+    start, pre_info = scene.positions, None
+    if prerelax is not None:
+        start, pre_info = _prerelax(scene, model, prerelax, max_steps, neighbours, fire_state)
     last = {}
 
     def force_fn(x):
@@ -849,7 +891,7 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
             if frame_observer is not None:
                 frame_observer(step, state, last["ev"], residual)
 
-    state = FireState.start(scene.positions, params) if fire_state is None else fire_state.copy()
+    state = FireState.start(start, params) if fire_state is None else fire_state.copy()
     history: list = []
     iterations = int(state.step)        # a restart continues the count (and the budget)
     fire_steps = int(state.step)
@@ -963,7 +1005,33 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
         info={"wall_s": wall_s, "evaluations": ff.n_evaluations,
               "inner_iterations": ff.inner_iterations, "fire_steps": fire_steps,
               "newton_iterations": n_newton, "fire_recoveries": recoveries,
-              "lbfgs_steps": lbfgs_steps, "lbfgs_recoveries": lbfgs_recoveries})
+              "lbfgs_steps": lbfgs_steps, "lbfgs_recoveries": lbfgs_recoveries,
+              **({"prerelax": pre_info} if pre_info is not None else {})})
+
+
+#: residual (γR0) to which relax's ``prerelax`` stage takes its pairwise model
+PRERELAX_TOL = 1e-6
+PRERELAX_MODELS = ("two-body", "harmonic", "hertz")
+
+
+def _prerelax(scene, model, prerelax, max_steps, neighbours, fire_state):
+    """relax's continuation stage: ``scene`` relaxed under the pairwise ``prerelax`` by
+    L-BFGS to PRERELAX_TOL; returns (its positions, info dict)."""
+    pre = canonical_model_name(prerelax) if isinstance(prerelax, str) else prerelax
+    if pre not in PRERELAX_MODELS:
+        raise InputError(f"prerelax must be None or one of {PRERELAX_MODELS}, got {prerelax!r}")
+    if pre == model:
+        raise InputError(f"prerelax {pre!r} is the model itself: nothing to continue from")
+    if fire_state is not None:
+        raise InputError("prerelax cannot be combined with fire_state (a restart continues "
+                         "the main stage from its saved state)")
+    t0 = time.perf_counter()
+    r = relax(scene, pre, method="lbfgs", force_tol=PRERELAX_TOL,
+              max_steps=max_steps, neighbours=neighbours, warn=False)
+    info = {"model": pre, "steps": int(r.iterations), "seconds": time.perf_counter() - t0,
+            "residual": float(r.residual), "converged": bool(r.converged)}
+    log.info("prerelax (%s): %d steps, max |r| = %.3g", pre, r.iterations, r.residual)
+    return r.positions, info
 
 
 def _lbfgs_stage(force_fn, state, lparams, fparams, force_tol, max_steps, log_every, every,

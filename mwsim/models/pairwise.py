@@ -53,15 +53,21 @@ def pair_law(law, p0, p1, d, sigma, rbar):
         kappa = p0
         alpha = p1
         y = d / sigma                      # 1 + x
-        P = y ** -3 - 1.0
-        Pa1 = P ** (alpha - 1.0)
-        f = kappa * alpha * Pa1 / y ** 4
+        iy = 1.0 / y                       # integer powers of y by products, one exp·log for
+        iy4 = (iy * iy) * (iy * iy)        # the two non-integer ones: y^−3, y^−4, y^−5, y^−8
+        # P = y^−3 − 1 = (1 − y)(1 + y + y²) y^−3, without the cancellation near contact
+        P = ((sigma - d) / sigma) * (1.0 + y + y * y) * (iy4 * y)
+        if P > 0.0:
+            Pa1 = math.exp((alpha - 1.0) * math.log(P))
+        else:
+            Pa1 = 0.0 if alpha > 1.0 else P ** (alpha - 1.0)
+        f = kappa * alpha * Pa1 * iy4
         F = rbar * f
         U = kappa * sigma * rbar / 3.0 * Pa1 * P
         # df/dy = κα[(α−1) P^(α−2) (−3 y^−4) y^−4 − 4 P^(α−1) y^−5]
         if P > 0.0:
-            dfdy = kappa * alpha * ((alpha - 1.0) * P ** (alpha - 2.0) * (-3.0) * y ** -8
-                                    - 4.0 * Pa1 * y ** -5)
+            dfdy = kappa * alpha * ((alpha - 1.0) * (Pa1 / P) * (-3.0) * (iy4 * iy4)
+                                    - 4.0 * Pa1 * (iy4 * iy))
         else:
             dfdy = 0.0
         return F, U, rbar * dfdy / sigma
