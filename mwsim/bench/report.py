@@ -62,7 +62,8 @@ FULL = dict(pair_sizes=(100, 316, 1000, 3162, 10_000, 31_623, 100_000),
 #: How the MW scaling rows relax fully: L-BFGS on the radial residual to 1e-10
 #: (mwsim.engine.lbfgs; N = 1000: 1371 steps, 4.1× faster than FIRE to 1e-5 then Newton).
 #: The full report relaxes fully up to N = 16 384, the yardstick's largest size (352 s of a
-#: 736 s report in a fast hour of 2026-12-15, 558 s of 1177 s in a slow one); its MW grid
+#: 736 s report in a fast hour of 2026-12-15, 558 s of 1177 s in a slow one, 614 s of 1354 s
+#: in a slower one the same night); its MW grid
 #: skips 10 000 (a full relaxation there took 333 s of the 1204 s report before) to stay
 #: inside 30 minutes on a slow day too.
 MW_FULL = dict(method="lbfgs")

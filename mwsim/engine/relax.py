@@ -837,10 +837,11 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
         first, by L-BFGS to max |r| < PRERELAX_TOL = 1e-6 γR0, from whose positions
         ``model`` then relaxes to ``force_tol`` as usual: a continuation through a cheaper
         model. "two-body" (the pairwise approximation of Morse-Witten) before
-        "morse-witten" makes many of the rearrangements that a harmonic packing needs to
-        become a MW one at pairwise cost: on the MW yardstick, 728 instead of 1369 MW
-        L-BFGS steps at N = 1000 and 2180 instead of 3361 at N = 4096, after ~1300 and
-        1645 two-body steps (docs/engine.md "Performance"). The final state is an
+        "morse-witten" can make the rearrangements that a harmonic packing needs to become
+        a MW one at pairwise cost, but whether it does depends on the packing: on the MW
+        yardstick (engine_mw), 681 instead of 1369 MW L-BFGS steps at N = 1000 (4.2 s
+        instead of 8.0 s in all), but 3781 instead of 3361 at N = 4096 (another start of
+        the same size: 2180); docs/engine.md "Performance". The final state is an
         equilibrium of ``model``, often another local minimum than without the stage. ``info["prerelax"]`` holds its model, steps, seconds and residual; the
         stage has its own budget of ``max_steps``. Not with ``fire_state`` (a restart
         continues the main stage).
