@@ -254,3 +254,13 @@ def test_engine_mw_two_body_start_row():
     assert row["ms_per_step"] * row["mw_steps"] < 1e3 * row["mw_seconds"]
     line = format_rows([row]).splitlines()[-1]
     assert "two-body+lbfgs" in line and f"| {row['pre_steps']} |" in line
+
+
+def test_engine_mw_summary_over_seeds():
+    """engine_mw --seeds: the summary is mean ± sample sd over the seeds' rows."""
+    from mwsim.bench.engine_mw import summarize
+
+    rows = [dict(N=1000, method="lbfgs", mw_steps=s, mw_seconds=t, ratio=q)
+            for s, t, q in ((1000, 5.0, 10.0), (2000, 7.0, 14.0))]
+    line = summarize(rows).splitlines()[-1]
+    assert line == "| 1000 | lbfgs | 2 | 1500 ± 707 | 6.0 ± 1.4 | 12.0 ± 2.8 |"

@@ -234,3 +234,15 @@ def test_two_body_prerelax_then_morse_witten_reaches_mw_equilibrium():
             relax(sc, model, method="lbfgs", prerelax=bad)
     with pytest.raises(InputError, match="fire_state"):
         relax(sc, "mw", prerelax="two-body", fire_state=FireState.start(sc.positions))
+
+
+def test_prerelax_relaxes_mw_from_a_random_start():
+    """A uniform random start (the yardstick's, φ = 0.70) is far outside MW validity;
+    with a two-body stage first, MW relaxes it to force balance in one call."""
+    from mwsim.bench.yardstick import yardstick_packing
+
+    pos, rad, box = yardstick_packing(150, 5)
+    sc = Scene(pos, rad, box=box, r0=1.0)
+    r = relax(sc, "mw", method="lbfgs", prerelax="two-body", warn=False, max_steps=20_000)
+    assert r.converged and r.residual < 1e-10 and r.info["prerelax"]["converged"]
+    assert np.all(np.isfinite(r.contacts.force)) and r.validity.worst < 1.0

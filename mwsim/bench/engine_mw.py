@@ -13,10 +13,12 @@ the two-body steps in their own column). Reported: steps
 (FIRE or L-BFGS steps + Newton iterations), total seconds, ms per step,
 µs per bubble-step (of the MW stage), the ratio MW time / pairwise time (target ≤ 5), and memory per bubble
 (tracemalloc peak / N of a separate MW run of MEMORY_STEPS = 300 steps, since tracemalloc
-slows the run it watches; target ≤ 2 KB). Compilation is excluded (a warm-up on N = 64).
+slows the run it watches; target ≤ 2 KB). Compilation is excluded (a warm-up on N = 256, where
+both neighbour lists use cells).
 
 Command line: ``python -m mwsim.bench.engine_mw [--sizes 1000,4096] [--method lbfgs,fire,newton]
-[--max-steps 200000] [--seed 0]``.
+[--max-steps 200000] [--seed 0] [--seeds 0,1,2]``: with several seeds (yardstick starts) a
+summary gives MW steps, seconds and the ratio as mean ± sd over them (:func:`summarize`).
 """
 
 from __future__ import annotations
@@ -31,6 +33,8 @@ import numba
 
 #: residual at which method "newton" hands over from FIRE to Newton
 NEWTON_START = 1e-5
+#: size of the compile-first run: above BRUTE_BELOW, so the cell-list kernels compile too
+WARM_UP_N = 256
 #: steps of the (separate) tracemalloc run that measures the peak memory
 MEMORY_STEPS = 300
 METHODS = ("lbfgs", "fire", "newton", "two-body+lbfgs")
@@ -73,7 +77,8 @@ def run_one(N: int, seed: int = 0, method: str = "fire", max_steps: int = 200_00
     steps = max(res.iterations, 1)
     # per MW step: the MW stage's own time (a two-body stage is in mw_seconds, not here)
     stage = seconds - res.info.get("prerelax", {}).get("seconds", 0.0)
-    return dict(N=N, method=method, threads=numba.get_num_threads(), pair_steps=pw.result.steps, pair_seconds=pw.seconds,
+    return dict(N=N, seed=seed, method=method, threads=numba.get_num_threads(),
+                pair_steps=pw.result.steps, pair_seconds=pw.seconds,
                 mw_steps=res.iterations, mw_converged=res.converged, mw_residual=res.residual,
                 pre_steps=int(res.info.get("prerelax", {}).get("steps", 0)),
                 mw_seconds=seconds, mw_cpu_seconds=cpu, ms_per_step=stage / steps * 1e3,
@@ -87,18 +92,38 @@ def run_one(N: int, seed: int = 0, method: str = "fire", max_steps: int = 200_00
 
 
 def format_rows(rows) -> str:
-    head = ("| N | method | threads | pairwise steps | pairwise s | two-body steps | MW steps | "
+    head = ("| N | seed | method | threads | pairwise steps | pairwise s | two-body steps | MW steps | "
             "MW s | ms/step | µs/bubble-step | MW/pairwise | bytes/bubble | converged | max f | "
             "load |")
-    sep = "|" + "---|" * 15
+    sep = "|" + "---|" * 16
     lines = [head, sep]
     for r in rows:
-        lines.append(f"| {r['N']} | {r['method']} | {r['threads']} | {r['pair_steps']} | {r['pair_seconds']:.2f} | "
+        lines.append(f"| {r['N']} | {r.get('seed', 0)} | {r['method']} | {r['threads']} | {r['pair_steps']} | {r['pair_seconds']:.2f} | "
                      f"{r.get('pre_steps', 0) or '–'} | "
                      f"{r['mw_steps']} | {r['mw_seconds']:.1f} | {r['ms_per_step']:.2f} | "
                      f"{r['us_per_bubble_step']:.2f} | {r['ratio']:.0f} | "
                      f"{r['bytes_per_bubble']:.0f} | {r['mw_converged']} "
                      f"({r['mw_residual']:.1e}) | {r['max_f']:.3f} | {r['load']:.1f} |")
+    return "\n".join(lines)
+
+
+def summarize(rows) -> str:
+    """Per (N, method) over the seeds: MW steps, MW seconds and MW / pairwise as mean ± sd.
+    The MW relaxation's path (which rearrangements, which local minimum) changes from one
+    start to the next, and so do its steps: one start is one sample."""
+    import numpy as np
+
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault((r["N"], r["method"]), []).append(r)
+    lines = ["| N | method | seeds | MW steps | MW s | MW / pairwise |", "|---|---|---|---|---|---|"]
+    for (N, method), rs in groups.items():
+        def pm(key, fmt):
+            v = np.array([r[key] for r in rs], dtype=float)
+            sd = v.std(ddof=1) if v.size > 1 else 0.0
+            return f"{v.mean():{fmt}} ± {sd:{fmt}}"
+        lines.append(f"| {N} | {method} | {len(rs)} | {pm('mw_steps', '.0f')} | "
+                     f"{pm('mw_seconds', '.1f')} | {pm('ratio', '.1f')} |")
     return "\n".join(lines)
 
 
@@ -111,6 +136,9 @@ def main(argv=None) -> int:
                          "first three)")
     ap.add_argument("--max-steps", type=int, default=200_000)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seeds", default="",
+                    help="comma-separated yardstick seeds (overrides --seed); with more than "
+                         "one, a summary over them follows the table (mean ± sd)")
     ap.add_argument("--threads", type=int, default=0,
                     help="numba threads for the MW kernels (default: numba's, all cores)")
     ap.add_argument("--no-memory", action="store_true", help="skip tracemalloc (it slows numpy)")
@@ -121,14 +149,25 @@ def main(argv=None) -> int:
     bad = [m for m in methods if m not in METHODS]
     if bad:
         ap.error(f"--method {','.join(bad)} not allowed; allowed: {', '.join(METHODS)}")
+    try:
+        seeds = [int(x) for x in a.seeds.split(",") if x.strip()] or [a.seed]
+    except ValueError:
+        ap.error(f"--seeds must be comma-separated integers, got {a.seeds!r}")
     for m in methods:
-        run_one(64, a.seed, m, memory=False)          # compile everything first
+        # compile everything first, the cell-list paths too (N ≥ BRUTE_BELOW = 128; at
+        # N = 64 both neighbour lists are brute force, and the first N = 1000 row's
+        # pairwise time held the cell list's compilation, 3.5 s)
+        run_one(WARM_UP_N, seeds[0], m, memory=False)
     rows = []
-    for N in (int(s) for s in a.sizes.split(",")):
-        for m in methods:
-            rows.append(run_one(N, a.seed, m, a.max_steps, memory=not a.no_memory))
-            print(format_rows(rows[-1:]).splitlines()[-1], flush=True)
+    for N in (int(x) for x in a.sizes.split(",")):
+        for seed in seeds:
+            for m in methods:
+                rows.append(run_one(N, seed, m, a.max_steps, memory=not a.no_memory))
+                print(format_rows(rows[-1:]).splitlines()[-1], flush=True)
     print(format_rows(rows))
+    if len(seeds) > 1:
+        print()
+        print(summarize(rows))
     return 0
 
 

@@ -836,15 +836,17 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
     prerelax : None (default) or a pairwise model ("two-body", "harmonic", "hertz") relaxed
         first, by L-BFGS to max |r| < PRERELAX_TOL = 1e-6 γR0, from whose positions
         ``model`` then relaxes to ``force_tol`` as usual: a continuation through a cheaper
-        model. "two-body" (the pairwise approximation of Morse-Witten) before
-        "morse-witten" can make the rearrangements that a harmonic packing needs to become
-        a MW one at pairwise cost, but whether it does depends on the packing: on the MW
-        yardstick (engine_mw), 681 instead of 1369 MW L-BFGS steps at N = 1000 (4.2 s
-        instead of 8.0 s in all), but 3781 instead of 3361 at N = 4096 (another start of
-        the same size: 2180); docs/engine.md "Performance". The final state is an
-        equilibrium of ``model``, often another local minimum than without the stage. ``info["prerelax"]`` holds its model, steps, seconds and residual; the
-        stage has its own budget of ``max_steps``. Not with ``fire_state`` (a restart
-        continues the main stage).
+        model. Its use: scenes that start far outside MW validity (random positions, large
+        overlaps) — relaxed directly, such a start meets loaded contacts closer than 15°
+        (ContactGeometryError) or no inner solution; ``prerelax="two-body"`` relaxes it in
+        one call (the yardstick packing at N = 300 from its random start: 711 two-body +
+        434 MW L-BFGS steps, 0.8 s). From an already relaxed pairwise packing it does not
+        save MW steps on average: on the relaxed MW yardstick at N = 1000, 681, 870, 1121,
+        1270 MW steps for seeds 0–3 against 1369, 816, 1584, 1051 without it
+        (docs/engine.md "Performance"). The final state is an equilibrium of ``model``,
+        in general another local minimum than without the stage. ``info["prerelax"]``
+        holds its model, steps, seconds and residual; the stage has its own budget of
+        ``max_steps``. Not with ``fire_state`` (a restart continues the main stage).
 
     Raises ModelValidityError / ContactGeometryError when the MW inner problem has no
     solution at some configuration (e.g. a crystal compressed past its turning point).
