@@ -201,7 +201,9 @@ def run_scenario(scenario: Scenario, *, trajectory: str | None = None, every: in
             result = relax(scene, model, method=solver["method"], force_tol=solver["force_tol"],
                            max_steps=int(max_steps or solver["max_steps"]), every=every,
                            force_field=ff, fire_state=fire_state, frame_observer=frame_observer,
-                           fire=default_fire_params(model))
+                           fire=default_fire_params(model),
+                           # a resumed run continues its main stage: no second pre-stage
+                           prerelax=solver.get("prerelax") if fire_state is None else None)
         caught = [str(w.message) for w in wlist]
     except (ModelValidityError, ContactGeometryError, ConvergenceError) as exc:
         error = f"{type(exc).__name__}: {exc}"

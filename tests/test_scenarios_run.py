@@ -302,3 +302,18 @@ def test_engine_trajectory_renders(tmp_path):
     assert png.stat().st_size > 5_000
     files = export_frames(str(tmp_path / "t.h5"), str(tmp_path / "vtk"))
     assert files
+
+
+def test_solver_prerelax_runs_a_two_body_stage_first(tmp_path):
+    """[solver] prerelax = "two-body": the run's result carries the stage and ends in MW
+    force balance; an unknown model there is named."""
+    out, js = run("random_packing.toml", tmp_path, **{"bubbles.count": 48, "output.every": 200,
+                                                        "solver.prerelax": "two-body"})
+    pre = out.result.info["prerelax"]
+    assert pre["model"] == "two-body" and pre["steps"] > 0 and pre["converged"]
+    assert out.result.residual < 1e-10
+    from mwsim.scenes.schema import ScenarioError, loads
+    text = (SCEN / "random_packing.toml").read_text().replace(
+        'method = "lbfgs"', 'method = "lbfgs"\nprerelax = "lattice"')
+    with pytest.raises(ScenarioError, match="prerelax"):
+        loads(text, base_dir=str(SCEN))
