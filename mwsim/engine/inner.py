@@ -222,10 +222,11 @@ def _block_cholesky_ok(G, hd, base, k, lo, entry_contact, free, shift, L, idx, i
 @njit(cache=True, fastmath=FAST)
 def _diagonally_dominant(G, hd, base, k, lo, entry_contact, free, w, rsum):
     """−∇²Φ_b = G − diag(hd) on the free entries is SPD by a Gershgorin test, plain or
-    after the symmetric scaling D^(−1/2) (·) D^(−1/2), D = diag(−hd) (a congruence: same
-    definiteness): positive diagonal and, for every free i, −hd_i > Σ_j |G_ij| or
-    Σ_j |G_ij| w_j < 1/w_i with w = (−hd)^(−1/2). One pass over the packed pairs for
-    both sums (``w``, ``rsum``: work buffers of length ≥ 2k)."""
+    after the symmetric scaling W (·) W, W = diag(w), w = (−hd)^(−1/2) (a congruence: same
+    definiteness, for any positive w, so the rounding of w cannot void it): positive
+    diagonal and, for every free i, −hd_i > Σ_j |G_ij| or w_i (−hd_i) > Σ_j |G_ij| w_j.
+    One pass over the packed pairs for both sums (``w``, ``rsum``: work buffers of
+    length ≥ 2k)."""
     for i in range(k):
         if free[entry_contact[lo + i]]:
             if not (hd[lo + i] < 0.0):
@@ -260,8 +261,8 @@ def _diagonally_dominant(G, hd, base, k, lo, entry_contact, free, w, rsum):
         if w[i] > 0.0:
             if not (-hd[lo + i] > rsum[i]):
                 plain = False
-            if not (rsum[k + i] * w[i] < 1.0):
-                scaled = False
+            if not (rsum[k + i] < w[i] * -hd[lo + i]):
+                scaled = False          # Gershgorin on W M W: w_i d_i > Σ_j |G_ij| w_j
     return plain or scaled
 
 
