@@ -111,7 +111,7 @@ def summarize(rows) -> str:
     """Per (N, method) over the seeds: MW steps, MW seconds and MW / pairwise as mean ± sd.
     The MW relaxation's path (which rearrangements, which local minimum) changes from one
     start to the next, and so do its steps: one start is one sample."""
-    import numpy as np
+    from mwsim.bench.report import mean_std
 
     groups: dict = {}
     for r in rows:
@@ -119,9 +119,8 @@ def summarize(rows) -> str:
     lines = ["| N | method | seeds | MW steps | MW s | MW / pairwise |", "|---|---|---|---|---|---|"]
     for (N, method), rs in groups.items():
         def pm(key, fmt):
-            v = np.array([r[key] for r in rs], dtype=float)
-            sd = v.std(ddof=1) if v.size > 1 else 0.0
-            return f"{v.mean():{fmt}} ± {sd:{fmt}}"
+            mean, sd = mean_std([r[key] for r in rs])
+            return f"{mean:{fmt}} ± {sd:{fmt}}"
         lines.append(f"| {N} | {method} | {len(rs)} | {pm('mw_steps', '.0f')} | "
                      f"{pm('mw_seconds', '.1f')} | {pm('ratio', '.1f')} |")
     return "\n".join(lines)

@@ -58,7 +58,6 @@ log = logging.getLogger("mwsim.engine")
 _SRC32 = np.empty(0, np.int32)
 _SRC64 = np.empty(0, np.int64)
 _EMPTY = np.zeros(0)
-_NO_KEYS = np.empty(0, np.int64)
 #: |min G(θ)|: the largest outward bulge per unit force of the MW free surface.
 BULGE_PER_FORCE = 0.0475
 #: smallest candidate margin for open MW contacts (units R0).
@@ -470,17 +469,15 @@ class ForceField:
     def evaluate(self, positions) -> Evaluation:
         """Contacts, forces and residuals at ``positions`` (N, 3)."""
         pos = np.ascontiguousarray(positions, dtype=np.float64)
-        sc = self.scene
-        n = pos.shape[0]
         self.n_evaluations += 1
         if self.mw:
             ev, keys = self._evaluate_mw(pos)
+            # what the next MW solve warm-starts from (pairwise models need none)
+            self._prev_keys = keys
+            self._prev_F = ev.forces.copy()
+            self._prev_source = self._last_source
         else:
             ev = self._evaluate_pairwise(pos)
-            keys = _NO_KEYS                   # contact identities serve the MW warm start only
-        self._prev_keys = keys
-        self._prev_F = ev.forces.copy()
-        self._prev_source = self._last_source
         self._last_residual = ev.residual
         return ev
 
