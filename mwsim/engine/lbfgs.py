@@ -57,12 +57,16 @@ class LbfgsParams:
     bubble in one step (R0), default 0.1.   first_step : the largest displacement of the
     first step (and after a memory reset), default 0.01 R0.   patience : steps without
     progress (the best residual halving or a new energy low, module docstring) before the
-    run is declared stalled, default 2000."""
+    run is declared stalled, default 2000.   precondition : H₀ = γ P with the
+    contact-stiffness preconditioner P ≈ (K + μI)⁻¹ of :mod:`mwsim.engine.precondition`
+    (relax builds it at every step from the last evaluation), default False here; relax's
+    default for every model is True (:func:`mwsim.engine.relax.default_lbfgs_params`)."""
 
     memory: int = 10
     max_step: float = 0.1
     first_step: float = 0.01
     patience: int = 2000
+    precondition: bool = False
 
     def __post_init__(self):
         for name in ("memory", "patience"):
@@ -74,6 +78,9 @@ class LbfgsParams:
             if not (isinstance(v, (int, float, np.floating, np.integer)) and math.isfinite(v)
                     and v > 0):
                 raise InputError(f"LbfgsParams.{name} must be positive and finite, got {v!r}")
+        if not isinstance(self.precondition, (bool, np.bool_)):
+            raise InputError(f"LbfgsParams.precondition must be True or False, got "
+                             f"{self.precondition!r}")
 
 
 @dataclass
@@ -91,6 +98,7 @@ class LbfgsResult:
     reason: str
     resets: int
     recoveries: int
+    precon_iterations: int = 0      # CG iterations spent applying the preconditioner
 
 
 @njit(cache=True)
@@ -111,20 +119,33 @@ def _axpy(a, x, y):
 
 
 @njit(cache=True)
-def _two_loop(S, Y, rho, order, count, q, gamma):
-    """H q by the L-BFGS two-loop recursion over pairs order[0..count) (oldest first)."""
-    alpha = np.empty(count)
+def _two_loop_first(S, Y, rho, order, count, q, alpha):
+    """First loop of the two-loop recursion (newest pair first): q ← (∏ V) q, α stored."""
     for k in range(count - 1, -1, -1):
         i = order[k]
         a = rho[i] * _dot(S[i], q)
         alpha[k] = a
         _axpy(-a, Y[i], q)
-    for j in range(q.shape[0]):
-        q[j] *= gamma
+
+
+@njit(cache=True)
+def _two_loop_second(S, Y, rho, order, count, q, alpha):
+    """Second loop (oldest pair first), after q ← H₀ q."""
     for k in range(count):
         i = order[k]
         b = rho[i] * _dot(Y[i], q)
         _axpy(alpha[k] - b, S[i], q)
+
+
+@njit(cache=True)
+def _two_loop(S, Y, rho, order, count, q, gamma):
+    """H q by the L-BFGS two-loop recursion over pairs order[0..count) (oldest first),
+    H₀ = γ I."""
+    alpha = np.empty(count)
+    _two_loop_first(S, Y, rho, order, count, q, alpha)
+    for j in range(q.shape[0]):
+        q[j] *= gamma
+    _two_loop_second(S, Y, rho, order, count, q, alpha)
     return q
 
 
@@ -173,15 +194,29 @@ class _Memory:
         self.count = min(self.count + 1, self.m)
         return True
 
-    def apply(self, r):
-        """H r (a new array); None while the memory is empty."""
+    def apply(self, r, precon=None):
+        """H r (a new array); None while the memory is empty. H₀ = γ I, or γ P with
+        ``precon.apply`` (P v) and γ = sᵀy / yᵀ P y from the newest pair."""
         if self.count == 0:
             return None
         order = (np.arange(self.head - self.count, self.head) % self.m).astype(np.int64)
         newest = order[-1]
         y = self.Y[newest]
-        gamma = 1.0 / (self.rho[newest] * _dot(y, y))
-        return _two_loop(self.S, self.Y, self.rho, order, self.count, r.ravel().copy(), gamma)
+        q = r.ravel().copy()
+        if precon is None:
+            gamma = 1.0 / (self.rho[newest] * _dot(y, y))
+            return _two_loop(self.S, self.Y, self.rho, order, self.count, q, gamma)
+        y64 = y.astype(np.float64)
+        ypy = _dot(y64, precon.apply(y64))
+        if not ypy > 0.0:
+            return None
+        gamma = 1.0 / (self.rho[newest] * ypy)
+        alpha = np.empty(self.count)
+        _two_loop_first(self.S, self.Y, self.rho, order, self.count, q, alpha)
+        q = precon.apply(q)
+        q *= gamma
+        _two_loop_second(self.S, self.Y, self.rho, order, self.count, q, alpha)
+        return q
 
 
 def _capped(p, cap):
@@ -191,7 +226,7 @@ def _capped(p, cap):
 
 def lbfgs_relax(force_fn, positions, params: LbfgsParams | None = None, *,
                 force_tol: float = 1e-10, max_steps: int = 100_000, observer=None,
-                step0: int = 0) -> LbfgsResult:
+                step0: int = 0, precondition=None) -> LbfgsResult:
     """Drive max_b |r_b| below ``force_tol`` (γR0) by L-BFGS (module docstring).
 
     ``force_fn(x) -> (r (N, 3), energy or None)``; ``observer(step, x, residual, energy)``
@@ -208,7 +243,7 @@ def lbfgs_relax(force_fn, positions, params: LbfgsParams | None = None, *,
     evaluations = 1
     best, best_step = res, 0
     low_E, low_step = E, 0
-    resets = recoveries = 0
+    resets = recoveries = precon_iterations = 0
     cap_until = -1
     cap_scale = 1.0
     steps = 0
@@ -232,7 +267,8 @@ def lbfgs_relax(force_fn, positions, params: LbfgsParams | None = None, *,
         if steps >= cap_until:
             cap_scale = 1.0
         cap = params.max_step * cap_scale
-        p = mem.apply(r)
+        P = precondition() if precondition is not None else None
+        p = mem.apply(r, P)
         if p is not None:
             p = p.reshape(n, 3)
             if not _dot(p.ravel(), np.ascontiguousarray(r).ravel()) > 0.0:
@@ -240,7 +276,11 @@ def lbfgs_relax(force_fn, positions, params: LbfgsParams | None = None, *,
                 resets += 1
                 p = None
         if p is None:
-            p = r * (min(params.first_step, cap) / max(res, 1e-300))
+            d = r if P is None else P.apply(r)
+            p = d * (min(params.first_step, cap) / max(_largest_row_norm(d), 1e-300))
+        if P is not None:
+            precon_iterations += P.iterations
+            P = None                # released before the next evaluation (peak memory)
         p = _capped(p, cap)
         xn = x + p
         try:
@@ -268,4 +308,4 @@ def lbfgs_relax(force_fn, positions, params: LbfgsParams | None = None, *,
         if observer is not None:
             observer(step0 + steps, x, res, E)
     return LbfgsResult(x, converged, res, steps, evaluations, np.asarray(history), reason,
-                       resets, recoveries)
+                       resets, recoveries, precon_iterations)

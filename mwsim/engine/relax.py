@@ -792,10 +792,12 @@ def default_fire_params(model: str):
 def default_lbfgs_params(model: str):
     """LbfgsParams used by relax: max_step 0.02 R0 for morse-witten (as FIRE's), 0.1 R0
     pairwise; memory 10 (N = 1000 yardstick: 1371 steps; memory 5: 2625, 20: 1345, each
-    step dearer) and a first step of 0.01 R0."""
+    step dearer), a first step of 0.01 R0, and the contact-stiffness preconditioner
+    (mwsim.engine.precondition: MW yardstick at N = 1000, mean over eight starts 348 steps
+    instead of 1413)."""
     from mwsim.engine.lbfgs import LbfgsParams
     if canonical_model_name(model) == "morse-witten":
-        return LbfgsParams(max_step=0.02)
+        return LbfgsParams(max_step=0.02, precondition=True)
     return LbfgsParams()
 
 
@@ -900,15 +902,16 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
     reason = ""
     converged = False
     recoveries = 0
-    lbfgs_steps = lbfgs_recoveries = 0
+    lbfgs_steps = lbfgs_recoveries = lbfgs_precon = 0
     if method == "lbfgs":
         lr = _lbfgs_stage(force_fn, state, lbfgs or default_lbfgs_params(model), params,
                           force_tol, max_steps, log_every, every, observer, frame_observer,
-                          last)
+                          last, ff)
         history.extend(lr.history)
         lbfgs_steps = lr.steps          # one budget (max_steps) for L-BFGS and FIRE
         iterations += lr.steps
         lbfgs_recoveries = lr.recoveries
+        lbfgs_precon = lr.precon_iterations
         positions = lr.positions
         state = FireState.start(lr.positions, params, int(state.step) + lr.steps)
         if lr.converged:
@@ -1006,6 +1009,7 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
               "inner_iterations": ff.inner_iterations, "fire_steps": fire_steps,
               "newton_iterations": n_newton, "fire_recoveries": recoveries,
               "lbfgs_steps": lbfgs_steps, "lbfgs_recoveries": lbfgs_recoveries,
+              "lbfgs_precon_iterations": lbfgs_precon,
               **({"prerelax": pre_info} if pre_info is not None else {})})
 
 
@@ -1035,12 +1039,19 @@ def _prerelax(scene, model, prerelax, max_steps, neighbours, fire_state):
 
 
 def _lbfgs_stage(force_fn, state, lparams, fparams, force_tol, max_steps, log_every, every,
-                 observer, frame_observer, last):
+                 observer, frame_observer, last, ff):
     """relax's L-BFGS stage from ``state.positions``; observers see a FireState at rest at
     the current positions (a trajectory restart from such a frame starts L-BFGS afresh
-    there: its memory is not saved)."""
+    there: its memory is not saved). With ``lparams.precondition`` the contact-stiffness
+    preconditioner is built at every step from the last evaluation (``last["ev"]``)."""
     from mwsim.engine.fire import FireState
     from mwsim.engine.lbfgs import lbfgs_relax
+    from mwsim.engine.precondition import preconditioner_for
+
+    precondition = None
+    if lparams.precondition:
+        def precondition():
+            return preconditioner_for(last["ev"], ff.scene.radii, ff.mw)
 
     def lbfgs_observer(step, x, residual, energy):
         if step % log_every == 0:
@@ -1053,4 +1064,5 @@ def _lbfgs_stage(force_fn, state, lparams, fparams, force_tol, max_steps, log_ev
 
     return lbfgs_relax(force_fn, state.positions, lparams, force_tol=force_tol,
                        max_steps=max(0, max_steps - int(state.step)),
-                       observer=lbfgs_observer, step0=int(state.step))
+                       observer=lbfgs_observer, step0=int(state.step),
+                       precondition=precondition)

@@ -1,0 +1,274 @@
+r"""A contact-stiffness preconditioner for the L-BFGS outer relaxation.
+
+L-BFGS (:mod:`mwsim.engine.lbfgs`) starts its two-loop recursion from H₀; with H₀ = γ I
+every bubble is treated alike, whatever its contacts. Here H₀ = γ P with
+
+    P ≈ (K + μ I)⁻¹,      K = Σ_c k_c n_c n_cᵀ   (3N × 3N, over loaded contacts),
+
+K the stiffness matrix of the contact network: contact c between bubbles a and b with
+unit normal n_c and normal stiffness k_c = dF_c/dδ_c adds k_c n nᵀ to the (a, a) and
+(b, b) blocks and −k_c n nᵀ to (a, b) and (b, a); a wall contact only to (a, a); a
+contact of a bubble with its own periodic image moves neither side relative to the
+other and adds nothing. K resists motion along contact normals only, so its soft
+directions (sliding, rattlers, the collective modes of a rearrangement) are those that
+L-BFGS with a scalar H₀ crawls along; P amplifies them.
+
+* Morse-Witten: k_c = 1 / (−s'(f_a) − s'(f_b)) (walls: 1 / (−s'(f_a))), f = F_c / R, the
+  stiffness of the flat film R_a x_a + R_b x_b = δ_c of eq. interactionlaw with the other
+  contacts' Green coupling left out (it is what makes the outer problem many-body; P need
+  only be close). Pairwise laws: k_c = −dF/dd of the law.
+* μ = MU_FRACTION · mean k_c regularises the soft directions instead of inverting them:
+  measured over eight yardstick starts at N = 1000 (harmonic packing re-relaxed under
+  Morse-Witten, force_tol 1e-10), mean L-BFGS steps 1413 with H₀ = γ I; with this P (CG
+  to 1e-3) and μ / mean k = 1e-3, 1e-2, 5e-2, 0.1, 0.3, 1: 6747 (one start did not
+  converge), 809, 352, 348, 547, 730 (docs/engine.md).
+* P is applied by block-Jacobi preconditioned conjugate gradients on K + μ I (SPD: μ > 0),
+  to a relative residual of CG_RTOL = 1e-2 (~10 iterations at N = 1000; in the engine over
+  the eight starts: 367 steps and 16.0 s in all, against 353 steps and 19.3 s at 1e-3),
+  matrix-free over the per-bubble contact lists: y_b = μ v_b + Σ_{e ∈ b}
+  k_e n_e (n_e · (v_b − v_{o(e)})), o(e) the partner bubble (none for a wall). A truncated
+  CG iterate from zero is still a positive combination of the residual's Krylov vectors:
+  rᵀ P r > 0, so the L-BFGS direction stays a descent direction of the model.
+* γ = sᵀy / yᵀ P y from the newest pair (Nocedal & Wright eq. 7.20 with H₀ = P; one more
+  application of P per step): scale-free, so P needs no absolute stiffness; γ = 1 took 382
+  steps and sᵀKs / sᵀy 463 (CG to 1e-3).
+
+P is rebuilt at every step from the last evaluation (a mean of 809 steps against 759 when
+kept for 50 steps, at μ = 1e-2 mean k: the same within the spread over starts), and held
+only between two evaluations: it adds nothing to the peak memory,
+which is inside the inner solve.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from mwsim.models.morse_witten import s_prime
+
+#: μ = MU_FRACTION × mean k_c over loaded contacts (module docstring)
+MU_FRACTION = 0.1
+#: relative residual at which the CG application of P stops
+CG_RTOL = 1e-2
+#: CG iterations at most per application (the tolerance is met in ~10 at N = 1000)
+CG_MAXITER = 200
+
+
+@njit(cache=True)
+def mw_contact_stiffness(a, b, radii, F):
+    """k_c = 1 / (−s'(F/R_a) − s'(F/R_b)) per contact (walls, b < 0: 1 / (−s'(F/R_a)));
+    0 on unloaded contacts and on a bubble's contact with its own image (a == b)."""
+    m = a.shape[0]
+    k = np.zeros(m)
+    for c in range(m):
+        if not (F[c] > 0.0) or a[c] == b[c]:
+            continue
+        comp = -s_prime(F[c] / radii[a[c]])
+        if b[c] >= 0:
+            comp -= s_prime(F[c] / radii[b[c]])
+        k[c] = 1.0 / comp
+    return k
+
+
+@njit(cache=True)
+def _entry_terms(a, b, entry_contact, entry_sign, normal, k):
+    """Per entry e of contact c: its partner bubble o(e) (b on a's side, a on b's side, −1
+    for a wall or an unloaded contact) and w_e = √k_c n_c, so that k_c n nᵀ = w wᵀ: the
+    mat-vec then streams w in entry order and gathers only the partners' v."""
+    ne = entry_contact.shape[0]
+    other = np.empty(ne, dtype=np.int32)
+    w = np.empty((ne, 3))
+    for e in range(ne):
+        c = entry_contact[e]
+        other[e] = b[c] if entry_sign[e] > 0 else a[c]
+        sk = math.sqrt(k[c])
+        w[e, 0] = sk * normal[c, 0]
+        w[e, 1] = sk * normal[c, 1]
+        w[e, 2] = sk * normal[c, 2]
+    return other, w
+
+
+@njit(cache=True, parallel=True)
+def _block_jacobi(offsets, w, mu):
+    """(N, 3, 3) inverses of the diagonal blocks μ I + Σ_{e∈b} w_e w_eᵀ (adjugate / det)."""
+    nb = offsets.shape[0] - 1
+    inv = np.empty((nb, 3, 3))
+    for i in prange(nb):
+        d00 = d11 = d22 = mu
+        d01 = d02 = d12 = 0.0
+        for e in range(offsets[i], offsets[i + 1]):
+            w0, w1, w2 = w[e, 0], w[e, 1], w[e, 2]
+            d00 += w0 * w0
+            d11 += w1 * w1
+            d22 += w2 * w2
+            d01 += w0 * w1
+            d02 += w0 * w2
+            d12 += w1 * w2
+        c00 = d11 * d22 - d12 * d12
+        c01 = d02 * d12 - d01 * d22
+        c02 = d01 * d12 - d02 * d11
+        c11 = d00 * d22 - d02 * d02
+        c12 = d01 * d02 - d00 * d12
+        c22 = d00 * d11 - d01 * d01
+        det = d00 * c00 + d01 * c01 + d02 * c02
+        s = 1.0 / det
+        inv[i, 0, 0] = c00 * s
+        inv[i, 0, 1] = inv[i, 1, 0] = c01 * s
+        inv[i, 0, 2] = inv[i, 2, 0] = c02 * s
+        inv[i, 1, 1] = c11 * s
+        inv[i, 1, 2] = inv[i, 2, 1] = c12 * s
+        inv[i, 2, 2] = c22 * s
+    return inv
+
+
+@njit(cache=True)
+def _stiffness_matvec(offsets, other, w, mu, v, y):
+    """y = (K + μ I) v, per bubble over its entries (module docstring); v, y (N, 3)."""
+    nb = offsets.shape[0] - 1
+    for i in range(nb):
+        v0, v1, v2 = v[i, 0], v[i, 1], v[i, 2]
+        y0 = mu * v0
+        y1 = mu * v1
+        y2 = mu * v2
+        for e in range(offsets[i], offsets[i + 1]):
+            w0, w1, w2 = w[e, 0], w[e, 1], w[e, 2]
+            j = other[e]
+            if j >= 0:
+                t = w0 * (v0 - v[j, 0]) + w1 * (v1 - v[j, 1]) + w2 * (v2 - v[j, 2])
+            else:
+                t = w0 * v0 + w1 * v1 + w2 * v2
+            y0 += t * w0
+            y1 += t * w1
+            y2 += t * w2
+        y[i, 0] = y0
+        y[i, 1] = y1
+        y[i, 2] = y2
+
+
+@njit(cache=True)
+def _jacobi_apply(inv, r, z):
+    """z_b = D_b⁻¹ r_b per bubble; returns r·z."""
+    nb = inv.shape[0]
+    tot = 0.0
+    for i in range(nb):
+        r0, r1, r2 = r[i, 0], r[i, 1], r[i, 2]
+        for d in range(3):
+            zd = inv[i, d, 0] * r0 + inv[i, d, 1] * r1 + inv[i, d, 2] * r2
+            z[i, d] = zd
+            tot += zd * r[i, d]
+    return tot
+
+
+@njit(cache=True)
+def _sumsq(r):
+    t = 0.0
+    for i in range(r.shape[0]):
+        for d in range(3):
+            t += r[i, d] * r[i, d]
+    return t
+
+
+@njit(cache=True)
+def stiffness_pcg(offsets, other, w, mu, inv, rhs, rtol, maxiter):
+    """x ≈ (K + μ I)⁻¹ rhs by block-Jacobi PCG from x = 0, stopped at |r| ≤ rtol |rhs|
+    (rhs, x: (N, 3)). Returns (x, iterations)."""
+    nb = rhs.shape[0]
+    x = np.zeros((nb, 3))
+    r = rhs.copy()
+    z = np.empty((nb, 3))
+    q = np.empty((nb, 3))
+    r0 = _sumsq(r)
+    if r0 == 0.0:
+        return x, 0
+    rz = _jacobi_apply(inv, r, z)
+    p = z.copy()
+    for it in range(maxiter):
+        _stiffness_matvec(offsets, other, w, mu, p, q)
+        pq = 0.0
+        for i in range(nb):
+            for d in range(3):
+                pq += p[i, d] * q[i, d]
+        alpha = rz / pq
+        for i in range(nb):
+            for d in range(3):
+                x[i, d] += alpha * p[i, d]
+                r[i, d] -= alpha * q[i, d]
+        if _sumsq(r) <= rtol * rtol * r0:
+            return x, it + 1
+        rz_new = _jacobi_apply(inv, r, z)
+        beta = rz_new / rz
+        rz = rz_new
+        for i in range(nb):
+            for d in range(3):
+                p[i, d] = z[i, d] + beta * p[i, d]
+    return x, maxiter
+
+
+class StiffnessPreconditioner:
+    """P ≈ (K + μ I)⁻¹ over one configuration's loaded contacts (module docstring).
+
+    ``offsets, entry_contact, entry_sign``: the per-bubble contact lists (an
+    Evaluation's CSR); ``a, b``: the contacts' bubbles (b < 0: wall); ``normal`` (m, 3);
+    ``k`` (m,) normal stiffness, 0 where a contact carries nothing. ``apply(v)`` for v
+    of shape (N, 3) or (3N,) returns P v in the same shape; ``iterations``: CG
+    iterations of all applications so far."""
+
+    def __init__(self, offsets, entry_contact, entry_sign, a, b, normal, k,
+                 mu_fraction: float = MU_FRACTION, rtol: float = CG_RTOL,
+                 maxiter: int = CG_MAXITER):
+        self.offsets = np.ascontiguousarray(offsets, dtype=np.int64)
+        k = np.ascontiguousarray(k, dtype=np.float64)
+        loaded = k > 0.0
+        self.mu = mu_fraction * float(k[loaded].mean()) if loaded.any() else 0.0
+        self.other, self.w = _entry_terms(np.ascontiguousarray(a), np.ascontiguousarray(b),
+                                          np.ascontiguousarray(entry_contact),
+                                          np.ascontiguousarray(entry_sign),
+                                          np.ascontiguousarray(normal, dtype=np.float64), k)
+        self.inv = _block_jacobi(self.offsets, self.w, self.mu) if self.mu > 0.0 else None
+        self.rtol = float(rtol)
+        self.maxiter = int(maxiter)
+        self.iterations = 0
+
+    @property
+    def active(self) -> bool:
+        """False when no contact is loaded (nothing to precondition: P = I then)."""
+        return self.inv is not None
+
+    def apply(self, v) -> np.ndarray:
+        shape = np.shape(v)
+        if not self.active:
+            return np.array(v, dtype=np.float64)
+        rhs = np.ascontiguousarray(np.reshape(v, (-1, 3)), dtype=np.float64)
+        x, its = stiffness_pcg(self.offsets, self.other, self.w, self.mu, self.inv, rhs,
+                               self.rtol, self.maxiter)
+        self.iterations += int(its)
+        return x.reshape(shape)
+
+    def matvec(self, v) -> np.ndarray:
+        """(K + μ I) v, for tests."""
+        vv = np.ascontiguousarray(np.reshape(v, (-1, 3)), dtype=np.float64)
+        y = np.empty_like(vv)
+        _stiffness_matvec(self.offsets, self.other, self.w, self.mu, vv, y)
+        return y.reshape(np.shape(v))
+
+
+def contact_stiffness(ev, radii, model_is_mw: bool) -> np.ndarray:
+    """Normal stiffness k_c ≥ 0 of every contact of an Evaluation: Morse-Witten from its
+    forces (:func:`mw_contact_stiffness`), pairwise laws −dF/dd (0 where open)."""
+    cs = ev.contacts
+    if model_is_mw:
+        return mw_contact_stiffness(np.ascontiguousarray(cs.a), np.ascontiguousarray(cs.b),
+                                    np.ascontiguousarray(radii, dtype=np.float64),
+                                    np.ascontiguousarray(ev.forces, dtype=np.float64))
+    k = -np.asarray(ev.stiffness, dtype=np.float64)
+    k[~(k > 0.0) | (np.asarray(cs.a) == np.asarray(cs.b))] = 0.0
+    return k
+
+
+def preconditioner_for(ev, radii, model_is_mw: bool) -> StiffnessPreconditioner:
+    """P at the configuration of Evaluation ``ev``."""
+    cs = ev.contacts
+    return StiffnessPreconditioner(ev.offsets, ev.entry_contact, ev.entry_sign, cs.a, cs.b,
+                                   cs.normal, contact_stiffness(ev, radii, model_is_mw))

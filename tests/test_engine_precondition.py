@@ -1,0 +1,176 @@
+"""The contact-stiffness preconditioner of L-BFGS (mwsim.engine.precondition)."""
+
+import numpy as np
+import pytest
+
+from mwsim.engine.lbfgs import LbfgsParams, lbfgs_relax
+from mwsim.engine.precondition import (MU_FRACTION, StiffnessPreconditioner,
+                                       contact_stiffness, preconditioner_for)
+from mwsim.engine.relax import ForceField, relax
+from mwsim.engine.state import Scene
+from mwsim.errors import InputError
+from mwsim.geometry import Box
+from mwsim.models.morse_witten import s
+from mwsim.scenes.builders import capillary_train, random_packing
+
+
+def dense_stiffness(ev, k, n_bubbles):
+    """K = Σ_c k_c n nᵀ assembled contact by contact (3N × 3N), walls on (a, a) only."""
+    K = np.zeros((3 * n_bubbles, 3 * n_bubbles))
+    cs = ev.contacts
+    for c in range(len(cs)):
+        a, b = int(cs.a[c]), int(cs.b[c])
+        blk = k[c] * np.outer(cs.normal[c], cs.normal[c])
+        K[3 * a:3 * a + 3, 3 * a:3 * a + 3] += blk
+        if b >= 0:
+            K[3 * b:3 * b + 3, 3 * b:3 * b + 3] += blk
+            K[3 * a:3 * a + 3, 3 * b:3 * b + 3] -= blk
+            K[3 * b:3 * b + 3, 3 * a:3 * a + 3] -= blk
+    return K
+
+
+@pytest.fixture(scope="module")
+def packing_eval():
+    sc = random_packing(120, 0.75, 0.1, seed=3)
+    ev = ForceField(sc, "morse-witten").evaluate(sc.positions)
+    return sc, ev
+
+
+@pytest.fixture(scope="module")
+def train_eval():
+    """Bubble–bubble and bubble–wall contacts (a capillary train with end caps)."""
+    sc = capillary_train(6, 0.9, 60.0, 0.01)
+    r = relax(sc, "mw", method="lbfgs", force_tol=1e-8)
+    ev = ForceField(sc, "morse-witten").evaluate(r.positions)
+    assert ev.contacts.n_wall > 0 and ev.contacts.n_pairs > 0
+    return sc, ev
+
+
+@pytest.mark.parametrize("which", ["packing_eval", "train_eval"])
+def test_matvec_is_the_assembled_contact_stiffness(which, request):
+    sc, ev = request.getfixturevalue(which)
+    k = contact_stiffness(ev, sc.radii, True)
+    assert np.all(k >= 0) and np.all(k[ev.forces > 0] > 0) and np.all(k[ev.forces == 0] == 0)
+    P = preconditioner_for(ev, sc.radii, True)
+    assert P.mu == pytest.approx(MU_FRACTION * k[k > 0].mean())
+    A = dense_stiffness(ev, k, sc.n_bubbles) + P.mu * np.eye(3 * sc.n_bubbles)
+    v = np.random.default_rng(0).normal(size=(sc.n_bubbles, 3))
+    np.testing.assert_allclose(P.matvec(v).ravel(), A @ v.ravel(), rtol=0, atol=1e-12 * np.abs(A).max())
+
+
+def test_mw_stiffness_is_the_flat_film_law_by_finite_differences():
+    """Two bubbles alone: δ(F) = R_a s(F/R_a) + R_b s(F/R_b) (eq. interactionlaw with no other
+    contact), so k = dF/dδ = 1 / (dδ/dF), here by central differences of δ(F)."""
+    radii = np.array([1.0, 0.7])
+    for d in (1.699, 1.68, 1.6):
+        pos = np.array([[0.0, 0.0, 0.0], [d, 0.0, 0.0]])
+        sc = Scene(pos, radii)
+        ev = ForceField(sc, "morse-witten").evaluate(pos)
+        Fc = float(ev.forces[0])             # the contact's solved force at this distance
+        assert Fc > 0
+        h = 1e-6 * Fc
+
+        def delta(f):
+            return radii[0] * s(f / radii[0]) + radii[1] * s(f / radii[1])
+
+        k_fd = 2 * h / (delta(Fc + h) - delta(Fc - h))
+        k = contact_stiffness(ev, radii, True)
+        assert k[0] == pytest.approx(-k_fd, rel=1e-6)
+
+
+def test_own_image_contacts_add_nothing():
+    """A bubble touching its own periodic image moves with it: no stiffness, P v = v / μ
+    there (μ from the other contacts)."""
+    sc = Scene(np.array([[0.5, 0.5, 0.5], [2.0, 0.5, 0.5]]), np.array([1.0, 1.0]),
+               box=Box((3.0, 1.8, 40.0), (True, True, True)))
+    ev = ForceField(sc, "morse-witten").evaluate(sc.positions)
+    cs = ev.contacts
+    own = np.asarray(cs.a) == np.asarray(cs.b)
+    assert own.any() and (ev.forces[own] > 0).any() and (ev.forces[~own] > 0).any()
+    k = contact_stiffness(ev, sc.radii, True)
+    assert np.all(k[own] == 0)
+    P = preconditioner_for(ev, sc.radii, True)
+    A = dense_stiffness(ev, k, 2) + P.mu * np.eye(6)
+    v = np.random.default_rng(1).normal(size=(2, 3))
+    np.testing.assert_allclose(P.matvec(v).ravel(), A @ v.ravel(), atol=1e-12)
+
+
+def test_apply_solves_the_regularised_system(packing_eval):
+    sc, ev = packing_eval
+    k = contact_stiffness(ev, sc.radii, True)
+    A = dense_stiffness(ev, k, sc.n_bubbles)
+    for rtol in (1e-2, 1e-10):
+        P = StiffnessPreconditioner(ev.offsets, ev.entry_contact, ev.entry_sign, ev.contacts.a,
+                                    ev.contacts.b, ev.contacts.normal, k, rtol=rtol)
+        M = A + P.mu * np.eye(3 * sc.n_bubbles)
+        r = np.random.default_rng(2).normal(size=3 * sc.n_bubbles)
+        x = P.apply(r)
+        assert x.shape == r.shape and P.iterations > 0
+        assert np.linalg.norm(M @ x - r) <= rtol * np.linalg.norm(r) * (1 + 1e-9)
+        assert r @ x > 0                       # a descent direction stays one
+        if rtol < 1e-8:
+            np.testing.assert_allclose(x, np.linalg.solve(M, r), rtol=1e-7, atol=1e-9)
+
+
+def test_no_loaded_contact_is_the_identity():
+    sc = Scene(np.array([[0.0, 0.0, 0.0], [5.0, 0.0, 0.0]]), np.array([1.0, 1.0]))
+    ev = ForceField(sc, "morse-witten").evaluate(sc.positions)
+    P = preconditioner_for(ev, sc.radii, True)
+    assert not P.active
+    v = np.arange(6.0).reshape(2, 3)
+    np.testing.assert_array_equal(P.apply(v), v)
+
+
+class _Exact:
+    """P = M⁻¹ exactly; ``iterations`` counts its applications."""
+
+    def __init__(self, M):
+        self.Minv = np.linalg.inv(M)
+        self.iterations = 0
+
+    def apply(self, v):
+        self.iterations += 1
+        return (self.Minv @ np.ravel(v)).reshape(np.shape(v))
+
+
+def test_lbfgs_with_the_exact_inverse_hessian_as_preconditioner():
+    """r(x) = −A (x − x*): with P = A⁻¹ the two-loop's H₀ is already the inverse Hessian,
+    so L-BFGS converges in a handful of steps where H₀ = γ I needs many more."""
+    n = 10
+    rng = np.random.default_rng(4)
+    Q = rng.normal(size=(3 * n, 3 * n))
+    evals = np.geomspace(1e-3, 1.0, 3 * n)
+    U, _ = np.linalg.qr(Q)
+    A = U @ np.diag(evals) @ U.T
+    target = rng.normal(size=(n, 3)) * 0.01
+
+    def fn(x):
+        return (-(A @ (x - target).ravel())).reshape(n, 3), None
+
+    params = LbfgsParams(max_step=10.0, first_step=10.0)
+    plain = lbfgs_relax(fn, np.zeros((n, 3)), params, force_tol=1e-12)
+    pre = lbfgs_relax(fn, np.zeros((n, 3)), params, force_tol=1e-12,
+                      precondition=lambda: _Exact(A))
+    assert plain.converged and pre.converged
+    assert np.abs(pre.positions - target).max() < 1e-9
+    assert pre.steps <= 3 < plain.steps
+    # P r on the first step, then P y (for γ) and P q on every later one
+    assert pre.precon_iterations == 1 + 2 * (pre.steps - 1)
+
+
+def test_relax_uses_it_for_morse_witten_and_converges():
+    """relax's default for MW L-BFGS: a random packing re-relaxed under MW to 1e-10, each
+    step preconditioned; the same packing without it converges too, in more steps."""
+    sc = random_packing(200, 0.74, 0.1, seed=11)
+    r = relax(sc, "mw", method="lbfgs")
+    assert r.converged and r.residual < 1e-10, r.reason
+    assert r.info["lbfgs_precon_iterations"] >= r.iterations
+    assert r.validity.ok and np.all(np.isfinite(r.contacts.force))
+    plain = relax(sc, "mw", method="lbfgs", lbfgs=LbfgsParams(max_step=0.02))
+    assert plain.converged and plain.info["lbfgs_precon_iterations"] == 0
+    assert r.energy == pytest.approx(plain.energy, rel=0.05)
+
+
+def test_precondition_flag_is_checked():
+    with pytest.raises(InputError, match="precondition"):
+        LbfgsParams(precondition="yes")
