@@ -61,8 +61,9 @@ def test_newton_converges_quadratically(small_packing):
     h = np.array(nr.history)
     assert nr.iterations <= 8
     # quadratic convergence at the end: r_{k+1} ≲ C r_k² (linear convergence would give
-    # r_{k+1} ~ r_k); here C ~ 10² (γR0)⁻¹
-    tail = [(a, b) for a, b in zip(h[:-1], h[1:]) if a < 1e-4 and b > 1e-14]
+    # r_{k+1} ~ r_k); here C ~ 10² (γR0)⁻¹. Steps that land on the round-off floor of the
+    # forces (~1e-13: the inner solve's tolerance is 1e-13 R̄) are left out
+    tail = [(a, b) for a, b in zip(h[:-1], h[1:]) if a < 1e-4 and b > 1e-13]
     assert tail
     for a, b in tail:
         assert b < 1e3 * a * a

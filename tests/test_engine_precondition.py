@@ -1,4 +1,5 @@
-"""The contact-stiffness preconditioner of L-BFGS (mwsim.engine.precondition)."""
+"""Contact stiffness k = dF/dδ at work: the L-BFGS preconditioner
+(mwsim.engine.precondition) and the predicted warm start of the MW solve."""
 
 import numpy as np
 import pytest
@@ -6,6 +7,7 @@ import pytest
 from mwsim.engine.lbfgs import LbfgsParams, lbfgs_relax
 from mwsim.engine.precondition import (MU_FRACTION, StiffnessPreconditioner,
                                        contact_stiffness, preconditioner_for)
+import mwsim.engine.relax as relax_module
 from mwsim.engine.relax import ForceField, relax
 from mwsim.engine.state import Scene
 from mwsim.errors import InputError
@@ -174,3 +176,42 @@ def test_relax_uses_it_for_morse_witten_and_converges():
 def test_precondition_flag_is_checked():
     with pytest.raises(InputError, match="precondition"):
         LbfgsParams(precondition="yes")
+
+
+def test_predicted_warm_start_is_the_first_order_response():
+    """Two bubbles alone, pushed together by h: the predicted start F − k Δδ differs from
+    the solved force by O(h²) (against a change of O(h))."""
+    radii = np.array([1.0, 0.7])
+    errs = []
+    for h in (1e-3, 5e-4, 2.5e-4):
+        ff = ForceField(Scene(np.array([[0, 0, 0], [1.65, 0, 0]], float), radii), "mw")
+        pos = np.array([[0, 0, 0], [1.65, 0, 0]], float)
+        F_old = ff.evaluate(pos).forces[0]
+        pos[1, 0] -= h
+        cs = ff._find(pos, ff.margin, ff._reach)
+        keys = relax_module._contact_keys(cs, 2, 0)
+        F_pred = ff._predicted_forces(keys, cs)[0]
+        F_new = ff.evaluate(pos).forces[0]
+        assert F_new - F_old > 0.1 * h
+        errs.append(abs(F_pred - F_new))
+        assert errs[-1] < 1e-2 * (F_new - F_old)
+    assert errs[1] / errs[0] == pytest.approx(0.25, rel=0.2)     # second order in h
+    assert errs[2] / errs[1] == pytest.approx(0.25, rel=0.2)
+
+
+def test_predicted_warm_start_saves_newton_iterations(monkeypatch):
+    """Along one L-BFGS path (N = 150) the same configurations are solved with fewer inner
+    Newton iterations from the predicted start than from the last forces; same forces."""
+    sc = random_packing(150, 0.75, 0.1, seed=5)
+    path = []
+    relax(sc, "mw", method="lbfgs", max_steps=40, warn=False,
+          observer=lambda step, x, res: path.append(x.copy()))
+    its, forces = {}, {}
+    for flag in (False, True):
+        monkeypatch.setattr(relax_module, "PREDICT_WARM_START", flag)
+        ff = ForceField(sc, "mw")
+        for x in path:
+            ev = ff.evaluate(x)
+        its[flag], forces[flag] = ff.inner_iterations, ev.forces
+    assert its[True] < 0.9 * its[False]           # 143 against 176 when written
+    np.testing.assert_allclose(forces[True], forces[False], atol=1e-11)

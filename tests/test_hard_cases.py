@@ -361,8 +361,8 @@ def test_rattler_in_a_crystal_neither_stalls_nor_changes_it(model):
 
 def test_rattler_pushed_out_of_an_overlap_releases_its_last_contact():
     """The loose bubble starts pressed into a crystal bubble (gap −0.01): the contact must
-    unload to exactly zero (s'(0) = −∞ at the end) without stalling convergence; the
-    crystal is back to its lattice law (up to a rigid translation)."""
+    unload (to below the tolerance: s'(0) = −∞ at the end) without stalling convergence;
+    the crystal is back to its lattice law (up to a rigid translation)."""
     _, sc, a = _fcc_with_loose_bubble(1.0 + 0.2 - 0.01)
     for tol in (1e-10, 1e-13):
         r = relax(sc, "mw", method="newton", force_tol=tol)
@@ -370,8 +370,10 @@ def test_rattler_pushed_out_of_an_overlap_releases_its_last_contact():
         # whatever load is left on the rattler is below the tolerance of its own balance
         left = r.contacts.force[r.contacts.of_bubble(4)]
         assert left.sum() < tol and abs(r.bubble_energy[4]) < tol
-    assert r.contacts.force == pytest.approx(lattices.force(a / math.sqrt(8) - 1, "fcc"),
-                                             rel=1e-9)
+    crystal = np.setdiff1d(np.arange(len(r.contacts.force)), r.contacts.of_bubble(4))
+    assert len(crystal) == 24
+    assert r.contacts.force[crystal] == pytest.approx(
+        lattices.force(a / math.sqrt(8) - 1, "fcc"), rel=1e-9)
     assert_mw_physics(r)
 
 

@@ -51,6 +51,7 @@ from mwsim.engine.validity import ValidityReport, check_validity
 from mwsim.errors import InputError, ModelValidityError
 from mwsim.geometry import DEFAULT_CUTOFF, DEFAULT_SKIN, ContactSet, NeighbourList
 from mwsim.models import canonical_model_name
+from mwsim.models.morse_witten import s_prime
 from mwsim.models.pairwise import PairwiseLaw, pair_law
 
 log = logging.getLogger("mwsim.engine")
@@ -310,6 +311,26 @@ def _match_keys(prev_sorted, prev_F_sorted, keys):
     return out
 
 
+#: warm-start the MW solve from forces moved along each contact's stiffness
+#: (:meth:`ForceField._predicted_forces`) rather than from the last forces as they are
+PREDICT_WARM_START = True
+
+
+@njit(cache=True)
+def _predict_forces(a, b, radii, gap, gap_prev, F):
+    """In place, on contacts loaded last time: F ← max(0, F − k (δ − δ_prev)) with the
+    contact's flat-film stiffness k = 1/(−s'(F/R_a) − s'(F/R_b)) (walls: a's side only)."""
+    for c in range(F.shape[0]):
+        f = F[c]
+        if not (f > 0.0) or a[c] == b[c]:
+            continue
+        comp = -s_prime(f / radii[a[c]])
+        if b[c] >= 0:
+            comp -= s_prime(f / radii[b[c]])
+        f -= (gap[c] - gap_prev[c]) / comp
+        F[c] = f if f > 0.0 else 0.0
+
+
 @njit(cache=True)
 def _bubble_loads(offsets, entry_contact, F):
     """L_b = Σ_{c of b} F_c: bubble b's free surface bulges out by at most |G_min| L_b."""
@@ -375,6 +396,7 @@ class ForceField:
         self.nl = NeighbourList(scene.box, cutoff=cutoff, skin=self.skin, method=neighbours)
         self._prev_keys = np.empty(0, np.int64)
         self._prev_F = np.empty(0)
+        self._prev_gap = None             # gaps of the last evaluation (force predictor)
         self._prev_source = None          # (neighbour-list build, candidate index, size)
         self._reach = None                # per-bubble reach of the free surface (MW)
         self._last_source = None
@@ -397,6 +419,7 @@ class ForceField:
                         np.zeros((len(a), 3)), np.zeros(len(a)), np.zeros(len(a)))
         self._prev_keys = _contact_keys(cs, self.scene.n_bubbles, len(self.scene.walls))
         self._prev_F = np.asarray(forces, np.float64).copy()
+        self._prev_gap = None             # forces only: restart from them as they are
         self._prev_source = None
         if self.mw:
             # the reach the evaluation that produced ``forces`` hands on (same sums, same order)
@@ -442,19 +465,35 @@ class ForceField:
                              np.ascontiguousarray(sc.box.lengths, np.float64), self._wpts,
                              self._wnrm, float(margin), reach, bulge)
 
-    def _warm_start(self, keys):
-        """Forces of the last evaluation on the contacts ``keys`` (0 for new contacts)."""
+    def _warm_start(self, keys, values=None):
+        """Per-contact ``values`` of the last evaluation (default its forces) on the
+        contacts ``keys`` (0 for new contacts)."""
+        values = self._prev_F if values is None else values
         prev = self._prev_keys
         if prev.shape == keys.shape and np.array_equal(prev, keys):
-            return self._prev_F.copy()        # same contact table as the last evaluation
+            return values.copy()        # same contact table as the last evaluation
         ps, cur = self._prev_source, self._last_source
         if ps is not None and cur is not None and ps[0] == cur[0] and ps[2] == cur[2]:
             # same neighbour list: contacts are identified by their candidate index
             lookup = np.zeros(cur[2])
-            lookup[ps[1]] = self._prev_F
+            lookup[ps[1]] = values
             return lookup[cur[1]]
         order = np.argsort(prev, kind="stable")
-        return _match_keys(prev[order], self._prev_F[order], keys)
+        return _match_keys(prev[order], values[order], keys)
+
+    def _predicted_forces(self, keys, cs):
+        """Warm start of the MW solve: the last forces moved along each contact's own
+        stiffness, F ≈ F_prev − k (δ − δ_prev), k = 1/(−s'(f_a) − s'(f_b))
+        (:func:`mwsim.engine.precondition.mw_contact_stiffness`; the Green coupling
+        between contacts left to Newton), clipped at 0; contacts new or unloaded last
+        time start from their last force (0)."""
+        F = self._warm_start(keys)
+        if self._prev_gap is None or not PREDICT_WARM_START:
+            return F
+        gap_prev = self._warm_start(keys, self._prev_gap)
+        _predict_forces(np.ascontiguousarray(cs.a), np.ascontiguousarray(cs.b),
+                        self.scene.radii, np.ascontiguousarray(cs.gap), gap_prev, F)
+        return F
 
     def _net(self, positions, cs, F):
         """(residual forces (N, 3), max_b |r_b|)."""
@@ -475,6 +514,7 @@ class ForceField:
             # what the next MW solve warm-starts from (pairwise models need none)
             self._prev_keys = keys
             self._prev_F = ev.forces.copy()
+            self._prev_gap = np.array(ev.contacts.gap, dtype=np.float64)
             self._prev_source = self._last_source
         else:
             ev = self._evaluate_pairwise(pos)
@@ -503,7 +543,7 @@ class ForceField:
             if self._next_tol is not None:
                 tol, self._next_tol = self._next_tol, None
             self.last_inner_tol = tol
-            sol = solve_contact_forces(problem, self._warm_start(keys), tol=tol)
+            sol = solve_contact_forces(problem, self._predicted_forces(keys, cs), tol=tol)
             self.inner_iterations += sol.iterations
             bulge = BULGE_PER_FORCE * _bubble_loads(offsets, cidx, sol.forces)
             need = 2.0 * float(bulge.max()) if n else 0.0
