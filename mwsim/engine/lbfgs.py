@@ -29,9 +29,15 @@ curvature) is not stored. Safeguards:
   (with it alone that run was handed to FIRE at step 2500, which then took 2250 steps to
   bring the energy down as far as L-BFGS does in 500: 20.69 → 20.51).
 
+With ``precondition`` the recursion starts from H₀ = γ P instead of γ I, P ≈ (K + μI)⁻¹ the
+contact-stiffness preconditioner of :mod:`mwsim.engine.precondition` (built by the caller
+for the current point, applied as ``P.apply(v)``) and γ = sᵀy / yᵀ P y from the newest pair
+(Nocedal & Wright eq. 7.20 with H₀ = P); the first step (and the one after a memory reset)
+goes along P r.
+
 Yardstick re-relaxation under Morse-Witten (N = 1000, one run): FIRE 10 698 steps, 102.6 s;
-FIRE + Newton 7493 steps, 63.4 s; this L-BFGS 1371 steps to 1e-10, 15.3 s (docs/engine.md
-"Performance").
+FIRE + Newton 7493 steps, 63.4 s; this L-BFGS 1371 steps to 1e-10, 15.3 s; preconditioned,
+over eight starts 367 ± 162 steps instead of 1413 ± 599 (docs/engine.md "Performance").
 """
 
 from __future__ import annotations
@@ -60,7 +66,8 @@ class LbfgsParams:
     run is declared stalled, default 2000.   precondition : H₀ = γ P with the
     contact-stiffness preconditioner P ≈ (K + μI)⁻¹ of :mod:`mwsim.engine.precondition`
     (relax builds it at every step from the last evaluation), default False here; relax's
-    default for every model is True (:func:`mwsim.engine.relax.default_lbfgs_params`)."""
+    default is True for morse-witten, False for the pairwise laws, whose evaluation costs
+    less than the preconditioner's CG (:func:`mwsim.engine.relax.default_lbfgs_params`)."""
 
     memory: int = 10
     max_step: float = 0.1

@@ -6,7 +6,7 @@ every bubble is treated alike, whatever its contacts. Here H₀ = γ P with
     P ≈ (K + μ I)⁻¹,      K = Σ_c k_c n_c n_cᵀ   (3N × 3N, over loaded contacts),
 
 K the stiffness matrix of the contact network: contact c between bubbles a and b with
-unit normal n_c and normal stiffness k_c = dF_c/dδ_c adds k_c n nᵀ to the (a, a) and
+unit normal n_c and normal stiffness k_c = −dF_c/dδ_c ≥ 0 adds k_c n nᵀ to the (a, a) and
 (b, b) blocks and −k_c n nᵀ to (a, b) and (b, a); a wall contact only to (a, a); a
 contact of a bubble with its own periodic image moves neither side relative to the
 other and adds nothing. K resists motion along contact normals only, so its soft
@@ -27,8 +27,10 @@ L-BFGS with a scalar H₀ crawls along; P amplifies them.
   the eight starts: 367 steps and 16.0 s in all, against 353 steps and 19.3 s at 1e-3),
   matrix-free over the per-bubble contact lists: y_b = μ v_b + Σ_{e ∈ b}
   k_e n_e (n_e · (v_b − v_{o(e)})), o(e) the partner bubble (none for a wall). A truncated
-  CG iterate from zero is still a positive combination of the residual's Krylov vectors:
-  rᵀ P r > 0, so the L-BFGS direction stays a descent direction of the model.
+  CG iterate x_k from zero is the (K + μI)-orthogonal projection of the exact solution onto
+  the Krylov space, so vᵀ P v = x_kᵀ (K + μI) x_k > 0: the steepest-descent fallback P r
+  goes downhill; a two-loop direction that does not (p · r ≤ 0) drops the memory, as
+  without P.
 * γ = sᵀy / yᵀ P y from the newest pair (Nocedal & Wright eq. 7.20 with H₀ = P; one more
   application of P per step): scale-free, so P needs no absolute stiffness; γ = 1 took 382
   steps and sᵀKs / sᵀy 463 (CG to 1e-3).
@@ -57,18 +59,26 @@ CG_MAXITER = 200
 
 
 @njit(cache=True)
+def film_compliance(F, a, b, radii):
+    """dδ/dF = −s'(F/R_a) − s'(F/R_b) > 0 of a loaded flat film (eq. interactionlaw,
+    R_a x_a + R_b x_b = δ, without the other contacts' Green coupling); a wall (b < 0):
+    a's side only."""
+    comp = -s_prime(F / radii[a])
+    if b >= 0:
+        comp -= s_prime(F / radii[b])
+    return comp
+
+
+@njit(cache=True)
 def mw_contact_stiffness(a, b, radii, F):
-    """k_c = 1 / (−s'(F/R_a) − s'(F/R_b)) per contact (walls, b < 0: 1 / (−s'(F/R_a)));
-    0 on unloaded contacts and on a bubble's contact with its own image (a == b)."""
+    """k_c = 1 / :func:`film_compliance` per contact; 0 on unloaded contacts and on a
+    bubble's contact with its own image (a == b)."""
     m = a.shape[0]
     k = np.zeros(m)
     for c in range(m):
         if not (F[c] > 0.0) or a[c] == b[c]:
             continue
-        comp = -s_prime(F[c] / radii[a[c]])
-        if b[c] >= 0:
-            comp -= s_prime(F[c] / radii[b[c]])
-        k[c] = 1.0 / comp
+        k[c] = 1.0 / film_compliance(F[c], a[c], b[c], radii)
     return k
 
 

@@ -46,12 +46,12 @@ import numpy as np
 from numba import njit
 
 from mwsim.engine.inner import InnerProblem, solve_contact_forces
+from mwsim.engine.precondition import film_compliance, preconditioner_for
 from mwsim.engine.state import Scene
 from mwsim.engine.validity import ValidityReport, check_validity
 from mwsim.errors import InputError, ModelValidityError
 from mwsim.geometry import DEFAULT_CUTOFF, DEFAULT_SKIN, ContactSet, NeighbourList
 from mwsim.models import canonical_model_name
-from mwsim.models.morse_witten import s_prime
 from mwsim.models.pairwise import PairwiseLaw, pair_law
 
 log = logging.getLogger("mwsim.engine")
@@ -319,15 +319,13 @@ PREDICT_WARM_START = True
 @njit(cache=True)
 def _predict_forces(a, b, radii, gap, gap_prev, F):
     """In place, on contacts loaded last time: F ← max(0, F − k (δ − δ_prev)) with the
-    contact's flat-film stiffness k = 1/(−s'(F/R_a) − s'(F/R_b)) (walls: a's side only)."""
+    contact's flat-film stiffness k = 1/(−s'(F/R_a) − s'(F/R_b)) (walls: a's side only;
+    :func:`mwsim.engine.precondition.film_compliance`)."""
     for c in range(F.shape[0]):
         f = F[c]
         if not (f > 0.0) or a[c] == b[c]:
             continue
-        comp = -s_prime(f / radii[a[c]])
-        if b[c] >= 0:
-            comp -= s_prime(f / radii[b[c]])
-        f -= (gap[c] - gap_prev[c]) / comp
+        f -= (gap[c] - gap_prev[c]) / film_compliance(f, a[c], b[c], radii)
         F[c] = f if f > 0.0 else 0.0
 
 
@@ -832,9 +830,11 @@ def default_fire_params(model: str):
 def default_lbfgs_params(model: str):
     """LbfgsParams used by relax: max_step 0.02 R0 for morse-witten (as FIRE's), 0.1 R0
     pairwise; memory 10 (N = 1000 yardstick: 1371 steps; memory 5: 2625, 20: 1345, each
-    step dearer), a first step of 0.01 R0, and the contact-stiffness preconditioner
-    (mwsim.engine.precondition: MW yardstick at N = 1000, mean over eight starts 348 steps
-    instead of 1413)."""
+    step dearer), a first step of 0.01 R0; for morse-witten the contact-stiffness
+    preconditioner (mwsim.engine.precondition: MW yardstick at N = 1000, mean over eight
+    starts 367 steps instead of 1413), not for pairwise laws (harmonic from random starts,
+    N = 1000: fewer steps, 728/1910/1553 against 1775/2873/1769, but more time: their
+    evaluation costs less than its CG)."""
     from mwsim.engine.lbfgs import LbfgsParams
     if canonical_model_name(model) == "morse-witten":
         return LbfgsParams(max_step=0.02, precondition=True)
@@ -1086,7 +1086,6 @@ def _lbfgs_stage(force_fn, state, lparams, fparams, force_tol, max_steps, log_ev
     preconditioner is built at every step from the last evaluation (``last["ev"]``)."""
     from mwsim.engine.fire import FireState
     from mwsim.engine.lbfgs import lbfgs_relax
-    from mwsim.engine.precondition import preconditioner_for
 
     precondition = None
     if lparams.precondition:
