@@ -298,16 +298,27 @@ def _contact_keys(cs, n_bubbles: int, n_walls: int) -> np.ndarray:
 
 
 @njit(cache=True)
-def _match_keys(prev_sorted, prev_F_sorted, keys):
-    """Warm start: F of each key in the previous (sorted) table, 0 for a new contact."""
-    out = np.zeros(keys.shape[0])
+def _match_index(prev_sorted, order, keys):
+    """Row in the previous table (``order``: its sort permutation) of each key, −1 for a
+    new contact."""
+    out = np.full(keys.shape[0], -1, np.int64)
     n = prev_sorted.shape[0]
     if n == 0:
         return out
     for c in range(keys.shape[0]):
         i = np.searchsorted(prev_sorted, keys[c])
         if i < n and prev_sorted[i] == keys[c]:
-            out[c] = prev_F_sorted[i]
+            out[c] = order[i]
+    return out
+
+
+@njit(cache=True)
+def _carry(values, index):
+    """values[index] per contact, 0 where index is −1 (a new contact)."""
+    out = np.zeros(index.shape[0])
+    for c in range(index.shape[0]):
+        if index[c] >= 0:
+            out[c] = values[index[c]]
     return out
 
 
@@ -463,34 +474,37 @@ class ForceField:
                              np.ascontiguousarray(sc.box.lengths, np.float64), self._wpts,
                              self._wnrm, float(margin), reach, bulge)
 
-    def _warm_start(self, keys, values=None):
-        """Per-contact ``values`` of the last evaluation (default its forces) on the
-        contacts ``keys`` (0 for new contacts)."""
-        values = self._prev_F if values is None else values
+    def _previous_index(self, keys):
+        """Row of each contact ``keys`` in the last evaluation's table (−1: new contact)."""
         prev = self._prev_keys
         if prev.shape == keys.shape and np.array_equal(prev, keys):
-            return values.copy()        # same contact table as the last evaluation
+            return np.arange(keys.shape[0])     # same contact table as the last evaluation
         ps, cur = self._prev_source, self._last_source
         if ps is not None and cur is not None and ps[0] == cur[0] and ps[2] == cur[2]:
             # same neighbour list: contacts are identified by their candidate index
-            lookup = np.zeros(cur[2])
-            lookup[ps[1]] = values
-            return lookup[cur[1]]
+            row = np.full(cur[2], -1, np.int64)
+            row[ps[1]] = np.arange(prev.shape[0])
+            return row[cur[1]]
         order = np.argsort(prev, kind="stable")
-        return _match_keys(prev[order], values[order], keys)
+        return _match_index(prev[order], order, keys)
+
+    def _warm_start(self, keys):
+        """Forces of the last evaluation on the contacts ``keys`` (0 for new contacts)."""
+        return _carry(self._prev_F, self._previous_index(keys))
 
     def _predicted_forces(self, keys, cs):
         """Warm start of the MW solve: the last forces moved along each contact's own
         stiffness, F ≈ F_prev − k (δ − δ_prev), k = 1/(−s'(f_a) − s'(f_b))
-        (:func:`mwsim.engine.precondition.mw_contact_stiffness`; the Green coupling
-        between contacts left to Newton), clipped at 0; contacts new or unloaded last
-        time start from their last force (0)."""
-        F = self._warm_start(keys)
+        (:func:`mwsim.engine.precondition.film_compliance`; the Green coupling between
+        contacts left to Newton), clipped at 0; contacts new or unloaded last time start
+        from their last force (0). The last table is matched once for both."""
+        row = self._previous_index(keys)
+        F = _carry(self._prev_F, row)
         if self._prev_gap is None or not PREDICT_WARM_START:
             return F
-        gap_prev = self._warm_start(keys, self._prev_gap)
         _predict_forces(np.ascontiguousarray(cs.a), np.ascontiguousarray(cs.b),
-                        self.scene.radii, np.ascontiguousarray(cs.gap), gap_prev, F)
+                        self.scene.radii, np.ascontiguousarray(cs.gap),
+                        _carry(self._prev_gap, row), F)
         return F
 
     def _net(self, positions, cs, F):
