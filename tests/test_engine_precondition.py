@@ -215,3 +215,24 @@ def test_predicted_warm_start_saves_newton_iterations(monkeypatch):
         its[flag], forces[flag] = ff.inner_iterations, ev.forces
     assert its[True] < 0.9 * its[False]           # 143 against 176 when written
     np.testing.assert_allclose(forces[True], forces[False], atol=1e-11)
+
+
+def test_preconditioner_does_not_depend_on_the_thread_count(packing_eval):
+    """The mat-vec, the stiffness and the entry terms run in parallel over bubbles,
+    contacts or entries, each output summed by one thread in a fixed order: one and two
+    numba threads give P r bit for bit alike (so relaxations do not depend on them)."""
+    import numba
+
+    sc, ev = packing_eval
+    r = np.random.default_rng(5).normal(size=(sc.n_bubbles, 3))
+    old = numba.get_num_threads()
+    out = []
+    try:
+        for threads in (1, min(2, numba.config.NUMBA_NUM_THREADS)):
+            numba.set_num_threads(threads)
+            P = preconditioner_for(ev, sc.radii, True)
+            out.append((P.apply(r), P.iterations, contact_stiffness(ev, sc.radii, True)))
+    finally:
+        numba.set_num_threads(old)
+    assert out[0][1] == out[1][1] > 0
+    assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][2], out[1][2])

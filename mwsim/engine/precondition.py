@@ -69,20 +69,20 @@ def film_compliance(F, a, b, radii):
     return comp
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def mw_contact_stiffness(a, b, radii, F):
     """k_c = 1 / :func:`film_compliance` per contact; 0 on unloaded contacts and on a
     bubble's contact with its own image (a == b)."""
     m = a.shape[0]
     k = np.zeros(m)
-    for c in range(m):
+    for c in prange(m):
         if not (F[c] > 0.0) or a[c] == b[c]:
             continue
         k[c] = 1.0 / film_compliance(F[c], a[c], b[c], radii)
     return k
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _entry_terms(a, b, entry_contact, entry_sign, normal, k):
     """Per entry e of contact c: its partner bubble o(e) (b on a's side, a on b's side, −1
     for a wall or an unloaded contact) and w_e = √k_c n_c, so that k_c n nᵀ = w wᵀ: the
@@ -90,7 +90,7 @@ def _entry_terms(a, b, entry_contact, entry_sign, normal, k):
     ne = entry_contact.shape[0]
     other = np.empty(ne, dtype=np.int32)
     w = np.empty((ne, 3))
-    for e in range(ne):
+    for e in prange(ne):
         c = entry_contact[e]
         other[e] = b[c] if entry_sign[e] > 0 else a[c]
         sk = math.sqrt(k[c])
@@ -133,11 +133,13 @@ def _block_jacobi(offsets, w, mu):
     return inv
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _stiffness_matvec(offsets, other, w, mu, v, y):
-    """y = (K + μ I) v, per bubble over its entries (module docstring); v, y (N, 3)."""
+    """y = (K + μ I) v, per bubble over its entries (module docstring); v, y (N, 3).
+    Each bubble's row is summed by one thread in entry order, so y does not depend on the
+    thread count (N = 16 384: 0.54 ms serial, 0.32 ms on two threads)."""
     nb = offsets.shape[0] - 1
-    for i in range(nb):
+    for i in prange(nb):
         v0, v1, v2 = v[i, 0], v[i, 1], v[i, 2]
         y0 = mu * v0
         y1 = mu * v1

@@ -43,7 +43,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from mwsim.engine.inner import InnerProblem, solve_contact_forces
 from mwsim.engine.precondition import film_compliance, preconditioner_for
@@ -327,12 +327,12 @@ def _carry(values, index):
 PREDICT_WARM_START = True
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _predict_forces(a, b, radii, gap, gap_prev, F):
     """In place, on contacts loaded last time: F ← max(0, F − k (δ − δ_prev)) with the
     contact's flat-film stiffness k = 1/(−s'(F/R_a) − s'(F/R_b)) (walls: a's side only;
     :func:`mwsim.engine.precondition.film_compliance`)."""
-    for c in range(F.shape[0]):
+    for c in prange(F.shape[0]):
         f = F[c]
         if not (f > 0.0) or a[c] == b[c]:
             continue
