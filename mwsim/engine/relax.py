@@ -383,9 +383,9 @@ class ForceField:
     ``inner_tol``: projected-gradient tolerance of the MW inner solve (a length, default
     1e-13 · max R); ``adaptive_inner``: loosen it to FIRE_INNER_FRACTION = 1e-2 × the last
     residual (at most ``inner_tol_max``: FIRE_INNER_TOL_MAX = 1e-5, LBFGS_INNER_TOL_MAX =
-    1e-4 during relax's L-BFGS stage) while far from equilibrium. Keeps the last forces to warm-start the next evaluation, and each bubble's
-    load Σ_c F_c, which bounds how far its free surface can bulge (the reach that decides
-    which open gaps are candidates).
+    1e-4 during relax's L-BFGS stage) while far from equilibrium. Keeps the last forces to
+    warm-start the next evaluation, and each bubble's load Σ_c F_c, which bounds how far
+    its free surface can bulge (the reach that decides which open gaps are candidates).
     """
 
     def __init__(self, scene: Scene, model: str = "morse-witten", *, neighbours: str = "auto",
@@ -554,8 +554,9 @@ class ForceField:
             keys = _contact_keys(cs, n, len(sc.walls))
             tol = self.inner_tol
             if self.adaptive_inner:
-                # FIRE far from equilibrium needs forces only to a fraction of the residual
-                # (the inner gradient is a length; forces follow with stiffness ~ 1)
+                # far from equilibrium FIRE and L-BFGS need forces only to a fraction of
+                # the residual (the inner gradient is a length; forces follow with
+                # stiffness ~ 1)
                 tol = min(self.inner_tol_max, max(tol, FIRE_INNER_FRACTION * self._last_residual))
             if self._next_tol is not None:
                 tol, self._next_tol = self._next_tol, None
@@ -1120,11 +1121,11 @@ def _lbfgs_stage(force_fn, state, lparams, fparams, force_tol, max_steps, log_ev
             if frame_observer is not None:
                 frame_observer(step, FireState.start(x, fparams, step), last["ev"], residual)
 
-    ff.inner_tol_max = LBFGS_INNER_TOL_MAX
+    bound, ff.inner_tol_max = ff.inner_tol_max, LBFGS_INNER_TOL_MAX
     try:
         return lbfgs_relax(force_fn, state.positions, lparams, force_tol=force_tol,
                            max_steps=max(0, max_steps - int(state.step)),
                            observer=lbfgs_observer, step0=int(state.step),
                            precondition=precondition)
     finally:
-        ff.inner_tol_max = FIRE_INNER_TOL_MAX
+        ff.inner_tol_max = bound            # what the FIRE stages after it use
