@@ -236,20 +236,3 @@ def test_preconditioner_does_not_depend_on_the_thread_count(packing_eval):
         numba.set_num_threads(old)
     assert out[0][1] == out[1][1] > 0
     assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][2], out[1][2])
-
-
-def test_lbfgs_stage_loosens_the_inner_tolerance_to_its_own_bound():
-    """Far from equilibrium relax's L-BFGS stage solves the MW inner problem to 1e-2 × the
-    residual up to LBFGS_INNER_TOL_MAX (looser than FIRE's bound), tightens it as the
-    residual falls, still converges to 1e-10, and hands the FIRE bound back afterwards."""
-    sc = random_packing(120, 0.75, 0.1, seed=3)
-    ff = ForceField(sc, "morse-witten")
-    tols = []
-    r = relax(sc, "mw", method="lbfgs", force_field=ff, warn=False,
-              observer=lambda step, x, res: tols.append((res, ff.last_inner_tol)))
-    assert r.converged and r.residual < 1e-10
-    bound = relax_module.LBFGS_INNER_TOL_MAX
-    assert tols[0][0] > bound / relax_module.FIRE_INNER_FRACTION   # starts far out
-    assert max(t for _, t in tols) == bound > relax_module.FIRE_INNER_TOL_MAX
-    assert min(t for _, t in tols) < 1e-9
-    assert ff.inner_tol_max == relax_module.FIRE_INNER_TOL_MAX

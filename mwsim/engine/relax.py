@@ -71,10 +71,6 @@ METHODS = ("fire", "newton", "lbfgs")
 FIRE_INNER_FRACTION = 1e-2
 #: ... but never looser than this (a length, R0).
 FIRE_INNER_TOL_MAX = 1e-5
-#: the same bound during relax's L-BFGS stage: 1.25 instead of 1.87 Newton iterations per
-#: solve at N = 16 384; over yardstick starts the same steps (N = 1000, eight: 2677 against
-#: 2768; 4096, three: 2073 against 2050) in 4-7 % less time (docs/engine.md "Performance")
-LBFGS_INNER_TOL_MAX = 1e-4
 
 
 # ---------------------------------------------------------------------------
@@ -382,10 +378,10 @@ class ForceField:
     ``neighbours``: "auto" | "cells" | "brute" (mwsim.geometry.NeighbourList);
     ``inner_tol``: projected-gradient tolerance of the MW inner solve (a length, default
     1e-13 · max R); ``adaptive_inner``: loosen it to FIRE_INNER_FRACTION = 1e-2 × the last
-    residual (at most ``inner_tol_max``: FIRE_INNER_TOL_MAX = 1e-5, LBFGS_INNER_TOL_MAX =
-    1e-4 during relax's L-BFGS stage) while far from equilibrium. Keeps the last forces to
-    warm-start the next evaluation, and each bubble's load Σ_c F_c, which bounds how far
-    its free surface can bulge (the reach that decides which open gaps are candidates).
+    residual (at most FIRE_INNER_TOL_MAX = 1e-5) while far from equilibrium (relax's FIRE
+    stages). Keeps the last forces to warm-start the next evaluation, and each bubble's
+    load Σ_c F_c, which bounds how far its free surface can bulge (the reach that decides
+    which open gaps are candidates).
     """
 
     def __init__(self, scene: Scene, model: str = "morse-witten", *, neighbours: str = "auto",
@@ -400,7 +396,6 @@ class ForceField:
         self.inner_tol = (1e-13 * float(scene.radii.max()) if scene.n_bubbles else 1e-13) \
             if inner_tol is None else float(inner_tol)
         self.adaptive_inner = bool(adaptive_inner)
-        self.inner_tol_max = FIRE_INNER_TOL_MAX   # loosest adaptive inner tolerance
         self._last_residual = math.inf
         self._next_tol = None            # one-shot inner tolerance (restarts)
         self.last_inner_tol = self.inner_tol
@@ -554,10 +549,9 @@ class ForceField:
             keys = _contact_keys(cs, n, len(sc.walls))
             tol = self.inner_tol
             if self.adaptive_inner:
-                # far from equilibrium FIRE and L-BFGS need forces only to a fraction of
-                # the residual (the inner gradient is a length; forces follow with
-                # stiffness ~ 1)
-                tol = min(self.inner_tol_max, max(tol, FIRE_INNER_FRACTION * self._last_residual))
+                # FIRE far from equilibrium needs forces only to a fraction of the residual
+                # (the inner gradient is a length; forces follow with stiffness ~ 1)
+                tol = min(FIRE_INNER_TOL_MAX, max(tol, FIRE_INNER_FRACTION * self._last_residual))
             if self._next_tol is not None:
                 tol, self._next_tol = self._next_tol, None
             self.last_inner_tol = tol
@@ -1121,11 +1115,7 @@ def _lbfgs_stage(force_fn, state, lparams, fparams, force_tol, max_steps, log_ev
             if frame_observer is not None:
                 frame_observer(step, FireState.start(x, fparams, step), last["ev"], residual)
 
-    bound, ff.inner_tol_max = ff.inner_tol_max, LBFGS_INNER_TOL_MAX
-    try:
-        return lbfgs_relax(force_fn, state.positions, lparams, force_tol=force_tol,
-                           max_steps=max(0, max_steps - int(state.step)),
-                           observer=lbfgs_observer, step0=int(state.step),
-                           precondition=precondition)
-    finally:
-        ff.inner_tol_max = bound            # what the FIRE stages after it use
+    return lbfgs_relax(force_fn, state.positions, lparams, force_tol=force_tol,
+                       max_steps=max(0, max_steps - int(state.step)),
+                       observer=lbfgs_observer, step0=int(state.step),
+                       precondition=precondition)
