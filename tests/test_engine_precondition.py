@@ -219,8 +219,9 @@ def test_predicted_warm_start_saves_newton_iterations(monkeypatch):
 
 def test_preconditioner_does_not_depend_on_the_thread_count(packing_eval):
     """The mat-vec, the stiffness and the entry terms run in parallel over bubbles,
-    contacts or entries, each output summed by one thread in a fixed order: one and two
-    numba threads give P r bit for bit alike (so relaxations do not depend on them)."""
+    contacts or entries, each output summed by one thread in a fixed order, and the CG's
+    dot products over NCHUNK fixed blocks of bubbles: one and two numba threads give P r
+    bit for bit alike (so relaxations do not depend on them)."""
     import numba
 
     sc, ev = packing_eval

@@ -26,7 +26,9 @@ L-BFGS with a scalar H₀ crawls along; P amplifies them.
   to a relative residual of CG_RTOL = 1e-2 (~10 iterations at N = 1000; in the engine over
   the eight starts: 367 steps and 16.0 s in all, against 353 steps and 19.3 s at 1e-3),
   matrix-free over the per-bubble contact lists: y_b = μ v_b + Σ_{e ∈ b}
-  k_e n_e (n_e · (v_b − v_{o(e)})), o(e) the partner bubble (none for a wall). A truncated
+  k_e n_e (n_e · (v_b − v_{o(e)})), o(e) the partner bubble (none for a wall); each
+  iteration is three parallel passes over NCHUNK fixed blocks of bubbles, the same bits
+  for any thread count (:func:`stiffness_pcg`). A truncated
   CG iterate x_k from zero is the (K + μI)-orthogonal projection of the exact solution onto
   the Krylov space, so vᵀ P v = x_kᵀ (K + μI) x_k > 0: the steepest-descent fallback P r
   goes downhill; a two-loop direction that does not (p · r ≤ 0) drops the memory, as
@@ -133,6 +135,42 @@ def _block_jacobi(offsets, w, mu):
     return inv
 
 
+#: fixed number of blocks of bubbles over which the CG's vector passes run in parallel:
+#: each dot product is summed block by block in bubble order and the block sums in block
+#: order (:func:`_ordered_sum`), so P v is the same for any thread count, bit for bit
+NCHUNK = 16
+
+
+@njit(cache=True)
+def _ordered_sum(part):
+    """Σ part in index order (a plain loop: ``part.sum()`` inside a parallel kernel becomes a
+    parallel reduction whose rounding depends on the thread count)."""
+    tot = 0.0
+    for t in range(part.shape[0]):
+        tot += part[t]
+    return tot
+
+
+@njit(cache=True, inline="always")
+def _row_product(offsets, other, w, mu, v, i):
+    """Row i of (K + μ I) v: μ v_i + Σ_{e∈i} w_e (w_e · (v_i − v_{o(e)})) (a wall: v_i)."""
+    v0, v1, v2 = v[i, 0], v[i, 1], v[i, 2]
+    y0 = mu * v0
+    y1 = mu * v1
+    y2 = mu * v2
+    for e in range(offsets[i], offsets[i + 1]):
+        w0, w1, w2 = w[e, 0], w[e, 1], w[e, 2]
+        j = other[e]
+        if j >= 0:
+            t = w0 * (v0 - v[j, 0]) + w1 * (v1 - v[j, 1]) + w2 * (v2 - v[j, 2])
+        else:
+            t = w0 * v0 + w1 * v1 + w2 * v2
+        y0 += t * w0
+        y1 += t * w1
+        y2 += t * w2
+    return y0, y1, y2
+
+
 @njit(cache=True, parallel=True)
 def _stiffness_matvec(offsets, other, w, mu, v, y):
     """y = (K + μ I) v, per bubble over its entries (module docstring); v, y (N, 3).
@@ -140,81 +178,81 @@ def _stiffness_matvec(offsets, other, w, mu, v, y):
     thread count (N = 16 384: 0.54 ms serial, 0.32 ms on two threads)."""
     nb = offsets.shape[0] - 1
     for i in prange(nb):
-        v0, v1, v2 = v[i, 0], v[i, 1], v[i, 2]
-        y0 = mu * v0
-        y1 = mu * v1
-        y2 = mu * v2
-        for e in range(offsets[i], offsets[i + 1]):
-            w0, w1, w2 = w[e, 0], w[e, 1], w[e, 2]
-            j = other[e]
-            if j >= 0:
-                t = w0 * (v0 - v[j, 0]) + w1 * (v1 - v[j, 1]) + w2 * (v2 - v[j, 2])
-            else:
-                t = w0 * v0 + w1 * v1 + w2 * v2
-            y0 += t * w0
-            y1 += t * w1
-            y2 += t * w2
-        y[i, 0] = y0
-        y[i, 1] = y1
-        y[i, 2] = y2
+        y[i, 0], y[i, 1], y[i, 2] = _row_product(offsets, other, w, mu, v, i)
 
 
-@njit(cache=True)
-def _jacobi_apply(inv, r, z):
-    """z_b = D_b⁻¹ r_b per bubble; returns r·z."""
+@njit(cache=True, parallel=True)
+def _matvec_dot(offsets, other, w, mu, p, q):
+    """q = (K + μ I) p and p · q, in one parallel pass over NCHUNK blocks of bubbles."""
+    nb = offsets.shape[0] - 1
+    part = np.zeros(NCHUNK)
+    for t in prange(NCHUNK):
+        acc = 0.0
+        for i in range(t * nb // NCHUNK, (t + 1) * nb // NCHUNK):
+            y0, y1, y2 = _row_product(offsets, other, w, mu, p, i)
+            q[i, 0] = y0
+            q[i, 1] = y1
+            q[i, 2] = y2
+            acc += p[i, 0] * y0 + p[i, 1] * y1 + p[i, 2] * y2
+        part[t] = acc
+    return _ordered_sum(part)
+
+
+@njit(cache=True, parallel=True)
+def _step_and_precondition(inv, alpha, p, q, x, r, z):
+    """x += α p, r −= α q, z = D⁻¹ r (block Jacobi) in one parallel pass; returns (r·r, r·z)."""
     nb = inv.shape[0]
-    tot = 0.0
-    for i in range(nb):
-        r0, r1, r2 = r[i, 0], r[i, 1], r[i, 2]
-        for d in range(3):
-            zd = inv[i, d, 0] * r0 + inv[i, d, 1] * r1 + inv[i, d, 2] * r2
-            z[i, d] = zd
-            tot += zd * r[i, d]
-    return tot
+    rr_part = np.zeros(NCHUNK)
+    rz_part = np.zeros(NCHUNK)
+    for t in prange(NCHUNK):
+        rr = 0.0
+        rz = 0.0
+        for i in range(t * nb // NCHUNK, (t + 1) * nb // NCHUNK):
+            for d in range(3):
+                x[i, d] += alpha * p[i, d]
+                r[i, d] -= alpha * q[i, d]
+            r0, r1, r2 = r[i, 0], r[i, 1], r[i, 2]
+            for d in range(3):
+                zd = inv[i, d, 0] * r0 + inv[i, d, 1] * r1 + inv[i, d, 2] * r2
+                z[i, d] = zd
+                rr += r[i, d] * r[i, d]
+                rz += zd * r[i, d]
+        rr_part[t] = rr
+        rz_part[t] = rz
+    return _ordered_sum(rr_part), _ordered_sum(rz_part)
 
 
-@njit(cache=True)
-def _sumsq(r):
-    t = 0.0
-    for i in range(r.shape[0]):
+@njit(cache=True, parallel=True)
+def _next_direction(z, beta, p):
+    """p = z + β p."""
+    for i in prange(p.shape[0]):
         for d in range(3):
-            t += r[i, d] * r[i, d]
-    return t
+            p[i, d] = z[i, d] + beta * p[i, d]
 
 
 @njit(cache=True)
 def stiffness_pcg(offsets, other, w, mu, inv, rhs, rtol, maxiter):
     """x ≈ (K + μ I)⁻¹ rhs by block-Jacobi PCG from x = 0, stopped at |r| ≤ rtol |rhs|
-    (rhs, x: (N, 3)). Returns (x, iterations)."""
+    (rhs, x: (N, 3)). Returns (x, iterations). Three parallel passes per iteration (the
+    mat-vec with p·q; the update of x and r with D⁻¹ r, r·r and r·z; the new direction),
+    their sums taken over NCHUNK fixed blocks: the same bits for any thread count."""
     nb = rhs.shape[0]
     x = np.zeros((nb, 3))
     r = rhs.copy()
     z = np.empty((nb, 3))
     q = np.empty((nb, 3))
-    r0 = _sumsq(r)
+    r0, rz = _step_and_precondition(inv, 0.0, x, x, x, r, z)    # x = 0: z = D⁻¹ r only
     if r0 == 0.0:
         return x, 0
-    rz = _jacobi_apply(inv, r, z)
     p = z.copy()
     for it in range(maxiter):
-        _stiffness_matvec(offsets, other, w, mu, p, q)
-        pq = 0.0
-        for i in range(nb):
-            for d in range(3):
-                pq += p[i, d] * q[i, d]
-        alpha = rz / pq
-        for i in range(nb):
-            for d in range(3):
-                x[i, d] += alpha * p[i, d]
-                r[i, d] -= alpha * q[i, d]
-        if _sumsq(r) <= rtol * rtol * r0:
+        alpha = rz / _matvec_dot(offsets, other, w, mu, p, q)
+        rr, rz_new = _step_and_precondition(inv, alpha, p, q, x, r, z)
+        if rr <= rtol * rtol * r0:
             return x, it + 1
-        rz_new = _jacobi_apply(inv, r, z)
         beta = rz_new / rz
         rz = rz_new
-        for i in range(nb):
-            for d in range(3):
-                p[i, d] = z[i, d] + beta * p[i, d]
+        _next_direction(z, beta, p)
     return x, maxiter
 
 
