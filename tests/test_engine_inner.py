@@ -229,6 +229,29 @@ def test_warm_start_by_candidate_index_equals_matching_by_identity():
     assert np.count_nonzero(by_index) > 0
 
 
+def test_identity_matching_equals_a_sorted_search():
+    """After a neighbour-list rebuild contacts are matched by identity, bucketed by bubble:
+    the same rows as a binary search in the sorted previous keys, with walls, periodic
+    shifts, new contacts and contacts gone."""
+    from mwsim.engine.relax import _keys_kernel, _match_index
+
+    rng = np.random.default_rng(11)
+    nb, nw, m = 40, 2, 300
+    a = rng.integers(0, nb, m)
+    wall = np.where(rng.random(m) < 0.2, rng.integers(0, nw, m), -1)
+    b = np.where(wall >= 0, -1, rng.integers(0, nb, m))
+    shift = rng.integers(-1, 2, (m, 3))
+    every = np.unique(_keys_kernel(a, b, wall, shift, nb, nw))
+    prev = rng.permutation(every[: 2 * len(every) // 3])
+    keys = rng.permutation(every[len(every) // 3:])
+    order = np.argsort(prev, kind="stable")
+    i = np.minimum(np.searchsorted(prev[order], keys), len(prev) - 1)
+    expected = np.where(prev[order][i] == keys, order[i], -1)
+    got = _match_index(prev, keys, (nb + 1) * (nw + 1) * 343, nb)
+    assert np.array_equal(got, expected)
+    assert 0 < np.count_nonzero(got >= 0) < len(keys)
+
+
 def test_a_gap_left_out_by_the_reach_is_found_once_the_bulges_could_close_it():
     """Two bubbles squeezed between plates, side by side with an open gap of 0.03 R0 at
     their equators: each surface bulges out there by f/4π per plate. Starting with no
