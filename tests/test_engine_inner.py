@@ -233,7 +233,7 @@ def test_identity_matching_equals_a_sorted_search():
     """After a neighbour-list rebuild contacts are matched by identity, bucketed by bubble:
     the same rows as a binary search in the sorted previous keys, with walls, periodic
     shifts, new contacts and contacts gone."""
-    from mwsim.engine.relax import _keys_kernel, _match_index
+    from mwsim.engine.relax import _keys_kernel, _match_index, key_stride
 
     rng = np.random.default_rng(11)
     nb, nw, m = 40, 2, 300
@@ -247,7 +247,7 @@ def test_identity_matching_equals_a_sorted_search():
     order = np.argsort(prev, kind="stable")
     i = np.minimum(np.searchsorted(prev[order], keys), len(prev) - 1)
     expected = np.where(prev[order][i] == keys, order[i], -1)
-    got = _match_index(prev, keys, (nb + 1) * (nw + 1) * 343, nb)
+    got = _match_index(prev, keys, key_stride(nb, nw), nb)
     assert np.array_equal(got, expected)
     assert 0 < np.count_nonzero(got >= 0) < len(keys)
 

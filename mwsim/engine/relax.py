@@ -288,6 +288,11 @@ def _keys_kernel(a, b, wall, shift, n_bubbles, n_walls):
     return out
 
 
+def key_stride(n_bubbles: int, n_walls: int) -> int:
+    """Keys per bubble a in :func:`_keys_kernel`'s layout: a key's bubble a is key // this."""
+    return (int(n_bubbles) + 1) * (int(n_walls) + 1) * 343
+
+
 def _contact_keys(cs, n_bubbles: int, n_walls: int) -> np.ndarray:
     """One int64 per contact identity (a, b, wall, periodic shift of b)."""
     # the table's own dtypes (int32 / int8 from the engine, int64 elsewhere): no copies
@@ -300,10 +305,10 @@ def _contact_keys(cs, n_bubbles: int, n_walls: int) -> np.ndarray:
 @njit(cache=True)
 def _match_index(prev, keys, stride, n_bubbles):
     """Row in the previous table ``prev`` of each key (the first such row), −1 for a new
-    contact. A key's bubble a is key // ``stride`` (:func:`_keys_kernel`): the previous rows
+    contact. A key's bubble a is key // ``stride`` (:func:`key_stride`): the previous rows
     are bucketed by a (a counting sort, rows in order within a bucket) and each key is
-    looked up among its own bubble's few rows, O(m) in all (N = 16 384: ~1 ms, against
-    13 ms for an argsort and a binary search per key)."""
+    looked up among its own bubble's few rows, O(m) in all (N = 16 384: 3.2 ms, against
+    13.2 ms for an argsort and a binary search per key)."""
     out = np.full(keys.shape[0], -1, np.int64)
     start = np.zeros(n_bubbles + 1, np.int64)
     for j in range(prev.shape[0]):
@@ -504,7 +509,7 @@ class ForceField:
             row[ps[1]] = np.arange(prev.shape[0])
             return row[cur[1]]
         nb = self.scene.n_bubbles
-        return _match_index(prev, keys, (nb + 1) * (len(self.scene.walls) + 1) * 343, nb)
+        return _match_index(prev, keys, key_stride(nb, len(self.scene.walls)), nb)
 
     def _warm_start(self, keys):
         """Forces of the last evaluation on the contacts ``keys`` (0 for new contacts)."""
