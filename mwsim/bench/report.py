@@ -61,11 +61,12 @@ FULL = dict(pair_sizes=(100, 316, 1000, 3162, 10_000, 31_623, 100_000),
             evolver_lengths=(1.9, 1.85, 1.8, 1.75), packing_count=64, train_count=8)
 #: How the MW scaling rows relax fully: L-BFGS on the radial residual to 1e-10
 #: (mwsim.engine.lbfgs, preconditioned by mwsim.engine.precondition, relax's default for
-#: MW; N = 1000: 358 steps, 1371 without the preconditioner, 4.1× faster than FIRE to 1e-5
-#: then Newton).
+#: MW; N = 1000: 358 steps, 373 since its CG runs in parallel, 1371 without the
+#: preconditioner, 4.1× faster than FIRE to 1e-5 then Newton).
 #: The full report relaxes fully up to N = 16 384, the yardstick's largest size (352 s of a
 #: 736 s report in a fast hour of 2026-12-15, 558 s of 1177 s in a slow one, 614 s of 1354 s
-#: in a slower one the same night; 168 s of 513 s once L-BFGS was preconditioned); its MW grid
+#: in a slower one the same night; 168 s of 513 s once L-BFGS was preconditioned, 171 s of
+#: 612 s in the fifth session's report); its MW grid
 #: skips 10 000 (a full relaxation there took 333 s of the 1204 s report before) to stay
 #: inside 30 minutes on a slow day too.
 MW_FULL = dict(method="lbfgs")

@@ -172,18 +172,10 @@ def _row_product(offsets, other, w, mu, v, i):
 
 
 @njit(cache=True, parallel=True)
-def _stiffness_matvec(offsets, other, w, mu, v, y):
-    """y = (K + μ I) v, per bubble over its entries (module docstring); v, y (N, 3).
-    Each bubble's row is summed by one thread in entry order, so y does not depend on the
-    thread count (N = 16 384: 0.54 ms serial, 0.32 ms on two threads)."""
-    nb = offsets.shape[0] - 1
-    for i in prange(nb):
-        y[i, 0], y[i, 1], y[i, 2] = _row_product(offsets, other, w, mu, v, i)
-
-
-@njit(cache=True, parallel=True)
 def _matvec_dot(offsets, other, w, mu, p, q):
-    """q = (K + μ I) p and p · q, in one parallel pass over NCHUNK blocks of bubbles."""
+    """q = (K + μ I) p and p · q, in one parallel pass over NCHUNK blocks of bubbles; p, q
+    (N, 3). Each bubble's row is summed by one thread in entry order, so q does not depend
+    on the thread count."""
     nb = offsets.shape[0] - 1
     part = np.zeros(NCHUNK)
     for t in prange(NCHUNK):
@@ -300,7 +292,7 @@ class StiffnessPreconditioner:
         """(K + μ I) v, for tests."""
         vv = np.ascontiguousarray(np.reshape(v, (-1, 3)), dtype=np.float64)
         y = np.empty_like(vv)
-        _stiffness_matvec(self.offsets, self.other, self.w, self.mu, vv, y)
+        _matvec_dot(self.offsets, self.other, self.w, self.mu, vv, y)   # the CG's own kernel
         return y.reshape(np.shape(v))
 
 
