@@ -225,9 +225,13 @@ def test_two_body_prerelax_then_morse_witten_reaches_mw_equilibrium():
     assert r.converged and r.residual < 1e-10
     ev = ForceField(sc, "mw").evaluate(r.positions)
     assert ev.residual < 1e-10
-    # the two-body stage alone is the pairwise relaxation of the same scene
-    r2 = relax(sc, "two-body", method="lbfgs", force_tol=relax_module.PRERELAX_TOL, warn=False)
-    assert r2.iterations == pre["steps"]
+    # the stage (fused pairwise forces) ends in two-body force balance by relax's own
+    # pairwise evaluation (contact table), a separate code path
+    x, info = relax_module._prerelax(sc, "morse-witten", "two-body", 100_000, "auto", None)
+    assert info["steps"] == pre["steps"] and info["converged"]
+    end = ForceField(sc, "two-body").evaluate(x).residual
+    start = ForceField(sc, "two-body").evaluate(sc.positions).residual
+    assert end < 1.001 * relax_module.PRERELAX_TOL and start > 10 * relax_module.PRERELAX_TOL
     for model, bad, match in (("mw", "mw", "prerelax must be"), ("mw", "lattice", "unknown model"),
                               ("two-body", "two-body", "model itself")):
         with pytest.raises(InputError, match=match):

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from mwsim.errors import ConvergenceError, InputError
-from mwsim.engine.fire import (FireParams, FireState, fire_relax, fire_relax_pairwise,
-                               pairwise_force_fn)
+from mwsim.engine.fire import (FireParams, FireState, FusedPairwiseForces, fire_relax,
+                               fire_relax_pairwise, pairwise_force_fn)
 from mwsim.geometry import Box, plates
 from mwsim.models.pairwise import PairwiseLaw
 
@@ -111,6 +111,44 @@ def test_fused_equals_generic_with_walls_and_body_forces():
     # the body forces are balanced by the top plate: total wall force = −Σ body
     F, _ = pairwise_force_fn(rad, box, law, walls)(fus.positions)
     assert np.allclose(F.sum(axis=0), -body.sum(axis=0), atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["two-body", "harmonic", "hertz"])
+def test_fused_pairwise_forces_equal_the_obvious_path(name):
+    """FusedPairwiseForces (the prerelax stage's force function) gives the forces and
+    energy of pairwise_force_fn (contact table, np.add.at) at every call along a path that
+    moves bubbles past skin/2 (list rebuilt: new contacts), with walls and body forces
+    (brute list) and in a periodic bidisperse packing (cell list, bubbles renumbered)."""
+    pos_s, rad_s, box_s, walls, body = slab()
+    pos_b, rad_b, box_b = bidisperse(300, seed=2)
+    rng = np.random.default_rng(4)
+    for pos, rad, box, w, b in ((pos_s, rad_s, box_s, walls, body),
+                                (pos_b, rad_b, box_b, None, None)):
+        law = PairwiseLaw(name)
+        fused = FusedPairwiseForces(rad, box, law, w, b, skin=0.3)
+        ref = pairwise_force_fn(rad, box, law, w, b, method="brute")
+        x = pos.copy()
+        for step in range(6):
+            F, U = fused(x)
+            F0, U0 = ref(x)
+            assert np.max(np.abs(F - F0)) < 1e-12 * max(1.0, np.max(np.abs(F0)))
+            assert U == pytest.approx(U0, rel=1e-12)
+            x = x + rng.normal(scale=0.06, size=x.shape)      # ~0.1 per step: rebuilds
+        assert fused.n_builds >= 2 and np.any(np.abs(F0) > 1e-3)
+
+
+def test_fused_pairwise_forces_do_not_depend_on_the_thread_count():
+    from numba import get_num_threads, set_num_threads
+    pos, rad, box = bidisperse(400, seed=9)
+    old = get_num_threads()
+    out = []
+    try:
+        for t in (1, old):
+            set_num_threads(t)
+            out.append(FusedPairwiseForces(rad, box, "two-body")(pos))
+    finally:
+        set_num_threads(old)
+    assert np.array_equal(out[0][0], out[1][0]) and out[0][1] == out[1][1]
 
 
 def test_two_threads_give_the_same_state():

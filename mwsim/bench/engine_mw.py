@@ -8,7 +8,7 @@ radii, gas fraction 0.70, force_tol 1e-10; method "fire"; "newton": FIRE to
 max |r| = NEWTON_START = 1e-5, then Newton — dense below 3000 unknowns, Newton–Krylov
 above; "lbfgs": L-BFGS on the radial residual, mwsim.engine.lbfgs; or "two-body+lbfgs":
 ``relax(..., method="lbfgs", prerelax="two-body")``, the two-body law relaxed first by
-L-BFGS to PRERELAX_TOL = 1e-6, then MW L-BFGS from there, both stages in the MW time and
+L-BFGS to PRERELAX_TOL = 1e-3, then MW L-BFGS from there, both stages in the MW time and
 the two-body steps in their own column). Reported: steps
 (FIRE or L-BFGS steps + Newton iterations), total seconds, ms per step,
 µs per bubble-step (of the MW stage), the ratio MW time / pairwise time (target ≤ 5), and memory per bubble

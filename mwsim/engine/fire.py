@@ -507,6 +507,99 @@ def pairwise_force_fn(radii, box, law, walls=None, body_forces=None, skin=PAIRWI
     return force_fn
 
 
+#: fixed chunks of the candidate pairs in :class:`FusedPairwiseForces` (a fixed number, not
+#: the thread count, so the forces are the same bit for bit on any number of threads)
+PAIR_CHUNKS = 8
+
+
+@njit(cache=True, parallel=True)
+def _pair_forces_chunked(x, radii, pi, pj, svec, law, p0, p1, wpts, wnrm, body, F, Fbuf,
+                         Ubuf):
+    """F ← body + pair forces + wall forces, returns U: the candidate pairs in
+    Fbuf.shape[0] fixed chunks, each into its own buffer, then every bubble's chunk
+    buffers summed in chunk order (both passes in parallel, neither depends on the thread
+    count)."""
+    n = x.shape[0]
+    nchunk = Fbuf.shape[0]
+    m = pi.shape[0]
+    for t in prange(nchunk):
+        Ft = Fbuf[t]
+        for i in range(n):
+            Ft[i, 0] = 0.0
+            Ft[i, 1] = 0.0
+            Ft[i, 2] = 0.0
+        Ubuf[t] = _pair_range(x, radii, pi, pj, svec, law, p0, p1, (m * t) // nchunk,
+                              (m * (t + 1)) // nchunk, Ft)
+    for t in prange(nchunk):
+        for i in range((n * t) // nchunk, (n * (t + 1)) // nchunk):
+            for k in range(3):
+                s = body[i, k]
+                for u in range(nchunk):
+                    s += Fbuf[u, i, k]
+                F[i, k] = s
+    U = 0.0
+    for t in range(nchunk):
+        U += Ubuf[t]
+    U += _wall_forces(x, radii, law, p0, p1, wpts, wnrm, F)
+    return U
+
+
+class FusedPairwiseForces:
+    """``forces(positions) -> (F (N, 3), U)`` for a pairwise law on the fused path: the
+    candidate pairs of :func:`fire_relax_pairwise` (cell list in cell order, rebuilt when a
+    bubble has moved more than skin/2 since the last build) and its pair kernel, in
+    PAIR_CHUNKS fixed chunks (:func:`_pair_forces_chunked`). The same forces as
+    :func:`pairwise_force_fn` up to round-off, at a fraction of the cost (no contact table):
+    the force function of a pairwise L-BFGS (relax's ``prerelax`` stage).
+    ``n_builds``: neighbour-list builds so far."""
+
+    def __init__(self, radii, box, law, walls=None, body_forces=None, skin=PAIRWISE_SKIN,
+                 method="auto"):
+        from mwsim.geometry.walls import as_walls
+        law = _as_law(law)
+        self.radii = np.ascontiguousarray(radii, dtype=np.float64)
+        n = self.radii.shape[0]
+        walls = as_walls(walls)
+        self._wpts = np.ascontiguousarray(walls.points, np.float64).reshape(-1, 3)
+        self._wnrm = np.ascontiguousarray(walls.normals, np.float64).reshape(-1, 3)
+        self._body = _body_array(body_forces, n)
+        self._law = (law.law_id, *law.params)
+        self._half_skin = 0.5 * float(skin)
+        self._builder = _PairBuilder(box, self.radii, float(skin), method)
+        self._ref = None
+        self._list = None
+        self._xs = np.empty((n, 3))
+        self._Fs = np.empty((n, 3))
+        self._rs = np.empty(n)
+        self._bs = np.empty((n, 3))
+        self._Fbuf = np.empty((PAIR_CHUNKS, n, 3))
+        self._Ubuf = np.empty(PAIR_CHUNKS)
+
+    @property
+    def n_builds(self) -> int:
+        return self._builder.n_builds
+
+    def __call__(self, positions):
+        from mwsim.geometry.neighbours import _moved_more_than
+        x = np.ascontiguousarray(positions, dtype=np.float64)
+        if self._ref is None or _moved_more_than(x, self._ref, self._half_skin):
+            self._ref = x.copy()
+            self._list = self._builder.build(self._ref)
+            perm = self._list[0]
+            self._rs[:] = self.radii[perm]
+            _gather_rows(self._body, perm, self._bs)
+        perm, pi, pj, svec = self._list
+        _gather_rows(x, perm, self._xs)
+        law, p0, p1 = self._law
+        U = _pair_forces_chunked(self._xs, self._rs, pi, pj, svec, law, p0, p1, self._wpts,
+                                 self._wnrm, self._bs, self._Fs, self._Fbuf, self._Ubuf)
+        F = np.empty_like(self._Fs)
+        _scatter_rows(self._Fs, perm, F)
+        if not (math.isfinite(U) and np.isfinite(F).all()):
+            raise ConvergenceError("non-finite forces in the fused pairwise path")
+        return F, float(U)
+
+
 @njit(cache=True)
 def _gather_rows(src, perm, dst):
     """dst[k] = src[perm[k]] for (N,3) arrays."""

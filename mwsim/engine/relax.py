@@ -910,16 +910,19 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
         FIRE steps (what a trajectory frame and an exact restart need), and once at the
         end with ``fire_state`` None and the final evaluation.
     prerelax : None (default) or a pairwise model ("two-body", "harmonic", "hertz") relaxed
-        first, by L-BFGS to max |r| < PRERELAX_TOL = 1e-6 γR0, from whose positions
+        first, by L-BFGS to max |r| < PRERELAX_TOL = 1e-3 γR0, from whose positions
         ``model`` then relaxes to ``force_tol`` as usual: a continuation through a cheaper
         model. Its use: scenes that start far outside MW validity (random positions, large
         overlaps) — relaxed directly, such a start meets loaded contacts closer than 15°
         (ContactGeometryError) or no inner solution; ``prerelax="two-body"`` relaxes it in
-        one call (the yardstick packing at N = 300 from its random start: 711 two-body +
-        434 MW L-BFGS steps, 0.8 s). From an already relaxed pairwise packing it does not
-        save MW steps on average: on the relaxed MW yardstick at N = 1000, 681, 870, 1121,
-        1270 MW steps for seeds 0–3 against 1369, 816, 1584, 1051 without it
-        (docs/engine.md "Performance"). The final state is an equilibrium of ``model``,
+        one call (the yardstick packing at N = 300 from its random starts 0–2: 396, 893,
+        539 two-body + 110, 137, 257 MW L-BFGS steps, 0.3–0.6 s). From the relaxed
+        harmonic yardstick it also saves MW steps at large N: over eight starts 1003
+        against 1429 MW steps at N = 4096 (MW / pairwise 6.1 against 8.0, the stage
+        included), over three 2077 against 3721 at 16 384 (7.7 against 12.1); at 1000,
+        308 against 335 (3.5 against 4.1; docs/engine.md "Performance"). The stage runs
+        on :class:`mwsim.engine.fire.FusedPairwiseForces` (see :func:`_prerelax`). The
+        final state is an equilibrium of ``model``,
         in general another local minimum than without the stage. ``info["prerelax"]``
         holds its model, steps, seconds and residual; the stage has its own budget of
         ``max_steps``. Not with ``fire_state`` (a restart continues the main stage).
@@ -1090,14 +1093,25 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
               **({"prerelax": pre_info} if pre_info is not None else {})})
 
 
-#: residual (γR0) to which relax's ``prerelax`` stage takes its pairwise model
-PRERELAX_TOL = 1e-6
+#: residual (γR0) to which relax's ``prerelax`` stage takes its pairwise model: near a
+#: minimum of it is enough, the model's own stage rearranges from a residual of ~5e-2
+#: either way (yardstick, N = 4096, eight starts: as many MW steps after 1e-3 as after
+#: 1e-6, the stage 2.3× shorter; docs/engine.md "Performance")
+PRERELAX_TOL = 1e-3
 PRERELAX_MODELS = ("two-body", "harmonic", "hertz")
 
 
 def _prerelax(scene, model, prerelax, max_steps, neighbours, fire_state):
     """relax's continuation stage: ``scene`` relaxed under the pairwise ``prerelax`` by
-    L-BFGS to PRERELAX_TOL; returns (its positions, info dict)."""
+    L-BFGS to PRERELAX_TOL; returns (its positions, info dict).
+
+    The stage runs on the fused pairwise forces (:class:`mwsim.engine.fire.
+    FusedPairwiseForces`: no contact table, ~2.3× cheaper per step than relax's pairwise
+    path at N = 4096), with relax's pairwise L-BFGS parameters; should L-BFGS stall, the
+    fused pairwise FIRE goes on from there, as relax does."""
+    from mwsim.engine.fire import FusedPairwiseForces, fire_relax_pairwise
+    from mwsim.engine.lbfgs import lbfgs_relax
+
     pre = canonical_model_name(prerelax) if isinstance(prerelax, str) else prerelax
     if pre not in PRERELAX_MODELS:
         raise InputError(f"prerelax must be None or one of {PRERELAX_MODELS}, got {prerelax!r}")
@@ -1107,12 +1121,24 @@ def _prerelax(scene, model, prerelax, max_steps, neighbours, fire_state):
         raise InputError("prerelax cannot be combined with fire_state (a restart continues "
                          "the main stage from its saved state)")
     t0 = time.perf_counter()
-    r = relax(scene, pre, method="lbfgs", force_tol=PRERELAX_TOL,
-              max_steps=max_steps, neighbours=neighbours, warn=False)
-    info = {"model": pre, "steps": int(r.iterations), "seconds": time.perf_counter() - t0,
-            "residual": float(r.residual), "converged": bool(r.converged)}
-    log.info("prerelax (%s): %d steps, max |r| = %.3g", pre, r.iterations, r.residual)
-    return r.positions, info
+    law = PairwiseLaw(pre, z=scene.z, k=scene.k)
+    body = scene.body_forces()
+    forces = FusedPairwiseForces(scene.radii, scene.box, law, scene.walls, body,
+                                 method=neighbours)
+    lr = lbfgs_relax(forces, scene.positions, default_lbfgs_params(pre),
+                     force_tol=PRERELAX_TOL, max_steps=max_steps)
+    positions, steps, residual, converged = lr.positions, lr.steps, lr.residual, lr.converged
+    if not converged and steps < max_steps:
+        log.info("prerelax: %s; FIRE goes on from there", lr.reason)
+        fr = fire_relax_pairwise(positions, scene.radii, scene.box, law, scene.walls, body,
+                                 force_tol=PRERELAX_TOL, max_steps=max_steps - steps,
+                                 method=neighbours)
+        positions, steps = fr.state.positions, steps + fr.steps
+        residual, converged = fr.residual, fr.converged
+    info = {"model": pre, "steps": int(steps), "seconds": time.perf_counter() - t0,
+            "residual": float(residual), "converged": bool(converged)}
+    log.info("prerelax (%s): %d steps, max |r| = %.3g", pre, steps, residual)
+    return positions, info
 
 
 def _lbfgs_stage(force_fn, state, lparams, fparams, force_tol, max_steps, log_every, every,

@@ -84,7 +84,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "force_tol": Key("float", "largest per-bubble force residual at convergence (γR0)",
                          default=1e-10, min=0.0, min_open=True),
         "max_steps": Key("int", "iteration budget of the outer relaxation", default=200000, min=1),
-        "prerelax": Key("str", "pairwise model relaxed first (L-BFGS to 1e-6), then the model "
+        "prerelax": Key("str", "pairwise model relaxed first (L-BFGS to 1e-3), then the model "
                         "from there: for starts far outside MW validity", choices=("two-body",
                                                                                 "harmonic",
                                                                                 "hertz")),
