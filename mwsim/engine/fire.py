@@ -551,7 +551,8 @@ class FusedPairwiseForces:
     PAIR_CHUNKS fixed chunks (:func:`_pair_forces_chunked`). The same forces as
     :func:`pairwise_force_fn` up to round-off, at a fraction of the cost (no contact table):
     the force function of a pairwise L-BFGS (relax's ``prerelax`` stage).
-    ``n_builds``: neighbour-list builds so far."""
+    ``n_builds``: neighbour-list builds so far. Memory: the chunk buffers are
+    PAIR_CHUNKS × 24 = 192 B per bubble, plus the renumbered copies (80 B) and the list."""
 
     def __init__(self, radii, box, law, walls=None, body_forces=None, skin=PAIRWISE_SKIN,
                  method="auto"):
