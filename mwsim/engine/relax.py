@@ -918,8 +918,8 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
         one call (the yardstick packing at N = 300 from its random starts 0–2: 396, 893,
         539 two-body + 110, 137, 257 MW L-BFGS steps, 0.3–0.6 s). From the relaxed
         harmonic yardstick it also saves MW steps at large N: over eight starts 1003
-        against 1429 MW steps at N = 4096 (MW / pairwise 6.1 against 8.0, the stage
-        included), over three 2077 against 3721 at 16 384 (7.7 against 12.1); at 1000,
+        against 1429 MW steps at N = 4096 (MW / pairwise 6.1 against 8.3, the stage
+        included), over three 2077 against 3721 at 16 384 (7.7 against 13.0); at 1000,
         308 against 335 (3.5 against 4.1; docs/engine.md "Performance"). The stage runs
         on :class:`mwsim.engine.fire.FusedPairwiseForces` (see :func:`_prerelax`). The
         final state is an equilibrium of ``model``,
