@@ -1020,13 +1020,3 @@ def _check_geometry(p: InnerProblem, F) -> None:
             f"Morse-Witten Green's function diverges as θ → 0 and directions closer than "
             f"{MIN_CONTACT_ANGLE_DEG}° are not allowed (MIN_CONTACT_ANGLE_DEG)",
             bubble=int(b), contacts=(ci, cj), angle_deg=ang)
-
-
-def finish_solution(p: InnerProblem, F, its=0, ncg=0) -> InnerSolution:
-    """x per entry and energies R_b² E_b = R_b² (Φ_b − f·x_b) at forces F."""
-    gofs, G, _ = green_blocks(p.offsets, *p.direction_arrays)
-    xe = np.empty(p.entry_contact.shape[0])
-    pot = np.empty(p.radii.shape[0])
-    _bubble_terms(p.offsets, p.entry_contact, G, gofs, p.radii, F, xe, pot,
-                  np.empty(p.entry_contact.shape[0]))
-    return _energies(p, F, xe, pot, its, ncg)
