@@ -567,6 +567,7 @@ class FusedPairwiseForces:
         self._law = (law.law_id, *law.params)
         self._half_skin = 0.5 * float(skin)
         self._builder = _PairBuilder(box, self.radii, float(skin), method)
+        self._moved_more_than = self._builder.nb._moved_more_than
         self._ref = None
         self._list = None
         self._xs = np.empty((n, 3))
@@ -581,9 +582,8 @@ class FusedPairwiseForces:
         return self._builder.n_builds
 
     def __call__(self, positions):
-        from mwsim.geometry.neighbours import _moved_more_than
         x = np.ascontiguousarray(positions, dtype=np.float64)
-        if self._ref is None or _moved_more_than(x, self._ref, self._half_skin):
+        if self._ref is None or self._moved_more_than(x, self._ref, self._half_skin):
             self._ref = x.copy()
             self._list = self._builder.build(self._ref)
             perm = self._list[0]
