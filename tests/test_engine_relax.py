@@ -240,6 +240,30 @@ def test_two_body_prerelax_then_morse_witten_reaches_mw_equilibrium():
         relax(sc, "mw", prerelax="two-body", fire_state=FireState.start(sc.positions))
 
 
+def test_prerelax_stage_goes_on_with_fire_when_lbfgs_stops_short(monkeypatch):
+    """A stage whose L-BFGS stops unconverged (here cut off after 20 steps, as a stall
+    would) is finished by the fused FIRE from where it stopped, to PRERELAX_TOL in two-body
+    force balance by relax's own evaluation; its steps count both parts."""
+    from mwsim.engine import lbfgs as lbfgs_module
+    from mwsim.engine import relax as relax_module
+
+    calls = []
+    real = lbfgs_module.lbfgs_relax
+
+    def cut_short(*args, **kw):
+        kw["max_steps"] = 20
+        calls.append(real(*args, **kw))
+        return calls[-1]
+
+    monkeypatch.setattr(lbfgs_module, "lbfgs_relax", cut_short)
+    sc = random_packing(60, 0.72, 0.1, seed=3)
+    x, info = relax_module._prerelax(sc, "morse-witten", "two-body", 100_000, "auto", None)
+    assert len(calls) == 1 and not calls[0].converged and calls[0].steps == 20
+    assert info["converged"] and info["residual"] < relax_module.PRERELAX_TOL
+    assert info["steps"] > 20
+    assert ForceField(sc, "two-body").evaluate(x).residual < 1.001 * relax_module.PRERELAX_TOL
+
+
 def test_prerelax_relaxes_mw_from_a_random_start():
     """A uniform random start (the yardstick's, φ = 0.70) is far outside MW validity;
     with a two-body stage first, MW relaxes it to force balance in one call."""
