@@ -336,3 +336,112 @@ def test_gershgorin_shortcut_only_passes_definite_blocks():
                                 np.empty(2), np.empty(4))
     assert not _diagonally_dominant(np.array([1.5]), hd, 0, 2, 0, np.arange(2, dtype=np.int32),
                                     free, np.empty(2), np.empty(4))
+
+
+def _state_after_one_newton_step(p, F0):
+    """(F, g, G, gofs, Π*, kernel args) after one projected-Newton step from F0, built from
+    the solve's own parts (restart, CG direction, arc search) so that the local finish can
+    be run on its own (inside the solve it follows that step at once)."""
+    from mwsim.engine import inner as I
+
+    d = p.direction_arrays
+    gofs, G, _ = I.green_blocks(p.offsets, *d)
+    m, ne, nb = p.n_contacts, p.entry_contact.shape[0], p.radii.shape[0]
+    F = np.array(F0, dtype=float)
+    xe, g, pot, hd = np.empty(ne), np.empty(m), np.zeros(nb), np.empty(ne)
+    args = (p.offsets, p.entry_contact, p.c_ent, p.entry_bubble, G, gofs, p.radii)
+    psi = I._evaluate(*args, F, p.gaps, xe, g, pot, hd)
+    dd = np.zeros(m)
+    if I._restart_damped(p.offsets, p.entry_contact, p.entry_bubble, G, gofs, p.radii, F, g,
+                         p.c_ent, dd, np.zeros(nb, np.int32)) > 0:
+        F = dd.copy()
+        psi = I._evaluate(*args, F, p.gaps, xe, g, pot, hd)
+    free = F > 0.0
+    I.pcg(p.offsets, p.entry_contact, p.c_ent, p.entry_bubble, G, gofs, hd, np.zeros(nb),
+          free, g, dd, 1e-2, 4 * m + 50)
+    pg = I.projected_gradient_norm(F, g)
+    ok, psi = I._arc_search(*args, F, p.gaps, g, dd, psi, pg, xe, pot, hd)
+    assert ok
+    return F, g, G, gofs, psi, args
+
+
+def _perturbed_packing_problem(scale=3e-4, seed=2):
+    """The 150-bubble packing with its gaps perturbed by ``scale`` R0: one Newton step from
+    its forces leaves 2 of its 744 contacts above 1e-5 (295 above 1e-6)."""
+    _, _, ev = _packing_problem()
+    p = ev.problem
+    rng = np.random.default_rng(seed)
+    q = InnerProblem(p.radii, p.offsets, p.entry_contact, p.directions(),
+                     p.gaps + scale * rng.standard_normal(p.gaps.size))
+    return q, ev.forces.copy()
+
+
+def test_local_finish_is_an_exact_coordinate_ascent():
+    """From the state after one Newton step, the local finish (Gauss-Seidel on the contacts
+    above its target and the neighbours each update disturbs) brings every |P(g)_c| below
+    the target, raises Π*, keeps g equal to a fresh evaluation (its incremental updates
+    −G_e'e ΔF are eq. interactionlaw's x = s(f) − G f), and names every bubble whose forces
+    it changed (re-evaluating those alone gives the full evaluation)."""
+    from mwsim.engine import inner as I
+
+    q, F0 = _perturbed_packing_problem()
+    F, g, G, gofs, psi0, args = _state_after_one_newton_step(q, F0)
+    target = 1e-8
+    before = np.where(F > 0, np.abs(g), np.maximum(g, 0.0))
+    assert (before > target).sum() > 0
+    F_before = F.copy()
+    touched = np.empty(q.radii.size, np.int32)
+    updates, nt = I._local_finish(*args, F, g, target, 10**6, touched)
+    assert updates > 0 and np.all(F >= 0.0)
+    changed = np.unique(q.entry_bubble[np.isin(q.entry_contact, np.flatnonzero(F != F_before))])
+    assert np.array_equal(np.sort(touched[:nt]), changed)
+    after = np.where(F > 0, np.abs(g), np.maximum(g, 0.0))
+    assert after.max() <= target
+    ne = q.entry_contact.shape[0]
+    g_fresh = np.empty(q.n_contacts)
+    psi1 = I._evaluate(*args, F, q.gaps, np.empty(ne), g_fresh, np.zeros(q.radii.size),
+                       np.empty(ne))
+    np.testing.assert_allclose(g, g_fresh, rtol=0, atol=1e-15)
+    assert psi1 > psi0
+    ne_, nb_ = q.entry_contact.shape[0], q.radii.size
+    xe_full, pot_full, hd_full = np.empty(ne_), np.zeros(nb_), np.empty(ne_)
+    I._evaluate(*args, F, q.gaps, xe_full, np.empty(q.n_contacts), pot_full, hd_full)
+    xe_part, pot_part, hd_part = np.empty(ne_), np.zeros(nb_), np.empty(ne_)
+    I._evaluate(*args, F_before, q.gaps, xe_part, np.empty(q.n_contacts), pot_part, hd_part)
+    g_part = g.copy()
+    psi_part = I._evaluate_bubbles(*args, F, q.gaps, xe_part, g_part, pot_part, hd_part,
+                                   touched, nt)
+    np.testing.assert_allclose(xe_part, xe_full, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(hd_part, hd_full, rtol=1e-15, atol=0)
+    np.testing.assert_allclose(g_part, g_fresh, rtol=0, atol=1e-15)
+    assert abs(psi_part - psi1) <= 1e-14 * abs(psi1)
+    # out of updates: stops early, still an ascent from where it was
+    F2, g2, *_ = _state_after_one_newton_step(q, F0)
+    assert I._local_finish(*args, F2, g2, target, 3, touched)[0] == -1
+    psi2 = I._evaluate(*args, F2, q.gaps, np.empty(ne), g_fresh, np.zeros(q.radii.size),
+                       np.empty(ne))
+    assert psi0 < psi2 <= psi1 + 1e-14
+
+
+def test_loose_solve_ends_in_one_newton_step_and_the_local_finish():
+    """A loose tolerance (relax's FIRE and L-BFGS stages: 1e-5) is met after one global
+    Newton step: the finish drives the contacts it leaves above tol to LOCAL_TARGET × tol
+    (two Newton steps before it, on this problem); the forces are the tight solution's to
+    within what the tolerance allows."""
+    from mwsim.engine import inner as I
+
+    q, F0 = _perturbed_packing_problem()
+    F, g, *_ = _state_after_one_newton_step(q, F0)
+    pg1 = np.where(F > 0, np.abs(g), np.maximum(g, 0.0))
+    assert 0 < (pg1 >= 1e-5).sum() <= I.LOCAL_MAX_FRACTION * q.n_contacts
+    loose = solve_contact_forces(q, F0.copy(), tol=1e-5)
+    assert loose.iterations == 1
+    g = np.bincount(q.entry_contact, weights=q.radii[q.entry_bubble] * loose.x_entries,
+                    minlength=q.n_contacts) - q.gaps
+    pg = np.where(loose.forces > 0, g, np.maximum(g, 0.0))
+    assert np.abs(pg).max() <= I.LOCAL_TARGET * 1e-5 * (1 + 1e-9)
+    tight = solve_contact_forces(q, F0.copy())
+    assert np.abs(loose.forces - tight.forces).max() < 1e-5
+    # U = Π* − Σ F_c g_c: Π* is second order in the force error, U first order in g
+    bound = loose.forces.sum() * I.LOCAL_TARGET * 1e-5
+    assert abs(loose.energy - tight.energy) < 1.01 * bound + 1e-12

@@ -237,3 +237,24 @@ def test_preconditioner_does_not_depend_on_the_thread_count(packing_eval):
         numba.set_num_threads(old)
     assert out[0][1] == out[1][1] > 0
     assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][2], out[1][2])
+
+
+def test_two_right_hand_sides_give_each_the_bits_of_one(packing_eval):
+    """apply_many(v, v2) runs both CGs over shared passes: each result is bit for bit
+    apply() alone, also when one converges many iterations before the other (a smooth v2:
+    a uniform translation is nearly in K's null space, only μ resists it) or starts at 0."""
+    sc, ev = packing_eval
+    rng = np.random.default_rng(11)
+    v = rng.normal(size=(sc.n_bubbles, 3))
+    for v2 in (np.tile([0.3, -0.2, 0.5], (sc.n_bubbles, 1)), rng.normal(size=3 * sc.n_bubbles),
+               np.zeros((sc.n_bubbles, 3))):
+        P = preconditioner_for(ev, sc.radii, True)
+        a, a2 = P.apply(v), P.apply(v2)
+        one_by_one = P.iterations
+        Q = preconditioner_for(ev, sc.radii, True)
+        b, b2 = Q.apply_many(v, v2)
+        assert b.shape == v.shape and b2.shape == v2.shape
+        assert np.array_equal(a, b) and np.array_equal(a2, b2)
+        assert Q.iterations == one_by_one > 0
+    b2, b = Q.apply_many(v2, v)                  # the order does not matter either
+    assert np.array_equal(a, b) and np.array_equal(a2, b2)

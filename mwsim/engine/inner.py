@@ -34,7 +34,16 @@ with the ε-active set of Bertsekas (1982) and an Armijo arc search on Π*:
    diagonal shift (modified Newton, a Cholesky per bubble) and CG runs again;
 3. contacts with 0 < F_c ≤ ε and g_c < 0 are moved straight to 0 (ε-active set) so a
    contact that unloads cannot stall the arc search;
-4. converged when the projected gradient max_c |P(g)_c| < tol (a length, default 1e-13
+4. local finish: when a Newton step leaves only a few contacts above tol (at most
+   LOCAL_MAX_FRACTION of them: at N = 4096 and tol = 1e-5, 1 to 34 of 17 000, where the
+   warm start had ~9000), they are finished by exact coordinate ascent instead of a second
+   global Newton step (:func:`_local_finish`: Gauss-Seidel on them and on the neighbours
+   each update disturbs, down to LOCAL_TARGET × tol; then only the bubbles whose forces
+   changed are evaluated again, :func:`_evaluate_bubbles`). Each update is the exact 1-D
+   maximiser of Π*, so Π* still increases and the iteration keeps its convergence; the
+   global step cost CG, an arc search and its evaluations for a handful of contacts
+   (inner solve at N = 4096, tol 1e-5: 8.1 → 6.4 ms on two threads);
+5. converged when the projected gradient max_c |P(g)_c| < tol (a length, default 1e-13
    R̄); then each bubble's ∇²Φ_b on its loaded contacts must be negative definite
    (per-bubble Gershgorin test, Cholesky where it is not conclusive), otherwise the model
    has no solution there.
@@ -76,6 +85,14 @@ FAST = {'reassoc', 'contract', 'nsz', 'arcp'}
 #: tried: fewer CG iterations, more Newton ones, no faster)
 ETA_MAX = 1e-2
 _COS_MIN_ANGLE = math.cos(math.radians(MIN_CONTACT_ANGLE_DEG))
+#: the local finish (:func:`_local_finish`) runs when at most this fraction of the contacts
+#: is above tol after a Newton step, drives every contact to LOCAL_TARGET × tol (0.1: about
+#: where the second global Newton step it replaces used to land, 1e-2 to 3e-1 tol at N = 4096;
+#: 1e-2 took up to 14 000 updates on one of twelve solves, 0.1 at most 1300, ~1 µs each),
+#: and gives up after LOCAL_UPDATES_PER_CONTACT updates per such contact (+ 1024)
+LOCAL_MAX_FRACTION = 0.01
+LOCAL_TARGET = 0.1
+LOCAL_UPDATES_PER_CONTACT = 256
 
 
 # ---------------------------------------------------------------------------
@@ -567,8 +584,162 @@ def _restart_damped(offsets, entry_contact, entry_bubble, G, gofs, radii, F, g, 
 
 
 # ---------------------------------------------------------------------------
+# local finish: exact coordinate ascent on the few contacts a Newton step leaves
+# ---------------------------------------------------------------------------
+
+@njit(cache=True)
+def _violation(F, g, c):
+    """|P(g)_c| under F ≥ 0: |g_c| on a loaded contact, max(g_c, 0) at F_c = 0."""
+    return abs(g[c]) if F[c] > 0.0 else max(g[c], 0.0)
+
+
+@njit(cache=True)
+def _coordinate_max(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, g, c,
+                    rs):
+    """Maximiser of Π* along F_c alone, the other forces fixed, and ΔF to it.
+
+    Along F_c = t the gradient is h(t) = Σ_{e∈c} R_e s(t/R_e) + a t + h(0), a = −Σ G between
+    the contact's own two entries (a self-image contact; 0 otherwise), decreasing in t:
+    the root when h(0) > 0 (:func:`restart_force`, the restart's exact 1-D maximisation),
+    else the bound t = 0."""
+    nr = 0
+    a = 0.0
+    own = 0.0
+    for q in range(2):
+        e = c_ent[c, q]
+        if e < 0:
+            continue
+        b = entry_bubble[e]
+        R = radii[b]
+        rs[nr] = R
+        nr += 1
+        own += R * s(F[c] / R)
+        lo = offsets[b]
+        k = offsets[b + 1] - lo
+        i = e - lo
+        for j in range(k):
+            if j != i and entry_contact[lo + j] == c:
+                a -= G[gofs[b] + _pk(i, j, k)]
+    h0 = g[c] - own - a * F[c]
+    t = restart_force(rs, nr, a, h0) if h0 > 0.0 else 0.0
+    return t - F[c]
+
+
+@njit(cache=True)
+def _count_above(F, g, tol):
+    """How many contacts have |P(g)_c| ≥ tol."""
+    n = 0
+    for c in range(F.shape[0]):
+        if not (_violation(F, g, c) < tol):
+            n += 1
+    return n
+
+
+@njit(cache=True)
+def _local_finish(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, g, target,
+                  max_updates, touched):
+    """Drive every |P(g)_c| below ``target`` by exact coordinate ascent on Π*, starting
+    from the contacts above it (Gauss-Seidel with a work queue). Returns (updates, n):
+    updates = −1 when ``max_updates`` ran out first (F and g are still valid then: every
+    update raises Π*, a concave function, so the global iteration can go on from there).
+
+    Moving F_c by ΔF changes x of every other entry e' of its bubbles by −G_e'e ΔF/R_b
+    (eq. interactionlaw), so g of their contacts by −G_e'e ΔF; those above ``target``
+    join the queue. g is kept up to date incrementally. ``touched`` (N,) int32: on return
+    touched[:n] lists the n bubbles whose forces changed (n is the second value returned),
+    all the caller has to evaluate again (:func:`_evaluate_bubbles`)."""
+    m = F.shape[0]
+    queue = np.empty(m, dtype=np.int32)
+    queued = np.zeros(m, dtype=np.bool_)
+    head = 0
+    n = 0
+    for c in range(m):
+        if _violation(F, g, c) > target:
+            queue[n] = c
+            queued[c] = True
+            n += 1
+    rs = np.empty(2)
+    updates = 0
+    nt = 0
+    seen = np.zeros(offsets.shape[0] - 1, dtype=np.bool_)
+    while n > 0:
+        c = queue[head]
+        head = head + 1 if head + 1 < m else 0
+        n -= 1
+        queued[c] = False
+        if not (_violation(F, g, c) > target):
+            continue
+        if updates >= max_updates:
+            return -1, nt
+        updates += 1
+        dF = _coordinate_max(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F,
+                             g, c, rs)
+        Fold = F[c]
+        Fnew = Fold + dF
+        if Fnew < 0.0:
+            Fnew = 0.0
+        F[c] = Fnew
+        dF = Fnew - Fold
+        if dF == 0.0:
+            continue
+        for q in range(2):
+            e = c_ent[c, q]
+            if e < 0:
+                continue
+            b = entry_bubble[e]
+            if not seen[b]:
+                seen[b] = True
+                touched[nt] = b
+                nt += 1
+            R = radii[b]
+            g[c] += R * (s(Fnew / R) - s(Fold / R))
+            lo = offsets[b]
+            k = offsets[b + 1] - lo
+            i = e - lo
+            base = gofs[b]
+            for j in range(k):
+                if j == i:
+                    continue
+                c2 = entry_contact[lo + j]
+                g[c2] -= G[base + _pk(i, j, k)] * dF
+                if c2 != c and not queued[c2] and _violation(F, g, c2) > target:
+                    tail = head + n
+                    queue[tail if tail < m else tail - m] = c2
+                    queued[c2] = True
+                    n += 1
+    return updates, nt
+
+
+# ---------------------------------------------------------------------------
 # the solver
 # ---------------------------------------------------------------------------
+
+@njit(cache=True, inline="always", fastmath=FAST)
+def _terms_of_bubble(b, offsets, entry_contact, G, gofs, radii, F, xe, pot, hd, acc, fl):
+    """x_e, hd_e of bubble b's entries and pot[b] = R_b² Φ_b (:func:`_bubble_terms`);
+    ``acc``, ``fl``: work buffers of length ≥ k_b."""
+    lo = offsets[b]
+    k = offsets[b + 1] - lo
+    R = radii[b]
+    base = gofs[b]
+    for j in range(k):
+        fl[j] = F[entry_contact[lo + j]]
+        acc[j] = 0.0
+    _packed_symv(G, base, k, fl, 0, acc)
+    tot = 0.0
+    for i in range(k):
+        fi = fl[i] / R
+        a = acc[i] / R
+        if fi > 0.0:
+            si, dsi, phii = s_terms(fi)
+            xe[lo + i] = si - a
+            hd[lo + i] = dsi
+            tot += phii - 0.5 * fi * a
+        else:
+            xe[lo + i] = -a
+            hd[lo + i] = -1e300
+    pot[b] = R * R * tot
+
 
 @njit(cache=True, parallel=True, fastmath=FAST)
 def _bubble_terms(offsets, entry_contact, G, gofs, radii, F, xe, pot, hd):
@@ -584,27 +755,38 @@ def _bubble_terms(offsets, entry_contact, G, gofs, radii, F, xe, pot, hd):
         acc = np.empty(kmax)
         fl = np.empty(kmax)
         for b in range(t * nb // nchunk, (t + 1) * nb // nchunk):
-            lo = offsets[b]
-            k = offsets[b + 1] - lo
-            R = radii[b]
-            base = gofs[b]
-            for j in range(k):
-                fl[j] = F[entry_contact[lo + j]]
-                acc[j] = 0.0
-            _packed_symv(G, base, k, fl, 0, acc)
-            tot = 0.0
-            for i in range(k):
-                fi = fl[i] / R
-                a = acc[i] / R
-                if fi > 0.0:
-                    si, dsi, phii = s_terms(fi)
-                    xe[lo + i] = si - a
-                    hd[lo + i] = dsi
-                    tot += phii - 0.5 * fi * a
-                else:
-                    xe[lo + i] = -a
-                    hd[lo + i] = -1e300
-            pot[b] = R * R * tot
+            _terms_of_bubble(b, offsets, entry_contact, G, gofs, radii, F, xe, pot, hd, acc,
+                             fl)
+
+
+@njit(cache=True, fastmath=FAST)
+def _evaluate_bubbles(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, gaps,
+                      xe, g, pot, hd, bubbles, nsel):
+    """:func:`_evaluate` after F changed only on contacts of ``bubbles[:nsel]``: x, hd and
+    R_b² Φ_b of those bubbles, g of their contacts, and Π* (x_e depends only on the forces
+    of its own bubble's entries, so no other term can have changed)."""
+    kmax = _max_block(offsets)
+    acc = np.empty(kmax)
+    fl = np.empty(kmax)
+    for q in range(nsel):
+        _terms_of_bubble(bubbles[q], offsets, entry_contact, G, gofs, radii, F, xe, pot, hd,
+                         acc, fl)
+    for q in range(nsel):
+        b = bubbles[q]
+        for e in range(offsets[b], offsets[b + 1]):
+            c = entry_contact[e]
+            e0 = c_ent[c, 0]
+            v = -gaps[c] + radii[entry_bubble[e0]] * xe[e0]
+            e1 = c_ent[c, 1]
+            if e1 >= 0:
+                v += radii[entry_bubble[e1]] * xe[e1]
+            g[c] = v
+    tot = 0.0
+    for b in range(pot.shape[0]):
+        tot += pot[b]
+    for c in range(F.shape[0]):
+        tot -= F[c] * gaps[c]
+    return tot
 
 
 @njit(cache=True)
@@ -787,6 +969,21 @@ def solve_kernel(offsets, entry_contact, entry_bubble, rows, index, sign, c_ent,
             for e in range(offsets[b], offsets[b + 1]):
                 if F[entry_contact[e]] > 50.0 * F_TURN * radii[b]:
                     return RUNAWAY, it, b, cg_total, cos_max
+        # a Newton step leaves only a few contacts above tol: finish them locally
+        nv = _count_above(F, g, tol)
+        if 0 < nv <= LOCAL_MAX_FRACTION * m:
+            _u, nt = _local_finish(offsets, entry_contact, c_ent, entry_bubble, G, gofs,
+                                   radii, F, g, LOCAL_TARGET * tol,
+                                   LOCAL_UPDATES_PER_CONTACT * nv + 1024, count)
+            psi = _evaluate_bubbles(offsets, entry_contact, c_ent, entry_bubble, G, gofs,
+                                    radii, F, gaps, xe, g, pot, hd, count, nt)
+            if projected_gradient_norm(F, g) < tol:
+                for c in range(m):
+                    free[c] = F[c] > 0.0
+                bad = _definite_shifts(offsets, entry_contact, G, hd, gofs, free, shifts, kmax)
+                if bad >= 0:
+                    return NOT_DEFINITE, it + 1, bad, cg_total, cos_max
+                return OK, it + 1, -1, cg_total, cos_max
     return MAXITER, maxiter, -1, cg_total, cos_max
 
 

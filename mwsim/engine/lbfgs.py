@@ -31,7 +31,8 @@ curvature) is not stored. Safeguards:
 
 With ``precondition`` the recursion starts from H₀ = γ P instead of γ I, P ≈ (K + μI)⁻¹ the
 contact-stiffness preconditioner of :mod:`mwsim.engine.precondition` (built by the caller
-for the current point, applied as ``P.apply(v)``) and γ = sᵀy / yᵀ P y from the newest pair
+for the current point, applied as ``P.apply(v)``, or to the two vectors of a step at once
+by ``P.apply_many(y, q)`` where it has one) and γ = sᵀy / yᵀ P y from the newest pair
 (Nocedal & Wright eq. 7.20 with H₀ = P); the first step (and the one after a memory reset)
 goes along P r.
 
@@ -214,13 +215,16 @@ class _Memory:
             gamma = 1.0 / (self.rho[newest] * _dot(y, y))
             return _two_loop(self.S, self.Y, self.rho, order, self.count, q, gamma)
         y64 = y.astype(np.float64)
-        ypy = _dot(y64, precon.apply(y64))
+        alpha = np.empty(self.count)
+        _two_loop_first(self.S, self.Y, self.rho, order, self.count, q, alpha)
+        if hasattr(precon, "apply_many"):
+            py, q = precon.apply_many(y64, q)   # one CG run for both (shared passes)
+        else:
+            py, q = precon.apply(y64), precon.apply(q)
+        ypy = _dot(y64, py)
         if not ypy > 0.0:
             return None
         gamma = 1.0 / (self.rho[newest] * ypy)
-        alpha = np.empty(self.count)
-        _two_loop_first(self.S, self.Y, self.rho, order, self.count, q, alpha)
-        q = precon.apply(q)
         q *= gamma
         _two_loop_second(self.S, self.Y, self.rho, order, self.count, q, alpha)
         return q

@@ -35,7 +35,9 @@ L-BFGS with a scalar H₀ crawls along; P amplifies them.
   without P.
 * γ = sᵀy / yᵀ P y from the newest pair (Nocedal & Wright eq. 7.20 with H₀ = P; one more
   application of P per step): scale-free, so P needs no absolute stiffness; γ = 1 took 382
-  steps and sᵀKs / sᵀy 463 (CG to 1e-3).
+  steps and sᵀKs / sᵀy 463 (CG to 1e-3). P y and P q (the two-loop's vector) are one CG run
+  with two right-hand sides (:meth:`StiffnessPreconditioner.apply_many`): each iteration's
+  three parallel passes serve both, and each result has the bits of its own run.
 
 P is rebuilt at every step from the last evaluation (a mean of 809 steps against 759 when
 kept for 50 steps, at μ = 1e-2 mean k: the same within the spread over starts), and held
@@ -151,101 +153,175 @@ def _ordered_sum(part):
     return tot
 
 
-@njit(cache=True, inline="always")
-def _row_product(offsets, other, w, mu, v, i):
-    """Row i of (K + μ I) v: μ v_i + Σ_{e∈i} w_e (w_e · (v_i − v_{o(e)})) (a wall: v_i)."""
-    v0, v1, v2 = v[i, 0], v[i, 1], v[i, 2]
-    y0 = mu * v0
-    y1 = mu * v1
-    y2 = mu * v2
-    for e in range(offsets[i], offsets[i + 1]):
-        w0, w1, w2 = w[e, 0], w[e, 1], w[e, 2]
-        j = other[e]
-        if j >= 0:
-            t = w0 * (v0 - v[j, 0]) + w1 * (v1 - v[j, 1]) + w2 * (v2 - v[j, 2])
-        else:
-            t = w0 * v0 + w1 * v1 + w2 * v2
-        y0 += t * w0
-        y1 += t * w1
-        y2 += t * w2
-    return y0, y1, y2
-
-
 @njit(cache=True, parallel=True)
-def _matvec_dot(offsets, other, w, mu, p, q):
-    """q = (K + μ I) p and p · q, in one parallel pass over NCHUNK blocks of bubbles; p, q
-    (N, 3). Each bubble's row is summed by one thread in entry order, so q does not depend
-    on the thread count."""
+def _matvec_dot(offsets, other, w, mu, p, q, p2, q2, two):
+    """q = (K + μ I) p and p · q (and, with ``two``, q2 = (K + μ I) p2 and p2 · q2: both
+    right-hand sides of one L-BFGS step share the pass over the contact lists), in one
+    parallel pass over NCHUNK blocks of bubbles; p, q, p2, q2 (N, 3). Row i: μ v_i +
+    Σ_{e∈i} w_e (w_e · (v_i − v_{o(e)})) (a wall: w_e (w_e · v_i)), summed by one thread
+    in entry order, so q does not depend on the thread count nor on ``two``."""
     nb = offsets.shape[0] - 1
     part = np.zeros(NCHUNK)
+    part2 = np.zeros(NCHUNK)
     for t in prange(NCHUNK):
         acc = 0.0
+        acc2 = 0.0
         for i in range(t * nb // NCHUNK, (t + 1) * nb // NCHUNK):
-            y0, y1, y2 = _row_product(offsets, other, w, mu, p, i)
+            v0, v1, v2 = p[i, 0], p[i, 1], p[i, 2]
+            y0 = mu * v0
+            y1 = mu * v1
+            y2 = mu * v2
+            u0 = u1 = u2 = z0 = z1 = z2 = 0.0
+            if two:
+                u0, u1, u2 = p2[i, 0], p2[i, 1], p2[i, 2]
+                z0 = mu * u0
+                z1 = mu * u1
+                z2 = mu * u2
+            for e in range(offsets[i], offsets[i + 1]):
+                w0, w1, w2 = w[e, 0], w[e, 1], w[e, 2]
+                j = other[e]
+                if j >= 0:
+                    d = w0 * (v0 - p[j, 0]) + w1 * (v1 - p[j, 1]) + w2 * (v2 - p[j, 2])
+                else:
+                    d = w0 * v0 + w1 * v1 + w2 * v2
+                y0 += d * w0
+                y1 += d * w1
+                y2 += d * w2
+                if two:
+                    if j >= 0:
+                        d = w0 * (u0 - p2[j, 0]) + w1 * (u1 - p2[j, 1]) + w2 * (u2 - p2[j, 2])
+                    else:
+                        d = w0 * u0 + w1 * u1 + w2 * u2
+                    z0 += d * w0
+                    z1 += d * w1
+                    z2 += d * w2
             q[i, 0] = y0
             q[i, 1] = y1
             q[i, 2] = y2
-            acc += p[i, 0] * y0 + p[i, 1] * y1 + p[i, 2] * y2
+            acc += v0 * y0 + v1 * y1 + v2 * y2
+            if two:
+                q2[i, 0] = z0
+                q2[i, 1] = z1
+                q2[i, 2] = z2
+                acc2 += u0 * z0 + u1 * z1 + u2 * z2
         part[t] = acc
-    return _ordered_sum(part)
+        part2[t] = acc2
+    return _ordered_sum(part), _ordered_sum(part2)
+
+
+@njit(cache=True, inline="always")
+def _step_rows(inv, alpha, p, q, x, r, z, lo, hi):
+    """x += α p, r −= α q, z = D⁻¹ r on bubbles lo..hi−1; returns their (r·r, r·z)."""
+    rr = 0.0
+    rz = 0.0
+    for i in range(lo, hi):
+        for d in range(3):
+            x[i, d] += alpha * p[i, d]
+            r[i, d] -= alpha * q[i, d]
+        r0, r1, r2 = r[i, 0], r[i, 1], r[i, 2]
+        for d in range(3):
+            zd = inv[i, d, 0] * r0 + inv[i, d, 1] * r1 + inv[i, d, 2] * r2
+            z[i, d] = zd
+            rr += r[i, d] * r[i, d]
+            rz += zd * r[i, d]
+    return rr, rz
 
 
 @njit(cache=True, parallel=True)
-def _step_and_precondition(inv, alpha, p, q, x, r, z):
-    """x += α p, r −= α q, z = D⁻¹ r (block Jacobi) in one parallel pass; returns (r·r, r·z)."""
+def _step_and_precondition(inv, alpha, p, q, x, r, z, alpha2, p2, q2, x2, r2, z2, two):
+    """x += α p, r −= α q, z = D⁻¹ r (block Jacobi) in one parallel pass, and the same for
+    the second right-hand side with ``two``; returns (r·r, r·z, r2·r2, r2·z2)."""
     nb = inv.shape[0]
-    rr_part = np.zeros(NCHUNK)
-    rz_part = np.zeros(NCHUNK)
+    part = np.zeros((4, NCHUNK))
     for t in prange(NCHUNK):
-        rr = 0.0
-        rz = 0.0
-        for i in range(t * nb // NCHUNK, (t + 1) * nb // NCHUNK):
-            for d in range(3):
-                x[i, d] += alpha * p[i, d]
-                r[i, d] -= alpha * q[i, d]
-            r0, r1, r2 = r[i, 0], r[i, 1], r[i, 2]
-            for d in range(3):
-                zd = inv[i, d, 0] * r0 + inv[i, d, 1] * r1 + inv[i, d, 2] * r2
-                z[i, d] = zd
-                rr += r[i, d] * r[i, d]
-                rz += zd * r[i, d]
-        rr_part[t] = rr
-        rz_part[t] = rz
-    return _ordered_sum(rr_part), _ordered_sum(rz_part)
+        lo = t * nb // NCHUNK
+        hi = (t + 1) * nb // NCHUNK
+        part[0, t], part[1, t] = _step_rows(inv, alpha, p, q, x, r, z, lo, hi)
+        if two:
+            part[2, t], part[3, t] = _step_rows(inv, alpha2, p2, q2, x2, r2, z2, lo, hi)
+    return (_ordered_sum(part[0]), _ordered_sum(part[1]), _ordered_sum(part[2]),
+            _ordered_sum(part[3]))
 
 
 @njit(cache=True, parallel=True)
-def _next_direction(z, beta, p):
-    """p = z + β p."""
+def _next_direction(z, beta, p, z2, beta2, p2, two):
+    """p = z + β p (and p2 = z2 + β2 p2 with ``two``)."""
     for i in prange(p.shape[0]):
         for d in range(3):
             p[i, d] = z[i, d] + beta * p[i, d]
+        if two:
+            for d in range(3):
+                p2[i, d] = z2[i, d] + beta2 * p2[i, d]
 
 
 @njit(cache=True)
-def stiffness_pcg(offsets, other, w, mu, inv, rhs, rtol, maxiter):
-    """x ≈ (K + μ I)⁻¹ rhs by block-Jacobi PCG from x = 0, stopped at |r| ≤ rtol |rhs|
-    (rhs, x: (N, 3)). Returns (x, iterations). Three parallel passes per iteration (the
-    mat-vec with p·q; the update of x and r with D⁻¹ r, r·r and r·z; the new direction),
-    their sums taken over NCHUNK fixed blocks: the same bits for any thread count."""
+def stiffness_pcg(offsets, other, w, mu, inv, rhs, rhs2, rtol, maxiter):
+    """x ≈ (K + μ I)⁻¹ rhs (and x2 for ``rhs2``, unless it is None) by block-Jacobi PCG
+    from 0, each stopped at |r| ≤ rtol |rhs| (rhs, x: (N, 3)). Returns (x, iterations,
+    x2, iterations2). Three parallel passes per iteration (the mat-vec with p·q; the
+    update of x and r with D⁻¹ r, r·r and r·z; the new direction), shared by the two
+    right-hand sides while both run (the L-BFGS step applies P to two vectors: one pass
+    over the contact lists and one set of parallel launches instead of two), their sums
+    taken over NCHUNK fixed blocks: the same bits for any thread count, and x the same
+    bits with or without a second right-hand side."""
     nb = rhs.shape[0]
     x = np.zeros((nb, 3))
     r = rhs.copy()
     z = np.empty((nb, 3))
     q = np.empty((nb, 3))
-    r0, rz = _step_and_precondition(inv, 0.0, x, x, x, r, z)    # x = 0: z = D⁻¹ r only
-    if r0 == 0.0:
-        return x, 0
-    p = z.copy()
+    p = np.empty((nb, 3))
+    has2 = rhs2 is not None
+    n2 = nb if has2 else 0
+    x2 = np.zeros((n2, 3))
+    r2 = rhs2.copy() if has2 else np.zeros((0, 3))
+    z2 = np.empty((n2, 3))
+    q2 = np.empty((n2, 3))
+    p2 = np.empty((n2, 3))
+    r0, rz, r02, rz2 = _step_and_precondition(inv, 0.0, x, x, x, r, z,
+                                              0.0, x2, x2, x2, r2, z2, has2)   # z = D⁻¹ r
+    run1 = r0 != 0.0
+    run2 = has2 and r02 != 0.0
+    p[:] = z
+    if run2:
+        p2[:] = z2
+    its = 0
+    its2 = 0
     for it in range(maxiter):
-        alpha = rz / _matvec_dot(offsets, other, w, mu, p, q)
-        rr, rz_new = _step_and_precondition(inv, alpha, p, q, x, r, z)
-        if rr <= rtol * rtol * r0:
-            return x, it + 1
-        beta = rz_new / rz
-        rz = rz_new
-        _next_direction(z, beta, p)
-    return x, maxiter
+        if not (run1 or run2):
+            break
+        if run1:
+            pq, pq2 = _matvec_dot(offsets, other, w, mu, p, q, p2, q2, run2)
+        else:
+            pq2, _unused = _matvec_dot(offsets, other, w, mu, p2, q2, p, q, False)
+        alpha = rz / pq if run1 else 0.0
+        alpha2 = rz2 / pq2 if run2 else 0.0
+        if run1:
+            rr, rz_new, rr2, rz_new2 = _step_and_precondition(inv, alpha, p, q, x, r, z,
+                                                              alpha2, p2, q2, x2, r2, z2,
+                                                              run2)
+        else:
+            rr2, rz_new2, rr, rz_new = _step_and_precondition(inv, alpha2, p2, q2, x2, r2,
+                                                              z2, 0.0, p, q, x, r, z, False)
+        beta = beta2 = 0.0
+        if run1:
+            its = it + 1
+            if rr <= rtol * rtol * r0:
+                run1 = False
+            else:
+                beta = rz_new / rz
+                rz = rz_new
+        if run2:
+            its2 = it + 1
+            if rr2 <= rtol * rtol * r02:
+                run2 = False
+            else:
+                beta2 = rz_new2 / rz2
+                rz2 = rz_new2
+        if run1:
+            _next_direction(z, beta, p, z2, beta2, p2, run2)
+        elif run2:
+            _next_direction(z2, beta2, p2, z, beta, p, False)
+    return x, its, x2, its2
 
 
 class StiffnessPreconditioner:
@@ -279,20 +355,36 @@ class StiffnessPreconditioner:
         return self.inv is not None
 
     def apply(self, v) -> np.ndarray:
-        shape = np.shape(v)
+        """P v for v of shape (N, 3) or (3N,), in that shape."""
         if not self.active:
             return np.array(v, dtype=np.float64)
-        rhs = np.ascontiguousarray(np.reshape(v, (-1, 3)), dtype=np.float64)
-        x, its = stiffness_pcg(self.offsets, self.other, self.w, self.mu, self.inv, rhs,
-                               self.rtol, self.maxiter)
+        x, its, _x2, _its2 = stiffness_pcg(self.offsets, self.other, self.w, self.mu,
+                                           self.inv, self._rhs(v), None, self.rtol,
+                                           self.maxiter)
         self.iterations += int(its)
-        return x.reshape(shape)
+        return x.reshape(np.shape(v))
+
+    def apply_many(self, v, v2) -> tuple:
+        """(P v, P v2) in one CG run over shared passes (:func:`stiffness_pcg`), each the
+        same bits as :meth:`apply` alone."""
+        if not self.active:
+            return np.array(v, dtype=np.float64), np.array(v2, dtype=np.float64)
+        x, its, x2, its2 = stiffness_pcg(self.offsets, self.other, self.w, self.mu,
+                                         self.inv, self._rhs(v), self._rhs(v2), self.rtol,
+                                         self.maxiter)
+        self.iterations += int(its) + int(its2)
+        return x.reshape(np.shape(v)), x2.reshape(np.shape(v2))
+
+    @staticmethod
+    def _rhs(v):
+        return np.ascontiguousarray(np.reshape(v, (-1, 3)), dtype=np.float64)
 
     def matvec(self, v) -> np.ndarray:
         """(K + μ I) v, for tests."""
-        vv = np.ascontiguousarray(np.reshape(v, (-1, 3)), dtype=np.float64)
+        vv = self._rhs(v)
         y = np.empty_like(vv)
-        _matvec_dot(self.offsets, self.other, self.w, self.mu, vv, y)   # the CG's own kernel
+        _matvec_dot(self.offsets, self.other, self.w, self.mu, vv, y, vv, y,
+                    False)                       # the CG's own kernel
         return y.reshape(np.shape(v))
 
 
