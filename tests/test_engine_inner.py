@@ -424,24 +424,41 @@ def test_local_finish_is_an_exact_coordinate_ascent():
 
 
 def test_loose_solve_ends_in_one_newton_step_and_the_local_finish():
-    """A loose tolerance (relax's FIRE and L-BFGS stages: 1e-5) is met after one global
-    Newton step: the finish drives the contacts it leaves above tol to LOCAL_TARGET × tol
-    (two Newton steps before it, on this problem); the forces are the tight solution's to
-    within what the tolerance allows."""
+    """A loose tolerance (relax's FIRE and L-BFGS stages far from equilibrium) is met after
+    one global Newton step when that step leaves few contacts above it: the finish drives
+    them to LOCAL_TARGET × tol (two Newton steps before it, on this problem); the forces
+    are the tight solution's to within what the tolerance allows."""
     from mwsim.engine import inner as I
 
-    q, F0 = _perturbed_packing_problem()
+    tol = 5e-5
+    q, F0 = _perturbed_packing_problem(scale=5e-4)
     F, g, *_ = _state_after_one_newton_step(q, F0)
     pg1 = np.where(F > 0, np.abs(g), np.maximum(g, 0.0))
-    assert 0 < (pg1 >= 1e-5).sum() <= I.LOCAL_MAX_FRACTION * q.n_contacts
-    loose = solve_contact_forces(q, F0.copy(), tol=1e-5)
+    assert (pg1 >= tol).sum() > 0                                    # 2 of 744
+    assert (pg1 > I.LOCAL_TARGET * tol).sum() <= I.LOCAL_MAX_FRACTION * q.n_contacts  # 41
+    loose = solve_contact_forces(q, F0.copy(), tol=tol)
     assert loose.iterations == 1
     g = np.bincount(q.entry_contact, weights=q.radii[q.entry_bubble] * loose.x_entries,
                     minlength=q.n_contacts) - q.gaps
     pg = np.where(loose.forces > 0, g, np.maximum(g, 0.0))
-    assert np.abs(pg).max() <= I.LOCAL_TARGET * 1e-5 * (1 + 1e-9)
+    assert np.abs(pg).max() <= I.LOCAL_TARGET * tol * (1 + 1e-9)
     tight = solve_contact_forces(q, F0.copy())
-    assert np.abs(loose.forces - tight.forces).max() < 1e-5
+    assert np.abs(loose.forces - tight.forces).max() < 10 * tol
     # U = Π* − Σ F_c g_c: Π* is second order in the force error, U first order in g
-    bound = loose.forces.sum() * I.LOCAL_TARGET * 1e-5
+    bound = loose.forces.sum() * I.LOCAL_TARGET * tol
     assert abs(loose.energy - tight.energy) < 1.01 * bound + 1e-12
+
+
+def test_a_solve_with_many_contacts_above_the_target_stays_global():
+    """When a Newton step leaves more than LOCAL_MAX_FRACTION of the contacts above the
+    finish's target (here ~40 %), the next step is a global Newton step, as before the
+    finish existed: the finish would cost more than that step."""
+    from mwsim.engine import inner as I
+
+    q, F0 = _perturbed_packing_problem(scale=3e-4)
+    F, g, *_ = _state_after_one_newton_step(q, F0)
+    pg1 = np.where(F > 0, np.abs(g), np.maximum(g, 0.0))
+    assert (pg1 >= 1e-5).sum() > 0
+    assert (pg1 > I.LOCAL_TARGET * 1e-5).sum() > I.LOCAL_MAX_FRACTION * q.n_contacts
+    sol = solve_contact_forces(q, F0.copy(), tol=1e-5)
+    assert sol.iterations == 2

@@ -34,12 +34,13 @@ with the ε-active set of Bertsekas (1982) and an Armijo arc search on Π*:
    diagonal shift (modified Newton, a Cholesky per bubble) and CG runs again;
 3. contacts with 0 < F_c ≤ ε and g_c < 0 are moved straight to 0 (ε-active set) so a
    contact that unloads cannot stall the arc search;
-4. local finish: when a Newton step leaves only a few contacts above tol (at most
-   LOCAL_MAX_FRACTION of them: at N = 4096 and tol = 1e-5, 1 to 34 of 17 000, where the
-   warm start had ~9000), they are finished by exact coordinate ascent instead of a second
-   global Newton step (:func:`_local_finish`: Gauss-Seidel on them and on the neighbours
-   each update disturbs, down to LOCAL_TARGET × tol; then only the bubbles whose forces
-   changed are evaluated again, :func:`_evaluate_bubbles`). Each update is the exact 1-D
+4. local finish: when a Newton step leaves only a few contacts above tol (at N = 4096 and
+   tol = 1e-5, 1 to 34 of 17 000, where the warm start had ~9000) and at most
+   LOCAL_MAX_FRACTION of them above LOCAL_TARGET × tol, they are finished by exact
+   coordinate ascent instead of a second global Newton step (:func:`_local_finish`:
+   Gauss-Seidel on them and on the neighbours each update disturbs, down to LOCAL_TARGET
+   × tol; then only the bubbles whose forces changed are evaluated again,
+   :func:`_evaluate_bubbles`). Each update is the exact 1-D
    maximiser of Π*, so Π* still increases and the iteration keeps its convergence; the
    global step cost CG, an arc search and its evaluations for a handful of contacts
    (inner solve at N = 4096, tol 1e-5: 8.1 → 6.4 ms on two threads);
@@ -85,14 +86,18 @@ FAST = {'reassoc', 'contract', 'nsz', 'arcp'}
 #: tried: fewer CG iterations, more Newton ones, no faster)
 ETA_MAX = 1e-2
 _COS_MIN_ANGLE = math.cos(math.radians(MIN_CONTACT_ANGLE_DEG))
-#: the local finish (:func:`_local_finish`) runs when at most this fraction of the contacts
-#: is above tol after a Newton step, drives every contact to LOCAL_TARGET × tol (0.1: about
-#: where the second global Newton step it replaces used to land, 1e-2 to 3e-1 tol at N = 4096;
-#: 1e-2 took up to 14 000 updates on one of twelve solves, 0.1 at most 1300, ~1 µs each),
-#: and gives up after LOCAL_UPDATES_PER_CONTACT updates per such contact (+ 1024)
-LOCAL_MAX_FRACTION = 0.01
+#: the local finish (:func:`_local_finish`) drives every contact to LOCAL_TARGET × tol
+#: (0.1: about where the second global Newton step it replaces used to land, 1e-2 to 3e-1
+#: tol at N = 4096; 1e-2 took up to 14 000 updates on one of twelve solves, 0.1 at most
+#: 1300, ~1 µs each). It runs when at most LOCAL_MAX_FRACTION of the contacts is above
+#: that target after a Newton step: it then takes 1.1–1.3 updates per such contact (51
+#: solves of an N = 4096 relaxation), at most ~1 ms at 4096, where a global Newton step
+#: costs ~3 (the first solve of a relaxation, 56 contacts above tol but 6077 above the
+#: target, took 8845 updates, 7.7 ms: it stays global). It gives up after
+#: LOCAL_UPDATES_PER_CONTACT updates per contact above the target (+ 1024).
+LOCAL_MAX_FRACTION = 1.0 / 16.0
 LOCAL_TARGET = 0.1
-LOCAL_UPDATES_PER_CONTACT = 256
+LOCAL_UPDATES_PER_CONTACT = 4
 
 
 # ---------------------------------------------------------------------------
@@ -185,16 +190,22 @@ def green_blocks(offsets, rows, index, sign):
     return gofs, G, cmax
 
 
+@njit(cache=True, inline="always")
+def _contact_gradient(c_ent, entry_bubble, radii, xe, gaps, c):
+    """g_c = Σ_{e∈c} R_b x_e − δ_c from the entries' x (one or two entries per contact)."""
+    e0 = c_ent[c, 0]
+    acc = -gaps[c] + radii[entry_bubble[e0]] * xe[e0]
+    e1 = c_ent[c, 1]
+    if e1 >= 0:
+        acc += radii[entry_bubble[e1]] * xe[e1]
+    return acc
+
+
 @njit(cache=True, parallel=True)
 def _gather_gradient(c_ent, entry_bubble, radii, xe, gaps, g):
-    """g_c = Σ_{e∈c} R_b x_e − δ_c from the entries' x (one or two entries per contact)."""
+    """g = ∇Π* for every contact (:func:`_contact_gradient`)."""
     for c in prange(g.shape[0]):
-        e0 = c_ent[c, 0]
-        acc = -gaps[c] + radii[entry_bubble[e0]] * xe[e0]
-        e1 = c_ent[c, 1]
-        if e1 >= 0:
-            acc += radii[entry_bubble[e1]] * xe[e1]
-        g[c] = acc
+        g[c] = _contact_gradient(c_ent, entry_bubble, radii, xe, gaps, c)
 
 
 @njit(cache=True)
@@ -531,6 +542,29 @@ def restart_force(rs, nr, a, c0):
     return f
 
 
+@njit(cache=True, inline="always")
+def _one_contact_terms(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, c, rs):
+    """(nr, a) of Π* along contact c alone: rs[:nr] the radii of its entries' bubbles (one
+    or two) and a = −Σ G between its own two entries (a self-image contact, G(π); 0
+    otherwise), so that its gradient along F_c = t is Σ_e R_e s(t/R_e) + a t + const."""
+    nr = 0
+    a = 0.0
+    for q in range(2):
+        e = c_ent[c, q]
+        if e < 0:
+            continue
+        b = entry_bubble[e]
+        rs[nr] = radii[b]
+        nr += 1
+        lo = offsets[b]
+        k = offsets[b + 1] - lo
+        i = e - lo
+        for j in range(k):
+            if j != i and entry_contact[lo + j] == c:
+                a -= G[gofs[b] + _pk(i, j, k)]
+    return nr, a
+
+
 @njit(cache=True)
 def _restart_damped(offsets, entry_contact, entry_bubble, G, gofs, radii, F, g, c_ent, Ft,
                     count):
@@ -562,23 +596,12 @@ def _restart_damped(offsets, entry_contact, entry_bubble, G, gofs, radii, F, g, 
         Ft[c] = F[c]
         if F[c] > 0.0 or not (g[c] > 0.0):
             continue
-        nr = 0
-        a = 0.0
         n_max = 1
         for q in range(2):
-            e = c_ent[c, q]
-            if e < 0:
-                continue
-            b = entry_bubble[e]
-            n_max = max(n_max, count[b])
-            rs[nr] = radii[b]
-            nr += 1
-            lo = offsets[b]
-            k = offsets[b + 1] - lo
-            i = e - lo
-            for j in range(k):
-                if j != i and entry_contact[lo + j] == c:
-                    a -= G[gofs[b] + _pk(i, j, k)]
+            if c_ent[c, q] >= 0:
+                n_max = max(n_max, count[entry_bubble[c_ent[c, q]]])
+        nr, a = _one_contact_terms(offsets, entry_contact, c_ent, entry_bubble, G, gofs,
+                                   radii, c, rs)
         Ft[c] = restart_force(rs, nr, a, g[c]) / n_max
     return asking
 
@@ -602,24 +625,11 @@ def _coordinate_max(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii,
     the contact's own two entries (a self-image contact; 0 otherwise), decreasing in t:
     the root when h(0) > 0 (:func:`restart_force`, the restart's exact 1-D maximisation),
     else the bound t = 0."""
-    nr = 0
-    a = 0.0
+    nr, a = _one_contact_terms(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii,
+                               c, rs)
     own = 0.0
-    for q in range(2):
-        e = c_ent[c, q]
-        if e < 0:
-            continue
-        b = entry_bubble[e]
-        R = radii[b]
-        rs[nr] = R
-        nr += 1
-        own += R * s(F[c] / R)
-        lo = offsets[b]
-        k = offsets[b + 1] - lo
-        i = e - lo
-        for j in range(k):
-            if j != i and entry_contact[lo + j] == c:
-                a -= G[gofs[b] + _pk(i, j, k)]
+    for q in range(nr):
+        own += rs[q] * s(F[c] / rs[q])
     h0 = g[c] - own - a * F[c]
     t = restart_force(rs, nr, a, h0) if h0 > 0.0 else 0.0
     return t - F[c]
@@ -760,27 +770,36 @@ def _bubble_terms(offsets, entry_contact, G, gofs, radii, F, xe, pot, hd):
 
 
 @njit(cache=True, fastmath=FAST)
-def _evaluate_bubbles(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, gaps,
-                      xe, g, pot, hd, bubbles, nsel):
-    """:func:`_evaluate` after F changed only on contacts of ``bubbles[:nsel]``: x, hd and
-    R_b² Φ_b of those bubbles, g of their contacts, and Π* (x_e depends only on the forces
-    of its own bubble's entries, so no other term can have changed)."""
+def _terms_of_bubbles(offsets, entry_contact, G, gofs, radii, F, xe, pot, hd, bubbles, nsel):
+    """:func:`_terms_of_bubble` for bubbles[:nsel], in turn (compiled as :func:`_bubble_terms`
+    is, so each bubble's terms have the same bits)."""
     kmax = _max_block(offsets)
     acc = np.empty(kmax)
     fl = np.empty(kmax)
     for q in range(nsel):
         _terms_of_bubble(bubbles[q], offsets, entry_contact, G, gofs, radii, F, xe, pot, hd,
                          acc, fl)
+
+
+@njit(cache=True)
+def _evaluate_bubbles(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, gaps,
+                      xe, g, pot, hd, bubbles, nsel):
+    """:func:`_evaluate` after F changed only on contacts of ``bubbles[:nsel]``: x, hd and
+    R_b² Φ_b of those bubbles, g of their contacts, and Π* (x_e depends only on the forces
+    of its own bubble's entries, so no other term can have changed; the result has the
+    bits of a full evaluation)."""
+    _terms_of_bubbles(offsets, entry_contact, G, gofs, radii, F, xe, pot, hd, bubbles, nsel)
     for q in range(nsel):
         b = bubbles[q]
         for e in range(offsets[b], offsets[b + 1]):
             c = entry_contact[e]
-            e0 = c_ent[c, 0]
-            v = -gaps[c] + radii[entry_bubble[e0]] * xe[e0]
-            e1 = c_ent[c, 1]
-            if e1 >= 0:
-                v += radii[entry_bubble[e1]] * xe[e1]
-            g[c] = v
+            g[c] = _contact_gradient(c_ent, entry_bubble, radii, xe, gaps, c)
+    return _energy_sum(F, gaps, pot)
+
+
+@njit(cache=True)
+def _energy_sum(F, gaps, pot):
+    """Π* = Σ_b R_b² Φ_b − Σ_c F_c δ_c (in index order)."""
     tot = 0.0
     for b in range(pot.shape[0]):
         tot += pot[b]
@@ -796,12 +815,7 @@ def _evaluate(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, ga
     Hessian diagonal hd."""
     _bubble_terms(offsets, entry_contact, G, gofs, radii, F, xe, pot, hd)
     _gather_gradient(c_ent, entry_bubble, radii, xe, gaps, g)
-    tot = 0.0
-    for b in range(pot.shape[0]):
-        tot += pot[b]
-    for c in range(F.shape[0]):
-        tot -= F[c] * gaps[c]
-    return tot
+    return _energy_sum(F, gaps, pot)
 
 
 @njit(cache=True)
@@ -970,11 +984,13 @@ def solve_kernel(offsets, entry_contact, entry_bubble, rows, index, sign, c_ent,
                 if F[entry_contact[e]] > 50.0 * F_TURN * radii[b]:
                     return RUNAWAY, it, b, cg_total, cos_max
         # a Newton step leaves only a few contacts above tol: finish them locally
+        # (when at most a fraction of the contacts is above the finish's target)
         nv = _count_above(F, g, tol)
-        if 0 < nv <= LOCAL_MAX_FRACTION * m:
+        na = _count_above(F, g, LOCAL_TARGET * tol) if nv > 0 else 0
+        if 0 < nv and na <= LOCAL_MAX_FRACTION * m:
             _u, nt = _local_finish(offsets, entry_contact, c_ent, entry_bubble, G, gofs,
                                    radii, F, g, LOCAL_TARGET * tol,
-                                   LOCAL_UPDATES_PER_CONTACT * nv + 1024, count)
+                                   LOCAL_UPDATES_PER_CONTACT * na + 1024, count)
             psi = _evaluate_bubbles(offsets, entry_contact, c_ent, entry_bubble, G, gofs,
                                     radii, F, gaps, xe, g, pot, hd, count, nt)
             if projected_gradient_norm(F, g) < tol:

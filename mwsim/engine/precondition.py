@@ -153,6 +153,14 @@ def _ordered_sum(part):
     return tot
 
 
+@njit(cache=True, inline="always")
+def _relative_normal(w0, w1, w2, j, v0, v1, v2, p):
+    """w_e · (v_i − v_j) for an entry of bubble i whose partner is j (a wall, j < 0: w_e · v_i)."""
+    if j >= 0:
+        return w0 * (v0 - p[j, 0]) + w1 * (v1 - p[j, 1]) + w2 * (v2 - p[j, 2])
+    return w0 * v0 + w1 * v1 + w2 * v2
+
+
 @njit(cache=True, parallel=True)
 def _matvec_dot(offsets, other, w, mu, p, q, p2, q2, two):
     """q = (K + μ I) p and p · q (and, with ``two``, q2 = (K + μ I) p2 and p2 · q2: both
@@ -180,18 +188,12 @@ def _matvec_dot(offsets, other, w, mu, p, q, p2, q2, two):
             for e in range(offsets[i], offsets[i + 1]):
                 w0, w1, w2 = w[e, 0], w[e, 1], w[e, 2]
                 j = other[e]
-                if j >= 0:
-                    d = w0 * (v0 - p[j, 0]) + w1 * (v1 - p[j, 1]) + w2 * (v2 - p[j, 2])
-                else:
-                    d = w0 * v0 + w1 * v1 + w2 * v2
+                d = _relative_normal(w0, w1, w2, j, v0, v1, v2, p)
                 y0 += d * w0
                 y1 += d * w1
                 y2 += d * w2
                 if two:
-                    if j >= 0:
-                        d = w0 * (u0 - p2[j, 0]) + w1 * (u1 - p2[j, 1]) + w2 * (u2 - p2[j, 2])
-                    else:
-                        d = w0 * u0 + w1 * u1 + w2 * u2
+                    d = _relative_normal(w0, w1, w2, j, u0, u1, u2, p2)
                     z0 += d * w0
                     z1 += d * w1
                     z2 += d * w2
@@ -254,6 +256,15 @@ def _next_direction(z, beta, p, z2, beta2, p2, two):
                 p2[i, d] = z2[i, d] + beta2 * p2[i, d]
 
 
+@njit(cache=True, inline="always")
+def _cg_next(rr, r0, rz_new, rz, rtol):
+    """(still running, β, r·z) of one right-hand side after an iteration: stopped once
+    |r|² ≤ rtol² |r₀|², else β = r·z (new) / r·z (old)."""
+    if rr <= rtol * rtol * r0:
+        return False, 0.0, rz
+    return True, rz_new / rz, rz_new
+
+
 @njit(cache=True)
 def stiffness_pcg(offsets, other, w, mu, inv, rhs, rhs2, rtol, maxiter):
     """x ≈ (K + μ I)⁻¹ rhs (and x2 for ``rhs2``, unless it is None) by block-Jacobi PCG
@@ -305,18 +316,10 @@ def stiffness_pcg(offsets, other, w, mu, inv, rhs, rhs2, rtol, maxiter):
         beta = beta2 = 0.0
         if run1:
             its = it + 1
-            if rr <= rtol * rtol * r0:
-                run1 = False
-            else:
-                beta = rz_new / rz
-                rz = rz_new
+            run1, beta, rz = _cg_next(rr, r0, rz_new, rz, rtol)
         if run2:
             its2 = it + 1
-            if rr2 <= rtol * rtol * r02:
-                run2 = False
-            else:
-                beta2 = rz_new2 / rz2
-                rz2 = rz_new2
+            run2, beta2, rz2 = _cg_next(rr2, r02, rz_new2, rz2, rtol)
         if run1:
             _next_direction(z, beta, p, z2, beta2, p2, run2)
         elif run2:
