@@ -43,7 +43,8 @@ with the ε-active set of Bertsekas (1982) and an Armijo arc search on Π*:
    :func:`_evaluate_bubbles`). Each update is the exact 1-D
    maximiser of Π*, so Π* still increases and the iteration keeps its convergence; the
    global step cost CG, an arc search and its evaluations for a handful of contacts
-   (inner solve at N = 4096, tol 1e-5: 8.1 → 6.4 ms on two threads);
+   (68 solves of one N = 4096 relaxation: 1.65 → 1.06 Newton iterations a solve, 0.87×
+   the time);
 5. converged when the projected gradient max_c |P(g)_c| < tol (a length, default 1e-13
    R̄); then each bubble's ∇²Φ_b on its loaded contacts must be negative definite
    (per-bubble Gershgorin test, Cholesky where it is not conclusive), otherwise the model
