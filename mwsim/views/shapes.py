@@ -116,7 +116,7 @@ def _free_r(d, N, F):
     nb = d.shape[0]
     dd = d.reshape(nb, -1, 3)
     c = np.einsum("bvi,bki->bvk", dd, N)
-    with np.errstate(invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore"):   # G(1) = ∞, masked below
         term = np.where(F[:, None, :] > 0.0, green_cos(np.minimum(c, 1.0)) * F[:, None, :], 0.0)
     return (1.0 - term.sum(axis=-1)).reshape(shape)
 
@@ -159,7 +159,7 @@ def _rim_tables(N, F, H, n_az, samples=_SAMPLES_FINE, refine=40):
     def g(th):
         ct, st = np.cos(th), np.sin(th)
         c = np.minimum(ct[..., None] * A + st[..., None] * B, 1.0)
-        with np.errstate(invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore"):   # G(1) = ∞, masked below
             term = np.where(Fk > 0.0, green_cos(c) * Fk, 0.0)
         return (1.0 - term.sum(axis=-1)) * ct - Hj
 
@@ -284,7 +284,7 @@ def _displacements(N, F):
     kmax = F.shape[1]
     c = np.einsum("bji,bki->bjk", N, N)
     off = ~np.eye(kmax, dtype=bool)[None]
-    with np.errstate(invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore"):   # G(1) = ∞, masked below
         G = np.where(off & (F[:, None, :] > 0), green_cos(np.minimum(c, 1.0)), 0.0)
     return s_law(F) - np.einsum("bjk,bk->bj", G, F)
 
