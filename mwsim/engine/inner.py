@@ -879,6 +879,17 @@ def _cg_forcing(pg, tol, cg_rtol):
 
 
 @njit(cache=True)
+def _final_status(offsets, entry_contact, G, hd, gofs, F, free, shifts, kmax):
+    """(status, bubble) at a converged F: (OK, −1), or (NOT_DEFINITE, the first bubble
+    whose ∇²Φ_b on its loaded contacts is not negative definite: no solution there).
+    ``free`` becomes the loaded set F > 0."""
+    for c in range(F.shape[0]):
+        free[c] = F[c] > 0.0
+    bad = _definite_shifts(offsets, entry_contact, G, hd, gofs, free, shifts, kmax)
+    return (NOT_DEFINITE if bad >= 0 else OK), bad
+
+
+@njit(cache=True)
 def solve_kernel(offsets, entry_contact, entry_bubble, rows, index, sign, c_ent, radii,
                  gaps, F, tol, maxiter, cg_rtol, xe, pot):
     """Maximise Π* under F ≥ 0 (see module docstring). ``F`` is the warm start, in place.
@@ -923,12 +934,9 @@ def solve_kernel(offsets, entry_contact, entry_bubble, rows, index, sign, c_ent,
             F[:] = d
         pg = projected_gradient_norm(F, g)
         if pg < tol:
-            for c in range(m):
-                free[c] = F[c] > 0.0
-            bad = _definite_shifts(offsets, entry_contact, G, hd, gofs, free, shifts, kmax)
-            if bad >= 0:
-                return NOT_DEFINITE, it, bad, cg_total, cos_max
-            return OK, it, -1, cg_total, cos_max
+            status, bad = _final_status(offsets, entry_contact, G, hd, gofs, F, free, shifts,
+                                        kmax)
+            return status, it, bad, cg_total, cos_max
         # 2. ε-active set: loaded contacts about to unload go straight to zero
         eps = min(1e-6 * rmax, 10.0 * pg)
         for c in range(m):
@@ -971,12 +979,9 @@ def solve_kernel(offsets, entry_contact, entry_bubble, rows, index, sign, c_ent,
                 continue
             # no ascent possible in floating point: stationary to round-off?
             if pg < 1e3 * tol:
-                for c in range(m):
-                    free[c] = F[c] > 0.0
-                bad = _definite_shifts(offsets, entry_contact, G, hd, gofs, free, shifts, kmax)
-                if bad >= 0:
-                    return NOT_DEFINITE, it, bad, cg_total, cos_max
-                return OK, it, -1, cg_total, cos_max
+                status, bad = _final_status(offsets, entry_contact, G, hd, gofs, F, free,
+                                            shifts, kmax)
+                return status, it, bad, cg_total, cos_max
             return MAXITER, it, -1, cg_total, cos_max
         psi = psi_t                     # F, xe, g, pot, hd: the accepted trial and its evaluation
         # runaway past the turning point: the maximiser is unbounded
@@ -995,12 +1000,9 @@ def solve_kernel(offsets, entry_contact, entry_bubble, rows, index, sign, c_ent,
             psi = _evaluate_bubbles(offsets, entry_contact, c_ent, entry_bubble, G, gofs,
                                     radii, F, gaps, xe, g, pot, hd, count, nt)
             if projected_gradient_norm(F, g) < tol:
-                for c in range(m):
-                    free[c] = F[c] > 0.0
-                bad = _definite_shifts(offsets, entry_contact, G, hd, gofs, free, shifts, kmax)
-                if bad >= 0:
-                    return NOT_DEFINITE, it + 1, bad, cg_total, cos_max
-                return OK, it + 1, -1, cg_total, cos_max
+                status, bad = _final_status(offsets, entry_contact, G, hd, gofs, F, free,
+                                            shifts, kmax)
+                return status, it + 1, bad, cg_total, cos_max
     return MAXITER, maxiter, -1, cg_total, cos_max
 
 
