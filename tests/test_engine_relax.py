@@ -155,6 +155,49 @@ def test_neighbour_list_matches_brute_force():
     assert table.a.dtype == table.b.dtype == table.wall.dtype == table.shift.dtype == np.int64
 
 
+def test_contact_table_is_the_same_for_any_thread_count():
+    """The per-step table is built in parallel over fixed blocks of candidates: row for
+    row and bit for bit the table of one thread, walls after the pairs, and the first
+    pair with coincident centres is the one named, whichever block finds it."""
+    import numba
+
+    from mwsim.engine import relax as R
+    from mwsim.geometry import Box
+
+    base = random_packing(300, 0.70, 0.1, seed=5)
+    box = Box(np.array([base.box.lengths[0], base.box.lengths[1], 0.0]), (True, True, False))
+    lo = base.positions[:, 2].min() - 0.8
+    sc = Scene(base.positions, base.radii, box=box, walls=plates(
+        base.positions[:, 2].max() + 0.8 - lo, z0=lo))
+    ff = ForceField(sc, "morse-witten")
+    ff.evaluate(sc.positions)                        # candidates and the MW reach
+    pi, pj, sh = ff.nl.candidates
+    args = [sc.positions, sc.radii, np.ascontiguousarray(pi), np.ascontiguousarray(pj),
+            np.ascontiguousarray(sh), np.ascontiguousarray(box.lengths, np.float64),
+            ff._wpts, ff._wnrm, float(ff.margin), ff._reach, R._SRC32]
+    old = numba.get_num_threads()
+    try:
+        tables = []
+        for threads in (1, numba.config.NUMBA_NUM_THREADS):
+            numba.set_num_threads(threads)
+            tables.append(R._contacts_kernel(*args))
+        # two bubbles moved onto others, in different blocks of candidates
+        pos = sc.positions.copy()
+        c1, c2 = 3, len(pi) - 2
+        pos[pj[c1]] = pos[pi[c1]] - sh[c1] * box.lengths
+        pos[pj[c2]] = pos[pi[c2]] - sh[c2] * box.lengths
+        args[0] = pos
+        coincident = R._contacts_kernel(*args)[7]
+    finally:
+        numba.set_num_threads(old)
+    one, two = tables
+    assert np.count_nonzero(one[2] >= 0) > 0 and np.count_nonzero(one[2] < 0) > 1000
+    assert np.all(np.diff(one[8][one[2] < 0]) > 0)       # pairs in candidate order
+    for x, y in zip(one, two):
+        assert np.array_equal(x, y) if isinstance(x, np.ndarray) else x == y
+    assert coincident == c1
+
+
 @pytest.mark.parametrize("model", ["harmonic", "hertz", "two-body"])
 def test_pairwise_force_is_minus_energy_gradient(model):
     sc = random_packing(20, 0.75, 0.15, seed=2, relax_pairwise=False)

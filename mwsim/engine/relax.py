@@ -77,6 +77,67 @@ FIRE_INNER_TOL_MAX = 1e-5
 # per-step contact table (numba): candidates + walls → contacts and per-bubble CSR
 # ---------------------------------------------------------------------------
 
+#: fixed number of blocks of candidates over which the contact table is built in
+#: parallel (:func:`_contacts_kernel`); each block fills its own rows, in candidate order
+CONTACT_CHUNKS = 16
+
+
+@njit(cache=True, parallel=True)
+def _candidate_flags(pos, radii, pi, pj, shifts, lengths, margin, reach, keep, counts,
+                     coincident):
+    """First pass of :func:`_contacts_kernel`, in CONTACT_CHUNKS fixed blocks of candidates
+    in parallel: keep[c] for every candidate that is a contact, how many each block keeps
+    (``counts``) and each block's first candidate with coincident centres (−1: none)."""
+    nc = pi.shape[0]
+    for t in prange(CONTACT_CHUNKS):
+        kept = 0
+        first = -1
+        for c in range(t * nc // CONTACT_CHUNKS, (t + 1) * nc // CONTACT_CHUNKS):
+            i = pi[c]
+            j = pj[c]
+            d = _pair_vector(pos, i, j, shifts, lengths, c)[3]
+            if d == 0.0:
+                # coincident centres used to be skipped here: two bubbles at one point then
+                # relaxed "converged" without any contact (a silent wrong answer)
+                if first < 0:
+                    first = c
+                continue
+            if d - radii[i] - radii[j] < _gap_threshold(margin, reach, i, j):
+                keep[c] = True
+                kept += 1
+        counts[t] = kept
+        coincident[t] = first
+
+
+@njit(cache=True, parallel=True)
+def _fill_pair_rows(pos, radii, pi, pj, shifts, lengths, keep, starts, a, b, wall, sh, nrm,
+                    dist, gap, src):
+    """Second pass of :func:`_contacts_kernel`: block t writes its kept candidates, in
+    candidate order, from row starts[t] on (the rows of a serial pass, value for value)."""
+    nc = pi.shape[0]
+    for t in prange(CONTACT_CHUNKS):
+        m = starts[t]
+        for c in range(t * nc // CONTACT_CHUNKS, (t + 1) * nc // CONTACT_CHUNKS):
+            if not keep[c]:
+                continue
+            i = pi[c]
+            j = pj[c]
+            d0, d1, d2, d = _pair_vector(pos, i, j, shifts, lengths, c)
+            a[m] = i
+            b[m] = j
+            wall[m] = -1
+            sh[m, 0] = shifts[c, 0]
+            sh[m, 1] = shifts[c, 1]
+            sh[m, 2] = shifts[c, 2]
+            nrm[m, 0] = d0 / d
+            nrm[m, 1] = d1 / d
+            nrm[m, 2] = d2 / d
+            dist[m] = d
+            gap[m] = d - radii[i] - radii[j]
+            src[m] = c
+            m += 1
+
+
 @njit(cache=True)
 def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin, reach, src_like):
     """Contacts with gap < threshold among candidate pairs/images and walls.
@@ -92,6 +153,11 @@ def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin, re
     the candidate index of each contact (walls: n_candidates + a · n_walls + wall), which
     identifies a contact among evaluations on the same neighbour list.
 
+    The pairs are found and written in two parallel passes over fixed blocks of
+    candidates (:func:`_candidate_flags`, then :func:`_fill_pair_rows` from each block's
+    first row), so the table is the same, row for row and bit for bit, for any number of
+    threads; the wall rows follow serially.
+
     Compact table (it lives through the inner solve, at the step's peak memory): a, b and
     wall are int32, the shifts keep the candidates' dtype (int8 from compact_candidates),
     ``source`` takes the dtype of ``src_like`` (int32 unless cap ≥ 2³¹).
@@ -102,21 +168,18 @@ def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin, re
     cap = nc + n * nw
     # first pass: which candidates are contacts (so the table is allocated at its size)
     keep = np.zeros(nc, np.bool_)
+    counts = np.zeros(CONTACT_CHUNKS, np.int64)
+    firsts = np.empty(CONTACT_CHUNKS, np.int64)
+    _candidate_flags(pos, radii, pi, pj, shifts, lengths, margin, reach, keep, counts, firsts)
+    starts = np.zeros(CONTACT_CHUNKS, np.int64)
     m = 0
     coincident = -1
-    for c in range(nc):
-        i = pi[c]
-        j = pj[c]
-        d0, d1, d2, d = _pair_vector(pos, i, j, shifts, lengths, c)
-        if d == 0.0:
-            # coincident centres used to be skipped here: two bubbles at one point then
-            # relaxed "converged" without any contact (a silent wrong answer)
-            if coincident < 0:
-                coincident = c
-            continue
-        if d - radii[i] - radii[j] < _gap_threshold(margin, reach, i, j):
-            keep[c] = True
-            m += 1
+    for t in range(CONTACT_CHUNKS):
+        starts[t] = m
+        m += counts[t]
+        if coincident < 0 and firsts[t] >= 0:
+            coincident = firsts[t]      # blocks in candidate order: the first overall
+    m_pairs = m
     for i in range(n):
         for w in range(nw):
             if _wall_distance(pos, wpts, wnrm, i, w) - radii[i] < _gap_threshold(margin, reach,
@@ -130,26 +193,9 @@ def _contacts_kernel(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin, re
     dist = np.empty(m)
     gap = np.empty(m)
     src = np.empty(m, src_like.dtype)
-    m = 0
-    for c in range(nc):
-        if not keep[c]:
-            continue
-        i = pi[c]
-        j = pj[c]
-        d0, d1, d2, d = _pair_vector(pos, i, j, shifts, lengths, c)
-        a[m] = i
-        b[m] = j
-        wall[m] = -1
-        sh[m, 0] = shifts[c, 0]
-        sh[m, 1] = shifts[c, 1]
-        sh[m, 2] = shifts[c, 2]
-        nrm[m, 0] = d0 / d
-        nrm[m, 1] = d1 / d
-        nrm[m, 2] = d2 / d
-        dist[m] = d
-        gap[m] = d - radii[i] - radii[j]
-        src[m] = c
-        m += 1
+    _fill_pair_rows(pos, radii, pi, pj, shifts, lengths, keep, starts, a, b, wall, sh, nrm,
+                    dist, gap, src)
+    m = m_pairs
     for i in range(n):
         for w in range(nw):
             d = _wall_distance(pos, wpts, wnrm, i, w)
