@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from mwsim.engine.lbfgs import LbfgsParams, lbfgs_relax
-from mwsim.engine.precondition import (MU_FRACTION, StiffnessPreconditioner,
+from mwsim.engine.precondition import (MU_COORDINATION, MU_FRACTION, StiffnessPreconditioner,
                                        contact_stiffness, preconditioner_for)
 import mwsim.engine.relax as relax_module
 from mwsim.engine.relax import ForceField, relax
@@ -14,6 +14,11 @@ from mwsim.errors import InputError
 from mwsim.geometry import Box
 from mwsim.models.morse_witten import s
 from mwsim.scenes.builders import capillary_train, random_packing
+
+
+def regulariser(P):
+    """M = diag(μ_b), each bubble's μ_b on its three rows."""
+    return np.diag(np.repeat(P.mu_bubble, 3))
 
 
 def dense_stiffness(ev, k, n_bubbles):
@@ -55,9 +60,26 @@ def test_matvec_is_the_assembled_contact_stiffness(which, request):
     assert np.all(k >= 0) and np.all(k[ev.forces > 0] > 0) and np.all(k[ev.forces == 0] == 0)
     P = preconditioner_for(ev, sc.radii, True)
     assert P.mu == pytest.approx(MU_FRACTION * k[k > 0].mean())
-    A = dense_stiffness(ev, k, sc.n_bubbles) + P.mu * np.eye(3 * sc.n_bubbles)
+    A = dense_stiffness(ev, k, sc.n_bubbles) + regulariser(P)
     v = np.random.default_rng(0).normal(size=(sc.n_bubbles, 3))
     np.testing.assert_allclose(P.matvec(v).ravel(), A @ v.ravel(), rtol=0, atol=1e-12 * np.abs(A).max())
+
+
+def test_regulariser_follows_the_coordination(packing_eval):
+    """μ_b = μ (1 + max(0, z* − z_b)) with z_b the loaded contacts of bubble b counted
+    contact by contact (walls and both sides of a pair); z* = 0 is the uniform μ."""
+    sc, ev = packing_eval
+    k = contact_stiffness(ev, sc.radii, True)
+    loaded = k > 0
+    z = (np.bincount(ev.contacts.a[loaded], minlength=sc.n_bubbles)
+         + np.bincount(ev.contacts.b[loaded & (ev.contacts.b >= 0)], minlength=sc.n_bubbles))
+    assert z.min() < MU_COORDINATION <= z.max()       # both kinds of bubble are there
+    P = preconditioner_for(ev, sc.radii, True)
+    np.testing.assert_allclose(P.mu_bubble, P.mu * (1 + np.maximum(0, MU_COORDINATION - z)),
+                               rtol=1e-15)
+    U = StiffnessPreconditioner(ev.offsets, ev.entry_contact, ev.entry_sign, ev.contacts.a,
+                                ev.contacts.b, ev.contacts.normal, k, mu_coordination=0)
+    assert U.mu == P.mu and np.all(U.mu_bubble == P.mu)
 
 
 def test_mw_stiffness_is_the_flat_film_law_by_finite_differences():
@@ -81,8 +103,8 @@ def test_mw_stiffness_is_the_flat_film_law_by_finite_differences():
 
 
 def test_own_image_contacts_add_nothing():
-    """A bubble touching its own periodic image moves with it: no stiffness, P v = v / μ
-    there (μ from the other contacts)."""
+    """A bubble touching its own periodic image moves with it: no stiffness (nor a count
+    in its z_b), P v = v / μ_b there (μ from the other contacts)."""
     sc = Scene(np.array([[0.5, 0.5, 0.5], [2.0, 0.5, 0.5]]), np.array([1.0, 1.0]),
                box=Box((3.0, 1.8, 40.0), (True, True, True)))
     ev = ForceField(sc, "morse-witten").evaluate(sc.positions)
@@ -92,7 +114,7 @@ def test_own_image_contacts_add_nothing():
     k = contact_stiffness(ev, sc.radii, True)
     assert np.all(k[own] == 0)
     P = preconditioner_for(ev, sc.radii, True)
-    A = dense_stiffness(ev, k, 2) + P.mu * np.eye(6)
+    A = dense_stiffness(ev, k, 2) + regulariser(P)
     v = np.random.default_rng(1).normal(size=(2, 3))
     np.testing.assert_allclose(P.matvec(v).ravel(), A @ v.ravel(), atol=1e-12)
 
@@ -104,7 +126,7 @@ def test_apply_solves_the_regularised_system(packing_eval):
     for rtol in (1e-2, 1e-10):
         P = StiffnessPreconditioner(ev.offsets, ev.entry_contact, ev.entry_sign, ev.contacts.a,
                                     ev.contacts.b, ev.contacts.normal, k, rtol=rtol)
-        M = A + P.mu * np.eye(3 * sc.n_bubbles)
+        M = A + regulariser(P)
         r = np.random.default_rng(2).normal(size=3 * sc.n_bubbles)
         x = P.apply(r)
         assert x.shape == r.shape and P.iterations > 0

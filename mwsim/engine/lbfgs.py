@@ -29,8 +29,8 @@ curvature) is not stored. Safeguards:
   (with it alone that run was handed to FIRE at step 2500, which then took 2250 steps to
   bring the energy down as far as L-BFGS does in 500: 20.69 → 20.51).
 
-With ``precondition`` the recursion starts from H₀ = γ P instead of γ I, P ≈ (K + μI)⁻¹ the
-contact-stiffness preconditioner of :mod:`mwsim.engine.precondition` (built by the caller
+With ``precondition`` the recursion starts from H₀ = γ P instead of γ I, P ≈ (K + M)⁻¹ the
+(regularised, M = diag(μ_b)) contact-stiffness preconditioner of :mod:`mwsim.engine.precondition` (built by the caller
 for the current point, applied as ``P.apply(v)``, or to the two vectors of a step at once
 by ``P.apply_many(y, q)`` where it has one) and γ = sᵀy / yᵀ P y from the newest pair
 (Nocedal & Wright eq. 7.20 with H₀ = P); the first step (and the one after a memory reset)
@@ -65,7 +65,7 @@ class LbfgsParams:
     first step (and after a memory reset), default 0.01 R0.   patience : steps without
     progress (the best residual halving or a new energy low, module docstring) before the
     run is declared stalled, default 2000.   precondition : H₀ = γ P with the
-    contact-stiffness preconditioner P ≈ (K + μI)⁻¹ of :mod:`mwsim.engine.precondition`
+    contact-stiffness preconditioner P ≈ (K + M)⁻¹ of :mod:`mwsim.engine.precondition`
     (relax builds it at every step from the last evaluation), default False here; relax's
     default is True for morse-witten, False for the pairwise laws, whose evaluation costs
     less than the preconditioner's CG (:func:`mwsim.engine.relax.default_lbfgs_params`)."""

@@ -3,7 +3,8 @@ r"""A contact-stiffness preconditioner for the L-BFGS outer relaxation.
 L-BFGS (:mod:`mwsim.engine.lbfgs`) starts its two-loop recursion from H₀; with H₀ = γ I
 every bubble is treated alike, whatever its contacts. Here H₀ = γ P with
 
-    P ≈ (K + μ I)⁻¹,      K = Σ_c k_c n_c n_cᵀ   (3N × 3N, over loaded contacts),
+    P ≈ (K + M)⁻¹,      K = Σ_c k_c n_c n_cᵀ   (3N × 3N, over loaded contacts),
+    M = diag(μ_b) (each bubble's μ_b on its three rows),
 
 K the stiffness matrix of the contact network: contact c between bubbles a and b with
 unit normal n_c and normal stiffness k_c = −dF_c/dδ_c ≥ 0 adds k_c n nᵀ to the (a, a) and
@@ -22,15 +23,26 @@ L-BFGS with a scalar H₀ crawls along; P amplifies them.
   Morse-Witten, force_tol 1e-10), mean L-BFGS steps 1413 with H₀ = γ I; with this P (CG
   to 1e-3) and μ / mean k = 1e-3, 1e-2, 5e-2, 0.1, 0.3, 1: 6747 (one start did not
   converge), 809, 352, 348, 547, 730 (docs/engine.md).
-* P is applied by block-Jacobi preconditioned conjugate gradients on K + μ I (SPD: μ > 0),
+* μ_b = μ (1 + max(0, MU_COORDINATION − z_b)), z_b the loaded contacts of bubble b
+  (walls included; MU_COORDINATION = 6, the isostatic mean of frictionless spheres): a
+  bubble held by fewer contacts has soft directions of its own, along which P would
+  stretch its residual by ~1/μ, and since every L-BFGS step is scaled so that its largest
+  bubble displacement stays under the cap, those few bubbles set the step of all the
+  others (N = 4096, seed 0: 56 % of the steps capped, by a median factor of 2.7–3.5 on
+  the plateau, the largest steps on bubbles with a median z of 5 against 8 overall).
+  MW yardstick re-relaxation, 32 starts at N = 4096: 1384 ± 669 → 1067 ± 362 steps (each
+  start's after / before: geometric mean 0.81, its log −0.21 ± 0.08; Wilcoxon p = 0.02);
+  at N = 1000, 32 starts, 442 ± 205 → 492 ± 238 (1.10, log +0.10 ± 0.07: not resolved);
+  N = 16 384 in docs/engine.md. ``mu_coordination=0`` is the uniform μ.
+* P is applied by block-Jacobi preconditioned conjugate gradients on K + M (SPD: μ_b > 0),
   to a relative residual of CG_RTOL = 1e-2 (~10 iterations at N = 1000; in the engine over
   the eight starts: 367 steps and 16.0 s in all, against 353 steps and 19.3 s at 1e-3),
-  matrix-free over the per-bubble contact lists: y_b = μ v_b + Σ_{e ∈ b}
+  matrix-free over the per-bubble contact lists: y_b = μ_b v_b + Σ_{e ∈ b}
   k_e n_e (n_e · (v_b − v_{o(e)})), o(e) the partner bubble (none for a wall); each
   iteration is three parallel passes over NCHUNK fixed blocks of bubbles, the same bits
   for any thread count (:func:`stiffness_pcg`). A truncated
-  CG iterate x_k from zero is the (K + μI)-orthogonal projection of the exact solution onto
-  the Krylov space, so vᵀ P v = x_kᵀ (K + μI) x_k > 0: the steepest-descent fallback P r
+  CG iterate x_k from zero is the (K + M)-orthogonal projection of the exact solution onto
+  the Krylov space, so vᵀ P v = x_kᵀ (K + M) x_k > 0: the steepest-descent fallback P r
   goes downhill; a two-loop direction that does not (p · r ≤ 0) drops the memory, as
   without P.
 * γ = sᵀy / yᵀ P y from the newest pair (Nocedal & Wright eq. 7.20 with H₀ = P; one more
@@ -56,6 +68,8 @@ from mwsim.models.morse_witten import s_prime
 
 #: μ = MU_FRACTION × mean k_c over loaded contacts (module docstring)
 MU_FRACTION = 0.1
+#: μ_b = μ (1 + max(0, MU_COORDINATION − z_b)) for a bubble with z_b loaded contacts
+MU_COORDINATION = 6
 #: relative residual at which the CG application of P stops
 CG_RTOL = 1e-2
 #: CG iterations at most per application (the tolerance is met in ~10 at N = 1000)
@@ -105,12 +119,27 @@ def _entry_terms(a, b, entry_contact, entry_sign, normal, k):
 
 
 @njit(cache=True, parallel=True)
+def _bubble_mu(offsets, entry_contact, k, mu, z_star):
+    """μ_b = μ (1 + max(0, z* − z_b)), z_b the loaded entries (k > 0) of bubble b."""
+    nb = offsets.shape[0] - 1
+    out = np.empty(nb)
+    for b in prange(nb):
+        z = 0
+        for e in range(offsets[b], offsets[b + 1]):
+            if k[entry_contact[e]] > 0.0:
+                z += 1
+        out[b] = mu * (1.0 + max(0, z_star - z))
+    return out
+
+
+@njit(cache=True, parallel=True)
 def _block_jacobi(offsets, w, mu):
-    """(N, 3, 3) inverses of the diagonal blocks μ I + Σ_{e∈b} w_e w_eᵀ (adjugate / det)."""
+    """(N, 3, 3) inverses of the diagonal blocks μ_b I + Σ_{e∈b} w_e w_eᵀ (adjugate / det);
+    ``mu`` (N,) per bubble."""
     nb = offsets.shape[0] - 1
     inv = np.empty((nb, 3, 3))
     for i in prange(nb):
-        d00 = d11 = d22 = mu
+        d00 = d11 = d22 = mu[i]
         d01 = d02 = d12 = 0.0
         for e in range(offsets[i], offsets[i + 1]):
             w0, w1, w2 = w[e, 0], w[e, 1], w[e, 2]
@@ -163,9 +192,10 @@ def _relative_normal(w0, w1, w2, j, v0, v1, v2, p):
 
 @njit(cache=True, parallel=True)
 def _matvec_dot(offsets, other, w, mu, p, q, p2, q2, two):
-    """q = (K + μ I) p and p · q (and, with ``two``, q2 = (K + μ I) p2 and p2 · q2: both
+    """q = (K + M) p and p · q (and, with ``two``, q2 = (K + M) p2 and p2 · q2: both
     right-hand sides of one L-BFGS step share the pass over the contact lists), in one
-    parallel pass over NCHUNK blocks of bubbles; p, q, p2, q2 (N, 3). Row i: μ v_i +
+    parallel pass over NCHUNK blocks of bubbles; p, q, p2, q2 (N, 3), ``mu`` (N,) the
+    diagonal of M. Row i: μ_i v_i +
     Σ_{e∈i} w_e (w_e · (v_i − v_{o(e)})) (a wall: w_e (w_e · v_i)), summed by one thread
     in entry order, so q does not depend on the thread count nor on ``two``."""
     nb = offsets.shape[0] - 1
@@ -176,15 +206,15 @@ def _matvec_dot(offsets, other, w, mu, p, q, p2, q2, two):
         acc2 = 0.0
         for i in range(t * nb // NCHUNK, (t + 1) * nb // NCHUNK):
             v0, v1, v2 = p[i, 0], p[i, 1], p[i, 2]
-            y0 = mu * v0
-            y1 = mu * v1
-            y2 = mu * v2
+            y0 = mu[i] * v0
+            y1 = mu[i] * v1
+            y2 = mu[i] * v2
             u0 = u1 = u2 = z0 = z1 = z2 = 0.0
             if two:
                 u0, u1, u2 = p2[i, 0], p2[i, 1], p2[i, 2]
-                z0 = mu * u0
-                z1 = mu * u1
-                z2 = mu * u2
+                z0 = mu[i] * u0
+                z1 = mu[i] * u1
+                z2 = mu[i] * u2
             for e in range(offsets[i], offsets[i + 1]):
                 w0, w1, w2 = w[e, 0], w[e, 1], w[e, 2]
                 j = other[e]
@@ -267,7 +297,7 @@ def _cg_next(rr, r0, rz_new, rz, rtol):
 
 @njit(cache=True)
 def stiffness_pcg(offsets, other, w, mu, inv, rhs, rhs2, rtol, maxiter):
-    """x ≈ (K + μ I)⁻¹ rhs (and x2 for ``rhs2``, unless it is None) by block-Jacobi PCG
+    """x ≈ (K + M)⁻¹ rhs (and x2 for ``rhs2``, unless it is None) by block-Jacobi PCG
     from 0, each stopped at |r| ≤ rtol |rhs| (rhs, x: (N, 3)). Returns (x, iterations,
     x2, iterations2). Three parallel passes per iteration (the mat-vec with p·q; the
     update of x and r with D⁻¹ r, r·r and r·z; the new direction), shared by the two
@@ -328,26 +358,30 @@ def stiffness_pcg(offsets, other, w, mu, inv, rhs, rhs2, rtol, maxiter):
 
 
 class StiffnessPreconditioner:
-    """P ≈ (K + μ I)⁻¹ over one configuration's loaded contacts (module docstring).
+    """P ≈ (K + M)⁻¹ over one configuration's loaded contacts (module docstring).
 
     ``offsets, entry_contact, entry_sign``: the per-bubble contact lists (an
     Evaluation's CSR); ``a, b``: the contacts' bubbles (b < 0: wall); ``normal`` (m, 3);
-    ``k`` (m,) normal stiffness, 0 where a contact carries nothing. ``apply(v)`` for v
-    of shape (N, 3) or (3N,) returns P v in the same shape; ``iterations``: CG
-    iterations of all applications so far."""
+    ``k`` (m,) normal stiffness, 0 where a contact carries nothing; ``mu_coordination``:
+    z* of μ_b = μ (1 + max(0, z* − z_b)) (0: μ_b = μ for every bubble). ``apply(v)`` for v
+    of shape (N, 3) or (3N,) returns P v in the same shape; ``mu``: the base μ,
+    ``mu_bubble`` (N,): μ_b; ``iterations``: CG iterations of all applications so far."""
 
     def __init__(self, offsets, entry_contact, entry_sign, a, b, normal, k,
                  mu_fraction: float = MU_FRACTION, rtol: float = CG_RTOL,
-                 maxiter: int = CG_MAXITER):
+                 maxiter: int = CG_MAXITER, mu_coordination: int = MU_COORDINATION):
         self.offsets = np.ascontiguousarray(offsets, dtype=np.int64)
         k = np.ascontiguousarray(k, dtype=np.float64)
         loaded = k > 0.0
         self.mu = mu_fraction * float(k[loaded].mean()) if loaded.any() else 0.0
+        entry_contact = np.ascontiguousarray(entry_contact)
+        self.mu_bubble = _bubble_mu(self.offsets, entry_contact, k, self.mu,
+                                    int(mu_coordination))
         self.other, self.w = _entry_terms(np.ascontiguousarray(a), np.ascontiguousarray(b),
-                                          np.ascontiguousarray(entry_contact),
-                                          np.ascontiguousarray(entry_sign),
+                                          entry_contact, np.ascontiguousarray(entry_sign),
                                           np.ascontiguousarray(normal, dtype=np.float64), k)
-        self.inv = _block_jacobi(self.offsets, self.w, self.mu) if self.mu > 0.0 else None
+        self.inv = (_block_jacobi(self.offsets, self.w, self.mu_bubble) if self.mu > 0.0
+                    else None)
         self.rtol = float(rtol)
         self.maxiter = int(maxiter)
         self.iterations = 0
@@ -361,7 +395,7 @@ class StiffnessPreconditioner:
         """P v for v of shape (N, 3) or (3N,), in that shape."""
         if not self.active:
             return np.array(v, dtype=np.float64)
-        x, its, _x2, _its2 = stiffness_pcg(self.offsets, self.other, self.w, self.mu,
+        x, its, _x2, _its2 = stiffness_pcg(self.offsets, self.other, self.w, self.mu_bubble,
                                            self.inv, self._rhs(v), None, self.rtol,
                                            self.maxiter)
         self.iterations += int(its)
@@ -372,7 +406,7 @@ class StiffnessPreconditioner:
         same bits as :meth:`apply` alone."""
         if not self.active:
             return np.array(v, dtype=np.float64), np.array(v2, dtype=np.float64)
-        x, its, x2, its2 = stiffness_pcg(self.offsets, self.other, self.w, self.mu,
+        x, its, x2, its2 = stiffness_pcg(self.offsets, self.other, self.w, self.mu_bubble,
                                          self.inv, self._rhs(v), self._rhs(v2), self.rtol,
                                          self.maxiter)
         self.iterations += int(its) + int(its2)
@@ -383,10 +417,10 @@ class StiffnessPreconditioner:
         return np.ascontiguousarray(np.reshape(v, (-1, 3)), dtype=np.float64)
 
     def matvec(self, v) -> np.ndarray:
-        """(K + μ I) v, for tests."""
+        """(K + M) v, for tests."""
         vv = self._rhs(v)
         y = np.empty_like(vv)
-        _matvec_dot(self.offsets, self.other, self.w, self.mu, vv, y, vv, y,
+        _matvec_dot(self.offsets, self.other, self.w, self.mu_bubble, vv, y, vv, y,
                     False)                       # the CG's own kernel
         return y.reshape(np.shape(v))
 
