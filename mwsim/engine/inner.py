@@ -637,13 +637,17 @@ def _coordinate_max(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii,
 
 
 @njit(cache=True)
-def _count_above(F, g, tol):
-    """How many contacts have |P(g)_c| ≥ tol."""
-    n = 0
+def _counts_above(F, g, tol, target):
+    """How many contacts have |P(g)_c| ≥ tol, and how many ≥ target, in one pass."""
+    n_tol = 0
+    n_target = 0
     for c in range(F.shape[0]):
-        if not (_violation(F, g, c) < tol):
-            n += 1
-    return n
+        v = _violation(F, g, c)
+        if not (v < tol):
+            n_tol += 1
+        if not (v < target):
+            n_target += 1
+    return n_tol, n_target
 
 
 @njit(cache=True)
@@ -991,8 +995,7 @@ def solve_kernel(offsets, entry_contact, entry_bubble, rows, index, sign, c_ent,
                     return RUNAWAY, it, b, cg_total, cos_max
         # a Newton step leaves only a few contacts above tol: finish them locally
         # (when at most a fraction of the contacts is above the finish's target)
-        nv = _count_above(F, g, tol)
-        na = _count_above(F, g, LOCAL_TARGET * tol) if nv > 0 else 0
+        nv, na = _counts_above(F, g, tol, LOCAL_TARGET * tol)
         if 0 < nv and na <= LOCAL_MAX_FRACTION * m:
             _u, nt = _local_finish(offsets, entry_contact, c_ent, entry_bubble, G, gofs,
                                    radii, F, g, LOCAL_TARGET * tol,

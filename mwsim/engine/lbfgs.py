@@ -30,9 +30,10 @@ curvature) is not stored. Safeguards:
   bring the energy down as far as L-BFGS does in 500: 20.69 → 20.51).
 
 With ``precondition`` the recursion starts from H₀ = γ P instead of γ I, P ≈ (K + M)⁻¹ the
-(regularised, M = diag(μ_b)) contact-stiffness preconditioner of :mod:`mwsim.engine.precondition` (built by the caller
-for the current point, applied as ``P.apply(v)``, or to the two vectors of a step at once
-by ``P.apply_many(y, q)`` where it has one) and γ = sᵀy / yᵀ P y from the newest pair
+contact-stiffness preconditioner of :mod:`mwsim.engine.precondition` (M = diag(μ_b) its
+regulariser; built by the caller for the current point, applied as ``P.apply(v)``, or to
+the two vectors of a step at once by ``P.apply_many(y, q)`` where it has one) and
+γ = sᵀy / yᵀ P y from the newest pair
 (Nocedal & Wright eq. 7.20 with H₀ = P); the first step (and the one after a memory reset)
 goes along P r.
 
