@@ -45,6 +45,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit, prange
 
+from mwsim.engine.heap import retain_freed_memory
 from mwsim.engine.inner import InnerProblem, solve_contact_forces
 from mwsim.engine.precondition import film_compliance, preconditioner_for
 from mwsim.engine.state import Scene
@@ -450,12 +451,15 @@ class ForceField:
     residual (at most FIRE_INNER_TOL_MAX = 1e-5) while far from equilibrium (relax's FIRE
     stages). Keeps the last forces to warm-start the next evaluation, and each bubble's
     load Σ_c F_c, which bounds how far its free surface can bulge (the reach that decides
-    which open gaps are candidates).
+    which open gaps are candidates). Creating one keeps the heap that each evaluation
+    frees for the next (:func:`mwsim.engine.heap.retain_freed_memory`, process-wide,
+    ``MWSIM_RETAIN_HEAP=0`` turns it off).
     """
 
     def __init__(self, scene: Scene, model: str = "morse-witten", *, neighbours: str = "auto",
                  skin: float = DEFAULT_SKIN, inner_tol: float | None = None,
                  adaptive_inner: bool = False):
+        retain_freed_memory()
         self.scene = scene
         self.model = canonical_model_name(model)
         self.mw = self.model == "morse-witten"
