@@ -40,7 +40,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numba import njit, prange
@@ -50,8 +50,9 @@ from mwsim.engine.inner import InnerProblem, solve_contact_forces
 from mwsim.engine.precondition import film_compliance, preconditioner_for
 from mwsim.engine.state import Scene
 from mwsim.engine.validity import ValidityReport, check_validity
-from mwsim.errors import InputError, ModelValidityError
+from mwsim.errors import InputError, ModelValidityError, MwsimError
 from mwsim.geometry import DEFAULT_CUTOFF, DEFAULT_SKIN, ContactSet, NeighbourList
+from mwsim.geometry.order import spatial_order
 from mwsim.models import canonical_model_name
 from mwsim.models.pairwise import PairwiseLaw, pair_law
 
@@ -858,15 +859,16 @@ def _check_args(force_tol, max_steps, method, every, log_every):
             raise InputError(f"{name} must be an integer ≥ 1, got {v!r}")
 
 
-def _residual_note(scene: Scene, ev: Evaluation) -> str:
-    """Suffix of a non-converged ``reason``: the bubble with the largest residual, and why
-    when it touches nothing while a body force acts on it (it rises for ever: there is no
-    equilibrium to converge to)."""
+def _residual_note(scene: Scene, ev: Evaluation, bubble_ids=None) -> str:
+    """Suffix of a non-converged ``reason``: the bubble with the largest residual (named
+    by ``bubble_ids[b]`` when given), and why when it touches nothing while a body force
+    acts on it (it rises for ever: there is no equilibrium to converge to)."""
     if not scene.n_bubbles:
         return ""
     mag = np.sqrt((ev.net * ev.net).sum(axis=1))
     b = int(np.argmax(mag))
-    note = f"; largest residual {mag[b]:.3g} γR0 at bubble {b}"
+    name = b if bubble_ids is None else int(bubble_ids[b])
+    note = f"; largest residual {mag[b]:.3g} γR0 at bubble {name}"
     cs = ev.contacts
     touching = (ev.forces > 0) & ((cs.a == b) | (cs.b == b))
     if not touching.any() and np.abs(ev.net[b] - scene.body_forces()[b]).max() == 0.0 \
@@ -933,7 +935,8 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
           every: int = 1, log_every: int = 500, neighbours: str = "auto",
           inner_tol: float | None = None, newton_start: float = 1e-3,
           max_newton: int = 60, warn: bool = True, force_field=None, fire_state=None,
-          frame_observer=None, lbfgs=None, prerelax: str | None = None) -> RelaxResult:
+          frame_observer=None, lbfgs=None, prerelax: str | None = None,
+          reorder: bool | None = None) -> RelaxResult:
     """Relax ``scene`` under ``model`` until max_b |r_b| < ``force_tol`` (γR0, default 1e-10).
 
     Parameters
@@ -977,16 +980,116 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
         holds its model, steps, seconds and residual; the stage has its own budget of
         ``max_steps``. Not with ``fire_state`` (a restart continues the main stage).
 
+    reorder : number the bubbles along a space-filling curve for the run
+        (:func:`mwsim.geometry.order.spatial_order`; the result, the observer's positions,
+        log lines and messages stay in the scene's own numbering): None (default) does so
+        for scenes of at least SPATIAL_ORDER_MIN = 8192 bubbles relaxed without
+        ``force_field``, ``fire_state`` or ``frame_observer`` (a run that writes
+        trajectory frames, or continues from one, keeps the scene's numbering, so that its
+        frames and restarts stay exact); True always (not with those three), False never.
+        Only the rounding changes: the per-bubble gathers of every step stay in cache
+        (N = 16 384: 0.87–0.91 of the time per step, docs/engine.md "Performance").
+        Should the reordered run raise, relax runs again in the scene's numbering, whose
+        error then names the scene's bubbles.
+
     Raises ModelValidityError / ContactGeometryError when the MW inner problem has no
     solution at some configuration (e.g. a crystal compressed past its turning point).
     Returns a :class:`RelaxResult`; ``converged`` False (with ``reason``) when the budget
     runs out.
     """
-    from mwsim.engine.fire import FireState, fire_relax
-
     if not isinstance(scene, Scene):
         raise InputError(f"scene must be a mwsim.Scene, got {type(scene).__name__}")
     _check_args(force_tol, max_steps, method, every, log_every)
+    canonical_model_name(model)             # an unknown model fails here, not in a rerun
+    kw = dict(method=method, force_tol=force_tol, max_steps=max_steps, fire=fire,
+              every=every, log_every=log_every, neighbours=neighbours, inner_tol=inner_tol,
+              newton_start=newton_start, max_newton=max_newton, force_field=force_field,
+              fire_state=fire_state, frame_observer=frame_observer, lbfgs=lbfgs,
+              prerelax=prerelax)
+    if not _reorders(reorder, scene, force_field, fire_state, frame_observer):
+        return _relax(scene, model, observer=observer, warn=warn, **kw)
+    order = spatial_order(scene.positions, scene.box)
+    back = np.empty_like(order)                 # scene bubble j is bubble back[j] of the run
+    back[order] = np.arange(order.shape[0])
+    inner_observer = None
+    if observer is not None:
+        def inner_observer(step, positions, residual):
+            observer(step, positions[back], residual)
+    try:
+        res = _relax(scene.permuted(order), model, observer=inner_observer, warn=False,
+                     bubble_ids=order, **kw)
+    except MwsimError:
+        log.info("relax: the reordered run raised; running again in the scene's numbering")
+        return _relax(scene, model, observer=observer, warn=warn, **kw)
+    return _in_scene_numbering(res, scene, order, back, warn)
+
+
+#: relax's ``reorder=None`` numbers the bubbles along a space-filling curve from this many
+#: bubbles on: N = 16 384 took 0.87 and 0.91 of the time per step in that order (same
+#: configurations, alternating), N = 4096 1.02 (its per-bubble arrays fit the caches)
+SPATIAL_ORDER_MIN = 8192
+
+
+def _reorders(reorder, scene, force_field, fire_state, frame_observer) -> bool:
+    """Whether relax runs in the space-filling-curve numbering (see ``reorder``)."""
+    if reorder is None:
+        return (scene.n_bubbles >= SPATIAL_ORDER_MIN and force_field is None
+                and fire_state is None and frame_observer is None)
+    if not isinstance(reorder, (bool, np.bool_)):
+        raise InputError(f"reorder must be None, True or False, got {reorder!r}")
+    if reorder and not (force_field is None and fire_state is None and frame_observer is None):
+        raise InputError("reorder=True cannot be combined with force_field, fire_state or "
+                         "frame_observer (they are in the scene's own numbering)")
+    return bool(reorder)
+
+
+def _table_in_scene_numbering(t: ContactTable, order) -> ContactTable:
+    """A contact table of the renumbered scene (bubble i = scene bubble order[i]) in the
+    scene's numbering: a pair keeps a < b (swapped rows reverse the normal and the shift
+    and exchange the sides' f and x); rows sorted by a, then wall (pairs first), b, shift."""
+    pair = t.b >= 0
+    a = order[t.a]
+    b = np.where(pair, order[np.maximum(t.b, 0)], t.b)
+    flip = pair & (a > b)
+    fl = flip[:, None]
+    a, b = np.where(flip, b, a), np.where(flip, a, b)
+    shift = np.where(fl, -t.shift, t.shift)
+    rows = np.lexsort((shift[:, 2], shift[:, 1], shift[:, 0], b, t.wall, a))
+    return ContactTable(a[rows], b[rows], t.wall[rows], [t.wall_name[r] for r in rows],
+                        shift[rows], np.where(fl, -t.normal, t.normal)[rows],
+                        t.distance[rows], t.gap[rows], t.force[rows],
+                        np.where(flip, t.f_b, t.f_a)[rows], np.where(flip, t.f_a, t.f_b)[rows],
+                        np.where(flip, t.x_b, t.x_a)[rows], np.where(flip, t.x_a, t.x_b)[rows])
+
+
+def _in_scene_numbering(res: RelaxResult, scene: Scene, order, back,
+                        warn: bool) -> RelaxResult:
+    """The result of a run on ``scene.permuted(order)`` in the scene's numbering (``back``:
+    the inverse permutation), with its validity warning, which that run did not emit."""
+    table = _table_in_scene_numbering(res.contacts, order)
+    positions = res.positions[back]
+    validity = check_validity(table.force, scene.radii[table.a],
+                              np.where(table.b >= 0, scene.radii[np.maximum(table.b, 0)], np.nan),
+                              warn=warn, where=f"relax ({res.model})", model=res.model)
+    return replace(res, positions=positions, radii=scene.radii.copy(), contacts=table,
+                   bubble_energy=res.bubble_energy[back],
+                   residual_forces=res.residual_forces[back], validity=validity,
+                   axial_length=None if res.axial_length is None else res.axial_length[back],
+                   scene=scene.with_positions(positions),
+                   info={**res.info, "reordered": True})
+
+
+def _relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
+           force_tol: float = 1e-10, max_steps: int = 100_000, fire=None, observer=None,
+           every: int = 1, log_every: int = 500, neighbours: str = "auto",
+           inner_tol: float | None = None, newton_start: float = 1e-3,
+           max_newton: int = 60, warn: bool = True, force_field=None, fire_state=None,
+           frame_observer=None, lbfgs=None, prerelax: str | None = None,
+           bubble_ids=None) -> RelaxResult:
+    """:func:`relax` in the scene's numbering as given; ``bubble_ids`` (N,): the number of
+    each bubble in the messages (default its index)."""
+    from mwsim.engine.fire import FireState, fire_relax
+
     model = canonical_model_name(model)
     params = fire or default_fire_params(model)
     if force_field is not None:
@@ -1115,7 +1218,7 @@ def relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
     good.clear()
     ev = ff.evaluate(positions)
     if not converged:
-        reason += _residual_note(scene, ev)
+        reason += _residual_note(scene, ev, bubble_ids)
     if frame_observer is not None:
         frame_observer(int(iterations), None, ev, float(ev.residual))
     wall_s = time.perf_counter() - t0
