@@ -1062,15 +1062,21 @@ def _table_in_scene_numbering(t: ContactTable, order) -> ContactTable:
                         np.where(flip, t.x_b, t.x_a)[rows], np.where(flip, t.x_a, t.x_b)[rows])
 
 
+def _table_validity(scene: Scene, table: ContactTable, model: str, warn: bool) -> ValidityReport:
+    """The validity report of a result's contact table (f = F/R on both sides; a wall has
+    one), with its ValidityWarning when ``warn``."""
+    rb = np.where(table.b >= 0, scene.radii[np.maximum(table.b, 0)], np.nan)
+    return check_validity(table.force, scene.radii[table.a], rb, warn=warn,
+                          where=f"relax ({model})", model=model)
+
+
 def _in_scene_numbering(res: RelaxResult, scene: Scene, order, back,
                         warn: bool) -> RelaxResult:
     """The result of a run on ``scene.permuted(order)`` in the scene's numbering (``back``:
     the inverse permutation), with its validity warning, which that run did not emit."""
     table = _table_in_scene_numbering(res.contacts, order)
     positions = res.positions[back]
-    validity = check_validity(table.force, scene.radii[table.a],
-                              np.where(table.b >= 0, scene.radii[np.maximum(table.b, 0)], np.nan),
-                              warn=warn, where=f"relax ({res.model})", model=res.model)
+    validity = _table_validity(scene, table, res.model, warn)
     return replace(res, positions=positions, radii=scene.radii.copy(), contacts=table,
                    bubble_energy=res.bubble_energy[back],
                    residual_forces=res.residual_forces[back], validity=validity,
@@ -1228,9 +1234,7 @@ def _relax(scene: Scene, model: str = "morse-witten", *, method: str = "fire",
         log.info("relax converged: %s", reason)
     _check_centres_inside_walls(scene, ev, model)
     table = contact_table(scene, ev)
-    validity = check_validity(table.force, scene.radii[table.a],
-                              np.where(table.b >= 0, scene.radii[np.maximum(table.b, 0)], np.nan),
-                              warn=warn, where=f"relax ({model})", model=model)
+    validity = _table_validity(scene, table, model, warn)
     return RelaxResult(
         positions=positions, radii=scene.radii.copy(), model=model, method=method,
         contacts=table, bubble_energy=ev.bubble_energy, energy=float(ev.energy),
