@@ -462,3 +462,57 @@ def test_a_solve_with_many_contacts_above_the_target_stays_global():
     assert (pg1 > I.LOCAL_TARGET * 1e-5).sum() > I.LOCAL_MAX_FRACTION * q.n_contacts
     sol = solve_contact_forces(q, F0.copy(), tol=1e-5)
     assert sol.iterations == 2
+
+
+def test_vectorised_green_matches_eq_green():
+    """The inner solve's G (fdlibm's logarithm in SIMD passes, :func:`_green_in_place`)
+    against green_cos (libm) and against eq. green in extended precision, over the whole
+    range the solve uses: −1 (and a rounding below it) up to the clamp, with contacts
+    near the clamp on a log scale and the mantissa boundaries of the reduction (√2, powers
+    of two) included; lengths that are not multiples of the block size."""
+    from mwsim.engine import inner as I
+    from mwsim.models.morse_witten import green_cos
+
+    rng = np.random.default_rng(4)
+    gap = 1.0 - I._COS_CLAMP
+    x_edges = np.concatenate([2.0 ** -np.arange(0, 34), np.sqrt(0.5) * 2.0 ** -np.arange(0, 34)])
+    x_edges = x_edges[x_edges >= gap / 2]
+    c = np.concatenate([
+        rng.uniform(-1.0, I._COS_CLAMP, 50_001),
+        1.0 - 10.0 ** rng.uniform(math.log10(gap), -1.0, 20_000),
+        1.0 - 2.0 * np.concatenate([x_edges, np.nextafter(x_edges, 0), np.nextafter(x_edges, 1)]),
+        [-1.0, np.nextafter(-1.0, -2.0), 0.0, 0.5, -0.5, I._COS_CLAMP]])
+    c = np.minimum(c, I._COS_CLAMP)
+    for n in (c.size, 1, I.GREEN_BLOCK + 3):
+        got = c[:n].copy()
+        I._green_in_place(got)
+        assert np.all(np.isfinite(got))
+        libm = green_cos(c[:n])
+        # G ranges over [−0.125, 1.8]: both agree to 4 units of the last place of
+        # max(|G|, 1/4) (the cancellation near the zero of G is the formula's, not the log's)
+        assert np.all(np.abs(got - libm) <= 4 * np.spacing(np.maximum(np.abs(libm), 0.25)))
+    cl = np.maximum(c, -1.0).astype(np.longdouble)
+    exact = -(0.5 + 4 * cl / 3 + cl * np.log((1 - cl) / 2)) / (4 * np.longdouble(math.pi))
+    got = c.copy()
+    I._green_in_place(got)
+    err_fast = np.abs(got - exact).max()
+    err_libm = np.abs(green_cos(c) - exact).max()
+    assert err_fast <= 1.25 * err_libm + 1e-17
+
+
+def test_vectorised_log_is_correctly_reduced():
+    """The logarithm inside the vectorised G: ln x for x = (1 − c)/2 over (7.6e-11, 1] to
+    1 ulp of ln x (relative) or 1e-16 absolute near x = 1, against math.log."""
+    from mwsim.engine import inner as I
+
+    rng = np.random.default_rng(5)
+    x = np.concatenate([10.0 ** rng.uniform(-10.1, 0.0, 20_000), [1.0, 0.5, 0.25, math.sqrt(0.5),
+                        np.nextafter(math.sqrt(0.5), 1.0), np.nextafter(1.0, 0.0)]])
+    n = x.size
+    xf, kf, out = np.empty(n), np.empty(n), np.empty(n)
+    C = 1.0 - 2.0 * x                               # _split_half_gap forms x = (1 − c)/2
+    I._split_half_gap(C, 0, n, xf, xf.view(np.int64), kf)
+    I._log_of_split(xf, kf, out, n)
+    x_used = 0.5 * (1.0 - np.maximum(C, -1.0))
+    ref = np.log(x_used)
+    assert np.all(np.abs(out - ref) <= np.maximum(1.01 * np.spacing(np.abs(ref)), 1e-16))

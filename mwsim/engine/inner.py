@@ -71,7 +71,7 @@ import numpy as np
 from numba import njit, prange
 
 from mwsim.errors import ContactGeometryError, ConvergenceError, InputError, ModelValidityError
-from mwsim.models.morse_witten import (F_TURN, MIN_CONTACT_ANGLE_DEG, green_cos,
+from mwsim.models.morse_witten import (F_TURN, MIN_CONTACT_ANGLE_DEG, PI,
                                        projected_gradient_norm, s, s_prime, s_terms)
 
 OK = 0
@@ -141,36 +141,121 @@ def _direction(rows, index, sign, e):
 @njit(cache=True, parallel=True, fastmath=FAST)
 def _packed_cosines(offsets, rows, index, sign):
     """(gofs, C, cmax): per bubble the packed cos θ_ij, i < j, clamped at _COS_CLAMP, in
-    the layout of :func:`green_blocks`, and the largest cos θ of each bubble."""
+    the layout of :func:`green_blocks`, and the largest cos θ of each bubble. Each
+    bubble's directions are gathered once into a local buffer (fixed chunks of bubbles,
+    one buffer each), not once per pair."""
     nb = offsets.shape[0] - 1
     gofs = _block_offsets(offsets, True)
     C = np.empty(gofs[nb])
     cmax = np.full(nb, -1.0)
-    for b in prange(nb):
-        lo = offsets[b]
-        k = offsets[b + 1] - lo
-        pos = gofs[b]
-        cm = -1.0
-        for i in range(k):
-            u0, u1, u2 = _direction(rows, index, sign, lo + i)
-            for j in range(i + 1, k):
-                v0, v1, v2 = _direction(rows, index, sign, lo + j)
-                c = u0 * v0 + u1 * v1 + u2 * v2
-                cm = max(cm, c)
-                C[pos] = min(c, _COS_CLAMP)
-                pos += 1
-        cmax[b] = cm
+    kmax = _max_block(offsets)
+    nchunk = min(nb, 16)
+    for t in prange(nchunk):
+        u = np.empty((3, kmax))
+        for b in range(t * nb // nchunk, (t + 1) * nb // nchunk):
+            lo = offsets[b]
+            k = offsets[b + 1] - lo
+            for i in range(k):
+                u[0, i], u[1, i], u[2, i] = _direction(rows, index, sign, lo + i)
+            pos = gofs[b]
+            cm = -1.0
+            for i in range(k):
+                u0, u1, u2 = u[0, i], u[1, i], u[2, i]
+                for j in range(i + 1, k):
+                    c = u0 * u[0, j] + u1 * u[1, j] + u2 * u[2, j]
+                    cm = max(cm, c)
+                    C[pos + j - i - 1] = min(c, _COS_CLAMP)
+                pos += k - i - 1
+            cmax[b] = cm
     return gofs, C, cmax
+
+
+# G(c) = −[1/2 + 4c/3 + c ln((1 − c)/2)]/(4π) over a flat array, in SIMD: numba calls
+# libm's scalar log once per element (11 ns at N = 4096, 135 000 values a step), and a
+# division under numba's default error model carries a zero check that keeps a loop from
+# vectorising. Here the logarithm is fdlibm's (e_log.c, Sun Microsystems 1993: x = 2^k m,
+# √2/2 ≤ m < √2, f = m − 1, s = f/(2 + f), ln m = f − s(f − R(s²)) with a degree-14
+# minimax polynomial, error < 1 ulp), in three passes over blocks of GREEN_BLOCK values
+# whose loops have no branch and no checked division: the exponent and mantissa split on
+# the integer bits, the polynomial, the combination. 4× the speed of the libm loop on one
+# core; the values differ from green_cos in the last bits only (tests/test_engine_inner.py).
+
+#: values per pass of the vectorised Green function (4 scratch rows of this length per chunk)
+GREEN_BLOCK = 512
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+_LG1 = 6.666666666666735130e-01
+_LG2 = 3.999999999940941908e-01
+_LG3 = 2.857142874366239149e-01
+_LG4 = 2.222219843214978396e-01
+_LG5 = 1.818357216161805012e-01
+_LG6 = 1.531383769920937332e-01
+_LG7 = 1.479819860511658591e-01
+_MANTISSA_BITS = (1 << 52) - 1
+_EXPONENT_ONE = 1023 << 52
+_SQRT2 = math.sqrt(2.0)
+
+
+@njit(cache=True)
+def _split_half_gap(C, lo, n, xf, xi, kf):
+    """xf[j] ← the mantissa m ∈ [1, 2) and kf[j] ← the exponent k of x = (1 − c_j)/2 = 2^k m,
+    c_j = max(C[lo + j], −1) (``xi`` is ``xf`` viewed as int64). x must be a normal number
+    (c ≤ _COS_CLAMP: x ≥ 7.6e-11)."""
+    for j in range(n):
+        xf[j] = 0.5 * (1.0 - max(C[lo + j], -1.0))
+    for j in range(n):
+        bits = xi[j]
+        kf[j] = float((bits >> 52) - 1023)
+        xi[j] = (bits & _MANTISSA_BITS) | _EXPONENT_ONE
+
+
+@njit(cache=True, error_model="numpy")
+def _log_of_split(xf, kf, out, n):
+    """out[j] = ln(2^kf[j] xf[j]) for mantissas xf ∈ [1, 2) (fdlibm's __ieee754_log, its
+    argument reduced to √2/2 ≤ m < √2)."""
+    for j in range(n):
+        m = xf[j]
+        big = m > _SQRT2
+        m = 0.5 * m if big else m
+        k = kf[j] + (1.0 if big else 0.0)
+        f = m - 1.0
+        s_ = f / (2.0 + f)
+        z = s_ * s_
+        w = z * z
+        t1 = w * (_LG2 + w * (_LG4 + w * _LG6))
+        t2 = z * (_LG1 + w * (_LG3 + w * (_LG5 + w * _LG7)))
+        hfsq = 0.5 * f * f
+        out[j] = k * _LN2_HI - ((hfsq - (s_ * (hfsq + (t2 + t1)) + k * _LN2_LO)) - f)
+
+
+@njit(cache=True, error_model="numpy")
+def _green_of_log(C, lo, n, lg):
+    """C[lo + j] ← G of eq. green from c = max(C[lo + j], −1) and lg[j] = ln((1 − c)/2),
+    the expression of green_cos."""
+    Cv = C[lo:lo + n]
+    for j in range(n):
+        c = max(Cv[j], -1.0)
+        Cv[j] = -(0.5 + 4.0 * c / 3.0 + c * lg[j]) / (4.0 * PI)
 
 
 @njit(cache=True, parallel=True)
 def _green_in_place(C):
-    """C ← G(C) (eq. green) elementwise, in fixed chunks over the flat array."""
+    """C ← G(C) (eq. green) elementwise for cosines −1 ≤ c ≤ _COS_CLAMP (a cosine below −1
+    by rounding counts as −1, as in green_cos), in fixed chunks over the flat array, each
+    in vectorised passes over blocks of GREEN_BLOCK values (see above)."""
     n = C.shape[0]
     nchunk = 16
     for t in prange(nchunk):
-        for p in range(t * n // nchunk, (t + 1) * n // nchunk):
-            C[p] = green_cos(C[p])
+        xf = np.empty(GREEN_BLOCK)
+        xi = xf.view(np.int64)
+        kf = np.empty(GREEN_BLOCK)
+        lg = np.empty(GREEN_BLOCK)
+        hi = (t + 1) * n // nchunk
+        for lo in range(t * n // nchunk, hi, GREEN_BLOCK):
+            m = min(GREEN_BLOCK, hi - lo)
+            _split_half_gap(C, lo, m, xf, xi, kf)
+            _log_of_split(xf, kf, lg, m)
+            _green_of_log(C, lo, m, lg)
 
 
 @njit(cache=True)
