@@ -71,8 +71,8 @@ import numpy as np
 from numba import njit, prange
 
 from mwsim.errors import ContactGeometryError, ConvergenceError, InputError, ModelValidityError
-from mwsim.models.morse_witten import (F_TURN, MIN_CONTACT_ANGLE_DEG, PI,
-                                       projected_gradient_norm, s, s_prime, s_terms)
+from mwsim.models.morse_witten import (F_TURN, LAMBDA, MIN_CONTACT_ANGLE_DEG, PI,
+                                       projected_gradient_norm, s, s_prime, s_terms_of_log)
 
 OK = 0
 MAXITER = 1
@@ -196,17 +196,47 @@ _EXPONENT_ONE = 1023 << 52
 _SQRT2 = math.sqrt(2.0)
 
 
+#: smallest normal float64: the split below needs a normal x
+_TINY = 2.2250738585072014e-308
+
+
 @njit(cache=True)
-def _split_half_gap(C, lo, n, xf, xi, kf):
-    """xf[j] ← the mantissa m ∈ [1, 2) and kf[j] ← the exponent k of x = (1 − c_j)/2 = 2^k m,
-    c_j = max(C[lo + j], −1) (``xi`` is ``xf`` viewed as int64). x must be a normal number
-    (c ≤ _COS_CLAMP: x ≥ 7.6e-11)."""
-    for j in range(n):
-        xf[j] = 0.5 * (1.0 - max(C[lo + j], -1.0))
+def _split_exponent(xf, xi, kf, n):
+    """xf[j] = 2^k m (a normal number) → xf[j] ← m ∈ [1, 2), kf[j] ← k, on the integer bits
+    (``xi`` is ``xf`` viewed as int64)."""
     for j in range(n):
         bits = xi[j]
         kf[j] = float((bits >> 52) - 1023)
         xi[j] = (bits & _MANTISSA_BITS) | _EXPONENT_ONE
+
+
+@njit(cache=True)
+def _split_half_gap(C, lo, n, xf, xi, kf):
+    """:func:`_split_exponent` of x = (1 − c_j)/2, c_j = max(C[lo + j], −1). x is normal
+    for c ≤ _COS_CLAMP (x ≥ 7.6e-11)."""
+    for j in range(n):
+        xf[j] = 0.5 * (1.0 - max(C[lo + j], -1.0))
+    _split_exponent(xf, xi, kf, n)
+
+
+@njit(cache=True)
+def _log_forces(offsets, entry_contact, radii, F, b0, b1, hd, xf, xi, kf):
+    """hd[e] ← L_e = ln(f_e/Λ), f_e = F_c/R_b, for the entries of bubbles b0..b1−1 (contiguous)
+    in the vectorised passes of the Green function; 0 where f_e/Λ is not a normal number
+    (unloaded entries, which do not use it; a loaded one below 2.2e-308 takes libm's log in
+    :func:`_terms_of_bubble`). ``xf``, ``xi``, ``kf``: scratch of GREEN_BLOCK values."""
+    for b in range(b0, b1):
+        R = radii[b]
+        for e in range(offsets[b], offsets[b + 1]):
+            x = (F[entry_contact[e]] / R) / LAMBDA
+            hd[e] = x if x >= _TINY else 1.0
+    e1 = offsets[b1]
+    for lo in range(offsets[b0], e1, GREEN_BLOCK):
+        n = min(GREEN_BLOCK, e1 - lo)
+        for j in range(n):
+            xf[j] = hd[lo + j]
+        _split_exponent(xf, xi, kf, n)
+        _log_of_split(xf, kf, hd[lo:lo + n], n)
 
 
 @njit(cache=True, error_model="numpy")
@@ -816,8 +846,9 @@ def _local_finish(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F
 
 @njit(cache=True, inline="always", fastmath=FAST)
 def _terms_of_bubble(b, offsets, entry_contact, G, gofs, radii, F, xe, pot, hd, acc, fl):
-    """x_e, hd_e of bubble b's entries and pot[b] = R_b² Φ_b (:func:`_bubble_terms`);
-    ``acc``, ``fl``: work buffers of length ≥ k_b."""
+    """x_e, hd_e of bubble b's entries and pot[b] = R_b² Φ_b (:func:`_bubble_terms`), hd
+    holding ln(f_e/Λ) on entry (:func:`_log_forces`); ``acc``, ``fl``: work buffers of
+    length ≥ k_b."""
     lo = offsets[b]
     k = offsets[b + 1] - lo
     R = radii[b]
@@ -831,7 +862,10 @@ def _terms_of_bubble(b, offsets, entry_contact, G, gofs, radii, F, xe, pot, hd, 
         fi = fl[i] / R
         a = acc[i] / R
         if fi > 0.0:
-            si, dsi, phii = s_terms(fi)
+            L = hd[lo + i]                                  # ln(f/Λ) from _log_forces
+            if not (fi / LAMBDA >= _TINY):
+                L = math.log(fi / LAMBDA)
+            si, dsi, phii = s_terms_of_log(fi, L)
             xe[lo + i] = si - a
             hd[lo + i] = dsi
             tot += phii - 0.5 * fi * a
@@ -846,15 +880,21 @@ def _bubble_terms(offsets, entry_contact, G, gofs, radii, F, xe, pot, hd):
     """One pass per bubble: x_e = s(f_e) − Σ_e' G_ee' f_e' (eq. interactionlaw),
     R_b² Φ_b = R_b² [Σ_e φ(f_e) − ½ Σ_e f_e Σ_e' G_ee' f_e'] (the potential whose gradient is x)
     and the Hessian diagonal hd_e = s'(f_e) (−1e300 at f = 0, as :func:`_hessian_diagonal`),
-    s, s' and φ from one logarithm per entry (:func:`s_terms`). G·F in column order into a
-    local buffer, as :func:`_neg_hess_entries`."""
+    s, s' and φ from one logarithm per entry (:func:`s_terms_of_log`), the logarithms of
+    each chunk's entries taken first in one vectorised pass (:func:`_log_forces`). G·F in
+    column order into a local buffer, as :func:`_neg_hess_entries`."""
     nb = offsets.shape[0] - 1
     kmax = _max_block(offsets)
     nchunk = min(nb, 16)
     for t in prange(nchunk):
         acc = np.empty(kmax)
         fl = np.empty(kmax)
-        for b in range(t * nb // nchunk, (t + 1) * nb // nchunk):
+        xf = np.empty(GREEN_BLOCK)
+        kf = np.empty(GREEN_BLOCK)
+        b0 = t * nb // nchunk
+        b1 = (t + 1) * nb // nchunk
+        _log_forces(offsets, entry_contact, radii, F, b0, b1, hd, xf, xf.view(np.int64), kf)
+        for b in range(b0, b1):
             _terms_of_bubble(b, offsets, entry_contact, G, gofs, radii, F, xe, pot, hd, acc,
                              fl)
 
@@ -866,8 +906,12 @@ def _terms_of_bubbles(offsets, entry_contact, G, gofs, radii, F, xe, pot, hd, bu
     kmax = _max_block(offsets)
     acc = np.empty(kmax)
     fl = np.empty(kmax)
+    xf = np.empty(GREEN_BLOCK)
+    kf = np.empty(GREEN_BLOCK)
     for q in range(nsel):
-        _terms_of_bubble(bubbles[q], offsets, entry_contact, G, gofs, radii, F, xe, pot, hd,
+        b = bubbles[q]
+        _log_forces(offsets, entry_contact, radii, F, b, b + 1, hd, xf, xf.view(np.int64), kf)
+        _terms_of_bubble(b, offsets, entry_contact, G, gofs, radii, F, xe, pot, hd,
                          acc, fl)
 
 

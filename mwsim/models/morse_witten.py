@@ -90,7 +90,13 @@ def s_terms(f):
     s = f L/(4π), s' = (L + 1)/(4π) and, since ln(f/8π) = L − 5/6 (Λ = 8π e^(−5/6)),
     φ = f² (3L − 3/2)/(24π). The inner solve needs all three at every entry of every
     evaluation; three calls cost three logarithms."""
-    L = math.log(f / LAMBDA)
+    return s_terms_of_log(f, math.log(f / LAMBDA))
+
+
+@njit(cache=True, inline="always")
+def s_terms_of_log(f, L):
+    """:func:`s_terms` from L = ln(f/Λ), computed by the caller (the inner solve takes the
+    logarithms of all its entries in one vectorised pass)."""
     return f * L / (4.0 * PI), (L + 1.0) / (4.0 * PI), f * f * (3.0 * L - 1.5) / (24.0 * PI)
 
 
