@@ -280,3 +280,26 @@ def test_two_right_hand_sides_give_each_the_bits_of_one(packing_eval):
         assert Q.iterations == one_by_one > 0
     b2, b = Q.apply_many(v2, v)                  # the order does not matter either
     assert np.array_equal(a, b) and np.array_equal(a2, b2)
+
+
+def test_vectorised_contact_stiffness_matches_film_compliance():
+    """mw_contact_stiffness (its logarithms in vectorised blocks) against 1/film_compliance
+    (libm) contact by contact: bubble pairs of unequal radii, walls (b < 0), unloaded
+    contacts and a bubble's contact with its own image (k = 0), over more contacts than one
+    block, forces from 1e-12 to past the turning point."""
+    from mwsim.engine.precondition import film_compliance, mw_contact_stiffness
+
+    rng = np.random.default_rng(3)
+    m = 3000
+    radii = rng.uniform(0.5, 0.7, 40)
+    a = rng.integers(0, 40, m).astype(np.int32)
+    b = rng.integers(-1, 40, m).astype(np.int32)
+    F = 10.0 ** rng.uniform(-12, 0.3, m)
+    F[rng.random(m) < 0.1] = 0.0
+    b[:5] = a[:5]                                   # self-image contacts
+    k = mw_contact_stiffness(a, b, radii, F)
+    ref = np.array([0.0 if (F[c] <= 0 or a[c] == b[c]) else 1.0 / film_compliance(F[c], a[c], b[c], radii)
+                    for c in range(m)])
+    assert np.all(k[:5] == 0.0) and np.all(k[F == 0] == 0.0)
+    assert np.all(np.isfinite(k))
+    np.testing.assert_allclose(k, ref, rtol=4e-15, atol=0)

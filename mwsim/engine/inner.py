@@ -211,6 +211,15 @@ def _split_exponent(xf, xi, kf, n):
 
 
 @njit(cache=True)
+def block_log(xf, kf, out, n):
+    """out[j] ← ln xf[j], j < n, for normal positive xf (≤ GREEN_BLOCK values, in the
+    vectorised passes above); xf is overwritten by its mantissas, kf is scratch. ``out``
+    must not be ``xf``."""
+    _split_exponent(xf, xf.view(np.int64), kf, n)
+    _log_of_split(xf, kf, out, n)
+
+
+@njit(cache=True)
 def _split_half_gap(C, lo, n, xf, xi, kf):
     """:func:`_split_exponent` of x = (1 − c_j)/2, c_j = max(C[lo + j], −1). x is normal
     for c ≤ _COS_CLAMP (x ≥ 7.6e-11)."""
@@ -220,11 +229,11 @@ def _split_half_gap(C, lo, n, xf, xi, kf):
 
 
 @njit(cache=True)
-def _log_forces(offsets, entry_contact, radii, F, b0, b1, hd, xf, xi, kf):
+def _log_forces(offsets, entry_contact, radii, F, b0, b1, hd, xf, kf):
     """hd[e] ← L_e = ln(f_e/Λ), f_e = F_c/R_b, for the entries of bubbles b0..b1−1 (contiguous)
     in the vectorised passes of the Green function; 0 where f_e/Λ is not a normal number
     (unloaded entries, which do not use it; a loaded one below 2.2e-308 takes libm's log in
-    :func:`_terms_of_bubble`). ``xf``, ``xi``, ``kf``: scratch of GREEN_BLOCK values."""
+    :func:`_terms_of_bubble`). ``xf``, ``kf``: scratch of GREEN_BLOCK values."""
     for b in range(b0, b1):
         R = radii[b]
         for e in range(offsets[b], offsets[b + 1]):
@@ -235,8 +244,7 @@ def _log_forces(offsets, entry_contact, radii, F, b0, b1, hd, xf, xi, kf):
         n = min(GREEN_BLOCK, e1 - lo)
         for j in range(n):
             xf[j] = hd[lo + j]
-        _split_exponent(xf, xi, kf, n)
-        _log_of_split(xf, kf, hd[lo:lo + n], n)
+        block_log(xf, kf, hd[lo:lo + n], n)
 
 
 @njit(cache=True, error_model="numpy")
@@ -893,7 +901,7 @@ def _bubble_terms(offsets, entry_contact, G, gofs, radii, F, xe, pot, hd):
         kf = np.empty(GREEN_BLOCK)
         b0 = t * nb // nchunk
         b1 = (t + 1) * nb // nchunk
-        _log_forces(offsets, entry_contact, radii, F, b0, b1, hd, xf, xf.view(np.int64), kf)
+        _log_forces(offsets, entry_contact, radii, F, b0, b1, hd, xf, kf)
         for b in range(b0, b1):
             _terms_of_bubble(b, offsets, entry_contact, G, gofs, radii, F, xe, pot, hd, acc,
                              fl)
@@ -910,7 +918,7 @@ def _terms_of_bubbles(offsets, entry_contact, G, gofs, radii, F, xe, pot, hd, bu
     kf = np.empty(GREEN_BLOCK)
     for q in range(nsel):
         b = bubbles[q]
-        _log_forces(offsets, entry_contact, radii, F, b, b + 1, hd, xf, xf.view(np.int64), kf)
+        _log_forces(offsets, entry_contact, radii, F, b, b + 1, hd, xf, kf)
         _terms_of_bubble(b, offsets, entry_contact, G, gofs, radii, F, xe, pot, hd,
                          acc, fl)
 

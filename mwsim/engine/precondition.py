@@ -64,7 +64,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from mwsim.models.morse_witten import s_prime
+from mwsim.engine.inner import _TINY, GREEN_BLOCK, block_log
+from mwsim.models.morse_witten import LAMBDA, s_prime
 
 #: μ = MU_FRACTION × mean k_c over loaded contacts (module docstring)
 MU_FRACTION = 0.1
@@ -87,16 +88,56 @@ def film_compliance(F, a, b, radii):
     return comp
 
 
+#: fixed blocks of contacts over which :func:`mw_contact_stiffness` runs in parallel
+STIFFNESS_CHUNKS = 16
+
+
+@njit(cache=True, error_model="numpy")
+def _stiffness_block(a, b, radii, F, lo, n, xa, xb, kf, la, lb, k):
+    """k[c] for the contacts lo..lo+n−1, the logarithms of s'(F/R_a) and s'(F/R_b) in the
+    vectorised passes of :func:`mwsim.engine.inner.block_log` (values not used: 1 → 0)."""
+    for j in range(n):
+        c = lo + j
+        f = F[c]
+        bb = b[c]
+        ok = f > 0.0 and a[c] != bb
+        x = (f / radii[a[c]]) / LAMBDA
+        xa[j] = x if ok and x >= _TINY else 1.0
+        y = (f / radii[max(bb, 0)]) / LAMBDA
+        xb[j] = y if ok and bb >= 0 and y >= _TINY else 1.0
+    block_log(xa, kf, la, n)
+    block_log(xb, kf, lb, n)
+    for j in range(n):
+        c = lo + j
+        f = F[c]
+        bb = b[c]
+        if not (f > 0.0) or a[c] == bb:
+            k[c] = 0.0
+            continue
+        comp = -(la[j] + 1.0) / (4.0 * math.pi)             # −s'(F/R_a), s' = (L + 1)/(4π)
+        if bb >= 0:
+            comp -= (lb[j] + 1.0) / (4.0 * math.pi)
+        k[c] = 1.0 / comp
+
+
 @njit(cache=True, parallel=True)
 def mw_contact_stiffness(a, b, radii, F):
     """k_c = 1 / :func:`film_compliance` per contact; 0 on unloaded contacts and on a
-    bubble's contact with its own image (a == b)."""
+    bubble's contact with its own image (a == b). The logarithms in vectorised blocks
+    (:func:`_stiffness_block`; a force below 2.2e-308 R Λ, whose f/Λ is not a normal
+    number, is far below anything a solve produces and would take ln 1 = 0 there)."""
     m = a.shape[0]
     k = np.zeros(m)
-    for c in prange(m):
-        if not (F[c] > 0.0) or a[c] == b[c]:
-            continue
-        k[c] = 1.0 / film_compliance(F[c], a[c], b[c], radii)
+    for t in prange(STIFFNESS_CHUNKS):
+        xa = np.empty(GREEN_BLOCK)
+        xb = np.empty(GREEN_BLOCK)
+        kf = np.empty(GREEN_BLOCK)
+        la = np.empty(GREEN_BLOCK)
+        lb = np.empty(GREEN_BLOCK)
+        hi = (t + 1) * m // STIFFNESS_CHUNKS
+        for lo in range(t * m // STIFFNESS_CHUNKS, hi, GREEN_BLOCK):
+            _stiffness_block(a, b, radii, F, lo, min(GREEN_BLOCK, hi - lo), xa, xb, kf, la, lb,
+                             k)
     return k
 
 

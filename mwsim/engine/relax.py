@@ -47,7 +47,7 @@ from numba import njit, prange
 
 from mwsim.engine.heap import retain_freed_memory
 from mwsim.engine.inner import InnerProblem, solve_contact_forces
-from mwsim.engine.precondition import film_compliance, preconditioner_for
+from mwsim.engine.precondition import mw_contact_stiffness, preconditioner_for
 from mwsim.engine.state import Scene
 from mwsim.engine.validity import ValidityReport, check_validity
 from mwsim.errors import InputError, ModelValidityError, MwsimError
@@ -402,12 +402,10 @@ PREDICT_WARM_START = True
 def _predict_forces(a, b, radii, gap, gap_prev, F):
     """In place, on contacts loaded last time: F ← max(0, F − k (δ − δ_prev)) with the
     contact's flat-film stiffness k = 1/(−s'(F/R_a) − s'(F/R_b)) (walls: a's side only;
-    :func:`mwsim.engine.precondition.film_compliance`)."""
+    :func:`mwsim.engine.precondition.mw_contact_stiffness`, 0 where F = 0 or a == b)."""
+    k = mw_contact_stiffness(a, b, radii, F)
     for c in prange(F.shape[0]):
-        f = F[c]
-        if not (f > 0.0) or a[c] == b[c]:
-            continue
-        f -= (gap[c] - gap_prev[c]) / film_compliance(f, a[c], b[c], radii)
+        f = F[c] - k[c] * (gap[c] - gap_prev[c])
         F[c] = f if f > 0.0 else 0.0
 
 
