@@ -516,3 +516,25 @@ def test_vectorised_log_is_correctly_reduced():
     x_used = 0.5 * (1.0 - np.maximum(C, -1.0))
     ref = np.log(x_used)
     assert np.all(np.abs(out - ref) <= np.maximum(1.01 * np.spacing(np.abs(ref)), 1e-16))
+
+
+def test_block_log_over_the_normal_range():
+    """inner.block_log (the preconditioner's and the evaluations' logarithm) to 1 ulp of
+    numpy's ln x over every normal float64, 2.2e-308 to 1.8e308, the powers of two and the
+    reduction's edge √2 at all scales included; ``xf`` is overwritten, the input is not
+    otherwise needed afterwards."""
+    from mwsim.engine import inner as I
+
+    rng = np.random.default_rng(8)
+    k = np.arange(-1022, 1024, 7, dtype=float)
+    x = np.concatenate([10.0 ** rng.uniform(-307.6, 308.2, 20_000), 2.0 ** k,
+                        math.sqrt(2.0) * 2.0 ** k[:-1], np.nextafter(math.sqrt(2.0) * 2.0 ** k[:-1], 0),
+                        [I._TINY, np.finfo(float).max, 1.0, np.nextafter(1.0, 2.0),
+                         np.nextafter(1.0, 0.0)]])
+    ref = np.log(x)
+    for lo, hi in ((0, x.size), (3, 3 + I.GREEN_BLOCK), (7, 8)):
+        n = hi - lo
+        xf, kf, out = x[lo:hi].copy(), np.empty(n), np.empty(n)
+        I.block_log(xf, kf, out, n)
+        r = ref[lo:hi]
+        assert np.all(np.abs(out - r) <= np.maximum(1.01 * np.spacing(np.abs(r)), 1e-16))
