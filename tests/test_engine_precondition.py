@@ -286,7 +286,8 @@ def test_vectorised_contact_stiffness_matches_film_compliance():
     """mw_contact_stiffness (its logarithms in vectorised blocks) against 1/film_compliance
     (libm) contact by contact: bubble pairs of unequal radii, walls (b < 0), unloaded
     contacts and a bubble's contact with its own image (k = 0), over more contacts than one
-    block, forces from 1e-12 to past the turning point."""
+    block, forces from 1e-12 to past the turning point and a few whose f/Λ is at or below
+    the smallest normal number (libm's log there; k stays positive)."""
     from mwsim.engine.precondition import film_compliance, mw_contact_stiffness
 
     rng = np.random.default_rng(3)
@@ -297,9 +298,12 @@ def test_vectorised_contact_stiffness_matches_film_compliance():
     F = 10.0 ** rng.uniform(-12, 0.3, m)
     F[rng.random(m) < 0.1] = 0.0
     b[:5] = a[:5]                                   # self-image contacts
+    F[5:11] = [1e-300, 3e-308, 1e-310, 5e-324, 2.3e-307, 2.5e-307]   # f/Λ near and below
+    b[5:11] = [1, 2, -1, 3, 4, -1]                  # the smallest normal number
+    a[5:11] = 0
     k = mw_contact_stiffness(a, b, radii, F)
     ref = np.array([0.0 if (F[c] <= 0 or a[c] == b[c]) else 1.0 / film_compliance(F[c], a[c], b[c], radii)
                     for c in range(m)])
     assert np.all(k[:5] == 0.0) and np.all(k[F == 0] == 0.0)
-    assert np.all(np.isfinite(k))
+    assert np.all(np.isfinite(k)) and np.all(k >= 0.0)
     np.testing.assert_allclose(k, ref, rtol=4e-15, atol=0)

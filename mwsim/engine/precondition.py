@@ -92,10 +92,21 @@ def film_compliance(F, a, b, radii):
 STIFFNESS_CHUNKS = 16
 
 
+@njit(cache=True, inline="always")
+def _log_ratio(f, R, L_block):
+    """ln(f/(R Λ)): the vectorised pass's value ``L_block`` where f/(R Λ) is a normal number
+    (the pass's domain), libm's log below (a loaded contact of a subnormal ratio, as in
+    :func:`mwsim.engine.inner._terms_of_bubble`)."""
+    x = (f / R) / LAMBDA
+    return L_block if x >= _TINY else math.log(x)
+
+
 @njit(cache=True, error_model="numpy")
 def _stiffness_block(a, b, radii, F, lo, n, xa, xb, kf, la, lb, k):
     """k[c] for the contacts lo..lo+n−1, the logarithms of s'(F/R_a) and s'(F/R_b) in the
-    vectorised passes of :func:`mwsim.engine.inner.block_log` (values not used: 1 → 0)."""
+    vectorised passes of :func:`mwsim.engine.inner.block_log` (values not used, and
+    ratios below the smallest normal number, which :func:`_log_ratio` takes from libm:
+    1 → 0)."""
     for j in range(n):
         c = lo + j
         f = F[c]
@@ -114,9 +125,9 @@ def _stiffness_block(a, b, radii, F, lo, n, xa, xb, kf, la, lb, k):
         if not (f > 0.0) or a[c] == bb:
             k[c] = 0.0
             continue
-        comp = -(la[j] + 1.0) / (4.0 * math.pi)             # −s'(F/R_a), s' = (L + 1)/(4π)
-        if bb >= 0:
-            comp -= (lb[j] + 1.0) / (4.0 * math.pi)
+        comp = -(_log_ratio(f, radii[a[c]], la[j]) + 1.0) / (4.0 * math.pi)  # −s'(F/R_a),
+        if bb >= 0:                                                          # s' = (L + 1)/(4π)
+            comp -= (_log_ratio(f, radii[bb], lb[j]) + 1.0) / (4.0 * math.pi)
         k[c] = 1.0 / comp
 
 
@@ -125,7 +136,7 @@ def mw_contact_stiffness(a, b, radii, F):
     """k_c = 1 / :func:`film_compliance` per contact; 0 on unloaded contacts and on a
     bubble's contact with its own image (a == b). The logarithms in vectorised blocks
     (:func:`_stiffness_block`; a force below 2.2e-308 R Λ, whose f/Λ is not a normal
-    number, is far below anything a solve produces and would take ln 1 = 0 there)."""
+    number, takes libm's log instead)."""
     m = a.shape[0]
     k = np.zeros(m)
     for t in prange(STIFFNESS_CHUNKS):
