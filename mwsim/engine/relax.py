@@ -567,7 +567,7 @@ class ForceField:
     def _predicted_forces(self, keys, cs):
         """Warm start of the MW solve: the last forces moved along each contact's own
         stiffness, F ≈ F_prev − k (δ − δ_prev), k = 1/(−s'(f_a) − s'(f_b))
-        (:func:`mwsim.engine.precondition.film_compliance`; the Green coupling between
+        (:func:`mwsim.engine.precondition.mw_contact_stiffness`; the Green coupling between
         contacts left to Newton), clipped at 0; contacts new or unloaded last time start
         from their last force (0). The last table is matched once for both."""
         row = self._previous_index(keys)
