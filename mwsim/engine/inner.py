@@ -212,9 +212,10 @@ def _split_exponent(xf, xi, kf, n):
 
 @njit(cache=True)
 def block_log(xf, kf, out, n):
-    """out[j] ← ln xf[j], j < n, for normal positive xf (≤ GREEN_BLOCK values, in the
-    vectorised passes above); xf is overwritten by its mantissas, kf is scratch. ``out``
-    must not be ``xf``."""
+    """out[j] ← ln xf[j], j < n, for normal positive xf, in the vectorised passes above
+    (any n; the engine's callers pass blocks of GREEN_BLOCK values, whose scratch stays
+    in L1); xf is overwritten by its mantissas, kf (≥ n) is scratch. ``out`` must not be
+    ``xf``."""
     _split_exponent(xf, xf.view(np.int64), kf, n)
     _log_of_split(xf, kf, out, n)
 
