@@ -124,6 +124,31 @@ def test_polydisperse_packing_converges(packing, model):
         assert r.validity.ok
 
 
+@pytest.mark.parametrize("method", ["fire", "lbfgs"])
+def test_a_converged_packing_relaxed_again_takes_no_step(method):
+    """A start at equilibrium is recognised as one: the first evaluation, solved to the
+    loose tolerance FIRE_INNER_TOL_MAX (no residual yet to scale it by), is refined at the
+    tolerance its residual asks for, so relaxing a converged MW packing again stops at
+    once, where it is (before: ~20 L-BFGS steps on forces ~1e-5 off)."""
+    from mwsim.engine import relax as relax_module
+
+    sc = random_packing(30, 0.74, 0.1, seed=4)
+    r1 = relax(sc, "mw", method="lbfgs", warn=False)
+    assert r1.converged
+    again = Scene(r1.positions, sc.radii, box=sc.box, r0=sc.r0)
+    ff = ForceField(again, "mw", adaptive_inner=True)
+    ev = ff.evaluate(again.positions)
+    assert ev.residual < 1e-10 and ff.n_evaluations > 1           # refined, not loose
+    assert ff.last_inner_tol < relax_module.FIRE_INNER_TOL_MAX
+    r2 = relax(again, "mw", method=method, warn=False)
+    assert r2.converged and r2.iterations == 0 and r2.residual < 1e-10
+    assert np.array_equal(r2.positions, r1.positions)
+    # far from equilibrium the first evaluation is not refined (one solve, loose tolerance)
+    far = ForceField(sc, "mw", adaptive_inner=True)
+    far.evaluate(sc.positions)
+    assert far.n_evaluations == 1 and far.last_inner_tol == relax_module.FIRE_INNER_TOL_MAX
+
+
 def test_bubble_order_does_not_matter():
     sc = random_packing(30, 0.74, 0.1, seed=4)
     r1 = relax(sc, "mw", method="newton")

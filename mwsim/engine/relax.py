@@ -73,6 +73,13 @@ METHODS = ("fire", "newton", "lbfgs")
 FIRE_INNER_FRACTION = 1e-2
 #: ... but never looser than this (a length, R0).
 FIRE_INNER_TOL_MAX = 1e-5
+#: the first evaluation of an adaptive run has no residual to scale its tolerance by, so
+#: it solves to FIRE_INNER_TOL_MAX; where its residual then asks for a tolerance tighter
+#: by more than this factor (a start at or near equilibrium, e.g. a converged frame),
+#: that configuration is solved again at the tighter tolerance, at most
+#: FIRST_REFINEMENTS times, instead of relaxing on forces ~1e-5 off
+FIRST_REFINE_FACTOR = 0.1
+FIRST_REFINEMENTS = 4
 
 
 # ---------------------------------------------------------------------------
@@ -590,7 +597,27 @@ class ForceField:
 
     # -- evaluation ----------------------------------------------------------
     def evaluate(self, positions) -> Evaluation:
-        """Contacts, forces and residuals at ``positions`` (N, 3)."""
+        """Contacts, forces and residuals at ``positions`` (N, 3).
+
+        The first evaluation of an adaptive run is refined where its residual asks for a
+        tighter inner tolerance than the one it was solved to (FIRST_REFINE_FACTOR): a
+        start at equilibrium is then recognised as one, instead of showing a residual of
+        the order of the loose tolerance FIRE_INNER_TOL_MAX."""
+        first = (self.mw and self.adaptive_inner and math.isinf(self._last_residual)
+                 and self._next_tol is None)
+        ev = self._evaluate_once(positions)
+        for _ in range(FIRST_REFINEMENTS if first else 0):
+            if not self._adaptive_tol() < FIRST_REFINE_FACTOR * self.last_inner_tol:
+                break
+            ev = self._evaluate_once(positions)
+        return ev
+
+    def _adaptive_tol(self) -> float:
+        """The inner tolerance the last residual asks for (the scaled one, or inner_tol)."""
+        return min(FIRE_INNER_TOL_MAX, max(self.inner_tol,
+                                           FIRE_INNER_FRACTION * self._last_residual))
+
+    def _evaluate_once(self, positions) -> Evaluation:
         pos = np.ascontiguousarray(positions, dtype=np.float64)
         self.n_evaluations += 1
         if self.mw:
@@ -619,11 +646,9 @@ class ForceField:
             problem = InnerProblem(sc.radii, offsets, cidx, None, cs.gap,
                                    contact_normal=cs.normal, entry_sign=sign)
             keys = _contact_keys(cs, n, len(sc.walls))
-            tol = self.inner_tol
-            if self.adaptive_inner:
-                # FIRE far from equilibrium needs forces only to a fraction of the residual
-                # (the inner gradient is a length; forces follow with stiffness ~ 1)
-                tol = min(FIRE_INNER_TOL_MAX, max(tol, FIRE_INNER_FRACTION * self._last_residual))
+            # FIRE far from equilibrium needs forces only to a fraction of the residual
+            # (the inner gradient is a length; forces follow with stiffness ~ 1)
+            tol = self._adaptive_tol() if self.adaptive_inner else self.inner_tol
             if self._next_tol is not None:
                 tol, self._next_tol = self._next_tol, None
             self.last_inner_tol = tol
