@@ -69,7 +69,13 @@ FULL = dict(pair_sizes=(100, 316, 1000, 3162, 10_000, 31_623, 100_000),
 #: 612 s in the fifth session's report); its MW grid
 #: skips 10 000 (a full relaxation there took 333 s of the 1204 s report before) to stay
 #: inside 30 minutes on a slow day too.
-MW_FULL = dict(method="lbfgs")
+#: Since 2026-12-21 (seventh session) the full relaxations run the two-body continuation
+#: first (``prerelax="two-body"``: the two-body law relaxed by L-BFGS to PRERELAX_TOL =
+#: 1e-3, then MW L-BFGS; both stages timed): over 64 starts at N = 1000 it took 383 ± 210
+#: MW steps against 491 ± 229 (each start's MW / pairwise time: geometric mean 0.83 of the
+#: plain L-BFGS one, ± 0.06), at 16 384 1688 ± 691 against 2882 ± 582 (4 starts); at 4096
+#: even (1066 ± 341 against 1178 ± 677, 16 starts). docs/engine.md "Performance".
+MW_FULL = dict(method="lbfgs", prerelax="two-body")
 #: MW sizes above this are tiles³ copies of the relaxed yardstick of this size (exactly as
 #: relaxed: the same periodic packing), since relaxing 10⁵ bubbles pairwise first would take
 #: longer than their fixed-step MW rows; other sizes start from their own relaxed yardstick.
@@ -78,6 +84,8 @@ MW_FULL_TEXT = {"lbfgs": "L-BFGS on the radial residual (mwsim.engine.lbfgs), pr
                          "by the contact stiffness (mwsim.engine.precondition), to 1e-10",
                 "newton": "FIRE to max |r| = 1e-5, then Newton",
                 "fire": "FIRE to 1e-10"}
+MW_PRERELAX_TEXT = {"two-body": "after a two-body stage (the two-body law relaxed by "
+                                "L-BFGS to max |r| < 1e-3, in the time)"}
 #: outer methods of the speed-against-error section
 SPEED_METHODS = ("fire", "newton", "lbfgs")
 SECTIONS = ("speed_error", "scaling", "yardstick", "model_error", "evolver")
@@ -324,6 +332,7 @@ def scaling_mw(sizes, steps: int, full_max: int, repeats: int, progress=None) ->
             row.update(full_seconds=fm, full_seconds_std=fs, full_repeats=n_full,
                        full_steps=int(fres.iterations),
                        full_fire_steps=int(fres.info["fire_steps"]),
+                       full_prerelax_steps=int(fres.info.get("prerelax", {}).get("steps", 0)),
                        full_lbfgs_steps=int(fres.info.get("lbfgs_steps", 0)),
                        full_newton_iterations=int(fres.info["newton_iterations"]),
                        full_converged=bool(fres.converged), full_residual=float(fres.residual))
@@ -869,6 +878,7 @@ def _md_scaling(sec):
             if "full_seconds" in r:
                 steps = str(r["full_steps"])
                 parts = [f"{r[k]} {name}" for k, name in (
+                    ("full_prerelax_steps", "two-body"),
                     ("full_lbfgs_steps", "L-BFGS"), ("full_fire_steps", "FIRE"),
                     ("full_newton_iterations", "Newton")) if r.get(k)]
                 if parts:
@@ -883,7 +893,10 @@ def _md_scaling(sec):
                          f"{full[2]} | {r['bytes_per_bubble']:.0f} |")
         if model == "morse-witten":
             lines.append(f"\nFull MW relaxations: method {MW_FULL['method']!r} "
-                         f"({MW_FULL_TEXT[MW_FULL['method']]}). Time per step is a FIRE "
+                         f"({MW_FULL_TEXT[MW_FULL['method']]}"
+                         + (f", {MW_PRERELAX_TEXT[MW_FULL['prerelax']]}"
+                            if MW_FULL.get("prerelax") else "")
+                         + "). Time per step is a FIRE "
                          f"step with its inner solve.")
             tiled = [f"N = {r['N']}: {r['start']}" for r in rows
                      if r.get("start", "relaxed yardstick") != "relaxed yardstick"]
