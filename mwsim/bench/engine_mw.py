@@ -9,7 +9,8 @@ max |r| = NEWTON_START = 1e-5, then Newton — dense below 3000 unknowns, Newton
 above; "lbfgs": L-BFGS on the radial residual, mwsim.engine.lbfgs; or "two-body+lbfgs":
 ``relax(..., method="lbfgs", prerelax="two-body")``, the two-body law relaxed first by
 L-BFGS to PRERELAX_TOL = 1e-3, then MW L-BFGS from there, both stages in the MW time and
-the two-body steps in their own column). Reported: steps
+the two-body steps in their own column; the report's protocol since 2026-12-21, seventh
+session, docs/engine.md "Performance"). Reported: steps
 (FIRE or L-BFGS steps + Newton iterations), total seconds, ms per step,
 µs per bubble-step (of the MW stage), the ratio MW time / pairwise time (target ≤ 5), and memory per bubble
 (tracemalloc peak / N of a separate MW run of MEMORY_STEPS = 300 steps, since tracemalloc

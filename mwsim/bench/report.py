@@ -73,8 +73,8 @@ FULL = dict(pair_sizes=(100, 316, 1000, 3162, 10_000, 31_623, 100_000),
 #: first (``prerelax="two-body"``: the two-body law relaxed by L-BFGS to PRERELAX_TOL =
 #: 1e-3, then MW L-BFGS; both stages timed): over 64 starts at N = 1000 it took 383 ± 210
 #: MW steps against 491 ± 229 (each start's MW / pairwise time: geometric mean 0.83 of the
-#: plain L-BFGS one, ± 0.06), at 16 384 1688 ± 691 against 2882 ± 582 (4 starts); at 4096
-#: even (1066 ± 341 against 1178 ± 677, 16 starts). docs/engine.md "Performance".
+#: plain L-BFGS one, ± 0.06), at 4096 920 ± 353 against 1179 ± 583 (32 starts), at 16 384
+#: 1953 ± 762 against 2488 ± 717 (8 starts). docs/engine.md "Performance".
 MW_FULL = dict(method="lbfgs", prerelax="two-body")
 #: MW sizes above this are tiles³ copies of the relaxed yardstick of this size (exactly as
 #: relaxed: the same periodic packing), since relaxing 10⁵ bubbles pairwise first would take
