@@ -257,10 +257,33 @@ def test_engine_mw_two_body_start_row():
 
 
 def test_engine_mw_summary_over_seeds():
-    """engine_mw --seeds: the summary is mean ± sample sd over the seeds' rows."""
+    """engine_mw --seeds: the summary is mean ± sample sd over the seeds' rows, then the
+    ratio's standard error and median, the ratio of the total times and the count under 5
+    (three starts: 10, 14 and 3 with pairwise times 0.5, 0.5 and 2)."""
     from mwsim.bench.engine_mw import summarize
 
-    rows = [dict(N=1000, method="lbfgs", mw_steps=s, mw_seconds=t, ratio=q)
-            for s, t, q in ((1000, 5.0, 10.0), (2000, 7.0, 14.0))]
+    rows = [dict(N=1000, method="lbfgs", seed=i, mw_steps=s, mw_seconds=t,
+                 pair_seconds=t / q, ratio=q)
+            for i, (s, t, q) in enumerate(((1000, 5.0, 10.0), (2000, 7.0, 14.0),
+                                           (600, 6.0, 3.0)))]
     line = summarize(rows).splitlines()[-1]
-    assert line == "| 1000 | lbfgs | 2 | 1500 ± 707 | 6.0 ± 1.4 | 12.0 ± 2.8 |"
+    sd = np.std([10.0, 14.0, 3.0], ddof=1)
+    assert line == (f"| 1000 | lbfgs | 3 | 1200 ± 721 | 6.0 ± 1.0 | 9.0 ± {sd:.1f} | "
+                    f"{sd / np.sqrt(3):.2f} | 10.00 | {18.0 / 3.0:.2f} | 1 of 3 |")
+
+
+def test_engine_mw_paired_comparison_of_methods():
+    """compare_methods: each method against the first at the same N, start by start:
+    mean ± se of ln(ratio / ratio of the first method) over the seeds both ran."""
+    from mwsim.bench.engine_mw import compare_methods
+
+    rows = []
+    for seed, (qa, qb) in enumerate(((4.0, 2.0), (6.0, 6.0), (5.0, 2.5))):
+        rows.append(dict(N=1000, method="lbfgs", seed=seed, mw_steps=400, ratio=qa))
+        rows.append(dict(N=1000, method="two-body+lbfgs", seed=seed, mw_steps=300, ratio=qb))
+    rows.append(dict(N=1000, method="two-body+lbfgs", seed=9, mw_steps=1, ratio=100.0))
+    d = np.log([0.5, 1.0, 0.5])                   # seed 9 has no partner: left out
+    line = compare_methods(rows).splitlines()[-1]
+    assert line == (f"| 1000 | two-body+lbfgs against lbfgs | 3 | 400 → 300 | "
+                    f"{d.mean():+.3f} ± {d.std(ddof=1) / np.sqrt(3):.3f} |")
+    assert compare_methods(rows[:1]) == ""

@@ -19,7 +19,9 @@ both neighbour lists use cells).
 
 Command line: ``python -m mwsim.bench.engine_mw [--sizes 1000,4096] [--method lbfgs,fire,newton]
 [--max-steps 200000] [--seed 0] [--seeds 0,1,2]``: with several seeds (yardstick starts) a
-summary gives MW steps, seconds and the ratio as mean ± sd over them (:func:`summarize`).
+summary gives MW steps, seconds and the ratio as mean ± sd over them, the ratio's standard
+error and median, Σ MW s / Σ pairwise s and the starts under 5 (:func:`summarize`), and with
+several methods each one against the first, start by start (:func:`compare_methods`).
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ import time
 import tracemalloc
 
 import numba
+import numpy as np
 
 #: residual at which method "newton" hands over from FIRE to Newton
 NEWTON_START = 1e-5
@@ -101,30 +104,75 @@ def format_rows(rows) -> str:
     for r in rows:
         lines.append(f"| {r['N']} | {r.get('seed', 0)} | {r['method']} | {r['threads']} | {r['pair_steps']} | {r['pair_seconds']:.2f} | "
                      f"{r.get('pre_steps', 0) or '–'} | "
-                     f"{r['mw_steps']} | {r['mw_seconds']:.1f} | {r['ms_per_step']:.2f} | "
-                     f"{r['us_per_bubble_step']:.2f} | {r['ratio']:.0f} | "
+                     f"{r['mw_steps']} | {r['mw_seconds']:.2f} | {r['ms_per_step']:.2f} | "
+                     f"{r['us_per_bubble_step']:.2f} | {r['ratio']:.2f} | "
                      f"{r['bytes_per_bubble']:.0f} | {r['mw_converged']} "
                      f"({r['mw_residual']:.1e}) | {r['max_f']:.3f} | {r['load']:.1f} |")
     return "\n".join(lines)
 
 
+#: the issue's target for MW / pairwise
+TARGET_RATIO = 5.0
+
+
 def summarize(rows) -> str:
-    """Per (N, method) over the seeds: MW steps, MW seconds and MW / pairwise as mean ± sd.
-    The MW relaxation's path (which rearrangements, which local minimum) changes from one
-    start to the next, and so do its steps: one start is one sample."""
+    """Per (N, method) over the seeds: MW steps, MW seconds and MW / pairwise as mean ± sd,
+    then the ratio's standard error and median, the ratio of the total times
+    Σ MW s / Σ pairwise s (the estimator of E[T_MW] / E[T_pair]) and how many starts are
+    under TARGET_RATIO. The MW relaxation's path (which rearrangements, which local
+    minimum) changes from one start to the next, and so do its steps: one start is one
+    sample."""
     from mwsim.bench.report import mean_std
 
-    groups: dict = {}
-    for r in rows:
-        groups.setdefault((r["N"], r["method"]), []).append(r)
-    lines = ["| N | method | seeds | MW steps | MW s | MW / pairwise |", "|---|---|---|---|---|---|"]
+    groups = _groups(rows)
+    lines = ["| N | method | seeds | MW steps | MW s | MW / pairwise | standard error | median | "
+             "Σ MW / Σ pairwise | under 5 |", "|" + "---|" * 10]
     for (N, method), rs in groups.items():
         def pm(key, fmt):
             mean, sd = mean_std([r[key] for r in rs])
             return f"{mean:{fmt}} ± {sd:{fmt}}"
+        q = np.array([r["ratio"] for r in rs], dtype=float)
+        se = q.std(ddof=1) / np.sqrt(q.size) if q.size > 1 else float("nan")
+        total = sum(r["mw_seconds"] for r in rs) / sum(r["pair_seconds"] for r in rs)
         lines.append(f"| {N} | {method} | {len(rs)} | {pm('mw_steps', '.0f')} | "
-                     f"{pm('mw_seconds', '.1f')} | {pm('ratio', '.1f')} |")
+                     f"{pm('mw_seconds', '.1f')} | {pm('ratio', '.1f')} | {se:.2f} | "
+                     f"{np.median(q):.2f} | {total:.2f} | "
+                     f"{int((q < TARGET_RATIO).sum())} of {q.size} |")
     return "\n".join(lines)
+
+
+def _groups(rows) -> dict:
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault((r["N"], r["method"]), []).append(r)
+    return groups
+
+
+def compare_methods(rows) -> str:
+    """Each method against the first one at the same N, start by start over the seeds both
+    ran: the mean of ln(ratio_method / ratio_first) ± its standard error (a paired
+    comparison: the spread between starts, much larger than most changes, cancels), and
+    the MW steps of both. Empty when no N has two methods."""
+    groups = _groups(rows)
+    lines = []
+    for N in dict.fromkeys(n for n, _m in groups):
+        methods = [m for n, m in groups if n == N]
+        first = {r["seed"]: r for r in groups[(N, methods[0])]}
+        for method in methods[1:]:
+            other = {r["seed"]: r for r in groups[(N, method)]}
+            seeds = sorted(set(first) & set(other))
+            if not seeds:
+                continue
+            d = np.log([other[s]["ratio"] / first[s]["ratio"] for s in seeds])
+            se = d.std(ddof=1) / np.sqrt(d.size) if d.size > 1 else float("nan")
+            a = np.mean([first[s]["mw_steps"] for s in seeds])
+            b = np.mean([other[s]["mw_steps"] for s in seeds])
+            lines.append(f"| {N} | {method} against {methods[0]} | {len(seeds)} | {a:.0f} → "
+                         f"{b:.0f} | {d.mean():+.3f} ± {se:.3f} |")
+    if not lines:
+        return ""
+    return "\n".join(["| N | methods | seeds | MW steps (mean) | ln of the ratio's change, "
+                      "mean ± se |", "|" + "---|" * 5] + lines)
 
 
 def main(argv=None) -> int:
@@ -168,6 +216,10 @@ def main(argv=None) -> int:
     if len(seeds) > 1:
         print()
         print(summarize(rows))
+        paired = compare_methods(rows)
+        if paired:
+            print()
+            print(paired)
     return 0
 
 
