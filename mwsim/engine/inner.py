@@ -200,6 +200,22 @@ _SQRT2 = math.sqrt(2.0)
 _TINY = 2.2250738585072014e-308
 
 
+@njit(cache=True, inline="always")
+def log_input(x):
+    """x as an input of the vectorised logarithm: x where it is a normal number (the
+    pass's domain), 1 elsewhere (ln 1 = 0, a value its callers do not use)."""
+    return x if x >= _TINY else 1.0
+
+
+@njit(cache=True, inline="always")
+def log_over_lambda(f, L_block):
+    """ln(f/Λ): the vectorised pass's value ``L_block`` where f/Λ is a normal number,
+    libm's log below (a loaded contact of a subnormal ratio, which :func:`log_input`
+    left out of the pass)."""
+    x = f / LAMBDA
+    return L_block if x >= _TINY else math.log(x)
+
+
 @njit(cache=True)
 def _split_exponent(xf, xi, kf, n):
     """xf[j] = 2^k m (a normal number) → xf[j] ← m ∈ [1, 2), kf[j] ← k, on the integer bits
@@ -238,8 +254,7 @@ def _log_forces(offsets, entry_contact, radii, F, b0, b1, hd, xf, kf):
     for b in range(b0, b1):
         R = radii[b]
         for e in range(offsets[b], offsets[b + 1]):
-            x = (F[entry_contact[e]] / R) / LAMBDA
-            hd[e] = x if x >= _TINY else 1.0
+            hd[e] = log_input((F[entry_contact[e]] / R) / LAMBDA)
     e1 = offsets[b1]
     for lo in range(offsets[b0], e1, GREEN_BLOCK):
         n = min(GREEN_BLOCK, e1 - lo)
@@ -871,9 +886,7 @@ def _terms_of_bubble(b, offsets, entry_contact, G, gofs, radii, F, xe, pot, hd, 
         fi = fl[i] / R
         a = acc[i] / R
         if fi > 0.0:
-            L = hd[lo + i]                                  # ln(f/Λ) from _log_forces
-            if not (fi / LAMBDA >= _TINY):
-                L = math.log(fi / LAMBDA)
+            L = log_over_lambda(fi, hd[lo + i])             # hd: ln(f/Λ) from _log_forces
             si, dsi, phii = s_terms_of_log(fi, L)
             xe[lo + i] = si - a
             hd[lo + i] = dsi

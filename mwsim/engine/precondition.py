@@ -64,7 +64,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from mwsim.engine.inner import _TINY, GREEN_BLOCK, block_log
+from mwsim.engine.inner import GREEN_BLOCK, block_log, log_input, log_over_lambda
 from mwsim.models.morse_witten import LAMBDA, s_prime
 
 #: μ = MU_FRACTION × mean k_c over loaded contacts (module docstring)
@@ -92,30 +92,19 @@ def film_compliance(F, a, b, radii):
 STIFFNESS_CHUNKS = 16
 
 
-@njit(cache=True, inline="always")
-def _log_ratio(f, R, L_block):
-    """ln(f/(R Λ)): the vectorised pass's value ``L_block`` where f/(R Λ) is a normal number
-    (the pass's domain), libm's log below (a loaded contact of a subnormal ratio, as in
-    :func:`mwsim.engine.inner._terms_of_bubble`)."""
-    x = (f / R) / LAMBDA
-    return L_block if x >= _TINY else math.log(x)
-
-
 @njit(cache=True, error_model="numpy")
 def _stiffness_block(a, b, radii, F, lo, n, xa, xb, kf, la, lb, k):
     """k[c] for the contacts lo..lo+n−1, the logarithms of s'(F/R_a) and s'(F/R_b) in the
     vectorised passes of :func:`mwsim.engine.inner.block_log` (values not used, and
-    ratios below the smallest normal number, which :func:`_log_ratio` takes from libm:
-    1 → 0)."""
+    ratios below the smallest normal number, which :func:`mwsim.engine.inner.
+    log_over_lambda` takes from libm: 1 → 0)."""
     for j in range(n):
         c = lo + j
         f = F[c]
         bb = b[c]
         ok = f > 0.0 and a[c] != bb
-        x = (f / radii[a[c]]) / LAMBDA
-        xa[j] = x if ok and x >= _TINY else 1.0
-        y = (f / radii[max(bb, 0)]) / LAMBDA
-        xb[j] = y if ok and bb >= 0 and y >= _TINY else 1.0
+        xa[j] = log_input((f / radii[a[c]]) / LAMBDA) if ok else 1.0
+        xb[j] = log_input((f / radii[bb]) / LAMBDA) if ok and bb >= 0 else 1.0
     block_log(xa, kf, la, n)
     block_log(xb, kf, lb, n)
     for j in range(n):
@@ -125,9 +114,9 @@ def _stiffness_block(a, b, radii, F, lo, n, xa, xb, kf, la, lb, k):
         if not (f > 0.0) or a[c] == bb:
             k[c] = 0.0
             continue
-        comp = -(_log_ratio(f, radii[a[c]], la[j]) + 1.0) / (4.0 * math.pi)  # −s'(F/R_a),
-        if bb >= 0:                                                          # s' = (L + 1)/(4π)
-            comp -= (_log_ratio(f, radii[bb], lb[j]) + 1.0) / (4.0 * math.pi)
+        comp = -(log_over_lambda(f / radii[a[c]], la[j]) + 1.0) / (4.0 * math.pi)  # −s'(F/R_a),
+        if bb >= 0:                                                    # s' = (L + 1)/(4π)
+            comp -= (log_over_lambda(f / radii[bb], lb[j]) + 1.0) / (4.0 * math.pi)
         k[c] = 1.0 / comp
 
 
