@@ -126,13 +126,13 @@ def summarize(rows) -> str:
 
     groups = _groups(rows)
     lines = ["| N | method | seeds | MW steps | MW s | MW / pairwise | standard error | median | "
-             "Σ MW / Σ pairwise | under 5 |", "|" + "---|" * 10]
+             f"Σ MW / Σ pairwise | under {TARGET_RATIO:g} |", "|" + "---|" * 10]
     for (N, method), rs in groups.items():
         def pm(key, fmt):
             mean, sd = mean_std([r[key] for r in rs])
             return f"{mean:{fmt}} ± {sd:{fmt}}"
         q = np.array([r["ratio"] for r in rs], dtype=float)
-        se = q.std(ddof=1) / np.sqrt(q.size) if q.size > 1 else float("nan")
+        se = _standard_error(q)
         total = sum(r["mw_seconds"] for r in rs) / sum(r["pair_seconds"] for r in rs)
         lines.append(f"| {N} | {method} | {len(rs)} | {pm('mw_steps', '.0f')} | "
                      f"{pm('mw_seconds', '.1f')} | {pm('ratio', '.1f')} | {se:.2f} | "
@@ -141,7 +141,14 @@ def summarize(rows) -> str:
     return "\n".join(lines)
 
 
+def _standard_error(values) -> float:
+    """Standard error of the mean of ``values`` (nan for a single value)."""
+    v = np.asarray(values, dtype=float)
+    return float(v.std(ddof=1) / np.sqrt(v.size)) if v.size > 1 else float("nan")
+
+
 def _groups(rows) -> dict:
+    """Rows by (N, method), in the order they came."""
     groups: dict = {}
     for r in rows:
         groups.setdefault((r["N"], r["method"]), []).append(r)
@@ -164,7 +171,7 @@ def compare_methods(rows) -> str:
             if not seeds:
                 continue
             d = np.log([other[s]["ratio"] / first[s]["ratio"] for s in seeds])
-            se = d.std(ddof=1) / np.sqrt(d.size) if d.size > 1 else float("nan")
+            se = _standard_error(d)
             a = np.mean([first[s]["mw_steps"] for s in seeds])
             b = np.mean([other[s]["mw_steps"] for s in seeds])
             lines.append(f"| {N} | {method} against {methods[0]} | {len(seeds)} | {a:.0f} → "
