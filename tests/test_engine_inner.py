@@ -303,6 +303,35 @@ def test_directions_from_contact_normals_equal_per_entry_directions():
         InnerProblem(p.radii, p.offsets, p.entry_contact, None, p.gaps)
 
 
+def test_engine_csr_entries_are_contact_entries():
+    """The engine builds each contact's entries (c_ent) and each entry's bubble in the pass
+    that builds its CSR (relax._csr_entries_kernel); they are the tables contact_entries
+    derives from the CSR, for pairs, walls (one entry) and a bubble touching its own image
+    (both entries on one bubble), and the CSR is relax._csr_kernel's."""
+    from mwsim.engine.inner import contact_entries
+    from mwsim.engine.relax import ForceField, _csr_entries_kernel, _csr_kernel
+    from mwsim.engine.state import Scene
+    from mwsim.geometry import Box
+    from mwsim.scenes.builders import capillary_train, random_packing
+
+    scenes = [random_packing(80, 0.75, 0.1, seed=2), capillary_train(5, 0.9, 60.0, 0.01),
+              Scene(np.array([[0.5, 0.5, 0.5], [2.0, 0.5, 0.5]]), np.array([1.0, 1.0]),
+                    box=Box((3.0, 1.8, 40.0), (True, True, True)))]
+    kinds = set()
+    for sc in scenes:
+        cs = ForceField(sc, "mw").evaluate(sc.positions).contacts
+        a, b = np.ascontiguousarray(cs.a), np.ascontiguousarray(cs.b)
+        kinds |= {"wall"} if (b < 0).any() else set()
+        kinds |= {"own image"} if (a == b).any() else set()
+        offsets, cidx, sign, c_ent, entry_bubble = _csr_entries_kernel(a, b, sc.n_bubbles)
+        for x, y in zip((offsets, cidx, sign), _csr_kernel(a, b, sc.n_bubbles)):
+            assert np.array_equal(x, y) and x.dtype == y.dtype
+        ref_ent, ref_bubble = contact_entries(offsets, cidx, len(cs))
+        assert np.array_equal(c_ent, ref_ent) and c_ent.dtype == ref_ent.dtype
+        assert np.array_equal(entry_bubble, ref_bubble) and entry_bubble.dtype == np.int32
+    assert kinds == {"wall", "own image"}
+
+
 def test_gershgorin_shortcut_only_passes_definite_blocks():
     """The per-bubble definiteness shortcut (plain or diagonally scaled Gershgorin, before
     any Cholesky) never calls an indefinite −∇²Φ_b definite, and the scaled form passes

@@ -65,6 +65,19 @@ def test_matvec_is_the_assembled_contact_stiffness(which, request):
     np.testing.assert_allclose(P.matvec(v).ravel(), A @ v.ravel(), rtol=0, atol=1e-12 * np.abs(A).max())
 
 
+@pytest.mark.parametrize("which", ["packing_eval", "train_eval"])
+def test_block_jacobi_inverts_the_diagonal_blocks(which, request):
+    """The CG's preconditioner D⁻¹: each bubble's inv is the inverse of its 3 × 3 diagonal
+    block μ_b I + Σ_c k_c n nᵀ of K + M (built in the same pass as w and μ_b)."""
+    sc, ev = request.getfixturevalue(which)
+    k = contact_stiffness(ev, sc.radii, True)
+    P = preconditioner_for(ev, sc.radii, True)
+    A = dense_stiffness(ev, k, sc.n_bubbles) + regulariser(P)
+    for b in range(sc.n_bubbles):
+        blk = A[3 * b:3 * b + 3, 3 * b:3 * b + 3]
+        np.testing.assert_allclose(P.inv[b] @ blk, np.eye(3), atol=1e-12)
+
+
 def test_regulariser_follows_the_coordination(packing_eval):
     """μ_b = μ (1 + max(0, z* − z_b)) with z_b the loaded contacts of bubble b counted
     contact by contact (walls and both sides of a pair); z* = 0 is the uniform μ."""
@@ -237,6 +250,47 @@ def test_predicted_warm_start_saves_newton_iterations(monkeypatch):
         its[flag], forces[flag] = ff.inner_iterations, ev.forces
     assert its[True] < 0.9 * its[False]           # 143 against 176 when written
     np.testing.assert_allclose(forces[True], forces[False], atol=1e-11)
+
+
+def test_handed_on_stiffness_gives_the_same_predicted_start(monkeypatch):
+    """The L-BFGS stage hands each preconditioner's k on to the next force prediction
+    (ForceField.keep_stiffness) instead of computing it twice: along one path (N = 150)
+    the solves see the same warm starts, so the same Newton iterations and forces, bit for
+    bit, as a force field left to compute k itself. A k that does not fit the last
+    evaluation's contacts is ignored, and a new evaluation drops the one handed on."""
+    sc = random_packing(150, 0.75, 0.1, seed=5)
+    path = []
+    relax(sc, "mw", method="lbfgs", max_steps=30, warn=False,
+          observer=lambda step, x, res: path.append(x.copy()))
+    starts = {True: [], False: []}
+    original = relax_module.ForceField._predicted_forces
+
+    def recorded(self, keys, cs):
+        F = original(self, keys, cs)
+        starts[self._handing_on].append(F.copy())
+        return F
+
+    monkeypatch.setattr(relax_module.ForceField, "_predicted_forces", recorded)
+    fields = {}
+    for hand_on in (True, False):
+        ff = ForceField(sc, "mw")
+        ff._handing_on = hand_on
+        for x in path:
+            ev = ff.evaluate(x)
+            if hand_on:
+                ff.keep_stiffness(contact_stiffness(ev, sc.radii, True))
+                assert ff._prev_k is not None
+        fields[hand_on] = (ff, ev)
+    assert len(starts[True]) == len(starts[False]) >= len(path)   # a widened margin: 2
+    for a, b in zip(starts[True], starts[False]):
+        assert np.array_equal(a, b)
+    (ff, ev), (ff_plain, ev_plain) = fields[True], fields[False]
+    assert ff.inner_iterations == ff_plain.inner_iterations
+    assert np.array_equal(ev.forces, ev_plain.forces)
+    ff.evaluate(path[0])
+    assert ff._prev_k is None                     # dropped by the new evaluation
+    ff.keep_stiffness(np.ones(3))                 # not the last evaluation's contacts
+    assert ff._prev_k is None
 
 
 def test_preconditioner_does_not_depend_on_the_thread_count(packing_eval):

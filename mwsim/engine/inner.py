@@ -1229,7 +1229,8 @@ class InnerProblem:
     (E, 3) or, as the engine does, by the contacts' normals ``contact_normal`` (m, 3) and
     ``entry_sign`` (E,) (+1 on a contact's bubble a, −1 on its b: the direction is
     sign · normal, and no (E, 3) copy is kept; :meth:`directions` builds one on demand).
-    Derived: c_ent, entry_bubble. Index arrays are held as int32, offsets as int64.
+    Derived: c_ent, entry_bubble (:func:`contact_entries`, unless the caller built them
+    with its CSR, as the engine does). Index arrays are held as int32, offsets as int64.
     """
 
     radii: np.ndarray
@@ -1239,6 +1240,8 @@ class InnerProblem:
     gaps: np.ndarray
     contact_normal: np.ndarray | None = None
     entry_sign: np.ndarray | None = None
+    c_ent: np.ndarray | None = None
+    entry_bubble: np.ndarray | None = None
 
     def __post_init__(self):
         self.radii = np.ascontiguousarray(self.radii, dtype=np.float64)
@@ -1262,8 +1265,9 @@ class InnerProblem:
         else:
             raise InputError("InnerProblem needs entry_dir (E, 3), or contact_normal (m, 3) "
                              "and entry_sign (E,)")
-        self.c_ent, self.entry_bubble = contact_entries(self.offsets, self.entry_contact,
-                                                        self.gaps.shape[0])
+        if self.c_ent is None or self.entry_bubble is None:
+            self.c_ent, self.entry_bubble = contact_entries(self.offsets, self.entry_contact,
+                                                            self.gaps.shape[0])
 
     @property
     def direction_arrays(self) -> tuple:

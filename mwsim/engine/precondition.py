@@ -40,7 +40,10 @@ L-BFGS with a scalar H₀ crawls along; P amplifies them.
   matrix-free over the per-bubble contact lists: y_b = μ_b v_b + Σ_{e ∈ b}
   k_e n_e (n_e · (v_b − v_{o(e)})), o(e) the partner bubble (none for a wall); each
   iteration is three parallel passes over NCHUNK fixed blocks of bubbles, the same bits
-  for any thread count (:func:`stiffness_pcg`). A truncated
+  for any thread count (:func:`stiffness_pcg`). Looser, 3e-2 and 5e-2 (64 starts at
+  N = 1000, 2026-12-22): the same steps and ~6 % less time, but at 4096 not resolved over
+  24 starts, and a truncated CG resolves the soft modes, which P is there to amplify,
+  last: kept at 1e-2 (docs/engine.md). A truncated
   CG iterate x_k from zero is the (K + M)-orthogonal projection of the exact solution onto
   the Krylov space, so vᵀ P v = x_kᵀ (K + M) x_k > 0: the steepest-descent fallback P r
   goes downhill; a two-loop direction that does not (p · r ≤ 0) drops the memory, as
@@ -141,70 +144,78 @@ def mw_contact_stiffness(a, b, radii, F):
     return k
 
 
-@njit(cache=True, parallel=True)
-def _entry_terms(a, b, entry_contact, entry_sign, normal, k):
-    """Per entry e of contact c: its partner bubble o(e) (b on a's side, a on b's side, −1
-    for a wall or an unloaded contact) and w_e = √k_c n_c, so that k_c n nᵀ = w wᵀ: the
+@njit(cache=True, inline="always")
+def _entry_weights(e, a, b, entry_contact, entry_sign, normal, k, other, w):
+    """Entry e of contact c: its partner bubble o(e) (b on a's side, a on b's side, −1 for
+    a wall or an unloaded contact) and w_e = √k_c n_c, so that k_c n nᵀ = w wᵀ: the
     mat-vec then streams w in entry order and gathers only the partners' v."""
+    c = entry_contact[e]
+    other[e] = b[c] if entry_sign[e] > 0 else a[c]
+    sk = math.sqrt(k[c])
+    w[e, 0] = sk * normal[c, 0]
+    w[e, 1] = sk * normal[c, 1]
+    w[e, 2] = sk * normal[c, 2]
+
+
+@njit(cache=True, inline="always")
+def _bubble_mu_of(offsets, entry_contact, k, i, mu, z_star):
+    """μ_b = μ (1 + max(0, z* − z_b)), z_b the loaded entries (k > 0) of bubble b = i."""
+    z = 0
+    for e in range(offsets[i], offsets[i + 1]):
+        if k[entry_contact[e]] > 0.0:
+            z += 1
+    return mu * (1.0 + max(0, z_star - z))
+
+
+@njit(cache=True, inline="always")
+def _invert_block(offsets, w, mu_i, i, inv):
+    """inv[i] = (μ_i I + Σ_{e∈i} w_e w_eᵀ)⁻¹, the diagonal block of K + M (adjugate / det)."""
+    d00 = d11 = d22 = mu_i
+    d01 = d02 = d12 = 0.0
+    for e in range(offsets[i], offsets[i + 1]):
+        w0, w1, w2 = w[e, 0], w[e, 1], w[e, 2]
+        d00 += w0 * w0
+        d11 += w1 * w1
+        d22 += w2 * w2
+        d01 += w0 * w1
+        d02 += w0 * w2
+        d12 += w1 * w2
+    c00 = d11 * d22 - d12 * d12
+    c01 = d02 * d12 - d01 * d22
+    c02 = d01 * d12 - d02 * d11
+    c11 = d00 * d22 - d02 * d02
+    c12 = d01 * d02 - d00 * d12
+    c22 = d00 * d11 - d01 * d01
+    det = d00 * c00 + d01 * c01 + d02 * c02
+    s = 1.0 / det
+    inv[i, 0, 0] = c00 * s
+    inv[i, 0, 1] = inv[i, 1, 0] = c01 * s
+    inv[i, 0, 2] = inv[i, 2, 0] = c02 * s
+    inv[i, 1, 1] = c11 * s
+    inv[i, 1, 2] = inv[i, 2, 1] = c12 * s
+    inv[i, 2, 2] = c22 * s
+
+
+@njit(cache=True, parallel=True)
+def _build_blocks(offsets, a, b, entry_contact, entry_sign, normal, k, mu, z_star):
+    """Everything P needs from one configuration, in one parallel pass over the bubbles:
+    (other, w) per entry (:func:`_entry_weights`), μ_b per bubble (:func:`_bubble_mu_of`)
+    and, with μ > 0, the (N, 3, 3) block-Jacobi inverses (:func:`_invert_block`; an empty
+    (0, 3, 3) array when μ = 0: nothing is loaded). Each bubble's entries are its own
+    (the CSR), so the bubbles are independent."""
+    nb = offsets.shape[0] - 1
     ne = entry_contact.shape[0]
     other = np.empty(ne, dtype=np.int32)
     w = np.empty((ne, 3))
-    for e in prange(ne):
-        c = entry_contact[e]
-        other[e] = b[c] if entry_sign[e] > 0 else a[c]
-        sk = math.sqrt(k[c])
-        w[e, 0] = sk * normal[c, 0]
-        w[e, 1] = sk * normal[c, 1]
-        w[e, 2] = sk * normal[c, 2]
-    return other, w
-
-
-@njit(cache=True, parallel=True)
-def _bubble_mu(offsets, entry_contact, k, mu, z_star):
-    """μ_b = μ (1 + max(0, z* − z_b)), z_b the loaded entries (k > 0) of bubble b."""
-    nb = offsets.shape[0] - 1
-    out = np.empty(nb)
-    for b in prange(nb):
-        z = 0
-        for e in range(offsets[b], offsets[b + 1]):
-            if k[entry_contact[e]] > 0.0:
-                z += 1
-        out[b] = mu * (1.0 + max(0, z_star - z))
-    return out
-
-
-@njit(cache=True, parallel=True)
-def _block_jacobi(offsets, w, mu):
-    """(N, 3, 3) inverses of the diagonal blocks μ_b I + Σ_{e∈b} w_e w_eᵀ (adjugate / det);
-    ``mu`` (N,) per bubble."""
-    nb = offsets.shape[0] - 1
-    inv = np.empty((nb, 3, 3))
+    mub = np.empty(nb)
+    inv = np.empty((nb if mu > 0.0 else 0, 3, 3))
     for i in prange(nb):
-        d00 = d11 = d22 = mu[i]
-        d01 = d02 = d12 = 0.0
         for e in range(offsets[i], offsets[i + 1]):
-            w0, w1, w2 = w[e, 0], w[e, 1], w[e, 2]
-            d00 += w0 * w0
-            d11 += w1 * w1
-            d22 += w2 * w2
-            d01 += w0 * w1
-            d02 += w0 * w2
-            d12 += w1 * w2
-        c00 = d11 * d22 - d12 * d12
-        c01 = d02 * d12 - d01 * d22
-        c02 = d01 * d12 - d02 * d11
-        c11 = d00 * d22 - d02 * d02
-        c12 = d01 * d02 - d00 * d12
-        c22 = d00 * d11 - d01 * d01
-        det = d00 * c00 + d01 * c01 + d02 * c02
-        s = 1.0 / det
-        inv[i, 0, 0] = c00 * s
-        inv[i, 0, 1] = inv[i, 1, 0] = c01 * s
-        inv[i, 0, 2] = inv[i, 2, 0] = c02 * s
-        inv[i, 1, 1] = c11 * s
-        inv[i, 1, 2] = inv[i, 2, 1] = c12 * s
-        inv[i, 2, 2] = c22 * s
-    return inv
+            _entry_weights(e, a, b, entry_contact, entry_sign, normal, k, other, w)
+        mub[i] = _bubble_mu_of(offsets, entry_contact, k, i, mu, z_star)
+        if mu > 0.0:
+            _invert_block(offsets, w, mub[i], i, inv)
+    return other, w, mub, inv
 
 
 #: fixed number of blocks of bubbles over which the CG's vector passes run in parallel:
@@ -415,14 +426,11 @@ class StiffnessPreconditioner:
         k = np.ascontiguousarray(k, dtype=np.float64)
         loaded = k > 0.0
         self.mu = mu_fraction * float(k[loaded].mean()) if loaded.any() else 0.0
-        entry_contact = np.ascontiguousarray(entry_contact)
-        self.mu_bubble = _bubble_mu(self.offsets, entry_contact, k, self.mu,
-                                    int(mu_coordination))
-        self.other, self.w = _entry_terms(np.ascontiguousarray(a), np.ascontiguousarray(b),
-                                          entry_contact, np.ascontiguousarray(entry_sign),
-                                          np.ascontiguousarray(normal, dtype=np.float64), k)
-        self.inv = (_block_jacobi(self.offsets, self.w, self.mu_bubble) if self.mu > 0.0
-                    else None)
+        self.other, self.w, self.mu_bubble, inv = _build_blocks(
+            self.offsets, np.ascontiguousarray(a), np.ascontiguousarray(b),
+            np.ascontiguousarray(entry_contact), np.ascontiguousarray(entry_sign),
+            np.ascontiguousarray(normal, dtype=np.float64), k, self.mu, int(mu_coordination))
+        self.inv = inv if self.mu > 0.0 else None
         self.rtol = float(rtol)
         self.maxiter = int(maxiter)
         self.iterations = 0
@@ -479,8 +487,11 @@ def contact_stiffness(ev, radii, model_is_mw: bool) -> np.ndarray:
     return k
 
 
-def preconditioner_for(ev, radii, model_is_mw: bool) -> StiffnessPreconditioner:
-    """P at the configuration of Evaluation ``ev``."""
+def preconditioner_for(ev, radii, model_is_mw: bool, k=None) -> StiffnessPreconditioner:
+    """P at the configuration of Evaluation ``ev`` (``k``: its :func:`contact_stiffness`,
+    when the caller has it already)."""
     cs = ev.contacts
+    if k is None:
+        k = contact_stiffness(ev, radii, model_is_mw)
     return StiffnessPreconditioner(ev.offsets, ev.entry_contact, ev.entry_sign, cs.a, cs.b,
-                                   cs.normal, contact_stiffness(ev, radii, model_is_mw))
+                                   cs.normal, k)

@@ -47,7 +47,8 @@ from numba import njit, prange
 
 from mwsim.engine.heap import retain_freed_memory
 from mwsim.engine.inner import InnerProblem, solve_contact_forces
-from mwsim.engine.precondition import mw_contact_stiffness, preconditioner_for
+from mwsim.engine.precondition import (contact_stiffness, mw_contact_stiffness,
+                                       preconditioner_for)
 from mwsim.engine.state import Scene
 from mwsim.engine.validity import ValidityReport, check_validity
 from mwsim.errors import InputError, ModelValidityError, MwsimError
@@ -270,10 +271,12 @@ def _wall_distance(pos, wpts, wnrm, i, w):
             + (pos[i, 2] - wpts[w, 2]) * wnrm[w, 2])
 
 
-@njit(cache=True)
-def _csr_kernel(a, b, n):
-    """Per-bubble entries as ContactSet.bubble_csr: (offsets, contact, sign); an entry's
-    direction is sign · normal of its contact (no (E, 3) copy: Evaluation.entry_dir)."""
+@njit(cache=True, inline="always")
+def _csr_fill(a, b, n, c_ent):
+    """:func:`_csr_kernel`'s tables, and with a (m, 2) ``c_ent`` (else an empty one) each
+    contact's entries, in bubble order as :func:`mwsim.engine.inner.contact_entries`
+    lists them: the entry on the lower bubble first (a self-image contact: a's, filled
+    first), −1 for the missing second entry of a wall contact."""
     m = a.shape[0]
     count = np.zeros(n + 1, np.int64)
     for c in range(m):
@@ -287,17 +290,46 @@ def _csr_kernel(a, b, n):
     E = offsets[n]
     cidx = np.empty(E, np.int32)
     sign = np.empty(E, np.int8)          # +1: bubble a of the contact, −1: bubble b
+    entries = c_ent.shape[0] == m
     for c in range(m):
-        e = fill[a[c]]
+        ea = fill[a[c]]
         fill[a[c]] += 1
-        cidx[e] = c
-        sign[e] = 1
+        cidx[ea] = c
+        sign[ea] = 1
+        eb = -1
         if b[c] >= 0:
-            e = fill[b[c]]
+            eb = fill[b[c]]
             fill[b[c]] += 1
-            cidx[e] = c
-            sign[e] = -1
+            cidx[eb] = c
+            sign[eb] = -1
+        if entries:
+            if eb < 0 or ea < eb:
+                c_ent[c, 0] = ea
+                c_ent[c, 1] = eb
+            else:
+                c_ent[c, 0] = eb
+                c_ent[c, 1] = ea
     return offsets, cidx, sign
+
+
+@njit(cache=True)
+def _csr_kernel(a, b, n):
+    """Per-bubble entries as ContactSet.bubble_csr: (offsets, contact, sign); an entry's
+    direction is sign · normal of its contact (no (E, 3) copy: Evaluation.entry_dir)."""
+    return _csr_fill(a, b, n, np.empty((0, 2), np.int32))
+
+
+@njit(cache=True)
+def _csr_entries_kernel(a, b, n):
+    """:func:`_csr_kernel` and, in the same pass, the inner solve's (c_ent, entry_bubble)
+    (:func:`mwsim.engine.inner.contact_entries`, the same tables)."""
+    c_ent = np.empty((a.shape[0], 2), np.int32)
+    offsets, cidx, sign = _csr_fill(a, b, n, c_ent)
+    entry_bubble = np.empty(cidx.shape[0], np.int32)
+    for q in range(n):
+        for e in range(offsets[q], offsets[q + 1]):
+            entry_bubble[e] = q
+    return offsets, cidx, sign, c_ent, entry_bubble
 
 
 # ---------------------------------------------------------------------------
@@ -406,14 +438,19 @@ PREDICT_WARM_START = True
 
 
 @njit(cache=True, parallel=True)
+def _shift_forces(k, gap, gap_prev, F):
+    """In place: F ← max(0, F − k (δ − δ_prev)) per contact."""
+    for c in prange(F.shape[0]):
+        f = F[c] - k[c] * (gap[c] - gap_prev[c])
+        F[c] = f if f > 0.0 else 0.0
+
+
+@njit(cache=True)
 def _predict_forces(a, b, radii, gap, gap_prev, F):
     """In place, on contacts loaded last time: F ← max(0, F − k (δ − δ_prev)) with the
     contact's flat-film stiffness k = 1/(−s'(F/R_a) − s'(F/R_b)) (walls: a's side only;
     :func:`mwsim.engine.precondition.mw_contact_stiffness`, 0 where F = 0 or a == b)."""
-    k = mw_contact_stiffness(a, b, radii, F)
-    for c in prange(F.shape[0]):
-        f = F[c] - k[c] * (gap[c] - gap_prev[c])
-        F[c] = f if f > 0.0 else 0.0
+    _shift_forces(mw_contact_stiffness(a, b, radii, F), gap, gap_prev, F)
 
 
 @njit(cache=True)
@@ -485,6 +522,7 @@ class ForceField:
         self._prev_keys = np.empty(0, np.int64)
         self._prev_F = np.empty(0)
         self._prev_gap = None             # gaps of the last evaluation (force predictor)
+        self._prev_k = None               # k_c of the last forces, when handed on (predictor)
         self._prev_source = None          # (neighbour-list build, candidate index, size)
         self._reach = None                # per-bubble reach of the free surface (MW)
         self._last_source = None
@@ -508,6 +546,7 @@ class ForceField:
         self._prev_keys = _contact_keys(cs, self.scene.n_bubbles, len(self.scene.walls))
         self._prev_F = np.asarray(forces, np.float64).copy()
         self._prev_gap = None             # forces only: restart from them as they are
+        self._prev_k = None
         self._prev_source = None
         if self.mw:
             # the reach the evaluation that produced ``forces`` hands on (same sums, same order)
@@ -579,12 +618,27 @@ class ForceField:
         from their last force (0). The last table is matched once for both."""
         row = self._previous_index(keys)
         F = _carry(self._prev_F, row)
+        k_prev, self._prev_k = self._prev_k, None
         if self._prev_gap is None or not PREDICT_WARM_START:
             return F
-        _predict_forces(np.ascontiguousarray(cs.a), np.ascontiguousarray(cs.b),
-                        self.scene.radii, np.ascontiguousarray(cs.gap),
-                        _carry(self._prev_gap, row), F)
+        gap = np.ascontiguousarray(cs.gap)
+        gap_prev = _carry(self._prev_gap, row)
+        if k_prev is not None:          # handed on by the preconditioner: the same values
+            _shift_forces(_carry(k_prev, row), gap, gap_prev, F)
+        else:
+            _predict_forces(np.ascontiguousarray(cs.a), np.ascontiguousarray(cs.b),
+                            self.scene.radii, gap, gap_prev, F)
         return F
+
+    def keep_stiffness(self, k) -> None:
+        """Hand on k_c of the last evaluation's forces (the L-BFGS preconditioner computes
+        it from that evaluation): the next force prediction carries it to its own contact
+        table instead of computing it again. k_c depends only on the contact's force and
+        radii, so a carried value is the one the predictor would compute (the same bits);
+        it is used once, and any new evaluation drops it."""
+        k = np.asarray(k, dtype=np.float64)
+        if self.mw and k.shape == self._prev_F.shape:
+            self._prev_k = k
 
     def _net(self, positions, cs, F):
         """(residual forces (N, 3), max_b |r_b|)."""
@@ -627,6 +681,7 @@ class ForceField:
             self._prev_F = ev.forces.copy()
             self._prev_gap = np.array(ev.contacts.gap, dtype=np.float64)
             self._prev_source = self._last_source
+            self._prev_k = None
         else:
             ev = self._evaluate_pairwise(pos)
         self._last_residual = ev.residual
@@ -642,9 +697,11 @@ class ForceField:
         reach = self._reach
         for _attempt in range(8):
             cs = self._find(pos, margin, reach)
-            offsets, cidx, sign = self._csr(cs, n)
+            offsets, cidx, sign, c_ent, entry_bubble = _csr_entries_kernel(
+                np.ascontiguousarray(cs.a), np.ascontiguousarray(cs.b), n)
             problem = InnerProblem(sc.radii, offsets, cidx, None, cs.gap,
-                                   contact_normal=cs.normal, entry_sign=sign)
+                                   contact_normal=cs.normal, entry_sign=sign, c_ent=c_ent,
+                                   entry_bubble=entry_bubble)
             keys = _contact_keys(cs, n, len(sc.walls))
             # FIRE far from equilibrium needs forces only to a fraction of the residual
             # (the inner gradient is a length; forces follow with stiffness ~ 1)
@@ -1333,7 +1390,10 @@ def _lbfgs_stage(force_fn, state, lparams, fparams, force_tol, max_steps, log_ev
     precondition = None
     if lparams.precondition:
         def precondition():
-            return preconditioner_for(last["ev"], ff.scene.radii, ff.mw)
+            ev = last["ev"]
+            k = contact_stiffness(ev, ff.scene.radii, ff.mw)
+            ff.keep_stiffness(k)            # the next evaluation's predictor needs it too
+            return preconditioner_for(ev, ff.scene.radii, ff.mw, k=k)
 
     def lbfgs_observer(step, x, residual, energy):
         if step % log_every == 0:
