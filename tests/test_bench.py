@@ -254,6 +254,21 @@ def test_engine_mw_two_body_start_row():
     assert row["ms_per_step"] * row["mw_steps"] < 1e3 * row["mw_seconds"]
     line = format_rows([row]).splitlines()[-1]
     assert "two-body+lbfgs" in line and f"| {row['pre_steps']} |" in line
+    assert row["pair_threads"] == 1 and f"| {row['threads']} | 1 | {row['pair_steps']} |" in line
+
+
+def test_engine_mw_pairwise_threads(capsys):
+    """--pair-threads 2: the pairwise time is the two-thread yardstick relaxation (its own
+    path), and MW starts from that run's packing; fewer than one thread is refused."""
+    from mwsim.bench.engine_mw import main, run_one
+    from mwsim.bench.yardstick import relax_yardstick
+
+    row = run_one(64, 0, "lbfgs", memory=False, pair_threads=2)
+    assert row["pair_threads"] == 2 and row["mw_converged"]
+    assert row["pair_steps"] == relax_yardstick(64, 0, 2).result.steps
+    with pytest.raises(SystemExit) as exc:
+        main(["--sizes", "64", "--pair-threads", "0"])
+    assert exc.value.code == 2 and "--pair-threads" in capsys.readouterr().err
 
 
 def test_engine_mw_summary_over_seeds():
@@ -287,3 +302,41 @@ def test_engine_mw_paired_comparison_of_methods():
     assert line == (f"| 1000 | two-body+lbfgs against lbfgs | 3 | 400 → 300 | "
                     f"{d.mean():+.3f} ± {d.std(ddof=1) / np.sqrt(3):.3f} |")
     assert compare_methods(rows[:1]) == ""
+
+
+def test_mw_target_is_the_mw_time_over_the_one_thread_pairwise_time(tiny):
+    """Issue 3's second benchmark in the report: one row per yardstick size, the MW full
+    relaxation (here run in the section: the tiny scaling grid relaxes fully only up to 32)
+    over the yardstick table's one-thread mean, and whether it meets the target."""
+    data, _, _ = tiny
+    sec = data["mw_target"]
+    pair = {r["N"]: r for r in data["yardstick"]["rows"] if r["threads"] == 1}
+    assert [r["N"] for r in sec["rows"]] == list(TINY["yardstick_sizes"])
+    assert sec["target"] == report.MW_TARGET_RATIO == 5.0
+    for r in sec["rows"]:
+        assert r["mw_source"] == "here" and r["mw_converged"] and r["mw_residual"] < 1e-10
+        assert r["pairwise_seconds"] == pair[r["N"]]["seconds"] > 0
+        assert r["pairwise_repeats"] == TINY["repeats"]
+        assert r["ratio"] == pytest.approx(r["mw_seconds"] / r["pairwise_seconds"])
+        assert r["met"] == (r["ratio"] <= 5.0)
+        assert r["mw_prerelax_steps"] > 0 and r["mw_steps"] > 0      # MW_FULL's two stages
+
+
+def test_mw_target_takes_the_scaling_rows_full_relaxation_where_there_is_one():
+    """The scaling section's full MW relaxation of the same start (the relaxed yardstick) is
+    not run again; without a yardstick section the pairwise time is that relaxation's own."""
+    from mwsim.bench.yardstick import relaxed_yardstick
+
+    full = {"N": 64, "start": "relaxed yardstick", "full_seconds": 2.5,
+            "full_prerelax_steps": 7, "full_lbfgs_steps": 11, "full_fire_steps": 0,
+            "full_converged": True, "full_residual": 5e-11}
+    sec = report.mw_target((64,), None, {"morse-witten": {"rows": [full]}})
+    (r,) = sec["rows"]
+    assert r["mw_source"] == "scaling" and r["mw_seconds"] == 2.5 and r["mw_steps"] == 11
+    assert r["pairwise_seconds"] == relaxed_yardstick(64, 0).seconds and r["pairwise_repeats"] == 1
+    assert r["ratio"] == pytest.approx(2.5 / r["pairwise_seconds"])
+    tiled = dict(full, start="2³ copies of the relaxed yardstick N = 8")   # another start
+    assert report.mw_target((64,), None, {"morse-witten": {"rows": [tiled]}})["rows"][0][
+        "mw_source"] == "here"
+    text = report._md_mw_target(sec)
+    assert "7 two-body + 11 MW" in text and "(the scaling row)" in text

@@ -2,7 +2,8 @@
 
 Protocol: the yardstick (mwsim.bench.yardstick: 50:50 radii 0.5/0.7, periodic cube at
 φ = 0.70, uniform random start with numpy default_rng(seed), harmonic FIRE to 1e-10) is
-relaxed first with the fused pairwise FIRE (timed: the pairwise time). Its relaxed
+relaxed first with the fused pairwise FIRE (timed: the pairwise time; on one thread, the
+issue's one-core figure, or ``--pair-threads``). Its relaxed
 positions are then relaxed again under morse-witten with ``mwsim.relax`` (radii as bubble
 radii, gas fraction 0.70, force_tol 1e-10; method "fire"; "newton": FIRE to
 max |r| = NEWTON_START = 1e-5, then Newton — dense below 3000 unknowns, Newton–Krylov
@@ -35,6 +36,8 @@ import tracemalloc
 import numba
 import numpy as np
 
+from mwsim.bench.report import MW_TARGET_RATIO
+
 #: residual at which method "newton" hands over from FIRE to Newton
 NEWTON_START = 1e-5
 #: size of the compile-first run: above BRUTE_BELOW, so the cell-list kernels compile too
@@ -50,12 +53,14 @@ def _mw_scene(relaxed):
 
 
 def run_one(N: int, seed: int = 0, method: str = "fire", max_steps: int = 200_000,
-            memory: bool = True) -> dict:
-    """One row: pairwise yardstick time, then the MW re-relaxation's time and memory."""
+            memory: bool = True, pair_threads: int = 1) -> dict:
+    """One row: pairwise yardstick time (on ``pair_threads`` threads, one by default: the
+    figure the issue's yardstick target is set on), then the MW re-relaxation's time (on
+    numba's threads) and memory. The MW start is the packing of that pairwise run."""
     from mwsim.bench.yardstick import relax_yardstick
     from mwsim.engine.relax import relax
 
-    pw = relax_yardstick(N, seed)
+    pw = relax_yardstick(N, seed, int(pair_threads))
     scene = _mw_scene(pw)
     c0 = time.process_time()
     t0 = time.perf_counter()
@@ -82,6 +87,7 @@ def run_one(N: int, seed: int = 0, method: str = "fire", max_steps: int = 200_00
     # per MW step: the MW stage's own time (a two-body stage is in mw_seconds, not here)
     stage = seconds - res.info.get("prerelax", {}).get("seconds", 0.0)
     return dict(N=N, seed=seed, method=method, threads=numba.get_num_threads(),
+                pair_threads=int(pair_threads),
                 pair_steps=pw.result.steps, pair_seconds=pw.seconds,
                 mw_steps=res.iterations, mw_converged=res.converged, mw_residual=res.residual,
                 pre_steps=int(res.info.get("prerelax", {}).get("steps", 0)),
@@ -96,13 +102,14 @@ def run_one(N: int, seed: int = 0, method: str = "fire", max_steps: int = 200_00
 
 
 def format_rows(rows) -> str:
-    head = ("| N | seed | method | threads | pairwise steps | pairwise s | two-body steps | MW steps | "
-            "MW s | ms/step | µs/bubble-step | MW/pairwise | bytes/bubble | converged | max f | "
-            "load |")
-    sep = "|" + "---|" * 16
+    head = ("| N | seed | method | threads | pairwise threads | pairwise steps | pairwise s | "
+            "two-body steps | MW steps | MW s | ms/step | µs/bubble-step | MW/pairwise | "
+            "bytes/bubble | converged | max f | load |")
+    sep = "|" + "---|" * 17
     lines = [head, sep]
     for r in rows:
-        lines.append(f"| {r['N']} | {r.get('seed', 0)} | {r['method']} | {r['threads']} | {r['pair_steps']} | {r['pair_seconds']:.2f} | "
+        lines.append(f"| {r['N']} | {r.get('seed', 0)} | {r['method']} | {r['threads']} | "
+                     f"{r.get('pair_threads', 1)} | {r['pair_steps']} | {r['pair_seconds']:.2f} | "
                      f"{r.get('pre_steps', 0) or '–'} | "
                      f"{r['mw_steps']} | {r['mw_seconds']:.2f} | {r['ms_per_step']:.2f} | "
                      f"{r['us_per_bubble_step']:.2f} | {r['ratio']:.2f} | "
@@ -111,8 +118,8 @@ def format_rows(rows) -> str:
     return "\n".join(lines)
 
 
-#: the issue's target for MW / pairwise
-TARGET_RATIO = 5.0
+#: the issue's target for MW / pairwise (the report's, one constant)
+TARGET_RATIO = MW_TARGET_RATIO
 
 
 def summarize(rows) -> str:
@@ -196,10 +203,15 @@ def main(argv=None) -> int:
                          "one, a summary over them follows the table (mean ± sd)")
     ap.add_argument("--threads", type=int, default=0,
                     help="numba threads for the MW kernels (default: numba's, all cores)")
+    ap.add_argument("--pair-threads", type=int, default=1,
+                    help="threads of the pairwise yardstick FIRE (default 1: the issue's "
+                         "one-core figure; 2 compares thread for thread)")
     ap.add_argument("--no-memory", action="store_true", help="skip tracemalloc (it slows numpy)")
     a = ap.parse_args(argv)
     if a.threads > 0:
         numba.set_num_threads(min(a.threads, numba.config.NUMBA_NUM_THREADS))
+    if a.pair_threads < 1:
+        ap.error(f"--pair-threads must be ≥ 1, got {a.pair_threads}")
     methods = [m.strip() for m in a.method.split(",") if m.strip()]
     bad = [m for m in methods if m not in METHODS]
     if bad:
@@ -212,12 +224,13 @@ def main(argv=None) -> int:
         # compile everything first, the cell-list paths too (N ≥ BRUTE_BELOW = 128; at
         # N = 64 both neighbour lists are brute force, and the first N = 1000 row's
         # pairwise time held the cell list's compilation, 3.5 s)
-        run_one(WARM_UP_N, seeds[0], m, memory=False)
+        run_one(WARM_UP_N, seeds[0], m, memory=False, pair_threads=a.pair_threads)
     rows = []
     for N in (int(x) for x in a.sizes.split(",")):
         for seed in seeds:
             for m in methods:
-                rows.append(run_one(N, seed, m, a.max_steps, memory=not a.no_memory))
+                rows.append(run_one(N, seed, m, a.max_steps, memory=not a.no_memory,
+                                    pair_threads=a.pair_threads))
                 print(format_rows(rows[-1:]).splitlines()[-1], flush=True)
     print(format_rows(rows))
     if len(seeds) > 1:

@@ -21,6 +21,9 @@ Sections (issue 6 §1)
   the growth exponent b of t ∝ N^b (least squares on log t vs log N).
 * ``yardstick``: :func:`mwsim.bench.yardstick.run_yardstick` rows, and LAMMPS's time on the
   same packing when the ``lammps`` module imports (else a note).
+* ``mw_target``: issue 3's second benchmark at the yardstick sizes: the Morse-Witten
+  re-relaxation of each relaxed yardstick (MW_FULL) against the pairwise yardstick's
+  one-thread time, and the ratio against its target MW_TARGET_RATIO (one start per size).
 * ``model_error``: two-body and harmonic against Morse-Witten on capillary unit cells
   (closed forms and engine) and on a small random packing (forces, lengths, pressure).
 * ``evolver``: Morse-Witten against Surface Evolver's virtual-work forces for the unit
@@ -88,10 +91,13 @@ MW_PRERELAX_TEXT = {"two-body": "after a two-body stage (the two-body law relaxe
                                 "L-BFGS to max |r| < 1e-3, in the time)"}
 #: outer methods of the speed-against-error section
 SPEED_METHODS = ("fire", "newton", "lbfgs")
-SECTIONS = ("speed_error", "scaling", "yardstick", "model_error", "evolver")
+SECTIONS = ("speed_error", "scaling", "yardstick", "mw_target", "model_error", "evolver")
 #: the order the sections run in: the yardstick's one-thread relaxations are kept
-#: (mwsim.bench.yardstick.relaxed_yardstick) and are the MW scaling rows' starts
-RUN_ORDER = ("speed_error", "yardstick", "scaling", "model_error", "evolver")
+#: (mwsim.bench.yardstick.relaxed_yardstick) and are the MW scaling rows' starts;
+#: mw_target uses both sections' times where they ran
+RUN_ORDER = ("speed_error", "yardstick", "scaling", "mw_target", "model_error", "evolver")
+#: issue 3's target for the MW re-relaxation of the yardstick: at most this × the pairwise time
+MW_TARGET_RATIO = 5.0
 FIGURES = {"speed_error": "speed_error.png", "scaling": "scaling.png",
            "model_error": "model_error.png", "evolver": "evolver.png"}
 
@@ -460,6 +466,63 @@ def yardstick(sizes=(1000,), threads=(1,), repeats: int = 3, progress=None) -> d
     return out
 
 
+def mw_target(sizes=(1000,), yardstick_sec=None, scaling_sec=None, progress=None) -> dict:
+    """Issue 3's second benchmark at the yardstick sizes: the relaxed yardstick
+    (``relaxed_yardstick(N, 0)``, one thread) relaxed again under Morse-Witten (MW_FULL,
+    force_tol 1e-10, the two-body stage in the time), against the pairwise time, with
+    MW / pairwise and its target MW_TARGET_RATIO.
+
+    The pairwise time is the yardstick section's one-thread mean where it ran at that size
+    (``yardstick_sec``), else that relaxation's own time; the MW time is the scaling
+    section's full relaxation where it relaxed that size from the same start
+    (``scaling_sec``), else one run here. One start per size: the MW path (which
+    rearrangements, which minimum) changes from start to start, so this is one sample of
+    the ratio; :mod:`mwsim.bench.engine_mw` takes many (docs/engine.md, "Performance")."""
+    from mwsim.bench.yardstick import relaxed_yardstick
+    from mwsim.engine.relax import relax
+    from mwsim.engine.state import Scene
+
+    sizes = _check_sizes(sizes, "mw_target sizes")
+    pair = {}
+    if yardstick_sec and "rows" in yardstick_sec:
+        pair = {r["N"]: r for r in yardstick_sec["rows"] if r["threads"] == 1}
+    full = {}
+    if scaling_sec and "morse-witten" in scaling_sec:
+        full = {r["N"]: r for r in scaling_sec["morse-witten"]["rows"]
+                if "full_seconds" in r and r.get("start") == "relaxed yardstick"}
+    relax(_mw_start(32)[0], "morse-witten", max_steps=20, warn=False)      # compiled first
+    rows = []
+    for N in sizes:
+        pw = relaxed_yardstick(N, 0)
+        row = {"N": N, "pairwise_steps": int(pw.result.steps)}
+        if N in pair:
+            row.update(pairwise_seconds=pair[N]["seconds"], pairwise_repeats=pair[N]["repeats"])
+        else:
+            row.update(pairwise_seconds=float(pw.seconds), pairwise_repeats=1)
+        if N in full:
+            f = full[N]
+            row.update(mw_seconds=f["full_seconds"], mw_prerelax_steps=f["full_prerelax_steps"],
+                       mw_steps=f["full_lbfgs_steps"] + f["full_fire_steps"],
+                       mw_converged=f["full_converged"], mw_residual=f["full_residual"],
+                       mw_source="scaling")
+        else:
+            sc = Scene(pw.positions, pw.radii, box=pw.box, r0=1.0)
+            t0 = time.perf_counter()
+            res = relax(sc, "morse-witten", force_tol=1e-10, max_steps=200_000, warn=False,
+                        **MW_FULL)
+            row.update(mw_seconds=time.perf_counter() - t0,
+                       mw_prerelax_steps=int(res.info.get("prerelax", {}).get("steps", 0)),
+                       mw_steps=int(res.info["lbfgs_steps"] + res.info["fire_steps"]),
+                       mw_converged=bool(res.converged), mw_residual=float(res.residual),
+                       mw_source="here")
+        row["ratio"] = row["mw_seconds"] / row["pairwise_seconds"]
+        row["met"] = bool(row["mw_converged"] and row["ratio"] <= MW_TARGET_RATIO)
+        rows.append(row)
+        if progress:
+            progress(f"mw_target N={N}")
+    return {"rows": rows, "target": MW_TARGET_RATIO, "load_average": load_average()}
+
+
 # --------------------------------------------------------------------------- model error
 
 def capillary_model_error(confinements=(0.83, 0.91, 0.97), points: int = 12) -> dict:
@@ -634,6 +697,7 @@ def run_bench(quick: bool = True, progress: bool = True, **overrides) -> dict:
     n_tasks = ((len(cfg["tols"]) * 2 * len(SPEED_METHODS) if "speed_error" in secs else 0)
                + (len(cfg["pair_sizes"]) + len(cfg["mw_sizes"]) if "scaling" in secs else 0)
                + ("yardstick" in secs) + ("model_error" in secs)
+               + (len(cfg["yardstick_sizes"]) if "mw_target" in secs else 0)
                + (len(cfg["evolver_lengths"]) if "evolver" in secs else 0))
     bar = _Progress(n_tasks, progress)
     rep = int(cfg["repeats"])
@@ -650,6 +714,8 @@ def run_bench(quick: bool = True, progress: bool = True, **overrides) -> dict:
                                    progress=bar.step),
         "yardstick": lambda: yardstick(cfg["yardstick_sizes"], cfg["yardstick_threads"], rep,
                                        progress=bar.step),
+        "mw_target": lambda: mw_target(cfg["yardstick_sizes"], data.get("yardstick"),
+                                       data.get("scaling"), progress=bar.step),
         "model_error": lambda: model_error(train_count=cfg["train_count"],
                                            packing_count=cfg["packing_count"],
                                            progress=bar.step),
@@ -940,6 +1006,31 @@ def _md_yardstick(sec):
     return text
 
 
+def _md_mw_target(sec):
+    lines = ["| N | pairwise FIRE s (one thread) | pairwise steps | MW s | MW steps | "
+             f"MW / pairwise | ≤ {sec['target']:g} | converged (residual) |", "|" + "---|" * 8]
+    for r in sec["rows"]:
+        pair = (f"{r['pairwise_seconds']:.3g}" + (f" (mean of {r['pairwise_repeats']}, the "
+                                                   "yardstick table)"
+                                                   if r["pairwise_repeats"] > 1 else " (one run)"))
+        steps = (f"{r['mw_prerelax_steps']} two-body + {r['mw_steps']} MW"
+                 if r["mw_prerelax_steps"] else str(r["mw_steps"]))
+        src = " (the scaling row)" if r["mw_source"] == "scaling" else " (one run)"
+        lines.append(f"| {r['N']} | {pair} | {r['pairwise_steps']} | {r['mw_seconds']:.3g}{src} "
+                     f"| {steps} | {r['ratio']:.2f} | {'yes' if r['met'] else 'no'} | "
+                     f"{r['mw_converged']} ({_g(r['mw_residual'], '.1e')}) |")
+    lines.append(
+        f"\nIssue 3's second benchmark: the relaxed yardstick (seed 0) relaxed again under "
+        f"Morse-Witten ({MW_FULL_TEXT[MW_FULL['method']]}"
+        + (f", {MW_PRERELAX_TEXT[MW_FULL['prerelax']]}" if MW_FULL.get("prerelax") else "")
+        + f"; radii as bubble radii, numba's threads), target at most {sec['target']:g}× the "
+        "pairwise FIRE time on one thread. One start per size is one sample: the MW path "
+        "(which rearrangements, which local minimum) and its steps change from start to "
+        "start. Means over many starts, with their standard errors and the ratio of total "
+        "times: `python -m mwsim.bench.engine_mw --seeds …`, docs/engine.md \"Performance\".")
+    return "\n".join(lines)
+
+
 def _md_model(sec):
     cf = sec["capillary_closed_form"]["curves"]
     lines = ["Closed forms on the unit cell, f_B from 0.05 to 0.98·min(f_B*, 1):\n",
@@ -988,6 +1079,8 @@ def _md_evolver(sec):
 _MARKDOWN = {"speed_error": ("Speed against error: the capillary scene", _md_speed),
              "scaling": ("Scaling with N", _md_scaling),
              "yardstick": ("The pairwise yardstick (and LAMMPS)", _md_yardstick),
+             "mw_target": ("Morse-Witten against the pairwise yardstick (target ≤ "
+                           f"{MW_TARGET_RATIO:g}×)", _md_mw_target),
              "model_error": ("Model error: two-body and harmonic against Morse-Witten", _md_model),
              "evolver": ("Morse-Witten against Surface Evolver", _md_evolver)}
 
