@@ -932,6 +932,14 @@ def _growth_text(g):
     return f"{g['exponent']:.2f} ± {g['exponent_err']:.2f}"
 
 
+def _mw_full_text() -> str:
+    """How the full MW relaxations run (MW_FULL), in words."""
+    text = MW_FULL_TEXT[MW_FULL["method"]]
+    if MW_FULL.get("prerelax"):
+        text += f", {MW_PRERELAX_TEXT[MW_FULL['prerelax']]}"
+    return text
+
+
 def _md_scaling(sec):
     out = []
     for model in ("pairwise", "morse-witten"):
@@ -959,11 +967,8 @@ def _md_scaling(sec):
                          f"{full[2]} | {r['bytes_per_bubble']:.0f} |")
         if model == "morse-witten":
             lines.append(f"\nFull MW relaxations: method {MW_FULL['method']!r} "
-                         f"({MW_FULL_TEXT[MW_FULL['method']]}"
-                         + (f", {MW_PRERELAX_TEXT[MW_FULL['prerelax']]}"
-                            if MW_FULL.get("prerelax") else "")
-                         + "). Time per step is a FIRE "
-                         f"step with its inner solve.")
+                         f"({_mw_full_text()}). Time per step is a FIRE step with its inner "
+                         "solve.")
             tiled = [f"N = {r['N']}: {r['start']}" for r in rows
                      if r.get("start", "relaxed yardstick") != "relaxed yardstick"]
             lines.append("Each row starts from the pairwise-relaxed yardstick of its size"
@@ -1021,10 +1026,8 @@ def _md_mw_target(sec):
                      f"{r['mw_converged']} ({_g(r['mw_residual'], '.1e')}) |")
     lines.append(
         f"\nIssue 3's second benchmark: the relaxed yardstick (seed 0) relaxed again under "
-        f"Morse-Witten ({MW_FULL_TEXT[MW_FULL['method']]}"
-        + (f", {MW_PRERELAX_TEXT[MW_FULL['prerelax']]}" if MW_FULL.get("prerelax") else "")
-        + f"; radii as bubble radii, numba's threads), target at most {sec['target']:g}× the "
-        "pairwise FIRE time on one thread. One start per size is one sample: the MW path "
+        f"Morse-Witten ({_mw_full_text()}; radii as bubble radii, numba's threads), target "
+        f"at most {sec['target']:g}× the pairwise FIRE time on one thread. One start per size is one sample: the MW path "
         "(which rearrangements, which local minimum) and its steps change from start to "
         "start. Means over many starts, with their standard errors and the ratio of total "
         "times: `python -m mwsim.bench.engine_mw --seeds …`, docs/engine.md \"Performance\".")

@@ -439,18 +439,12 @@ PREDICT_WARM_START = True
 
 @njit(cache=True, parallel=True)
 def _shift_forces(k, gap, gap_prev, F):
-    """In place: F ← max(0, F − k (δ − δ_prev)) per contact."""
+    """In place: F ← max(0, F − k (δ − δ_prev)) per contact, k the contact's flat-film
+    stiffness 1/(−s'(F/R_a) − s'(F/R_b)) (walls: a's side only;
+    :func:`mwsim.engine.precondition.mw_contact_stiffness`, 0 where F = 0 or a == b)."""
     for c in prange(F.shape[0]):
         f = F[c] - k[c] * (gap[c] - gap_prev[c])
         F[c] = f if f > 0.0 else 0.0
-
-
-@njit(cache=True)
-def _predict_forces(a, b, radii, gap, gap_prev, F):
-    """In place, on contacts loaded last time: F ← max(0, F − k (δ − δ_prev)) with the
-    contact's flat-film stiffness k = 1/(−s'(F/R_a) − s'(F/R_b)) (walls: a's side only;
-    :func:`mwsim.engine.precondition.mw_contact_stiffness`, 0 where F = 0 or a == b)."""
-    _shift_forces(mw_contact_stiffness(a, b, radii, F), gap, gap_prev, F)
 
 
 @njit(cache=True)
@@ -623,11 +617,11 @@ class ForceField:
             return F
         gap = np.ascontiguousarray(cs.gap)
         gap_prev = _carry(self._prev_gap, row)
-        if k_prev is not None:          # handed on by the preconditioner: the same values
-            _shift_forces(_carry(k_prev, row), gap, gap_prev, F)
-        else:
-            _predict_forces(np.ascontiguousarray(cs.a), np.ascontiguousarray(cs.b),
-                            self.scene.radii, gap, gap_prev, F)
+        # k handed on by the preconditioner (keep_stiffness) has the values computed here
+        k = (_carry(k_prev, row) if k_prev is not None else
+             mw_contact_stiffness(np.ascontiguousarray(cs.a), np.ascontiguousarray(cs.b),
+                                  self.scene.radii, F))
+        _shift_forces(k, gap, gap_prev, F)
         return F
 
     def keep_stiffness(self, k) -> None:
