@@ -4,7 +4,8 @@
 :class:`RunOutcome`; ``outcome_json(outcome)`` is the JSON contract of issue 4::
 
     {"converged": bool, "residual": float, "iterations": int, "pressure": float | null,
-     "validity": {"max_force": float, "contacts_above_1": int},
+     "validity": {"max_force": float, "contacts_above_1": int, "bound": float,
+                  "margin": float},
      "bubbles": [{"id": int, "position": [x, y, z], "radius": float, "axial_length": float,
                   "contacts": [{"with": id | "wall:<name>", "force": float, "x": float}]}]}
 
@@ -143,19 +144,19 @@ def run_scenario(scenario: Scenario, *, trajectory: str | None = None, every: in
     ``[model] name`` (used by ``mwsim compare``).
     """
     from mwsim.engine.fire import FireState
-    from mwsim.engine.relax import ForceField, default_fire_params, relax
+    from mwsim.engine.relax import ForceField, relax
     from mwsim.io.h5md import TrajectoryWriter, read_frame, read_static, truncate_copy
-    from mwsim.models import canonical_model_name
-    from mwsim.scenes.scenario import build_scene
+    from mwsim.scenes.scenario import build_scene, scenario_law
 
     cfg = scenario.config
     solver = cfg["solver"]
-    model = canonical_model_name(model or cfg["model"]["name"])
     every = int(every or cfg.get("output", {}).get("every", 10))
     path = _trajectory_path(scenario, trajectory)
     t0 = time.perf_counter()
     scene = build_scene(scenario)
-    ff = ForceField(scene, model)
+    law = scenario_law(scenario, model).for_scene(scene)
+    model = law.name
+    ff = ForceField(scene, law)
     fire_state = None
     writer = None
     if resume:
@@ -198,10 +199,9 @@ def run_scenario(scenario: Scenario, *, trajectory: str | None = None, every: in
     try:
         with warnings.catch_warnings(record=True) as wlist:
             warnings.simplefilter("always")
-            result = relax(scene, model, method=solver["method"], force_tol=solver["force_tol"],
+            result = relax(scene, law, method=solver["method"], force_tol=solver["force_tol"],
                            max_steps=int(max_steps or solver["max_steps"]), every=every,
                            force_field=ff, fire_state=fire_state, frame_observer=frame_observer,
-                           fire=default_fire_params(model),
                            # a resumed run continues its main stage: no second pre-stage
                            prerelax=solver.get("prerelax") if fire_state is None else None)
         caught = [str(w.message) for w in wlist]
@@ -250,10 +250,11 @@ def outcome_json(outcome: RunOutcome) -> dict:
                         "contacts": per.get(i, [])})
     out = {"converged": bool(res.converged), "residual": _finite(res.residual),
            "iterations": int(res.iterations), "pressure": _finite(pressure),
-           "validity": {"max_force": float(res.validity.worst),
-                        "contacts_above_1": int(res.validity.n_above)},
+           "validity": res.validity.to_dict(),
            "bubbles": bubbles}
     out["model"] = outcome.model
+    if res.law is not None:
+        out["law"] = res.law.describe()
     out["reason"] = res.reason
     out["wall_s"] = outcome.wall_s
     out["units"] = {"length": sc.unit_name, "force": "gamma*R of the listed bubble",

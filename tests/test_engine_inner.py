@@ -212,7 +212,7 @@ def test_loose_tolerance_is_met_and_tight_one_far_exceeded():
 def test_warm_start_by_candidate_index_equals_matching_by_identity():
     """Between neighbour-list builds the warm start looks contacts up by candidate index;
     it must give what matching the contact identities (a, b, wall, shift) gives."""
-    from mwsim.engine.relax import _contact_keys
+    from mwsim.geometry.contact_table import _contact_keys
 
     sc, x, _ = _packing_problem(60, seed=7)
     from mwsim.engine.relax import ForceField
@@ -233,7 +233,7 @@ def test_identity_matching_equals_a_sorted_search():
     """After a neighbour-list rebuild contacts are matched by identity, bucketed by bubble:
     the same rows as a binary search in the sorted previous keys, with walls, periodic
     shifts, new contacts and contacts gone."""
-    from mwsim.engine.relax import _keys_kernel, _match_index, key_stride
+    from mwsim.geometry.contact_table import _keys_kernel, _match_index, key_stride
 
     rng = np.random.default_rng(11)
     nb, nw, m = 40, 2, 300
@@ -309,7 +309,8 @@ def test_engine_csr_entries_are_contact_entries():
     derives from the CSR, for pairs, walls (one entry) and a bubble touching its own image
     (both entries on one bubble), and the CSR is relax._csr_kernel's."""
     from mwsim.engine.inner import contact_entries
-    from mwsim.engine.relax import ForceField, _csr_entries_kernel, _csr_kernel
+    from mwsim.engine.relax import ForceField
+    from mwsim.geometry.contact_table import _csr_entries_kernel, _csr_kernel
     from mwsim.engine.state import Scene
     from mwsim.geometry import Box
     from mwsim.scenes.builders import capillary_train, random_packing

@@ -7,7 +7,8 @@ import pytest
 from mwsim.engine.lbfgs import LbfgsParams, lbfgs_relax
 from mwsim.engine.precondition import (MU_COORDINATION, MU_FRACTION, StiffnessPreconditioner,
                                        contact_stiffness, preconditioner_for)
-import mwsim.engine.relax as relax_module
+import mwsim.engine.forcefield as relax_module
+from mwsim.geometry.contact_table import _contact_keys
 from mwsim.engine.relax import ForceField, relax
 from mwsim.engine.state import Scene
 from mwsim.errors import InputError
@@ -56,9 +57,9 @@ def train_eval():
 @pytest.mark.parametrize("which", ["packing_eval", "train_eval"])
 def test_matvec_is_the_assembled_contact_stiffness(which, request):
     sc, ev = request.getfixturevalue(which)
-    k = contact_stiffness(ev, sc.radii, True)
+    k = contact_stiffness(ev)
     assert np.all(k >= 0) and np.all(k[ev.forces > 0] > 0) and np.all(k[ev.forces == 0] == 0)
-    P = preconditioner_for(ev, sc.radii, True)
+    P = preconditioner_for(ev)
     assert P.mu == pytest.approx(MU_FRACTION * k[k > 0].mean())
     A = dense_stiffness(ev, k, sc.n_bubbles) + regulariser(P)
     v = np.random.default_rng(0).normal(size=(sc.n_bubbles, 3))
@@ -70,8 +71,8 @@ def test_block_jacobi_inverts_the_diagonal_blocks(which, request):
     """The CG's preconditioner D⁻¹: each bubble's inv is the inverse of its 3 × 3 diagonal
     block μ_b I + Σ_c k_c n nᵀ of K + M (built in the same pass as w and μ_b)."""
     sc, ev = request.getfixturevalue(which)
-    k = contact_stiffness(ev, sc.radii, True)
-    P = preconditioner_for(ev, sc.radii, True)
+    k = contact_stiffness(ev)
+    P = preconditioner_for(ev)
     A = dense_stiffness(ev, k, sc.n_bubbles) + regulariser(P)
     for b in range(sc.n_bubbles):
         blk = A[3 * b:3 * b + 3, 3 * b:3 * b + 3]
@@ -82,12 +83,12 @@ def test_regulariser_follows_the_coordination(packing_eval):
     """μ_b = μ (1 + max(0, z* − z_b)) with z_b the loaded contacts of bubble b counted
     contact by contact (walls and both sides of a pair); z* = 0 is the uniform μ."""
     sc, ev = packing_eval
-    k = contact_stiffness(ev, sc.radii, True)
+    k = contact_stiffness(ev)
     loaded = k > 0
     z = (np.bincount(ev.contacts.a[loaded], minlength=sc.n_bubbles)
          + np.bincount(ev.contacts.b[loaded & (ev.contacts.b >= 0)], minlength=sc.n_bubbles))
     assert z.min() < MU_COORDINATION <= z.max()       # both kinds of bubble are there
-    P = preconditioner_for(ev, sc.radii, True)
+    P = preconditioner_for(ev)
     np.testing.assert_allclose(P.mu_bubble, P.mu * (1 + np.maximum(0, MU_COORDINATION - z)),
                                rtol=1e-15)
     U = StiffnessPreconditioner(ev.offsets, ev.entry_contact, ev.entry_sign, ev.contacts.a,
@@ -111,7 +112,7 @@ def test_mw_stiffness_is_the_flat_film_law_by_finite_differences():
             return radii[0] * s(f / radii[0]) + radii[1] * s(f / radii[1])
 
         k_fd = 2 * h / (delta(Fc + h) - delta(Fc - h))
-        k = contact_stiffness(ev, radii, True)
+        k = contact_stiffness(ev)
         assert k[0] == pytest.approx(-k_fd, rel=1e-6)
 
 
@@ -124,9 +125,9 @@ def test_own_image_contacts_add_nothing():
     cs = ev.contacts
     own = np.asarray(cs.a) == np.asarray(cs.b)
     assert own.any() and (ev.forces[own] > 0).any() and (ev.forces[~own] > 0).any()
-    k = contact_stiffness(ev, sc.radii, True)
+    k = contact_stiffness(ev)
     assert np.all(k[own] == 0)
-    P = preconditioner_for(ev, sc.radii, True)
+    P = preconditioner_for(ev)
     A = dense_stiffness(ev, k, 2) + regulariser(P)
     v = np.random.default_rng(1).normal(size=(2, 3))
     np.testing.assert_allclose(P.matvec(v).ravel(), A @ v.ravel(), atol=1e-12)
@@ -134,7 +135,7 @@ def test_own_image_contacts_add_nothing():
 
 def test_apply_solves_the_regularised_system(packing_eval):
     sc, ev = packing_eval
-    k = contact_stiffness(ev, sc.radii, True)
+    k = contact_stiffness(ev)
     A = dense_stiffness(ev, k, sc.n_bubbles)
     for rtol in (1e-2, 1e-10):
         P = StiffnessPreconditioner(ev.offsets, ev.entry_contact, ev.entry_sign, ev.contacts.a,
@@ -152,7 +153,7 @@ def test_apply_solves_the_regularised_system(packing_eval):
 def test_no_loaded_contact_is_the_identity():
     sc = Scene(np.array([[0.0, 0.0, 0.0], [5.0, 0.0, 0.0]]), np.array([1.0, 1.0]))
     ev = ForceField(sc, "morse-witten").evaluate(sc.positions)
-    P = preconditioner_for(ev, sc.radii, True)
+    P = preconditioner_for(ev)
     assert not P.active
     v = np.arange(6.0).reshape(2, 3)
     np.testing.assert_array_equal(P.apply(v), v)
@@ -224,7 +225,7 @@ def test_predicted_warm_start_is_the_first_order_response():
         F_old = ff.evaluate(pos).forces[0]
         pos[1, 0] -= h
         cs = ff._find(pos, ff.margin, ff._reach)
-        keys = relax_module._contact_keys(cs, 2, 0)
+        keys = _contact_keys(cs, 2, 0)
         F_pred = ff._predicted_forces(keys, cs)[0]
         F_new = ff.evaluate(pos).forces[0]
         assert F_new - F_old > 0.1 * h
@@ -278,7 +279,7 @@ def test_handed_on_stiffness_gives_the_same_predicted_start(monkeypatch):
         for x in path:
             ev = ff.evaluate(x)
             if hand_on:
-                ff.keep_stiffness(contact_stiffness(ev, sc.radii, True))
+                ff.keep_stiffness(contact_stiffness(ev))
                 assert ff._prev_k is not None
         fields[hand_on] = (ff, ev)
     assert len(starts[True]) == len(starts[False]) >= len(path)   # a widened margin: 2
@@ -307,8 +308,8 @@ def test_preconditioner_does_not_depend_on_the_thread_count(packing_eval):
     try:
         for threads in (1, min(2, numba.config.NUMBA_NUM_THREADS)):
             numba.set_num_threads(threads)
-            P = preconditioner_for(ev, sc.radii, True)
-            out.append((P.apply(r), P.iterations, contact_stiffness(ev, sc.radii, True)))
+            P = preconditioner_for(ev)
+            out.append((P.apply(r), P.iterations, contact_stiffness(ev)))
     finally:
         numba.set_num_threads(old)
     assert out[0][1] == out[1][1] > 0
@@ -324,10 +325,10 @@ def test_two_right_hand_sides_give_each_the_bits_of_one(packing_eval):
     v = rng.normal(size=(sc.n_bubbles, 3))
     for v2 in (np.tile([0.3, -0.2, 0.5], (sc.n_bubbles, 1)), rng.normal(size=3 * sc.n_bubbles),
                np.zeros((sc.n_bubbles, 3))):
-        P = preconditioner_for(ev, sc.radii, True)
+        P = preconditioner_for(ev)
         a, a2 = P.apply(v), P.apply(v2)
         one_by_one = P.iterations
-        Q = preconditioner_for(ev, sc.radii, True)
+        Q = preconditioner_for(ev)
         b, b2 = Q.apply_many(v, v2)
         assert b.shape == v.shape and b2.shape == v2.shape
         assert np.array_equal(a, b) and np.array_equal(a2, b2)

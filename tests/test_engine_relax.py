@@ -186,8 +186,9 @@ def test_contact_table_is_the_same_for_any_thread_count():
     pair with coincident centres is the one named, whichever block finds it."""
     import numba
 
-    from mwsim.engine import relax as R
+    from mwsim.engine import forcefield as F
     from mwsim.geometry import Box
+    from mwsim.geometry import contact_table as R
 
     base = random_packing(300, 0.70, 0.1, seed=5)
     box = Box(np.array([base.box.lengths[0], base.box.lengths[1], 0.0]), (True, True, False))
@@ -199,7 +200,7 @@ def test_contact_table_is_the_same_for_any_thread_count():
     pi, pj, sh = ff.nl.candidates
     args = [sc.positions, sc.radii, np.ascontiguousarray(pi), np.ascontiguousarray(pj),
             np.ascontiguousarray(sh), np.ascontiguousarray(box.lengths, np.float64),
-            ff._wpts, ff._wnrm, float(ff.margin), ff._reach, R._SRC32]
+            ff._wpts, ff._wnrm, float(ff.margin), ff._reach, F._SRC32]
     old = numba.get_num_threads()
     try:
         tables = []

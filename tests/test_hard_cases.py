@@ -18,7 +18,6 @@ import json
 import math
 import warnings
 from collections import Counter
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -26,6 +25,7 @@ from scipy.optimize import brentq
 
 from mwsim.cli import main as cli_main
 from mwsim.engine.relax import relax
+from mwsim.models import get_law
 from mwsim.engine.state import Scene
 from mwsim.errors import ContactGeometryError, InputError, ModelValidityError, ValidityWarning
 from mwsim.geometry import Box, Wall, Walls, plates
@@ -276,7 +276,8 @@ def test_pairwise_vertical_train_obeys_statics_up_to_bond_half(model):
     bond, count = 0.5, 3
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ValidityWarning)      # f > 1 (the MW bound)
-        r = relax(replace(capillary_train(count, C, 90.0, bond), k=20.0), model, method="newton")
+        law = get_law(model) if model == "two-body" else get_law(model, k=20.0)
+        r = relax(capillary_train(count, C, 90.0, bond), law, method="newton")
     assert r.converged, r.reason
     unit = 4 * math.pi / 3 * bond
     for n in range(count):
@@ -338,7 +339,7 @@ def _fcc_with_loose_bubble(offset_from_neighbour=None):
     else:
         loose = np.array([offset_from_neighbour, 0.5 * a, 0.5 * a])
     sc = Scene(np.vstack([base.positions, loose]), np.append(base.radii, 0.2), box=base.box,
-               z=base.z)
+               coordination=base.coordination)
     return base, sc, a
 
 

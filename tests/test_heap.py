@@ -57,15 +57,20 @@ def test_freed_memory_is_reused_without_page_faults():
     assert kept["faults"] < 0.02 * plain["faults"], (kept, plain)
 
 
-def test_a_force_field_applies_the_settings():
-    """Creating a ForceField (what every relax does) puts the settings in force."""
+def test_relax_applies_the_setting_a_force_field_does_not():
+    """The heap setting is relax's (RelaxOptions.retain_heap, default True), not a side
+    effect of building a ForceField; retain_heap=False leaves malloc as it is."""
     code = ("import json; import mwsim, numpy as np\n"
             "from mwsim.engine import heap\n"
-            "from mwsim.engine.relax import ForceField\n"
-            "before = heap._state['applied']\n"
-            "ForceField(mwsim.Scene(np.zeros((1, 3)), np.ones(1)), 'harmonic')\n"
-            "print(json.dumps([before, heap._state['applied']]))\n")
+            "from mwsim.engine.relax import ForceField, relax\n"
+            "sc = mwsim.Scene(np.zeros((1, 3)), np.ones(1))\n"
+            "ForceField(sc, 'harmonic')\n"
+            "built = heap._state['applied']\n"
+            "relax(sc, 'harmonic', retain_heap=False)\n"
+            "opted_out = heap._state['applied']\n"
+            "relax(sc, 'harmonic')\n"
+            "print(json.dumps([built, opted_out, heap._state['applied']]))\n")
     env = {k: v for k, v in os.environ.items() if k != heap.ENV_VAR}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                          text=True, check=True)
-    assert json.loads(out.stdout.strip().splitlines()[-1]) == [False, True]
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == [False, False, True]

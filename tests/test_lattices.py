@@ -43,7 +43,7 @@ def test_fcc_turning_point_near_056():
 @pytest.mark.parametrize("name, phi", [("sc", 0.65), ("bcc", 0.75), ("fcc", 0.80)])
 def test_engine_crystal_equal_force_law_and_virial(name, phi):
     sc = periodic_lattice(name, (2, 2, 2), phi)
-    assert sc.z == lat.coordination(name)
+    assert sc.coordination == lat.coordination(name)
     r = relax(sc, "mw")
     assert r.converged
     x = lat.x_from_gas_fraction(phi, name)

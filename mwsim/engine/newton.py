@@ -195,7 +195,7 @@ def mw_system(ev, mu: float = 0.0):
     """(sparse bordered matrix, nA, active contact indices) at an MW evaluation."""
     import scipy.sparse as sp
 
-    p = ev.problem
+    p = ev.state
     F = ev.forces
     active = np.flatnonzero(F > 0)
     nA = active.size
@@ -211,13 +211,14 @@ def mw_system(ev, mu: float = 0.0):
     return M, nA, active
 
 
-def pairwise_jacobian(ev, n_bubbles: int, mu: float = 0.0):
-    """Sparse 3N×3N Jacobian ∂r/∂X of a pairwise evaluation (minus μI)."""
+def pairwise_jacobian(ev, n_bubbles: int, mu: float = 0.0, stiffness=None):
+    """Sparse 3N×3N Jacobian ∂r/∂X of a pairwise evaluation (minus μI); ``stiffness``
+    (m,) dF/dd per contact, default the evaluation's own."""
     import scipy.sparse as sp
 
     cs = ev.contacts
     F = ev.forces
-    k = ev.stiffness
+    k = ev.stiffness if stiffness is None else stiffness
     u = cs.normal
     d = cs.distance
     eye = np.eye(3)
@@ -249,9 +250,12 @@ def pairwise_jacobian(ev, n_bubbles: int, mu: float = 0.0):
 
 
 def dense_jacobian(ev, n_bubbles: int) -> np.ndarray:
-    """Dense J = ∂r/∂X (3N×3N) at an evaluation (for tests and small scenes)."""
-    if ev.problem is None:
-        return pairwise_jacobian(ev, n_bubbles).toarray()
+    """Dense J = ∂r/∂X (3N×3N) at an evaluation, from its law (tests and small scenes)."""
+    return ev.law.dense_jacobian(ev, n_bubbles)
+
+
+def mw_dense_jacobian(ev, n_bubbles: int) -> np.ndarray:
+    """Dense J = D − C H_AA⁻¹ B of a Morse-Witten evaluation (module docstring)."""
     M, nA, _ = mw_system(ev)
     M = M.toarray()
     H, B = M[:nA, :nA], M[:nA, nA:]
@@ -260,6 +264,60 @@ def dense_jacobian(ev, n_bubbles: int) -> np.ndarray:
         return D
     with single_threaded_blas():
         return D - C @ np.linalg.solve(H, B)
+
+
+def _force_map(ev, n_bubbles: int):
+    """A = ∂r/∂F (3N × m, sparse): −u_c on bubble a's rows, +u_c on b's (a pair that is
+    not a bubble's own image). Also ∂d/∂X = Aᵀ at fixed directions (a wall's normal is
+    fixed)."""
+    import scipy.sparse as sp
+
+    cs = ev.contacts
+    m = len(cs)
+    u = np.asarray(cs.normal, dtype=np.float64)
+    a = np.asarray(cs.a, dtype=np.int64)
+    b = np.asarray(cs.b, dtype=np.int64)
+    pair = (b >= 0) & (b != a)
+    q = np.arange(3)
+    rows = [(3 * a[:, None] + q).ravel(), (3 * b[pair][:, None] + q).ravel()]
+    cols = [np.repeat(np.arange(m), 3), np.repeat(np.flatnonzero(pair), 3)]
+    vals = [(-u).ravel(), u[pair].ravel()]
+    own = (b == a)
+    vals[0] = np.where(np.repeat(own, 3), 0.0, vals[0])
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(3 * n_bubbles, m))
+
+
+def coupled_jacobian(ev, n_bubbles: int, coupling, mu: float = 0.0):
+    """Sparse J − μI = ∂r/∂X − μI for a law with contact coupling K = ∂F/∂d (m × m):
+    J = A K Aᵀ + D, A = ∂r/∂F (:func:`_force_map`), D the terms of the pair directions
+    turning, −(F/d)(I − u uᵀ) per bubble pair (the same as :func:`pairwise_jacobian` with
+    K diagonal)."""
+    import scipy.sparse as sp
+
+    A = _force_map(ev, n_bubbles)
+    K = sp.csr_matrix(coupling)
+    zero = np.zeros(len(ev.contacts))
+    turning = pairwise_jacobian(ev, n_bubbles, mu, stiffness=zero)
+    return (A @ K @ A.T + turning).tocsc()
+
+
+def _solve_sparse_or_dense(M, rhs):
+    """M⁻¹ rhs: LAPACK below DENSE_BELOW unknowns (one BLAS thread), SuperLU above."""
+    from scipy.sparse.linalg import spsolve
+
+    if M.shape[0] <= DENSE_BELOW:
+        # random 3D packings fill in almost completely under sparse LU: dense is faster
+        with single_threaded_blas():
+            return np.linalg.solve(M.toarray(), rhs)
+    return spsolve(M, rhs)
+
+
+def coupled_newton_step(ev, n_bubbles: int, coupling, mu: float) -> np.ndarray:
+    """dX (N, 3) solving (J − μI) dX = −r with J from the contact coupling
+    (:func:`coupled_jacobian`)."""
+    M = coupled_jacobian(ev, n_bubbles, coupling, mu)
+    return np.asarray(_solve_sparse_or_dense(M, -ev.net.ravel())).reshape(n_bubbles, 3)
 
 
 class KrylovSystem:
@@ -291,7 +349,7 @@ class KrylovSystem:
         self.B = M[:nA, nA:].tocsr()
         self.C = M[nA:, :nA].tocsr()
         self.D = M[nA:, nA:].tocsr()
-        p = ev.problem
+        p = ev.state
         ia = -np.ones(p.n_contacts, np.int64)
         ia[active] = np.arange(nA)
         e = np.flatnonzero(ia[p.entry_contact] >= 0)
@@ -347,42 +405,39 @@ def _diag_operator(d):
 
 
 def newton_step(ev, n_bubbles: int, mu: float, cache: dict | None = None) -> np.ndarray:
-    """dX (N,3) solving (J − μI) dX = −r (bordered system for MW).
+    """dX (N,3) solving (J − μI) dX = −r at ``ev``, by its law (ContactLaw.newton_step)."""
+    return ev.law.newton_step(ev, n_bubbles, mu, cache)
 
-    Pairwise: sparse J (dense below DENSE_BELOW). MW: the bordered system densely up to
-    DENSE_BELOW unknowns, above that :class:`KrylovSystem` (kept in ``cache`` for the
-    evaluation ``ev`` so the μ trials of one iteration share it).
-    """
-    from scipy.sparse.linalg import spsolve
 
+def pairwise_newton_step(ev, n_bubbles: int, mu: float) -> np.ndarray:
+    """dX for a pairwise law: its sparse J (:func:`pairwise_jacobian`), dense below
+    DENSE_BELOW."""
+    M = pairwise_jacobian(ev, n_bubbles, mu)
+    return np.asarray(_solve_sparse_or_dense(M, -ev.net.ravel())).reshape(n_bubbles, 3)
+
+
+def mw_newton_step(ev, n_bubbles: int, mu: float, cache: dict | None = None) -> np.ndarray:
+    """dX for Morse-Witten: the bordered system densely up to DENSE_BELOW unknowns, above
+    that :class:`KrylovSystem` (kept in ``cache`` for the evaluation ``ev`` so the μ
+    trials of one iteration share it)."""
     r = ev.net.ravel()
-    if ev.problem is None:
-        M = pairwise_jacobian(ev, n_bubbles, mu)
-        rhs = -r
-        nA = 0
-    else:
-        n_active = int(np.count_nonzero(ev.forces > 0))
-        if n_active + 3 * n_bubbles > DENSE_BELOW:
-            if cache is None:
-                cache = {}
-            if cache.get("ev") is not ev:
-                cache["ev"], cache["system"] = ev, KrylovSystem(ev, n_bubbles)
-            # forcing: quadratic convergence (η ~ 0.1 |r|), but no tighter than what lands
-            # the next residual 100× below the caller's target (cache["target"])
-            rnorm = float(np.linalg.norm(r))
-            eta = 0.1 * float(ev.residual)
-            if cache.get("target", 0.0) > 0.0 and rnorm > 0.0:
-                eta = max(eta, 0.01 * cache["target"] / rnorm)
-            rtol = min(1e-3, max(1e-12, eta))
-            return cache["system"].solve(r, mu, rtol).reshape(n_bubbles, 3)
-        M, nA, _ = mw_system(ev, mu)
-        rhs = np.concatenate([np.zeros(nA), -r])
-    if M.shape[0] <= DENSE_BELOW:
-        # random 3D packings fill in almost completely under sparse LU: dense is faster
-        with single_threaded_blas():
-            sol = np.linalg.solve(M.toarray(), rhs)
-    else:
-        sol = spsolve(M, rhs)
+    n_active = int(np.count_nonzero(ev.forces > 0))
+    if n_active + 3 * n_bubbles > DENSE_BELOW:
+        if cache is None:
+            cache = {}
+        if cache.get("ev") is not ev:
+            cache["ev"], cache["system"] = ev, KrylovSystem(ev, n_bubbles)
+        # forcing: quadratic convergence (η ~ 0.1 |r|), but no tighter than what lands
+        # the next residual 100× below the caller's target (cache["target"])
+        rnorm = float(np.linalg.norm(r))
+        eta = 0.1 * float(ev.residual)
+        if cache.get("target", 0.0) > 0.0 and rnorm > 0.0:
+            eta = max(eta, 0.01 * cache["target"] / rnorm)
+        rtol = min(1e-3, max(1e-12, eta))
+        return cache["system"].solve(r, mu, rtol).reshape(n_bubbles, 3)
+    M, nA, _ = mw_system(ev, mu)
+    rhs = np.concatenate([np.zeros(nA), -r])
+    sol = _solve_sparse_or_dense(M, rhs)
     return np.asarray(sol[nA:]).reshape(n_bubbles, 3)
 
 

@@ -474,24 +474,18 @@ class StiffnessPreconditioner:
         return y.reshape(np.shape(v))
 
 
-def contact_stiffness(ev, radii, model_is_mw: bool) -> np.ndarray:
-    """Normal stiffness k_c ≥ 0 of every contact of an Evaluation: Morse-Witten from its
-    forces (:func:`mw_contact_stiffness`), pairwise laws −dF/dd (0 where open)."""
-    cs = ev.contacts
-    if model_is_mw:
-        return mw_contact_stiffness(np.ascontiguousarray(cs.a), np.ascontiguousarray(cs.b),
-                                    np.ascontiguousarray(radii, dtype=np.float64),
-                                    np.ascontiguousarray(ev.forces, dtype=np.float64))
-    k = -np.asarray(ev.stiffness, dtype=np.float64)
-    k[~(k > 0.0) | (np.asarray(cs.a) == np.asarray(cs.b))] = 0.0
-    return k
+def contact_stiffness(ev) -> np.ndarray:
+    """Normal stiffness k_c ≥ 0 (γ) of every contact of an Evaluation, from its law
+    (``ContactLaw.contact_stiffness``: Morse-Witten from its forces,
+    :func:`mw_contact_stiffness`; pairwise laws −dF/dd, 0 where open)."""
+    return ev.law.contact_stiffness(ev)
 
 
-def preconditioner_for(ev, radii, model_is_mw: bool, k=None) -> StiffnessPreconditioner:
+def preconditioner_for(ev, k=None) -> StiffnessPreconditioner:
     """P at the configuration of Evaluation ``ev`` (``k``: its :func:`contact_stiffness`,
     when the caller has it already)."""
     cs = ev.contacts
     if k is None:
-        k = contact_stiffness(ev, radii, model_is_mw)
+        k = contact_stiffness(ev)
     return StiffnessPreconditioner(ev.offsets, ev.entry_contact, ev.entry_sign, cs.a, cs.b,
                                    cs.normal, k)

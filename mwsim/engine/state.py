@@ -57,11 +57,11 @@ class Scene:
         Direction of gravity (normalised here); bubbles rise along −gravity.
     r0 : float, default 1
         Reference radius R0 of the Bond number, units of length of the scene.
-    z : int, default 6
-        Coordination number choosing κ(z), α(z) of the two-body (Lacasse) law; lattice
-        builders set it (sc 6, bcc 8, fcc 12). Not used by other models.
-    k : float, default 1
-        Stiffness of the harmonic/hertz laws, units γR0².
+    coordination : int or None, default None
+        The contact number of the lattice the scene was built on (sc 6, bcc 8, fcc 12;
+        the lattice builders set it), None for other scenes. The two-body law takes its
+        Lacasse κ(z), α(z) from it when its own ``z`` is not given. Law parameters
+        themselves belong to the law (mwsim.models), not to the scene.
     axis : int or None
         Capillary axis (0, 1, 2) for the axial lengths L_B in results; capillary builders
         set 2 (z). None: no axial lengths.
@@ -76,8 +76,7 @@ class Scene:
     bond: float = 0.0
     gravity: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -1.0]))
     r0: float = 1.0
-    z: int = 6
-    k: float = 1.0
+    coordination: int | None = None
     axis: int | str | None = None
     meta: dict = field(default_factory=dict)
 
@@ -105,13 +104,16 @@ class Scene:
             self.axis = _AXES[self.axis]
         if self.axis is not None and self.axis not in (0, 1, 2):
             raise InputError(f"axis must be 'x', 'y', 'z', 0, 1, 2 or None, got {self.axis!r}")
-        self.k = float(self.k)
-        if not (math.isfinite(self.k) and self.k > 0):
-            raise InputError(f"k (pairwise stiffness) must be positive and finite, got {self.k}")
-        self.z = int(self.z)
+        if self.coordination is not None:
+            if isinstance(self.coordination, bool) or int(self.coordination) != self.coordination \
+                    or self.coordination < 0:
+                raise InputError(f"coordination must be None or an integer ≥ 0, got "
+                                 f"{self.coordination!r}")
+            self.coordination = int(self.coordination)
 
     @property
     def n_bubbles(self) -> int:
+        """Number of bubbles N."""
         return int(self.positions.shape[0])
 
     def __len__(self) -> int:

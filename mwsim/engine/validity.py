@@ -1,10 +1,14 @@
-"""Validity of a result (issue 3 §6): contacts above the Morse-Witten bound f = 1.
+"""Validity of a result: contacts above the bound of the law's range (f = 1 by default).
 
 f = F/(γR_b) is the dimensionless force seen by each side of a contact (bubble a and, for
-a bubble pair, bubble b); a contact counts once if either side exceeds F_VALID = 1. The
-law's expected range is f < 1 (paper, after eq. XBF4). Results above it are returned
-with a ValidityWarning; a problem that has no solution at all raises ModelValidityError
-in the inner solve instead.
+a bubble pair, bubble b); a contact counts once if either side exceeds the bound. The
+Morse-Witten law's expected range is f < 1 (paper, after eq. XBF4); each law states its
+own bound (``ContactLaw.validity_bound``) and what exceeding it means. Results above it
+are returned with a ValidityWarning; a problem that has no solution at all raises
+ModelValidityError in the law's solve instead.
+
+Every report carries ``margin`` = 1 − f_max / bound: positive while every contact lies
+inside the law's range, 0 on its edge, negative outside (1 without contacts).
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from mwsim.models.morse_witten import F_VALID
 class ValidityReport:
     """n_above: contacts with f > bound on either side; worst: largest f (0 without
     contacts); worst_contact: its index in the result's contact table (−1 if none);
-    bound: the bound used (F_VALID = 1)."""
+    bound: the bound used (the law's, F_VALID = 1 for Morse-Witten)."""
 
     n_above: int
     worst: float
@@ -31,7 +35,18 @@ class ValidityReport:
 
     @property
     def ok(self) -> bool:
+        """True when no contact exceeds the bound."""
         return self.n_above == 0
+
+    @property
+    def margin(self) -> float:
+        """1 − f_max / bound: > 0 inside the law's range, < 0 outside (dimensionless)."""
+        return 1.0 - self.worst / self.bound
+
+    def to_dict(self) -> dict:
+        """JSON-able form: max_force, contacts_above_1 (above the bound), bound, margin."""
+        return {"max_force": float(self.worst), "contacts_above_1": int(self.n_above),
+                "bound": float(self.bound), "margin": float(self.margin)}
 
     def __str__(self) -> str:
         if self.ok:
@@ -41,13 +56,12 @@ class ValidityReport:
 
 
 def check_validity(forces, radius_a, radius_b=None, *, bound: float = F_VALID,
-                   warn: bool = True, where: str = "result",
-                   model: str = "morse-witten") -> ValidityReport:
+                   warn: bool = True, where: str = "result", law=None) -> ValidityReport:
     """ValidityReport for contact forces F (γR0) with the radii of each side.
 
     ``radius_b`` may hold NaN or be None for wall contacts (only side a counts). The warning
-    names what the bound means for ``model``: the Morse-Witten law's own validity, or for a
-    pairwise law the weak-deformation regime in which bubbles are compared (f < 1).
+    says what the bound means for ``law`` (a ContactLaw: ``validity_meaning()``; default
+    the Morse-Witten law's own range).
     """
     F = np.asarray(forces, dtype=np.float64)
     fa = F / np.asarray(radius_a, dtype=np.float64)
@@ -62,8 +76,7 @@ def check_validity(forces, radius_a, radius_b=None, *, bound: float = F_VALID,
     worst_c = int(np.argmax(f))
     rep = ValidityReport(int(np.count_nonzero(f > bound)), float(f[worst_c]), worst_c, bound)
     if warn and not rep.ok:
-        why = ("the Morse-Witten law is meant for f < {b:g}" if model == "morse-witten" else
-               "bubbles are this far outside the weak-deformation regime (f < {b:g}) in which "
-               "the Morse-Witten and pairwise pictures are compared")
-        warnings.warn(f"{where}: {rep}; {why.format(b=bound)}", ValidityWarning, stacklevel=3)
+        why = (f"the Morse-Witten law is meant for f < {bound:g}" if law is None
+               else law.validity_meaning())
+        warnings.warn(f"{where}: {rep}; {why}", ValidityWarning, stacklevel=3)
     return rep

@@ -153,7 +153,7 @@ def plates_lattice(cells=(4, 4), spacing: float = 2.0, gap: float = 2.0,
         raise InputError(f"lattice must be 'square' or 'hexagonal', got {lattice!r}")
     pos = np.column_stack([xy, np.full(xy.shape[0], 0.5 * g)])
     box = Box(L, np.array([True, True, False]))
-    return Scene(pos, R, box=box, walls=plates(g, 0.0), r0=R, z=6,
+    return Scene(pos, R, box=box, walls=plates(g, 0.0), r0=R,
                  meta={"builder": "plates_lattice", "cells": (nx, ny), "spacing": a,
                        "gap": g, "lattice": lattice})
 
@@ -162,7 +162,8 @@ def periodic_lattice(lattice: str = "fcc", cells=(1, 1, 1), gas_fraction: float 
                      *, radius: float = 1.0) -> Scene:
     """A cubic crystal (sc, bcc or fcc) of equal bubbles in a periodic box at gas fraction φ.
 
-    Sets ``scene.z`` to the lattice's coordination (6, 8, 12) for the two-body law.
+    Sets ``scene.coordination`` to the lattice's contact number (6, 8, 12), which the
+    two-body law uses for its Lacasse κ(z), α(z) unless given a ``z``.
     """
     from mwsim.theory import lattices as lat
 
@@ -174,7 +175,7 @@ def periodic_lattice(lattice: str = "fcc", cells=(1, 1, 1), gas_fraction: float 
     cells = tuple(_count(int(v), "cells") for v in np.broadcast_to(cells, (3,)))
     pos = lat.positions(lattice, cells, a)
     box = Box(np.array(cells, float) * a, np.ones(3, bool))
-    return Scene(pos, R, box=box, r0=R, z=lat.coordination(lattice),
+    return Scene(pos, R, box=box, r0=R, coordination=lat.coordination(lattice),
                  meta={"builder": "periodic_lattice", "lattice": lattice, "cells": cells,
                        "gas_fraction": phi, "cell_edge": a})
 

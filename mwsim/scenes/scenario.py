@@ -1,8 +1,9 @@
 """From a validated scenario (mwsim.scenes.schema) to an engine Scene.
 
 ``build_scene(scenario)`` maps each ``[scene] kind`` to a builder of
-:mod:`mwsim.scenes.builders` (all lengths already in R0), sets gravity and the model
-parameters (two-body z, harmonic/hertz k), and returns a :class:`mwsim.engine.state.Scene`.
+:mod:`mwsim.scenes.builders` (all lengths already in R0), sets gravity, and returns a
+:class:`mwsim.engine.state.Scene`; ``scenario_law(scenario)`` gives the ``[model]``
+table's law with its parameters (mwsim.models.get_law).
 ``apply_overrides(text, {"capillary.tilt_deg": 20})`` edits a scenario's TOML data by
 dotted keys (used by sweeps) and re-validates.
 """
@@ -16,13 +17,19 @@ import numpy as np
 from mwsim.errors import InputError
 from mwsim.scenes.schema import Scenario, ScenarioError, loads
 
-#: names of the walls per kind (the contract of issue 4)
+#: names of the walls per kind (a contract: outputs name walls as wall:<name>)
 WALL_NAMES = {"capillary_train": ("+x", "-x", "+y", "-y", "cap"), "monolayer": ("bottom", "top")}
 
 
-def model_name(scenario: Scenario) -> str:
-    from mwsim.models import canonical_model_name
-    return canonical_model_name(scenario.config["model"]["name"])
+def scenario_law(scenario: Scenario, name: str | None = None):
+    """The law of the scenario's ``[model]`` table with its parameters; ``name`` replaces
+    the table's law (``mwsim compare``), keeping the parameters that law declares."""
+    from mwsim.models import get_law
+
+    table = dict(scenario.config.get("model", {}))
+    if name is not None:
+        table["name"] = name
+    return get_law(table)
 
 
 def build_scene(scenario: Scenario):
@@ -64,7 +71,7 @@ def build_scene(scenario: Scenario):
         scene = _custom_scene(scenario, bond)
     else:  # pragma: no cover - the schema rejects other kinds
         raise ScenarioError(f"{scenario.source}: [scene] kind = {kind!r}: not buildable")
-    return _with_model_parameters(scene, cfg["model"])
+    return scene
 
 
 def _no_polydispersity(scenario):
@@ -80,15 +87,6 @@ def _with_gravity(scene, bond, cfg):
 
     g = np.asarray(cfg.get("gravity", {}).get("direction", (0.0, 0.0, -1.0)), float)
     return replace(scene, bond=bond, gravity=g / np.linalg.norm(g))
-
-
-def _with_model_parameters(scene, model_cfg):
-    from dataclasses import replace
-
-    changes = {"k": float(model_cfg.get("k", 1.0))}
-    if model_cfg.get("z") is not None:
-        changes["z"] = int(model_cfg["z"])
-    return replace(scene, **changes)
 
 
 def _custom_scene(scenario, bond):

@@ -1,0 +1,348 @@
+r"""One scene under one law: contacts, forces and per-bubble residuals at a configuration.
+
+:class:`ForceField` is what every relaxation method calls: ``evaluate(positions)`` finds
+the contacts (:mod:`mwsim.geometry.contact_table` over the neighbour list), hands them to
+the law (:class:`mwsim.models.law.ContactLaw`, ``solve``) and returns an
+:class:`Evaluation` with the residual
+
+    r_b = Σ_c (−F_c u_{b,c}) + F_buoy,b          (units γR0)
+
+(u_{b,c}: unit vector from b's centre toward contact c; contact forces are radial and push
+b away from its contacts; docs/theory.md "An energy for the engine").
+
+What the force field does for every law, asking the law only what it declares:
+
+* **Candidate contacts.** Open gaps below the law's ``contact_margin`` are candidates, and
+  for a law whose free surfaces bulge (``ContactLaw.bulge``) each pair's threshold is
+  REACH_SAFETY × the bulges its two surfaces reached at the previous evaluation, never
+  below MIN_MARGIN nor above the global margin 2 max_b bulge_b that sizes the neighbour
+  list; both are checked after every solve and the solve is repeated with wider ones when
+  the forces found could close more gaps.
+* **Warm starts** (laws with ``warm_start``): the previous forces, matched by contact
+  identity (a, b, wall, shift), moved along each contact's own stiffness
+  (``ContactLaw.warm_stiffness``).
+* **Inner tolerance.** Iterative laws solve to ``inner_tol`` (a length, default
+  1e-13 · max R) or, with ``adaptive_inner`` (relax's FIRE and L-BFGS stages), to
+  FIRE_INNER_FRACTION × the last residual, at most FIRE_INNER_TOL_MAX, refining the first
+  evaluation when its residual asks for a tighter one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from mwsim.engine.state import Scene
+from mwsim.errors import InputError
+from mwsim.geometry import DEFAULT_SKIN, ContactSet, NeighbourList
+from mwsim.geometry.contact_table import (MIN_MARGIN, _carry, _contact_keys, _contacts_kernel,
+                                          _csr_entries_kernel, _match_index, _net_kernel,
+                                          _reach_covers, _shift_forces, key_stride)
+from mwsim.models import get_law
+from mwsim.models.law import ContactGraph, ContactLaw
+
+_SRC32 = np.empty(0, np.int32)
+_SRC64 = np.empty(0, np.int64)
+_EMPTY = np.zeros(0)
+#: an open gap is a candidate while it is below this many times the largest bulge its two
+#: surfaces reached at the last evaluation (checked after every solve, see _reach_covers).
+REACH_SAFETY = 1.25
+#: FIRE stages solve an iterative law to this fraction of the last residual ...
+FIRE_INNER_FRACTION = 1e-2
+#: ... but never looser than this (a length, R0).
+FIRE_INNER_TOL_MAX = 1e-5
+#: the first evaluation of an adaptive run has no residual to scale its tolerance by, so
+#: it solves to FIRE_INNER_TOL_MAX; where its residual then asks for a tolerance tighter
+#: by more than this factor (a start at or near equilibrium, e.g. a converged frame),
+#: that configuration is solved again at the tighter tolerance, at most
+#: FIRST_REFINEMENTS times, instead of relaxing on forces ~1e-5 off
+FIRST_REFINE_FACTOR = 0.1
+FIRST_REFINEMENTS = 4
+#: warm-start an iterative law from forces moved along each contact's stiffness
+#: (:meth:`ForceField._predicted_forces`) rather than from the last forces as they are
+PREDICT_WARM_START = True
+#: how many times one evaluation may widen its candidate set and solve again
+MAX_WIDENINGS = 8
+
+
+@dataclass
+class Evaluation:
+    """Everything known at one configuration (all contacts found, including open ones).
+
+    positions (N, 3) R0; contacts (ContactSet); forces (m,) F_c ≥ 0 γR0; offsets (N+1,),
+    entry_contact (E,), entry_sign (E,: +1 on a contact's bubble a, −1 on its b): the
+    per-bubble lists; x_entries (E,) x of each side (units of that bubble's R);
+    bubble_energy (N,) and energy (γR0²); net (N, 3) residual forces and residual
+    max_b |r_b| (γR0); stiffness (m,) dF/dd for laws that give it (γ); state: the law's
+    own data for linearising this solution (Newton); law: the ContactLaw that produced
+    it; radii (N,) R0.
+    """
+
+    positions: np.ndarray
+    contacts: Any
+    forces: np.ndarray
+    offsets: np.ndarray
+    entry_contact: np.ndarray
+    entry_sign: np.ndarray
+    x_entries: np.ndarray
+    bubble_energy: np.ndarray
+    energy: float
+    net: np.ndarray
+    residual: float
+    stiffness: np.ndarray | None = None
+    state: Any = None
+    law: ContactLaw | None = None
+    radii: np.ndarray | None = None
+
+    @property
+    def entry_dir(self) -> np.ndarray:
+        """(E, 3) unit direction of each entry from its bubble toward the contact:
+        sign · normal (built on demand; the evaluation keeps only the normals)."""
+        return self.entry_sign[:, None] * self.contacts.normal[self.entry_contact]
+
+    @property
+    def problem(self):
+        """The law's linearisation data (``state``; the inner problem for Morse-Witten)."""
+        return self.state
+
+
+class ForceField:
+    """Contact forces and per-bubble residuals of one scene under one law.
+
+    ``model``: a law name (``mwsim.models.LAWS``, aliases allowed) or a ContactLaw object;
+    ``neighbours``: "auto" | "cells" | "brute" (mwsim.geometry.NeighbourList); ``skin``:
+    the neighbour list's Verlet skin (R0); ``inner_tol``: tolerance of an iterative law's
+    solve (a length, default 1e-13 · max R); ``adaptive_inner``: loosen it to
+    FIRE_INNER_FRACTION × the last residual (at most FIRE_INNER_TOL_MAX) while far from
+    equilibrium (relax's FIRE and L-BFGS stages). Keeps the last forces to warm-start the
+    next evaluation, and each bubble's bulge, which decides which open gaps are candidates.
+    """
+
+    def __init__(self, scene: Scene, model="morse-witten", *, neighbours: str = "auto",
+                 skin: float = DEFAULT_SKIN, inner_tol: float | None = None,
+                 adaptive_inner: bool = False):
+        self.scene = scene
+        self.law = get_law(model).for_scene(scene)
+        self.model = self.law.name
+        self.neighbours = neighbours
+        self.skin = float(skin)
+        self.inner_tol = (1e-13 * float(scene.radii.max()) if scene.n_bubbles else 1e-13) \
+            if inner_tol is None else float(inner_tol)
+        self.adaptive_inner = bool(adaptive_inner)
+        self._last_residual = math.inf
+        self._next_tol = None            # one-shot inner tolerance (restarts)
+        self.last_inner_tol = self.inner_tol
+        self.body = scene.body_forces()
+        self.margin = float(self.law.contact_margin)
+        self.nl = NeighbourList(scene.box, cutoff=float(self.law.neighbour_cutoff),
+                                skin=self.skin, method=neighbours)
+        self._prev_keys = np.empty(0, np.int64)
+        self._prev_F = np.empty(0)
+        self._prev_gap = None             # gaps of the last evaluation (force predictor)
+        self._prev_k = None               # k_c of the last forces, when handed on (predictor)
+        self._prev_source = None          # (neighbour-list build, candidate index, size)
+        self._reach = None                # per-bubble reach of the free surface
+        self._last_source = None
+        self._nl_generation = 0           # counts neighbour-list objects (a new cutoff)
+        self.n_evaluations = 0
+        self.inner_iterations = 0
+        self._wpts = np.ascontiguousarray(scene.walls.points, np.float64).reshape(-1, 3)
+        self._wnrm = np.ascontiguousarray(scene.walls.normals, np.float64).reshape(-1, 3)
+
+    def seed_warm_start(self, a, b, wall, shift, forces, *, margin=None, inner_tol=None):
+        """Warm-start the next evaluation from known contact forces (a restart).
+
+        ``a, b, wall, shift, forces``: contact identities and forces (γR0), e.g. a saved
+        trajectory frame; ``margin``: the contact margin to continue with (R0);
+        ``inner_tol``: the inner tolerance of the evaluation that produced ``forces`` (used
+        once, so that re-evaluating that configuration reproduces it).
+        """
+        cs = ContactSet(np.asarray(a, np.int64), np.asarray(b, np.int64),
+                        np.asarray(wall, np.int64), np.asarray(shift, np.int64).reshape(-1, 3),
+                        np.zeros((len(a), 3)), np.zeros(len(a)), np.zeros(len(a)))
+        self._prev_keys = _contact_keys(cs, self.scene.n_bubbles, len(self.scene.walls))
+        self._prev_F = np.asarray(forces, np.float64).copy()
+        self._prev_gap = None             # forces only: restart from them as they are
+        self._prev_k = None
+        self._prev_source = None
+        offsets, cidx = _csr_entries_kernel(np.ascontiguousarray(cs.a),
+                                            np.ascontiguousarray(cs.b),
+                                            self.scene.n_bubbles)[:2]
+        bulge = self.law.bulge(offsets, cidx, self._prev_F)
+        # the reach the evaluation that produced ``forces`` hands on (same sums, same order)
+        self._reach = None if bulge is None else REACH_SAFETY * bulge
+        if margin is not None and margin > 0:
+            self.margin = float(margin)
+        self._next_tol = None if inner_tol is None or not inner_tol > 0 else float(inner_tol)
+
+    # -- contacts ------------------------------------------------------------
+    def _find(self, positions, margin, reach=None):
+        """ContactSet of gaps below the threshold (numba kernel over the neighbour-list
+        candidates; ``reach`` per bubble, see geometry.contact_table._gap_threshold)."""
+        sc = self.scene
+        if margin > self.nl.cutoff:
+            self.nl = NeighbourList(sc.box, cutoff=1.5 * margin, skin=self.skin,
+                                    method=self.neighbours)
+            self._nl_generation += 1
+        self.nl.update(positions, sc.radii)
+        pi, pj, sh = self.nl.candidates
+        # the candidates' own dtypes (int32, int8: compact_candidates), no int64 copies
+        cap = pi.shape[0] + positions.shape[0] * self._wpts.shape[0]
+        out = _contacts_kernel(positions, sc.radii, np.ascontiguousarray(pi),
+                               np.ascontiguousarray(pj), np.ascontiguousarray(sh),
+                               np.ascontiguousarray(sc.box.lengths, np.float64),
+                               self._wpts, self._wnrm, float(margin),
+                               _EMPTY if reach is None else reach,
+                               _SRC32 if cap < 2**31 - 1 else _SRC64)
+        k = out[7]
+        if k >= 0:
+            raise InputError(f"bubbles {int(pi[k])} and {int(pj[k])} (shift "
+                             f"{np.asarray(sh[k]).tolist()}) have coincident centres; contact "
+                             f"direction undefined")
+        self._last_source = ((self._nl_generation, self.nl.n_builds), out[8], out[9])
+        return ContactSet(*out[:7])
+
+    def _reach_covers(self, pos, margin, reach, bulge):
+        sc = self.scene
+        pi, pj, sh = self.nl.candidates
+        return _reach_covers(pos, sc.radii, np.ascontiguousarray(pi),
+                             np.ascontiguousarray(pj), np.ascontiguousarray(sh),
+                             np.ascontiguousarray(sc.box.lengths, np.float64), self._wpts,
+                             self._wnrm, float(margin), reach, bulge)
+
+    def _graph(self, cs) -> ContactGraph:
+        offsets, cidx, sign, c_ent, entry_bubble = _csr_entries_kernel(
+            np.ascontiguousarray(cs.a), np.ascontiguousarray(cs.b), self.scene.n_bubbles)
+        return ContactGraph(cs, self.scene.radii, offsets, cidx, sign, c_ent, entry_bubble)
+
+    # -- warm starts ---------------------------------------------------------
+    def _previous_index(self, keys):
+        """Row of each contact ``keys`` in the last evaluation's table (−1: new contact)."""
+        prev = self._prev_keys
+        if prev.shape == keys.shape and np.array_equal(prev, keys):
+            return np.arange(keys.shape[0])     # same contact table as the last evaluation
+        ps, cur = self._prev_source, self._last_source
+        if ps is not None and cur is not None and ps[0] == cur[0] and ps[2] == cur[2]:
+            # same neighbour list: contacts are identified by their candidate index
+            row = np.full(cur[2], -1, np.int64)
+            row[ps[1]] = np.arange(prev.shape[0])
+            return row[cur[1]]
+        nb = self.scene.n_bubbles
+        return _match_index(prev, keys, key_stride(nb, len(self.scene.walls)), nb)
+
+    def _warm_start(self, keys):
+        """Forces of the last evaluation on the contacts ``keys`` (0 for new contacts)."""
+        return _carry(self._prev_F, self._previous_index(keys))
+
+    def _predicted_forces(self, keys, cs):
+        """Warm start of an iterative solve: the last forces moved along each contact's own
+        stiffness, F ≈ F_prev − k (δ − δ_prev) (``ContactLaw.warm_stiffness``; the coupling
+        between contacts left to the solve), clipped at 0; contacts new or unloaded last
+        time start from their last force (0). The last table is matched once for both."""
+        row = self._previous_index(keys)
+        F = _carry(self._prev_F, row)
+        k_prev, self._prev_k = self._prev_k, None
+        if self._prev_gap is None or not PREDICT_WARM_START:
+            return F
+        gap = np.ascontiguousarray(cs.gap)
+        gap_prev = _carry(self._prev_gap, row)
+        # k handed on by the preconditioner (keep_stiffness) has the values computed here
+        k = (_carry(k_prev, row) if k_prev is not None else
+             self.law.warm_stiffness(cs.a, cs.b, self.scene.radii, F))
+        if k is None:
+            return F
+        _shift_forces(k, gap, gap_prev, F)
+        return F
+
+    def keep_stiffness(self, k) -> None:
+        """Hand on k_c of the last evaluation's forces (the L-BFGS preconditioner computes
+        it from that evaluation): the next force prediction carries it to its own contact
+        table instead of computing it again. k_c depends only on the contact's force and
+        radii, so a carried value is the one the predictor would compute (the same bits);
+        it is used once, and any new evaluation drops it."""
+        k = np.asarray(k, dtype=np.float64)
+        if self.law.warm_start and k.shape == self._prev_F.shape:
+            self._prev_k = k
+
+    def _net(self, cs, F):
+        """(residual forces (N, 3), max_b |r_b|)."""
+        net, res = _net_kernel(np.ascontiguousarray(self.body, np.float64),
+                               np.ascontiguousarray(cs.a),
+                               np.ascontiguousarray(cs.b),
+                               np.ascontiguousarray(cs.normal, np.float64),
+                               np.ascontiguousarray(F, np.float64))
+        return net, float(res)
+
+    # -- evaluation ----------------------------------------------------------
+    def evaluate(self, positions) -> Evaluation:
+        """Contacts, forces and residuals at ``positions`` (N, 3), R0.
+
+        The first evaluation of an adaptive run is refined where its residual asks for a
+        tighter inner tolerance than the one it was solved to (FIRST_REFINE_FACTOR): a
+        start at equilibrium is then recognised as one, instead of showing a residual of
+        the order of the loose tolerance FIRE_INNER_TOL_MAX."""
+        first = (self.law.warm_start and self.adaptive_inner
+                 and math.isinf(self._last_residual) and self._next_tol is None)
+        ev = self._evaluate_once(positions)
+        for _ in range(FIRST_REFINEMENTS if first else 0):
+            if not self._adaptive_tol() < FIRST_REFINE_FACTOR * self.last_inner_tol:
+                break
+            ev = self._evaluate_once(positions)
+        return ev
+
+    def _adaptive_tol(self) -> float:
+        """The inner tolerance the last residual asks for (the scaled one, or inner_tol)."""
+        return min(FIRE_INNER_TOL_MAX, max(self.inner_tol,
+                                           FIRE_INNER_FRACTION * self._last_residual))
+
+    def _solve_tol(self) -> float:
+        """The tolerance of this evaluation's solve (one-shot restart value, adaptive or
+        fixed), recorded as ``last_inner_tol``."""
+        tol = self._adaptive_tol() if self.adaptive_inner else self.inner_tol
+        if self._next_tol is not None:
+            tol, self._next_tol = self._next_tol, None
+        self.last_inner_tol = tol
+        return tol
+
+    def _evaluate_once(self, positions) -> Evaluation:
+        pos = np.ascontiguousarray(positions, dtype=np.float64)
+        self.n_evaluations += 1
+        law = self.law
+        margin = self.margin
+        reach = self._reach
+        n = pos.shape[0]
+        for _attempt in range(MAX_WIDENINGS):
+            cs = self._find(pos, margin, reach)
+            graph = self._graph(cs)
+            keys = _contact_keys(cs, n, len(self.scene.walls)) if law.warm_start else None
+            tol = self._solve_tol() if law.warm_start else self.inner_tol
+            sol = law.solve(graph, lambda: self._predicted_forces(keys, cs), tol)
+            self.inner_iterations += sol.iterations
+            if sol.bulge is None:
+                break
+            need = 2.0 * float(sol.bulge.max()) if n else 0.0
+            if need <= margin and (reach is None or self._reach_covers(pos, margin, reach,
+                                                                       sol.bulge)):
+                break
+            # the forces found could close a gap left out: widen and solve again
+            margin = max(margin, 1.5 * need)
+            reach = 1.5 * sol.bulge
+        if sol.bulge is not None:
+            self.margin = max(MIN_MARGIN, 1.25 * need)
+            self._reach = REACH_SAFETY * sol.bulge
+        net, res = self._net(cs, sol.forces)
+        ev = Evaluation(pos, cs, sol.forces, graph.offsets, graph.entry_contact,
+                        graph.entry_sign, sol.x_entries, sol.bubble_energy, sol.energy, net,
+                        res, sol.stiffness, sol.state, law, self.scene.radii)
+        if law.warm_start:
+            # what the next solve warm-starts from
+            self._prev_keys = keys
+            self._prev_F = ev.forces.copy()
+            self._prev_gap = np.array(ev.contacts.gap, dtype=np.float64)
+            self._prev_source = self._last_source
+            self._prev_k = None
+        self._last_residual = ev.residual
+        return ev

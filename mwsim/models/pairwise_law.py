@@ -1,0 +1,151 @@
+r"""The pairwise laws (two-body, harmonic, Hertz) behind the contact-law interface.
+
+Each contact on its own: F_c = law(d_c) (:func:`mwsim.models.pairwise.pair_law`), with
+σ = R_a + R_b and R̄ = σ/2 for a bubble pair, σ = R̄ = R_a for a wall (the wall as a mirror
+bubble). The "x on each side" of a pairwise contact is the overlap x = d/σ − 1 on both
+sides: the film sits at R_a(1 + x) from a and R_b(1 + x) from b (the overlap split in
+proportion to the radii). Units: lengths R0, forces γR0, energies γR0², k in γR0².
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from mwsim.models.law import ContactGraph, ContactLaw, LawSolution, Parameter
+from mwsim.models.pairwise import LACASSE, PairwiseLaw, pair_law
+
+
+@njit(cache=True)
+def pairwise_contact_forces(a, b, distance, radii, offsets, cidx, law, p0, p1):
+    """A pairwise law over a contact table in one pass: (F, U total, dF/dd, x per entry,
+    energy per bubble). Contact c: σ = R_a + R_b and R̄ = σ/2 for a pair, σ = R̄ = R_a for
+    a wall (b < 0); x = d/σ − 1 on both sides; each contact's energy is split between its
+    bubbles in proportion to their radii (R_b/σ; all of it to the bubble at a wall)."""
+    m = a.shape[0]
+    F = np.empty(m)
+    dF = np.empty(m)
+    Uc = np.empty(m)
+    x = np.empty(m)
+    U = 0.0
+    for c in range(m):
+        ra = radii[a[c]]
+        if b[c] >= 0:
+            sigma = ra + radii[b[c]]
+            rbar = 0.5 * sigma
+        else:
+            sigma = ra
+            rbar = ra
+        F[c], Uc[c], dF[c] = pair_law(law, p0, p1, distance[c], sigma, rbar)
+        U += Uc[c]
+        x[c] = distance[c] / sigma - 1.0
+    nb = offsets.shape[0] - 1
+    xe = np.empty(cidx.shape[0])
+    be = np.zeros(nb)
+    for q in range(nb):
+        Rq = radii[q]
+        for e in range(offsets[q], offsets[q + 1]):
+            c = cidx[e]
+            xe[e] = x[c]
+            be[q] += Uc[c] if b[c] < 0 else Uc[c] * Rq / (radii[a[c]] + radii[b[c]])
+    return F, U, dF, xe, be
+
+
+class PairwiseContactLaw(ContactLaw):
+    """Common part of the pairwise laws: F_c from the contact's own centre distance.
+
+    ``kernel_law()`` gives the :class:`mwsim.models.pairwise.PairwiseLaw` (law id and its
+    two numbers) that the numba kernels take.
+    """
+
+    max_step = 0.1
+
+    def kernel_law(self) -> PairwiseLaw:
+        """The law as the fused pairwise kernels take it (name and parameters)."""
+        raise NotImplementedError
+
+    def solve(self, graph: ContactGraph, warm, tol: float) -> LawSolution:
+        """Forces, energies and dF/dd of every contact in one pass (no iteration)."""
+        cs = graph.contacts
+        kl = self.kernel_law()
+        p0, p1 = kl.params
+        F, U, dF, xe, be = pairwise_contact_forces(cs.a, cs.b, cs.distance, graph.radii,
+                                                   graph.offsets, graph.entry_contact,
+                                                   kl.law_id, p0, p1)
+        return LawSolution(F, xe, be, float(U), stiffness=dF)
+
+    def contact_stiffness(self, ev) -> np.ndarray:
+        """−dF/dd per contact (0 where open and for a bubble's own image)."""
+        cs = ev.contacts
+        k = -np.asarray(ev.stiffness, dtype=np.float64)
+        k[~(k > 0.0) | (np.asarray(cs.a) == np.asarray(cs.b))] = 0.0
+        return k
+
+    def contact_coupling(self, ev):
+        """diag(dF/dd): a pairwise contact force depends on its own distance only."""
+        import scipy.sparse as sp
+        return sp.diags(np.asarray(ev.stiffness, dtype=np.float64))
+
+    def newton_step(self, ev, n_bubbles: int, mu: float, cache: dict | None = None):
+        """dX from the sparse pairwise Jacobian (mwsim.engine.newton.pairwise_jacobian)."""
+        from mwsim.engine.newton import pairwise_newton_step
+        return pairwise_newton_step(ev, n_bubbles, mu)
+
+    def dense_jacobian(self, ev, n_bubbles: int) -> np.ndarray:
+        """J = ∂r/∂X, dense (mwsim.engine.newton.pairwise_jacobian)."""
+        from mwsim.engine.newton import pairwise_jacobian
+        return pairwise_jacobian(ev, n_bubbles).toarray()
+
+
+class TwoBodyLaw(PairwiseContactLaw):
+    """Lacasse et al. (1996) / Mason et al. (1997) two-body law, paper eq. masonlaw:
+    f(x) = κ(z) α(z) [(1+x)^(−3) − 1]^(α(z)−1) / (1+x)^4 for x < 0, f = F/(γR̄).
+
+    ``z``: coordination number choosing κ(z), α(z) from Lacasse's Table 1 (6, 8 or 12);
+    not set, the scene's lattice coordination (``Scene.coordination``) where it has one,
+    else 6 (the value the paper uses for its two-body curves).
+    """
+
+    name = "two-body"
+    aliases = ("twobody", "two_body")
+    summary = "Lacasse/Mason two-body law, κ(z), α(z) (paper eq. masonlaw)"
+    parameters = (Parameter("z", "int", "coordination number of Lacasse's table (default: "
+                            "the lattice's coordination, else 6)", choices=tuple(LACASSE)),)
+
+    def for_scene(self, scene) -> "TwoBodyLaw":
+        """The law with z filled in from the scene's lattice coordination (else 6)."""
+        if self.z is not None:
+            return self
+        z = getattr(scene, "coordination", None)
+        return TwoBodyLaw(z=z if z in LACASSE else 6)
+
+    def kernel_law(self) -> PairwiseLaw:
+        """PairwiseLaw("two-body", z) (z = 6 while unset)."""
+        return PairwiseLaw("two-body", z=6 if self.z is None else self.z)
+
+
+class HarmonicLaw(PairwiseContactLaw):
+    """Harmonic repulsion U = (k/2)(1 − d/σ)², F = (k/σ)(1 − d/σ) for d < σ."""
+
+    name = "harmonic"
+    summary = "harmonic repulsion U = (k/2)(1 − d/σ)²"
+    parameters = (Parameter("k", "float", "stiffness", default=1.0, min=0.0, min_open=True,
+                            units="γR0²"),)
+
+    def kernel_law(self) -> PairwiseLaw:
+        """PairwiseLaw("harmonic", k)."""
+        return PairwiseLaw("harmonic", k=self.k)
+
+
+class HertzLaw(PairwiseContactLaw):
+    """Hertzian repulsion U = (2k/5)(1 − d/σ)^(5/2), F = (k/σ)(1 − d/σ)^(3/2) for d < σ."""
+
+    name = "hertz"
+    aliases = ("hertzian",)
+    summary = "Hertzian repulsion U = (2k/5)(1 − d/σ)^(5/2)"
+    parameters = (Parameter("k", "float", "stiffness", default=1.0, min=0.0, min_open=True,
+                            units="γR0²"),)
+
+    def kernel_law(self) -> PairwiseLaw:
+        """PairwiseLaw("hertz", k)."""
+        return PairwiseLaw("hertz", k=self.k)
