@@ -26,6 +26,7 @@ COMMANDS = [
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``mwsim`` argument parser, one subparser per module in ``COMMANDS``."""
     parser = argparse.ArgumentParser(
         prog="mwsim",
         description="Bubbles and droplets with non-pairwise Morse-Witten contacts.")
@@ -38,6 +39,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``mwsim`` on *argv* (default ``sys.argv[1:]``); returns the exit status.
+
+    0 on success, the subcommand's own status otherwise; 2 for no subcommand or an
+    :class:`~mwsim.errors.MwsimError` (printed as one line on stderr).
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

@@ -44,7 +44,7 @@ SAFETY = 0.9
 
 @dataclass
 class TrainSpec:
-    """One simulated train: geometry, gravity and its physical parameters."""
+    """One simulated train: W_C/2R0, the width W_C (mm), the tilt β (degrees), its bubbles."""
 
     confinement: float
     width_mm: float
@@ -53,15 +53,26 @@ class TrainSpec:
 
     @property
     def R0_mm(self) -> float:
+        """Bubble radius R0 = W_C/(2c), mm."""
         return self.width_mm / (2.0 * self.confinement)
 
     @property
     def bond(self) -> float:
+        """Bond number Bo = Δρ g R0²/γ (dimensionless)."""
         return DELTA_RHO * G * (self.R0_mm * 1e-3) ** 2 / GAMMA
 
 
 @dataclass
 class TrainResult:
+    """One simulated train, per bubble n = 1 (bottom) .. count.
+
+    ``L_B_over_2R0`` the simulated axial length (dimensionless); ``f_paper`` f(n) of the
+    paper's force calculation, ``f_top_sim`` the simulated top-contact force and
+    ``f_wall_sim`` the simulated mean wall force, all in γR0 (NaN when the relaxation
+    raised, with ``error`` saying why); ``residual`` the relaxation's final force residual;
+    ``wall_s`` the wall-clock time of the relaxation, s.
+    """
+
     spec: TrainSpec
     converged: bool
     residual: float
@@ -75,7 +86,7 @@ class TrainResult:
 
 
 def train_length(confinement: float, bond: float, tilt_deg: float) -> int:
-    """Bubbles in a train: the most (≤ 20) whose top force stays below 0.9 f_B*."""
+    """Number of bubbles in a train: the most (≤ 20) whose top force stays below 0.9 f_B*."""
     from mwsim.theory.capillary import validity_limit
 
     unit = 4.0 * math.pi / 3.0 * bond * math.sin(math.radians(tilt_deg))
@@ -85,7 +96,7 @@ def train_length(confinement: float, bond: float, tilt_deg: float) -> int:
 
 
 def plan(tilts=TILTS_DEG, capillaries=CAPILLARIES) -> list[TrainSpec]:
-    """Every train of the reproduction (confinements × tilts)."""
+    """Every train of the reproduction (confinements × tilts), as :class:`TrainSpec`."""
     specs = []
     for c, w in capillaries:
         for t in tilts:
@@ -96,7 +107,10 @@ def plan(tilts=TILTS_DEG, capillaries=CAPILLARIES) -> list[TrainSpec]:
 
 
 def simulate_train(spec: TrainSpec, force_tol: float = 1e-10) -> TrainResult:
-    """Relax one train under Morse-Witten (Newton) and measure each bubble."""
+    """Relax one train under Morse-Witten (Newton) and measure each bubble: a :class:`TrainResult`.
+
+    ``force_tol`` is the relaxation's force tolerance, γR0.
+    """
     from mwsim.engine.relax import relax
     from mwsim.errors import ModelValidityError
     from mwsim.scenes.builders import capillary_train
@@ -137,7 +151,7 @@ def simulate_train(spec: TrainSpec, force_tol: float = 1e-10) -> TrainResult:
 
 
 def run_experiment(specs=None, progress: bool = False) -> list[TrainResult]:
-    """Simulate every train of :func:`plan` (or ``specs``)."""
+    """Simulate every train of :func:`plan` (or ``specs``): one :class:`TrainResult` each."""
     specs = plan() if specs is None else specs
     out = []
     it = specs
@@ -150,7 +164,7 @@ def run_experiment(specs=None, progress: bool = False) -> list[TrainResult]:
 
 
 def results_json(results: list[TrainResult]) -> list[dict]:
-    """Per-train records (simulated values; no NaN: missing values are null)."""
+    """Per-train JSON records (lengths in mm or 2R0, forces in γR0; missing values null, no NaN)."""
     def clean(a):
         return [None if not np.isfinite(v) else float(v) for v in np.asarray(a, float)]
 
@@ -170,7 +184,7 @@ def results_json(results: list[TrainResult]) -> list[dict]:
 
 
 def figure_force_length(results: list[TrainResult], path: str) -> str:
-    """Fig. 6 in spirit: f against L_B/2R0 per confinement (simulated points over theory)."""
+    """Fig. 6 in spirit: f (γR0) against L_B/2R0 per confinement, written to *path*; returns it."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -229,7 +243,7 @@ def figure_force_length(results: list[TrainResult], path: str) -> str:
 
 
 def figure_gravity(results: list[TrainResult], path: str) -> str:
-    """Fig. 7 in spirit: the two examples, per tilt, with the Bo → 0 and Appendix A lines."""
+    """Fig. 7 in spirit: the two examples per tilt, Bo → 0 and Appendix A lines; returns *path*."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -68,10 +68,12 @@ class DarkZone:
 
     @property
     def middle(self) -> float:
+        """Middle of the zone, px."""
         return 0.5 * (self.start + self.stop - 1)
 
     @property
     def width(self) -> int:
+        """Length of the zone, px."""
         return self.stop - self.start
 
 
@@ -89,10 +91,12 @@ class BorderDetection:
 
     @property
     def films(self):
+        """The zones that are films (with or without visible spots), in profile order."""
         return [z for z in self.zones if z.kind in ("film", "film_without_spots")]
 
     @property
     def borders(self) -> np.ndarray:
+        """Border positions of the films, px along the profile."""
         return np.array([z.border for z in self.films], dtype=np.float64)
 
 
@@ -112,7 +116,7 @@ def detrend(grey: np.ndarray, window: int) -> np.ndarray:
 
 
 def otsu_threshold(values: np.ndarray, bins: int = 256) -> float:
-    """Otsu's threshold (maximal between-class variance) of a 1-D sample."""
+    """Otsu's threshold (maximal between-class variance) of a 1-D sample, in its units."""
     v = np.asarray(values, dtype=np.float64)
     hist, edges = np.histogram(v, bins=bins)
     mids = 0.5 * (edges[1:] + edges[:-1])
@@ -324,7 +328,7 @@ def find_dark_zones(q: np.ndarray, scale_px: int):
 
 
 def detect_borders(grey, width_px: float, snr_min: float = SNR_MIN) -> BorderDetection:
-    """Dark zones and the border (central spot of each triple) on a profile.
+    """Dark zones and the border (central spot of each triple) on a profile, in px.
 
     Parameters
     ----------

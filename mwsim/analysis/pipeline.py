@@ -81,24 +81,28 @@ class Bubble:
 
     @property
     def L_B_px(self) -> float:
+        """Length of the segment, px."""
         return self.stop_px - self.start_px
 
     @property
     def L_B_mm(self) -> float:
+        """Length of the segment, mm."""
         return self.L_B_px * self.pixel_size
 
     @property
     def valid(self) -> bool:
+        """Whether L_B is a film-to-film length usable for R0 and f(n)."""
         return self.kind == "interior" and not {"suspect_border"} & set(self.flags)
 
     def length_over_2R0(self, method: str = "exact") -> float | None:
+        """L_B/2R0 (dimensionless) with R0 from ``method`` ("exact" or "fit"); None without R0."""
         r = self.R0_exact_mm if method == "exact" else self.R0_fit_mm
         return None if r is None else self.L_B_mm / (2.0 * r)
 
 
 @dataclass
 class TrainMeasurement:
-    """Borders and bubble lengths measured on one profile."""
+    """Borders and bubble lengths measured on one profile (W_C in mm, pixel size in mm/px)."""
 
     profile: object
     detection: object
@@ -110,11 +114,8 @@ class TrainMeasurement:
 
     @property
     def valid(self):
+        """The bubbles whose L_B is a film-to-film length usable for R0 and f(n)."""
         return [b for b in self.bubbles if b.valid]
-
-    @property
-    def borders_px(self) -> np.ndarray:
-        return self.detection.borders
 
 
 def _warn(msgs, text):
@@ -143,7 +144,7 @@ def _pole_position(q: np.ndarray, zone, outward: int) -> float:
 
 def measure_train(profile, width_mm: float, pixel_size: float, first_n: int | None = None,
                   snr_min: float | None = None) -> TrainMeasurement:
-    """Borders and L_B per bubble on a centre-line profile (index 0 = train bottom).
+    """Borders and L_B per bubble (px, mm) on a centre-line profile (index 0 = train bottom).
 
     ``width_mm`` W_C (mm) and ``pixel_size`` (mm/px) set the detector's scales; the
     first bubble is numbered ``first_n`` (default 1; give it when the image shows only
@@ -276,10 +277,12 @@ class Analysis:
 
     @property
     def bubbles(self):
+        """The bubbles (segments) of the measured picture, from the bottom of the train."""
         return self.measurement.bubbles
 
     @property
     def confinement(self) -> float:
+        """W_C/2R0 with the train's mean exact R0 (dimensionless)."""
         return self.width_mm / (2.0 * self.R0_mean_exact_mm)
 
     # ------------------------------------------------------------------ output
@@ -307,6 +310,7 @@ class Analysis:
              "f_MW_from_length": "γR0 (eq. XBF4 inverted at the measured L_B/2R0)"}
 
     def to_dict(self) -> dict:
+        """The whole result as JSON-ready dict (lengths in mm, forces in γR0, units listed)."""
         det = self.measurement.detection
         films = [{"position_mm": z.border * self.pixel_size, "kind": z.kind,
                   "spots": z.spots, "snr": z.snr,
@@ -338,10 +342,12 @@ class Analysis:
         }
 
     def write_json(self, path) -> None:
+        """Write :meth:`to_dict` to *path* as JSON; returns None."""
         with open(path, "w") as fh:
             json.dump(self.to_dict(), fh, indent=2, default=_json_default)
 
     def write_csv(self, path) -> None:
+        """Write :meth:`rows` to *path* as CSV (units and inputs in ``#`` lines); returns None."""
         rows = self.rows()
         cols = list(rows[0].keys()) if rows else ["n"]
         with open(path, "w", newline="") as fh:
@@ -356,12 +362,12 @@ class Analysis:
                 w.writerow({k: ("" if v is None else v) for k, v in r.items()})
 
     def plot_profile(self, path) -> None:
-        """The profile with detected borders (red crosses), as the paper's panel (c)."""
+        """Write the profile with detected borders (red crosses) to *path* (PNG); returns None."""
         from mwsim.analysis.plots import plot_profile
         plot_profile(self.measurement, path, image=self.image)
 
     def plot_forces(self, path) -> None:
-        """f(n) against L_B/2R0 over the Morse-Witten and two-body curves."""
+        """Write f(n) against L_B/2R0 over the MW and two-body curves to *path*; returns None."""
         from mwsim.analysis.plots import plot_forces
         plot_forces(self, path)
 
@@ -420,7 +426,9 @@ def analyze(source, width_mm: float, pixel_size: float, tilt_deg: float,
             gamma: float = GAMMA_DEFAULT, density: float = DENSITY_DEFAULT,
             zero_tilt=None, radius_mm: float | None = None, bottom: str | None = None,
             axis_deg: float | None = None, first_n: int | None = None) -> Analysis:
-    """The whole analysis of one picture (or profile) of a capillary train.
+    """The whole analysis of one picture (or profile) of a capillary train: an :class:`Analysis`.
+
+    Lengths in mm, R0 in mm, forces f(n) in γR0, Bo dimensionless.
 
     Parameters
     ----------

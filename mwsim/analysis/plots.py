@@ -39,6 +39,11 @@ def _strip(meas, image):
 
 
 def plot_profile(meas, path, image=None) -> None:
+    """Write the profile figure of the measurement *meas* to *path* (PNG); returns None.
+
+    Positions in mm along the centre line from the train bottom; with *image* (the grey
+    photograph) the straightened capillary strip is drawn above the profile.
+    """
     plt = _plt()
     p = meas.pixel_size
     prof = meas.profile
@@ -88,6 +93,11 @@ def plot_profile(meas, path, image=None) -> None:
 
 
 def plot_forces(analysis, path) -> None:
+    """Write f(n) (γR0) against L_B/2R0 over the MW and two-body curves to *path*; returns None.
+
+    The curves are those of the analysis' confinement W_C/2R0, the MW one drawn up to its
+    stability limit (at most f = 1.5).
+    """
     from mwsim.errors import ValidityWarning
     from mwsim.theory.capillary import axial_length, two_body_prediction, validity_limit
     plt = _plt()

@@ -53,6 +53,10 @@ class Profile:
         Which end of the image holds bubble n = 1 ("left", "right", "top", "bottom").
     source : str
         File name or "array".
+    band_px : float
+        Full width of the band averaged across the centre line, px (0 for a CSV).
+    notes : list of str
+        What was found or done on the way (axis found or given, profile reversed).
     """
 
     position: np.ndarray
@@ -168,7 +172,7 @@ def profile_from_arrays(position, grey, source: str = "array") -> Profile:
 
 
 def orient_profile(profile: Profile, bottom: str | None) -> Profile:
-    """Reverse a CSV profile when its train bottom is at the end of the positions.
+    """*profile*, its grey values reversed when its train bottom is at the end of the positions.
 
     For a profile, "left"/"top" (the default) mean the smallest position is the bottom
     of the train, "right"/"bottom" the largest.
@@ -214,7 +218,11 @@ def _peakiness(v, w, nbins):
 
 
 def find_capillary_axis(image: np.ndarray, axis_deg: float | None = None):
-    """Capillary axis direction (degrees, 0..180) and a point (row, col) on its centre line.
+    """(axis_deg, centre, half_width): the capillary's direction, centre line and half-width.
+
+    axis_deg in degrees (0..180, counter-clockwise from the image x axis), centre a point
+    (row, col) on the centre line in px, half_width half the spacing of the outermost wall
+    lines in px.
 
     The axis maximises the peakiness of the edge map projected across it (walls are
     the longest straight lines in the picture). ``axis_deg`` fixes the direction and

@@ -71,6 +71,7 @@ class CapillaryTrain:
 
     @property
     def count(self) -> int:
+        """Number of bubbles in the train."""
         return int(self.centres_mm.size)
 
     @property
@@ -115,6 +116,7 @@ class FilmOptics:
     wall_line_mm: float = 0.02
 
     def check(self):
+        """Raise :class:`~mwsim.errors.InputError` naming the first field out of range."""
         for name in ("band_mm", "spot_width_mm", "spot_spacing_mm", "wall_thickness_mm",
                      "wall_line_mm"):
             v = getattr(self, name)
@@ -156,6 +158,7 @@ class Camera:
     seed: int | None = 0
 
     def check(self):
+        """Raise :class:`~mwsim.errors.InputError` naming the first field out of range."""
         if not (np.isfinite(self.pixel_size) and self.pixel_size > 0):
             raise InputError(f"--pixel-size must be > 0 (mm per pixel), got {self.pixel_size!r}")
         for name in ("noise", "blur_px", "gradient", "margin_mm"):
@@ -226,7 +229,7 @@ def bubble_outline(forces: dict, plane_mm: dict, R0: float, theta: np.ndarray) -
 
 def train_from_theory(count: int, confinement: float, tilt_deg: float, bond: float,
                       R0_mm: float = 0.5, ends: str = "poles") -> CapillaryTrain:
-    """A train of ``count`` equal bubbles from the Bo → 0 closed form (see module doc).
+    """A train of ``count`` equal bubbles from the Bo → 0 closed form (see module doc), in mm.
 
     Parameters
     ----------
@@ -661,7 +664,7 @@ def random_optics(rng, pixel_size: float, width_mm: float) -> FilmOptics:
 
 
 def write_image(path, pixels: np.ndarray) -> None:
-    """Write integer grey pixels as PNG/TIFF (imageio; Pillow as fallback)."""
+    """Write integer grey pixels to *path* as PNG/TIFF (imageio, else Pillow); returns None."""
     path = str(path)
     try:
         import imageio.v3 as iio

@@ -35,6 +35,7 @@ def _positive(name):
 
 
 def register(subparsers) -> None:
+    """Add the ``analyze`` subcommand to *subparsers* (its ``func`` is :func:`run`)."""
     p = subparsers.add_parser(
         "analyze", help="measure L_B, R0 and f(n) on a capillary photograph or grey profile",
         description="Measure the bubble lengths L_B on the centre-line grey profile of a "
@@ -77,6 +78,10 @@ def _check_file(path, name):
 
 
 def run(args) -> int:
+    """Measure the photograph or profile of *args*, write the results; returns the exit status 0.
+
+    Bad input raises :class:`~mwsim.errors.InputError` (exit status 2 through the CLI).
+    """
     from mwsim.analysis.pipeline import AnalysisWarning, analyze
     width = _positive("--width")(args.width)
     pixel = _positive("--pixel-size")(args.pixel_size)

@@ -1,4 +1,4 @@
-"""``mwsim evolver``: Surface Evolver cross-check of single-bubble scenes (issue 6 §2).
+"""``mwsim evolver``: Surface Evolver cross-check of single-bubble scenes (docs/evolver.md).
 
     mwsim evolver export SCENE -o bubble.fe [--full]
     mwsim evolver run SCENE [--levels N] [--json] [--full] [--eps EPS] [--timeout S]
@@ -14,6 +14,7 @@ import sys
 
 
 def register(subparsers) -> None:
+    """Add the ``evolver`` subcommand (actions ``export``, ``run``) to *subparsers*."""
     p = subparsers.add_parser(
         "evolver", help="Surface Evolver cross-check of a single-bubble scene",
         description="Write or run a Surface Evolver datafile for one bubble confined by "

@@ -8,6 +8,7 @@ import sys
 
 
 def register(sub):
+    """Add the ``experiment`` subcommand to *sub* (its ``func`` is :func:`main`)."""
     p = sub.add_parser(
         "experiment", help="reproduce the square-capillary bubble-train experiment",
         description="Simulate every bubble train of the paper's experiment (W_C/2R0 = 1.0, "
@@ -39,6 +40,10 @@ def _tilts(args):
 
 
 def main(args) -> int:
+    """Simulate the trains of *args*, write results.json and two figures; returns the exit status.
+
+    0 when every train converged, 1 otherwise.
+    """
     from mwsim import experiment as ex
 
     tilts = _tilts(args)

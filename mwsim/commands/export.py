@@ -4,6 +4,7 @@ from __future__ import annotations
 
 
 def register(subparsers) -> None:
+    """Add the ``export`` subcommand to *subparsers* (its ``func`` is :func:`run`)."""
     p = subparsers.add_parser("export", help="export frames for ParaView/OVITO (VTP + PVD, XYZ)",
                               description=__doc__)
     p.add_argument("trajectory", help="H5MD trajectory written by mwsim")
@@ -16,6 +17,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    """Write the VTP series, .pvd (and .xyz) of the trajectory in *args*; returns exit status 0."""
     from mwsim.commands.render import _frames
     from mwsim.views.export import export_frames
 

@@ -6,6 +6,7 @@ import json
 
 
 def register(sub):
+    """Add the ``info`` subcommand to *sub* (its ``func`` is :func:`main`)."""
     p = sub.add_parser("info", help="summarise an H5MD trajectory",
                        description="Bubbles, frames, box, walls, model and the last frame's "
                                    "observables of an mwsim H5MD trajectory.")
@@ -15,6 +16,10 @@ def register(sub):
 
 
 def main(args) -> int:
+    """Print the summary of the trajectory in *args* (text or JSON); returns exit status 0.
+
+    A missing or foreign file raises :class:`~mwsim.errors.InputError`.
+    """
     import os
 
     from mwsim.errors import InputError

@@ -31,7 +31,7 @@ def _frames(text: str | None):
 
 
 def add_scene_options(p) -> None:
-    """Options shared by render and view."""
+    """Add the scene options shared by ``render`` and ``view`` to the parser *p*."""
     p.add_argument("--color-by", choices=["max_force", "pressure", "none"], default="max_force",
                    help="bubble colour: largest contact force f (γR), virial pressure (γ/R0), "
                         "or none (default max_force)")
@@ -48,12 +48,14 @@ def add_scene_options(p) -> None:
 
 
 def scene_kwargs(args) -> dict:
+    """The scene builders' keyword arguments (colouring, network, walls, box, style) from *args*."""
     return {"color_by": args.color_by, "cmap": args.cmap, "network": args.network,
             "walls": args.walls, "box": args.box, "level": args.level,
             "style": args.style}
 
 
 def register(subparsers) -> None:
+    """Add the ``render`` subcommand to *subparsers* (its ``func`` is :func:`run`)."""
     p = subparsers.add_parser("render", help="render a frame (PNG), a movie (MP4) or a figure",
                               description=__doc__)
     p.add_argument("trajectory", help="H5MD trajectory written by mwsim")
@@ -72,6 +74,10 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    """Write the PNG, MP4 or figure asked for in *args*; returns exit status 0.
+
+    A missing trajectory or output raises :class:`~mwsim.errors.InputError`.
+    """
     import os
 
     if not os.path.exists(args.trajectory):

@@ -41,6 +41,7 @@ def _num(name, text, *, positive=False, nonneg=False, lo=None, hi=None):
 
 
 def register(subparsers) -> None:
+    """Add the ``render-experiment`` subcommand to *subparsers* (its ``func`` is :func:`run`)."""
     p = subparsers.add_parser(
         "render-experiment", help="draw a synthetic capillary photograph with its ground truth",
         description="Draw a side view of a bubble train in a square capillary (Bo → 0 "
@@ -97,6 +98,10 @@ def _train(args, W, R0, tilt, bo, syn):
 
 
 def run(args) -> int:
+    """Draw the synthetic photograph of *args* and write it with its ground truth; returns 0.
+
+    Bad input raises :class:`~mwsim.errors.InputError` (exit status 2 through the CLI).
+    """
     import numpy as np
     from mwsim.analysis import synthetic as syn
     from mwsim.theory.capillary import G_STANDARD, bond_number

@@ -1,4 +1,4 @@
-"""``mwsim sweep FILE --vary table.key=VALUES [...]``: a parameter sweep on Dask (issue 7).
+"""``mwsim sweep FILE --vary table.key=VALUES [...]``: a parameter sweep on Dask (docs/sweeps.md).
 
     mwsim sweep FILE --vary capillary.confinement=0.83,0.91,0.93,1.0
                      --vary capillary.tilt_deg=0:30:5 [--zip] [--scheduler ADDRESS]
@@ -21,6 +21,7 @@ import sys
 
 
 def register(sub):
+    """Add the ``sweep`` subcommand to *sub* (its ``func`` is :func:`main`)."""
     p = sub.add_parser("sweep", help="parameter sweep of a scenario on Dask",
                        description="Run a scenario file over a grid of overrides, each point a "
                                    "Dask task; write one trajectory per point and a summary "
@@ -53,6 +54,10 @@ def register(sub):
 
 
 def main(args) -> int:
+    """Run the sweep of *args*, print its table; returns the exit status.
+
+    0 when every point converged, 1 when some did not or failed.
+    """
     from mwsim.errors import InputError
     from mwsim.sweeps import sweep
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 
 def register(subparsers) -> None:
+    """Add the ``view`` subcommand to *subparsers* (its ``func`` is :func:`run`)."""
     from mwsim.commands.render import add_scene_options
 
     p = subparsers.add_parser("view", help="interactive 3D window on a frame (needs a display)",
@@ -19,6 +20,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    """Open the interactive window on the frame of *args*; returns exit status 0 when it closes."""
     from mwsim.commands.render import scene_kwargs
     from mwsim.views.render import view_interactive
 

@@ -1,4 +1,4 @@
-"""Surface Evolver cross-check of the Morse-Witten law (issue 6 §2).
+"""Surface Evolver cross-check of the Morse-Witten law (paper, "Surface Evolver simulations").
 
 One bubble (R0 = 1, volume 4π/3, tension γ = 1) confined by one-sided planes with a zero
 contact angle, meshed as an octant with mirror planes; forces on the planes by virtual work

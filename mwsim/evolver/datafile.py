@@ -1,4 +1,4 @@
-"""Surface Evolver datafiles for one bubble confined by planes (issue 6 §2).
+"""Surface Evolver datafiles for one bubble confined by planes (docs/evolver.md).
 
 The bubble is a closed surface of volume 4π/3 (R0 = 1), every facet at tension γ = 1, held
 by one-sided plane constraints ``n·r ≤ d`` (zero contact angle: a facet pressed onto a plane
@@ -138,7 +138,7 @@ def _axis_pair(name_plus, name_minus, axis, half, group, kind="wall"):
 def cell_from_scenario(scenario) -> EvolverCell:
     """The Evolver cell of a single-bubble scenario (path to a TOML file, or its dict).
 
-    The four forms of issue 4 that describe one bubble without gravity:
+    The four scenario forms (docs/scenarios.md) that describe one bubble without gravity:
 
     * capillary unit cell: ``kind = "capillary_train"``, ``[bubbles] count = 1``,
       ``[capillary] confinement`` (W_C/2R0) or ``width`` (W_C), ``period`` (the bubble's
@@ -152,8 +152,8 @@ def cell_from_scenario(scenario) -> EvolverCell:
       axis-aligned pairs around the bubble of ``[bubbles] file``.
 
     Lengths are divided by the bubble radius (R0 = 1 in the cell). Anything else raises
-    InputError naming the file, the table, the key, the value and what is allowed. (A stand-in
-    for the shared scenario schema of issue 4, to which it will be switched.)
+    InputError naming the file, the table, the key, the value and what is allowed. Only
+    this single-bubble subset of the scenario format is read here.
     """
     if isinstance(scenario, dict):
         data, src, base = scenario, "<scenario>", Path.cwd()
@@ -328,8 +328,11 @@ class Mesh:
 
 def initial_mesh(cell: EvolverCell, octant: bool = True,
                  divisions: int = BASE_DIVISIONS) -> Mesh:
-    """Unit sphere as a subdivided octahedron (``divisions`` per octant edge), pushed inside
-    the planes. The octant mesh holds the face x, y, z ≥ 0 only."""
+    """Unit sphere (R0 = 1) as a subdivided octahedron, pushed inside the planes: a :class:`Mesh`.
+
+    ``divisions`` subdivisions per octant edge; the octant mesh holds the face x, y, z ≥ 0
+    only.
+    """
     if int(divisions) < 1:
         raise InputError(f"divisions = {divisions}: allowed an integer ≥ 1")
     n = int(divisions)
@@ -400,7 +403,7 @@ def group_parameter(index: int) -> str:
 
 def write_datafile(cell: EvolverCell, path=None, *, octant: bool = True,
                    divisions: int = BASE_DIVISIONS, **schedule) -> str:
-    """Text of the Evolver datafile for ``cell`` (written to ``path`` if given).
+    """Text of the Evolver datafile for ``cell`` (lengths in R0; written to ``path`` if given).
 
     Constraints 1..P are the planes (one-sided, NONPOSITIVE: ``n·r − d ≤ 0``, with d the
     parameter of the plane's group), P+1..P+3 the mirror planes x = 0, y = 0, z = 0 (octant

@@ -40,7 +40,7 @@ from pathlib import Path
 
 from mwsim.errors import ConvergenceError, InputError, MwsimError, ValidityWarning
 
-#: binaries tried in order when MWSIM_EVOLVER is not set (Debian package evolver-nox)
+#: binaries searched on PATH, in order, when MWSIM_EVOLVER is not set (Debian package evolver-nox)
 EVOLVER_BINARIES = ("evolver", "evolver-nox-d", "evolver-nox-ld")
 #: gradient steps per convergence chunk
 MW_CHUNK = 20
@@ -88,7 +88,7 @@ def find_evolver(explicit: str | None = None) -> str:
 def schedule_procedures(cell, *, octant: bool = True, tol: float = DEFAULT_TOL,
                         max_chunks: int = DEFAULT_MAX_CHUNKS, eps: float = DEFAULT_EPS,
                         polish: int = 1) -> str:
-    """Evolver command text (``read`` section) defining the refinement schedule.
+    """Evolver command text (``read`` section) defining the refinement schedule (lengths in R0).
 
     ``mw_run(n)`` runs levels 0..n and prints one ``MWSIM ...`` line per result.
     """
@@ -236,13 +236,15 @@ class PlaneResult:
 
 @dataclass
 class LevelResult:
-    """One refinement level: mesh size (facets of the mesh, and of the whole bubble), energy
-    (γR0², whole bubble), volume (R0³), pressure (γ/R0: Evolver's volume multiplier, median of
-    five readings; ``pressure_vw`` = dE/dV by central difference, used for p·A), gradient
-    chunks of its last
-    relaxation, wall time (s) since the start of the run and of this level alone (virtual
-    work included), mean edge length (R0), the bubble's half-extent along x, y, z (R0; along
-    a free axis, 1 + x of the free pole), per-plane forces."""
+    """One refinement level of a run.
+
+    Mesh size (facets of the mesh, and of the whole bubble), energy (γR0², whole bubble),
+    volume (R0³), pressure (γ/R0: Evolver's volume multiplier, median of five readings;
+    ``pressure_vw`` = dE/dV by central difference, used for p·A), gradient chunks of its
+    last relaxation, wall time (s) since the start of the run and of this level alone
+    (virtual work included), mean edge length (R0), the bubble's half-extent along x, y, z
+    (R0; along a free axis, 1 + x of the free pole), per-plane forces.
+    """
 
     level: int
     facets: int
@@ -285,9 +287,11 @@ class EvolverResult:
 
     @property
     def final(self) -> LevelResult:
+        """The finest (last) refinement level."""
         return self.levels[-1]
 
     def to_dict(self) -> dict:
+        """The result as a JSON-ready dict (units as in the dataclasses), without the log."""
         d = asdict(self)
         d.pop("log_tail")
         for lev, lev_d in zip(self.levels, d["levels"]):

@@ -90,6 +90,7 @@ class Box:
     # -- geometry -----------------------------------------------------------------
     @property
     def any_periodic(self) -> bool:
+        """Whether at least one axis is periodic."""
         return bool(self.periodic.any())
 
     @property

@@ -27,8 +27,11 @@ def _spread_bits(v: np.ndarray) -> np.ndarray:
 
 
 def morton_keys(positions, box, bits: int) -> np.ndarray:
-    """Morton key of each position on a grid of 2^bits cells per axis: periodic axes of
-    ``box`` wrapped into [0, L), open axes spanning the positions' own range."""
+    """(N,) int64 Morton key of each position on a grid of 2^bits cells per axis.
+
+    Periodic axes of ``box`` are wrapped into [0, L), open axes span the positions' own
+    range.
+    """
     pos = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     n_cells = 1 << bits
     cells = np.zeros(pos.shape, dtype=np.int64)

@@ -118,6 +118,7 @@ class Walls:
         return iter(self.walls)
 
     def index(self, name: str) -> int:
+        """Position of the wall called ``name``; InputError listing the names if there is none."""
         try:
             return self.names.index(name)
         except ValueError:
@@ -138,7 +139,7 @@ class Walls:
 
 
 def as_walls(walls) -> Walls:
-    """None → no walls; a Walls → itself; a sequence of Wall → Walls."""
+    """A :class:`Walls` from None (no walls), a Walls (itself), a Wall or a sequence of Wall."""
     if walls is None:
         return Walls(())
     if isinstance(walls, Walls):
@@ -211,8 +212,8 @@ def validate_walls(walls, positions, radii, box) -> None:
     Checks, in order: positions/radii shapes and values; each wall normal orthogonal to
     every periodic axis; antiparallel wall pairs leave room between them (their planes face
     each other and do not coincide); no two walls parallel and facing the same side; every
-    bubble centre strictly on the bubbles' side of
-    every wall (a centre on or behind a wall is outside the confined region).
+    bubble centre strictly on the bubbles' side of every wall (a centre on or behind a wall
+    is outside the confined region). Returns None.
     """
     walls = as_walls(walls)
     pos, _ = check_positions_radii(positions, radii)
@@ -226,8 +227,8 @@ def validate_walls(walls, positions, radii, box) -> None:
         for wj in list(walls)[i + 1:]:
             if abs(float(wi.normal @ wj.normal) - 1.0) < ANTIPARALLEL_TOL:
                 # Parallel walls facing the same side: one lies behind the other (it bounds
-                # nothing) or they coincide. A bubble then felt the same plane twice: under a
-                # pairwise law the duplicated floor pushed twice (a silent wrong answer).
+                # nothing) or they coincide. A bubble would feel the same plane twice: under
+                # a pairwise law a duplicated floor pushes twice (a silent wrong answer).
                 separation = float((wj.point - wi.point) @ wi.normal)
                 how = ("coincide" if abs(separation) <= 1e-12 * max(1.0, float(np.abs(wi.point).max()))
                        else f"are parallel and face the same side ({separation:g} apart): the "

@@ -200,6 +200,7 @@ class TrajectoryWriter:
         f.flush()
 
     def close(self):
+        """Close the file (the frames already appended stay complete); idempotent."""
         if self.f:
             self.f.close()
             self.f = None
@@ -220,7 +221,10 @@ def complete_frames(f) -> int:
 
 
 def read_frame(path, index: int = -1) -> Frame:
-    """Frame ``index`` (negative: from the end) of the complete frames of a trajectory."""
+    """Frame ``index`` (negative: from the end) of the complete frames of a trajectory.
+
+    Positions in the scene's length unit, forces in γR0 (see the layout above).
+    """
     with _open_read(path) as f:
         n = complete_frames(f)
         if n == 0:
@@ -245,7 +249,8 @@ def read_frame(path, index: int = -1) -> Frame:
 
 
 def read_static(path) -> dict:
-    """Time-independent content: radii, box edges, walls, scenario text, parameters."""
+    """Time-independent content as a dict: radii and box edges (scene length unit), walls,
+    scenario text, parameters, number of complete frames, creator."""
     with _open_read(path) as f:
         w = f["walls"]
         return {
@@ -286,7 +291,10 @@ def truncate_copy(path, frames: int | None = None) -> "TrajectoryWriter":
 
 
 def summarize(path) -> dict:
-    """What ``mwsim info`` prints: sizes, frames, last observables, validity, scenario kind."""
+    """What ``mwsim info`` prints, as a dict: sizes, frames, box, walls, last observables.
+
+    Observables in their units of the layout above (energy γR0², residual γR0, pressure γ/R0).
+    """
     static = read_static(path)
     out = {"file": os.fspath(path), "creator": f"{static['creator'].get('name')} "
                                                 f"{static['creator'].get('version')}",

@@ -1,4 +1,6 @@
-r"""Python builders of common scenes (issue 3): capillary trains, plates, lattices, packings.
+r"""Python builders of common scenes: capillary trains, plates, lattices, packings.
+
+See docs/scenarios.md for the same scenes as scenario files.
 
 All lengths in units of R0 (the bubble radius, or the mean radius of a polydisperse
 packing). Each builder returns a :class:`mwsim.engine.state.Scene` whose ``meta`` records

@@ -1,4 +1,4 @@
-"""Parameter sweeps of a scenario on Dask (``mwsim sweep``, ``mwsim.sweep``), issue 7.
+"""Parameter sweeps of a scenario on Dask (``mwsim sweep``, ``mwsim.sweep``; docs/sweeps.md).
 
 Layout: :mod:`~mwsim.sweeps.points` (``--vary`` parsing, the grid, keys),
 :mod:`~mwsim.sweeps.worker` (one point on a worker), :mod:`~mwsim.sweeps.run` (the client:

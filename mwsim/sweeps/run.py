@@ -25,8 +25,11 @@ def machine_workers() -> int:
 
 
 def local_cluster(n_workers: int | None = None, threads_per_worker: int = 1, **kwargs):
-    """A LocalCluster of worker processes, one thread each, NUMBA_NUM_THREADS=1 in each
-    (the points are the parallelism); ``n_workers`` default :func:`machine_workers`."""
+    """A ``distributed.LocalCluster`` of worker processes, one thread each.
+
+    NUMBA_NUM_THREADS=1 in each worker (the points are the parallelism); ``n_workers``
+    default :func:`machine_workers`.
+    """
     from distributed import LocalCluster
 
     env = {"NUMBA_NUM_THREADS": "1"}

@@ -57,10 +57,12 @@ class SweepTable:
 
     @property
     def failed(self) -> int:
+        """Number of points with status "failed"."""
         return sum(r["status"] == "failed" for r in self.rows)
 
     @property
     def all_converged(self) -> bool:
+        """Whether every point has status "ok"."""
         return all(r["status"] == "ok" for r in self.rows)
 
     def to_pandas(self):

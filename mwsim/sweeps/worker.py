@@ -43,7 +43,9 @@ class PointOutcome:
 
 
 def run_point(scenario, trajectory: str | None = None, mode: str = "full") -> PointOutcome:
-    """Relax one resolved ``scenario``; write its trajectory to ``trajectory`` (H5MD).
+    """Relax one resolved ``scenario``; returns its :class:`PointOutcome`.
+
+    The trajectory goes to ``trajectory`` (H5MD).
 
     ``mode``: "full" every frame (:func:`mwsim.runner.run_scenario`, interval
     ``[output] every``), "final" only the relaxed state, "none" nothing. The scenario's own
@@ -77,7 +79,7 @@ def _without_trajectory(scenario):
 
 
 def write_final_frame(path: str, scenario, scene, result) -> int:
-    """Write the relaxed state of ``result`` as a one-frame H5MD file (mwsim.io.h5md)."""
+    """Write the relaxed state of ``result`` as a one-frame H5MD file; returns 1 (frames)."""
     from mwsim.io.h5md import Frame, TrajectoryWriter
 
     walls = scene.walls

@@ -1,7 +1,7 @@
 r"""Paper Appendix A: one bubble of a tilted capillary train with gravity (five contacts).
 
-Equation labels refer to Ginot et al., "Juggling bubbles in square capillaries"
-(``shared/seed``); the reduction is derived in docs/theory.md. Units: forces in γR0,
+Equation labels are those of Ginot et al., "Juggling bubbles in square capillaries"; the
+reduction is derived in docs/theory.md (§7). Units: forces in γR0,
 lengths in R0 (x) or 2R0 (``L_B_over_2R0``), Bo = Δρ g R0²/γ, tilt β in degrees
 (0: horizontal, 90: vertical).
 
@@ -86,7 +86,7 @@ class _Params:
 
 
 def displacements(f_Bt, f_Bb, f_Ct, f_Cb, f_Cv):
-    """(x_Bt, x_Bb, x_Ct, x_Cb, x_Cv) from the five forces, eqs. Bt, Bb, xCT, xCb, xCv.
+    """(x_Bt, x_Bb, x_Ct, x_Cb, x_Cv) in R0 from the five forces (γR0), eqs. Bt, Bb, xCT, xCb, xCv.
 
     For a contact with zero force the value is the free-surface position there.
     """
@@ -356,10 +356,12 @@ class AppendixASolution:
 
     @property
     def max_force(self) -> float:
+        """Largest of the five contact forces, γR0."""
         return max(self.f_Bt, self.f_Bb, self.f_Ct, self.f_Cb, self.f_Cv)
 
     @property
     def valid(self) -> bool:
+        """∇²Φ negative definite and every force ≤ 1 (the model's stated validity)."""
         return self.negative_definite and self.max_force <= _cap.F_VALID
 
     @property
@@ -470,7 +472,7 @@ def solve(f_Bt, f_Bb, confinement, bond, tilt_deg, method: str = "newton", *,
 
 
 def minimum_mean_force(bond, tilt_deg) -> float:
-    """Smallest mean neighbour force f_Bm with f_Bb ≥ 0: (2π/3) Bo sin β (the bottom bubble)."""
+    """Smallest mean neighbour force f_Bm (γR0) with f_Bb ≥ 0: (2π/3) Bo sin β (bottom bubble)."""
     sb, _ = _cap.tilt_trig(tilt_deg)
     return 2.0 * PI / 3.0 * _cap._check_bond(bond) * sb
 
@@ -498,7 +500,7 @@ def solve_train_bubble(n, confinement, bond, tilt_deg, method: str = "newton", *
 
 
 def solution_point(sol: AppendixASolution) -> dict:
-    """JSON-ready dict of a solution (the CLI's point with gravity)."""
+    """JSON-ready dict of a solution (the CLI's point with gravity; forces γR0, L_B/2R0)."""
     if not sol.negative_definite:
         status = _cap.STATUS_NOT_DEFINITE
     elif sol.max_force > _cap.F_VALID:

@@ -1,7 +1,7 @@
 r"""Bubble train in a square capillary, Bo → 0: the closed forms of paper section 2.2.
 
-Equation labels refer to Ginot et al., "Juggling bubbles in square capillaries"
-(``shared/seed``); the derivation is in docs/theory.md.
+Equation labels are those of Ginot et al., "Juggling bubbles in square capillaries"; the
+derivation is in docs/theory.md.
 
 Units and names
 ---------------
@@ -102,8 +102,8 @@ def lambert_wm1(z, q=None):
     """W₋₁(z) for real z ∈ [−1/e, 0): the lower real branch, W ≤ −1 (W₋₁(0⁻) = −∞).
 
     ``q`` = 1 + e z may be given as well, formed by the caller without cancellation.
-    Near z = −1/e scipy's ``lambertw`` loses digits (W₋₁(−1/e) even returns NaN in
-    scipy 1.17), so: for q < 1e-4 the branch-point series W = −1 + p − p²/3 +
+    Near z = −1/e scipy's ``lambertw`` loses digits (at exactly −1/e it returns NaN),
+    so: for q < 1e-4 the branch-point series W = −1 + p − p²/3 +
     11p³/72 − …, p = −√(2q) (Corless et al. 1996, 8 terms); for |z| < 1e-280 the
     asymptotic series ln(−z) − ln(−ln(−z)) + … polished by Newton on
     w + ln(−w) = ln(−z); elsewhere scipy's ``lambertw(z, k=-1)`` (real part, after
@@ -204,7 +204,7 @@ def _wall_force_unchecked(f_B, x_C):
 
 
 def max_force_real(confinement):
-    """Largest f_B for which W₋₁ in eq. XCf3 is real: 4π x_C + 8π/e² (may be < 0)."""
+    """Largest f_B (γR0) for which W₋₁ in eq. XCf3 is real: 4π x_C + 8π/e² (may be < 0)."""
     c = check_confinement(confinement)
     return _out(4.0 * PI * (c - 1.0) + F_C_BRANCH)
 
@@ -390,7 +390,7 @@ def _det_symmetric(f_B, c):
 
 
 def validity_limit(confinement) -> float:
-    """f_B* where the six-contact ∇²Φ stops being negative definite (scalar confinement).
+    """f_B* (γR0) where the six-contact ∇²Φ stops being negative definite (scalar confinement).
 
     Found by bisection on :func:`validity` between 0 and the end of W₋₁'s real domain
     (to 1e-13). ≈ 1.331 at W_C/2R0 = 0.91 and ≈ 0.664 at 0.83. Returns 0 where even
@@ -651,7 +651,7 @@ def bond_number(R0, delta_rho, gamma, g: float = G_STANDARD) -> float:
 
 @dataclass(frozen=True)
 class TwoBodyPrediction:
-    """Two-body (Lacasse) prediction: ``L_B_over_2R0`` from f_B, ``f_C`` from x_C."""
+    """Two-body (Lacasse) prediction: ``L_B_over_2R0`` from f_B, ``f_C`` (γR0) from x_C."""
 
     L_B_over_2R0: np.ndarray | float
     f_C: np.ndarray | float
@@ -659,6 +659,8 @@ class TwoBodyPrediction:
 
 def two_body_prediction(f_B, confinement, z: int = 6) -> TwoBodyPrediction:
     r"""Effective two-body law (eq. masonlaw, κ(z), α(z) of Lacasse et al.) for the train.
+
+    Returns a :class:`TwoBodyPrediction`: L_B/2R0 (dimensionless) and f_C (γR0).
 
     Each contact on its own, no coupling: the neighbour overlap x_B solves f(x_B) = f_B,
     L_B/2R0 = 1 + x_B; the wall force is f_C = f(x_C) with x_C = W_C/2R0 − 1 (the wall
@@ -713,7 +715,7 @@ def closed_form_point(f_B: float, confinement: float) -> dict:
 
 @dataclass(frozen=True)
 class TwoBodyGravity:
-    """Two-body (Lacasse) train bubble with gravity: each contact on its own."""
+    """Two-body (Lacasse) train bubble with gravity: each contact on its own (forces in γR0)."""
 
     f_Bt: float
     f_Bb: float
@@ -731,6 +733,8 @@ class TwoBodyGravity:
 
 def two_body_prediction_gravity(f_Bm, confinement, bond, tilt_deg, z: int = 6) -> TwoBodyGravity:
     r"""The two-body law (eq. masonlaw) for the Appendix A geometry, each contact on its own.
+
+    Returns a :class:`TwoBodyGravity` (forces in γR0, L_B/2R0, shift u in R0).
 
     Neighbours: f_Bt,b = f_Bm ± (2π/3) Bo sin β (eq. constraint3), x_Bt,b their overlaps,
     L_B/2R0 = 1 + (x_Bt + x_Bb)/2 (eq. LB). Vertical walls: f_Cv = f(x_C). Tilted walls:

@@ -12,13 +12,13 @@ Lattice geometry (cubic cell of edge a, n bubbles per cell, nearest-neighbour di
 sc n = 1, z = 6, d = a; bcc n = 2, z = 8, d = a√3/2; fcc n = 4, z = 12, d = a/√2. Gas
 fraction φ = n (4π/3) R³ / a³.
 
-Osmotic pressure by the virial (issue 3), Π = Σ_c F_c d_c / (3V) = (n/a³) z F d / 6 in γ/R
-(F = γR f).
+Osmotic pressure by the virial (docs/trajectories.md), Π = Σ_c F_c d_c / (3V) =
+(n/a³) z F d / 6 in γ/R (F = γR f).
 
 Turning point: dx/df = s'(f) − Σ_j G = 0 at f_t = Λ exp(4π ΣG − 1) (the uniform mode);
 ∇²Φ = s'(f) I − G loses negative definiteness when s'(f) reaches the smallest eigenvalue
 μ_min of G: f_valid = Λ exp(4π μ_min − 1) ≤ f_t (the uniform mode has μ = ΣG). For fcc
-f_t ≈ 0.5607 (PHYSICS.md: "near f ≈ 0.56").
+f_t ≈ 0.5607 (docs/engine.md, lattice laws).
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ def _check(lattice: str):
 
 
 def coordination(lattice: str) -> int:
-    """Number of nearest neighbours z (6, 8, 12)."""
+    """Number of nearest neighbours z (6, 8, 12) of ``lattice`` ("sc", "bcc", "fcc")."""
     return _check(lattice)[1]
 
 
@@ -73,7 +73,7 @@ def neighbour_directions(lattice: str) -> np.ndarray:
 
 
 def green_matrix(lattice: str) -> np.ndarray:
-    """G(θ_ij) between the contact directions (zero diagonal)."""
+    """(z, z) matrix of G(θ_ij) between the contact directions (zero diagonal, dimensionless)."""
     from mwsim.models.morse_witten import green_matrix as gm
     return gm(neighbour_directions(lattice))
 
@@ -95,18 +95,21 @@ def displacement(f, lattice: str):
 
 
 def turning_force(lattice: str) -> float:
-    """f_t with dx/df = 0 (uniform mode): Λ exp(4π ΣG − 1)."""
+    """Turning force f_t (γR) with dx/df = 0 (uniform mode): Λ exp(4π ΣG − 1)."""
     return LAMBDA * math.exp(4 * PI * green_sum(lattice) - 1.0)
 
 
 def validity_limit(lattice: str) -> float:
-    """Force where ∇²Φ = s'(f) I − G stops being negative definite: Λ exp(4π μ_min(G) − 1)."""
+    """Force (γR) where ∇²Φ = s'(f) I − G stops being negative definite.
+
+    f_valid = Λ exp(4π μ_min(G) − 1), μ_min the smallest eigenvalue of G.
+    """
     lam = float(np.linalg.eigvalsh(green_matrix(lattice)).min())
     return LAMBDA * math.exp(4 * PI * lam - 1.0)
 
 
 def force(x, lattice: str) -> float:
-    """Equal contact force f on the loading branch with x(f) = x (x ≤ 0).
+    """Equal contact force f (γR) on the loading branch with x(f) = x (x ≤ 0, in R).
 
     ModelValidityError when x is below the turning point x(f_t): no solution exists.
     """
@@ -124,7 +127,7 @@ def force(x, lattice: str) -> float:
 
 
 def gas_fraction(x, lattice: str) -> float:
-    """φ = n (4π/3) R³ / a³ with a = 2R(1 + x)/(d/a)."""
+    """Gas fraction φ = n (4π/3) R³ / a³ (dimensionless) with a = 2R(1 + x)/(d/a)."""
     n, _, dfac, _ = _check(lattice)
     a = 2.0 * (1.0 + float(x)) / dfac
     return n * 4.0 * PI / 3.0 / a ** 3
@@ -155,7 +158,10 @@ def pressure(f, x, lattice: str) -> float:
 
 
 def positions(lattice: str, cells, a: float) -> np.ndarray:
-    """Centres of a cells[0]×cells[1]×cells[2] block of cubic cells of edge a."""
+    """(N, 3) centres of a cells[0]×cells[1]×cells[2] block of cubic cells of edge a.
+
+    N = n cells[0] cells[1] cells[2]; positions in the unit of ``a``.
+    """
     basis = _check(lattice)[3]
     cells = tuple(int(c) for c in np.broadcast_to(cells, (3,)))
     if min(cells) < 1:

@@ -4,7 +4,8 @@ Each writer solves the Morse-Witten law (:mod:`mwsim.models.morse_witten`) for i
 and writes an H5MD file with :class:`mwsim.io.h5md.TrajectoryWriter` (R0 = 1, γ = 1):
 
 * :func:`write_plates` — one bubble squeezed between two plates;
-  both contacts carry f with x = (f/4π) ln(f/8π) (PHYSICS.md, bubble between plates);
+  both contacts carry f with x = (f/4π) ln(f/8π) (eq. interactionlaw for two opposite
+  contacts, G(π) = 5/24π, eq. Gpi);
 * :func:`write_capillary_cell` — the capillary unit cell: one bubble, 4 walls and its own
   image along the periodic axis z (6 contacts: x_C = W_C/2R0 − 1, x_B = L/2R0 − 1);
 * :func:`write_capillary_train` — a vertical train in a square capillary, the mirror image
@@ -94,7 +95,10 @@ def _wall_force(xc, f_bot, f_top):
 
 
 def capillary_train_state(n_bubbles: int = 4, confinement: float = 0.91, bond: float = 0.03):
-    """Positions (N,3), contact table and walls of a sedimented train (see module doc)."""
+    """(positions (N,3) in R0, contact table (forces γR0), walls) of a sedimented train.
+
+    See the module doc for the construction.
+    """
     if not (isinstance(n_bubbles, (int, np.integer)) and n_bubbles >= 1):
         raise InputError(f"n_bubbles must be an integer ≥ 1, got {n_bubbles!r}")
     if not bond >= 0:

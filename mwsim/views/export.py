@@ -60,7 +60,8 @@ def export_frames(path, outdir, frames=None, *, stem: str | None = None, shapes:
                   level: int = 3, xyz: bool = False) -> dict:
     """Write the VTP series (and .pvd, optional .xyz) of ``frames`` (default all).
 
-    Returns {"pvd": path, "bubbles": [...], "contacts": [...], "shapes": [...], "xyz": path}.
+    Returns the paths written: {"pvd": path, "bubbles": [...], "contacts": [...],
+    "shapes": [...], "xyz": path or None}; the files' units are listed above.
     """
     from mwsim.views.render import import_pyvista
     from mwsim.views.scene import frame_count, load_frame

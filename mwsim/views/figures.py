@@ -133,7 +133,7 @@ def force_distribution(forces, bins: int = 30) -> tuple[np.ndarray, np.ndarray]:
 
 
 def force_distribution_figure(forces, path=None, *, bins: int = 30, label: str | None = None):
-    """P(f/⟨f⟩) of contact forces, linear and semi-log panels."""
+    """P(f/⟨f⟩) of contact forces (dimensionless), linear and semi-log panels; the Figure."""
     plt = _plt()
     c, p = force_distribution(forces, bins)
     fig, axes = plt.subplots(1, 2, figsize=(8.5, 3.6))

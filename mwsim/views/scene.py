@@ -66,6 +66,7 @@ class FrameView:
 
     @property
     def n_bubbles(self) -> int:
+        """Number of bubbles N."""
         return int(self.positions.shape[0])
 
     def color_values(self, color_by: str) -> tuple[np.ndarray | None, str]:

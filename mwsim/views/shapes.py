@@ -29,8 +29,8 @@ The rim is therefore found numerically on ``azimuths`` meridians per contact
   disk edge and the free surface remains; it is returned as ``rim_mismatch`` (it is of
   order f², beyond the accuracy of the linear theory).
 
-Everything is vectorised numpy over the contacts of all bubbles (no numba: compiling
-the equivalent kernels took ~50 s cold, too long for CI).
+Everything is vectorised numpy over the contacts of all bubbles (no numba: a cold compile
+of the equivalent kernels takes far longer than drawing a scene).
 
 Mesh: an icosphere of ``level`` subdivisions mapped radially; vertices within ``snap``
 (fraction of the mesh edge angle) of a rim are moved onto it, so each contact outline
@@ -342,11 +342,15 @@ class BubbleShape:
 
     @property
     def volume(self) -> float:
+        """Enclosed volume of the mesh, scene length unit cubed (≈ 4πR³/3)."""
         return mesh_volume(self.points, self.faces)
 
 
 def mesh_volume(points, faces) -> float:
-    """Enclosed volume of a closed, outward-oriented triangle mesh (divergence theorem)."""
+    """Enclosed volume (length unit³) of a closed, outward-oriented triangle mesh.
+
+    By the divergence theorem: Σ over the faces of a·(b × c)/6.
+    """
     p = np.asarray(points, dtype=np.float64)
     t = np.asarray(faces)
     a, b, c = p[t[:, 0]], p[t[:, 1]], p[t[:, 2]]
@@ -354,7 +358,7 @@ def mesh_volume(points, faces) -> float:
 
 
 def mesh_centroid(points, faces) -> np.ndarray:
-    """Volume centroid of a closed triangle mesh."""
+    """(3,) volume centroid of a closed triangle mesh, in the unit of its points."""
     p = np.asarray(points, dtype=np.float64)
     t = np.asarray(faces)
     a, b, c = p[t[:, 0]], p[t[:, 1]], p[t[:, 2]]
@@ -380,7 +384,7 @@ def _check_contacts(normals, forces):
 
 def bubble_shape(normals, forces, radius: float = 1.0, center=(0.0, 0.0, 0.0), *,
                  level: int = 4, azimuths: int | None = None, snap: float = 0.35) -> BubbleShape:
-    """Morse-Witten shape of one bubble as a closed triangle mesh.
+    """Morse-Witten shape of one bubble as a closed triangle mesh: a :class:`BubbleShape`.
 
     Parameters
     ----------
@@ -426,7 +430,9 @@ _CHUNK_WORK = 3_000_000
 
 def scene_shapes(centers, radii, offsets, normals, forces, *, level: int = 3,
                  azimuths: int | None = None, snap: float = 0.35) -> SceneShapes:
-    """:func:`bubble_shape` for every bubble (numpy, vectorised over bubbles), merged.
+    """:func:`bubble_shape` for every bubble (vectorised over bubbles), merged.
+
+    Returns a :class:`SceneShapes` (points in the scene length unit).
 
     Contacts of bubble b are rows offsets[b]:offsets[b+1] of ``normals`` (directions from
     b's centroid) and ``forces`` (f in units of γR_b).
