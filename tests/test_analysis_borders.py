@@ -1,4 +1,4 @@
-"""Border detection on grey profiles, and profile input (issue 8)."""
+"""Border detection on grey profiles, and profile input (docs/analysis.md)."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""``mwsim render-experiment`` and ``mwsim analyze``: the closed loop and the errors (issue 8)."""
+"""``mwsim render-experiment`` and ``mwsim analyze``: the closed loop and the errors (docs/analysis.md)."""
 
 import csv
 import json

@@ -1,4 +1,4 @@
-"""Photographs → L_B, R0, f(n): synthetic images analysed back to their truth (issue 8).
+"""Photographs → L_B, R0, f(n): synthetic images analysed back to their truth (docs/analysis.md).
 
 Film optics (spot widths, spacing, contrast, dark band, asymmetry) are drawn at random
 by ``random_optics``; the analyser is told only W_C, the pixel size, the tilt and γ, ρ.

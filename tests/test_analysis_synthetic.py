@@ -1,4 +1,4 @@
-"""Synthetic capillary trains and images: physics of the drawn shapes (issue 8)."""
+"""Synthetic capillary trains and images: physics of the drawn shapes (docs/analysis.md)."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""mwsim bench (issue 6 §1): the report machinery on a tiny configuration.
+"""mwsim bench: the report machinery on a tiny configuration.
 
 No timed assertion: timings are only checked to be positive, finite numbers with an error.
 """
@@ -305,7 +305,7 @@ def test_engine_mw_paired_comparison_of_methods():
 
 
 def test_mw_target_is_the_mw_time_over_the_one_thread_pairwise_time(tiny):
-    """Issue 3's second benchmark in the report: one row per yardstick size, the MW full
+    """The MW / pairwise benchmark of the report: one row per yardstick size, the MW full
     relaxation (here run in the section: the tiny scaling grid relaxes fully only up to 32)
     over the yardstick table's one-thread mean, and whether it meets the target."""
     data, _, _ = tiny

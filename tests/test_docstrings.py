@@ -85,6 +85,9 @@ def test_public_names_have_docstrings(module_name):
     try:
         module = importlib.import_module(module_name)
     except ImportError as exc:
+        absent = getattr(exc, "name", None) or ""
+        if absent.startswith("mwsim") or (not absent and "mwsim" in str(exc)):
+            raise                       # mwsim itself is broken: not an optional import
         pytest.skip(f"{module_name}: optional import failed ({exc})")
     missing = _undocumented(module)
     assert not missing, (f"{module_name}: public names without a docstring: "
@@ -92,8 +95,10 @@ def test_public_names_have_docstrings(module_name):
 
 
 def test_the_check_sees_a_missing_docstring():
-    """The checker flags a bare function, a bare class and a bare dataclass, not a documented one."""
+    """The check flags a bare function, numba dispatcher, class and dataclass, not the others."""
     import types
+
+    import numba
 
     module = types.ModuleType("mwsim_docstring_probe")
 
@@ -116,7 +121,18 @@ def test_the_check_sees_a_missing_docstring():
         """A documented dataclass."""
         a: int
 
-    for obj in (bare, documented, Bare, BareData, Data):
+    def bare_kernel(x):
+        return x
+
+    def documented_kernel(x):
+        """Return x."""
+        return x
+
+    for obj in (bare, documented, Bare, BareData, Data, bare_kernel, documented_kernel):
         obj.__module__ = module.__name__
+    for obj in (bare, documented, Bare, BareData, Data):
         setattr(module, obj.__name__, obj)
-    assert _undocumented(module) == ["Bare", "BareData", "bare"]
+    module.bare_kernel = numba.njit(bare_kernel)             # compiled lazily: never called
+    module.documented_kernel = numba.njit(documented_kernel)
+    module._private = bare
+    assert _undocumented(module) == ["Bare", "BareData", "bare", "bare_kernel"]

@@ -21,7 +21,7 @@ def one_bubble(dirs, gaps, radius=1.0, entry_contact=None):
 @pytest.mark.parametrize("radius", [1.0, 1.7])
 @pytest.mark.parametrize("x", [-0.005, -0.03, -0.08])
 def test_plates_closed_form(radius, x):
-    """Bubble between two plates: x = (f/4π) ln(f/8π) (PHYSICS.md closed form), f = F/R."""
+    """Bubble between two plates: x = (f/4π) ln(f/8π) (eq. interactionlaw, G(π) = 5/24π), f = F/R."""
     p = one_bubble([[0, 0, 1], [0, 0, -1]], [x * radius] * 2, radius)
     F = solve_contact_forces(p).forces
     f = F / radius
@@ -480,8 +480,8 @@ def test_loose_solve_ends_in_one_newton_step_and_the_local_finish():
 
 def test_a_solve_with_many_contacts_above_the_target_stays_global():
     """When a Newton step leaves more than LOCAL_MAX_FRACTION of the contacts above the
-    finish's target (here ~40 %), the next step is a global Newton step, as before the
-    finish existed: the finish would cost more than that step."""
+    finish's target (here ~40 %), the next step is a global Newton step, as without the
+    finish: the finish would cost more than that step."""
     from mwsim.engine import inner as I
 
     q, F0 = _perturbed_packing_problem(scale=3e-4)

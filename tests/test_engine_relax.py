@@ -109,7 +109,7 @@ def test_single_free_bubble_and_rattler():
 
 @pytest.fixture(scope="module")
 def packing():
-    return random_packing(300, 0.72, 0.1, seed=7)     # N ≈ 300, as issue 3 asks
+    return random_packing(300, 0.72, 0.1, seed=7)     # N ≈ 300
 
 
 @pytest.mark.parametrize("model", ["morse-witten", "harmonic", "two-body", "hertz"])
@@ -129,7 +129,7 @@ def test_a_converged_packing_relaxed_again_takes_no_step(method):
     """A start at equilibrium is recognised as one: the first evaluation, solved to the
     loose tolerance FIRE_INNER_TOL_MAX (no residual yet to scale it by), is refined at the
     tolerance its residual asks for, so relaxing a converged MW packing again stops at
-    once, where it is (before: ~20 L-BFGS steps on forces ~1e-5 off)."""
+    once, where it is, instead of stepping on forces the loose solve left ~1e-5 off."""
     from mwsim.engine import relax as relax_module
 
     sc = random_packing(30, 0.74, 0.1, seed=4)

@@ -1,4 +1,4 @@
-"""Hard cases of the engine (issue 6 §3): each against a closed form, Appendix A, statics
+"""Hard cases of the engine (docs/engine.md): each against a closed form, Appendix A, statics
 or symmetry, under morse-witten and, where meaningful, the pairwise laws.
 
 Two groups:
@@ -44,7 +44,7 @@ F_PLATES_TURN = 8 * math.pi * math.exp(-8 / 3)   # plates: s'(f) + G(π) = 0, th
 # ---------------------------------------------------------------------------
 
 def plates_x(f):
-    """Two antipodal equal contacts: x = s(f) − G(π) f = (f/4π) ln(f/8π) (PHYSICS.md)."""
+    """Two antipodal equal contacts: x = s(f) − G(π) f = (f/4π) ln(f/8π) (eq. interactionlaw)."""
     return f / (4 * math.pi) * math.log(f / (8 * math.pi))
 
 
@@ -87,7 +87,7 @@ def assert_mw_physics(res, atol_x=1e-9):
 
 
 def free_pole(dirs, f, sign):
-    """r(±ẑ)/R = 1 − Σ_j G(θ_j) f_j, the free surface of a bubble of radius 1 (PHYSICS.md)."""
+    """r(±ẑ)/R = 1 − Σ_j G(θ_j) f_j, the free surface of a bubble of radius 1 (eq. green)."""
     return 1.0 - sum(mw.green(math.acos(max(-1.0, min(1.0, sign * u[2])))) * fj
                      for u, fj in zip(dirs, f))
 
@@ -256,7 +256,7 @@ def test_vertical_train_bond_sweep_matches_appendix_a(bond, count):
         assert d["+y"] == pytest.approx(sol.f_Cv, abs=1e-9)
         assert r.axial_length[n] / 2 == pytest.approx(sol.L_B_over_2R0, abs=1e-9)
     # bottom bubble: nothing below it; its lower pole is the free surface
-    # r(−ẑ) = R[1 − Σ_j G(θ_j) f_j] (PHYSICS.md), its upper end the contact plane R(1 + x)
+    # r(−ẑ) = R[1 − Σ_j G(θ_j) f_j] (eq. green), its upper end the contact plane R(1 + x)
     n0, f0, x0 = sides(r, 0)
     assert not np.any(n0[:, 2] < -0.5)
     lower = free_pole(n0, f0, -1.0)
@@ -473,7 +473,7 @@ def test_plates_squeezed_past_the_tilt_mode_limit():
     """A bubble between plates is solvable while f < 8π e^(−8/3) ≈ 1.75 (there
     s'(f) + G(π) = 0: the mode loading one plate and unloading the other turns), i.e. for
     x above plates_x(1.75) ≈ −0.371. Just inside: the closed form; just outside and deeper
-    (including x ≈ −0.7, where the inner iteration used to creep to a saddle and stop with an
+    (including x ≈ −0.7, where an inner iteration can creep to a saddle and stop with an
     anonymous ConvergenceError): ModelValidityError naming bubble 0."""
     x_lim = plates_x(F_PLATES_TURN)
     inside = x_lim + 0.002
@@ -570,9 +570,9 @@ def test_wedge_of_walls_5_degrees_apart_names_the_bubble():
 
 @pytest.mark.parametrize("z2", [0.0, -0.05])
 def test_parallel_walls_facing_the_same_side_are_refused(z2, tmp_path, capsys):
-    """A duplicated floor (or one hidden behind it) bounded nothing new, but a harmonic
-    bubble touching both felt the floor twice and was pushed up by double force (a silent
-    wrong answer); now an InputError naming both walls."""
+    """A duplicated floor (or one hidden behind it) bounds nothing new, but a harmonic
+    bubble touching both would feel the floor twice and be pushed up by double force (a
+    silent wrong answer): an InputError naming both walls."""
     walls = Walls((Wall("floor", [0, 0, 0], [0, 0, 1]), Wall("floor2", [0, 0, z2], [0, 0, 1]),
                    Wall("top", [0, 0, 1.95], [0, 0, -1])))
     with pytest.raises(InputError, match="walls 'floor' and 'floor2' (coincide|are parallel)"):
@@ -604,8 +604,8 @@ def test_bubble_behind_a_wall_is_refused(tmp_path, capsys):
 
 @pytest.mark.parametrize("model", ["morse-witten", "harmonic"])
 def test_coincident_centres_are_refused(model, tmp_path, capsys):
-    """Two bubbles at one point have no contact direction. The engine's per-step contact
-    kernel used to skip such pairs, so the scene "converged" with no contact at all."""
+    """Two bubbles at one point have no contact direction. A contact kernel that skipped
+    such pairs would let the scene "converge" with no contact at all."""
     for neighbours in ("brute", "cells"):
         with pytest.raises(InputError, match="bubbles 0 and 1 .* coincident centres"):
             relax(Scene(np.array([[0.0, 0, 0], [0.0, 0, 0], [5.0, 0, 0]])), model,

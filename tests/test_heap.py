@@ -46,8 +46,8 @@ def _churn(retain: bool) -> dict:
 
 def test_freed_memory_is_reused_without_page_faults():
     """24 MiB freed and allocated again: without the settings glibc trims the heap and
-    every round faults all its pages in again (6115 faults a round measured here); with
-    them the heap is kept and a round takes (almost) none."""
+    every round faults all its pages in again; with them the heap is kept and a round
+    takes (almost) none."""
     plain = _churn(retain=False)
     kept = _churn(retain=True)
     assert plain["first"] is False and plain["again"] is False      # opted out

@@ -269,7 +269,7 @@ def test_evolver_cuboid_scene_follows_the_cuboid_law():
 
 
 def test_random_monolayer_form_builds_and_relaxes():
-    """[scene] kind = "monolayer" with a random [packing] (issue 4's form), reduced size."""
+    """[scene] kind = "monolayer" with a random [packing] (docs/scenarios.md), reduced size."""
     from mwsim.scenes.schema import loads
 
     text = ('[scene]\nkind = "monolayer"\n[bubbles]\ncount = 12\npolydispersity = 0.05\n'

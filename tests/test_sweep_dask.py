@@ -1,4 +1,4 @@
-"""Sweeps on a LocalCluster (2 worker processes × 1 thread): the issue-7 checks.
+"""Sweeps on a LocalCluster (2 worker processes × 1 thread): the checks of docs/sweeps.md.
 
 Same numbers as the points run one by one (and the buoyancy carried by the end cap,
 N (4π/3) Bo sin β, in every point's trajectory); resume skips finished points; a point that

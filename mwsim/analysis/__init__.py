@@ -1,4 +1,4 @@
-"""From capillary photographs to forces, and synthetic photographs (issue 8).
+"""From capillary photographs to forces, and synthetic photographs (docs/analysis.md).
 
 * :mod:`~mwsim.analysis.profile`: images/CSV → centre-line grey profile (automatic
   capillary direction);

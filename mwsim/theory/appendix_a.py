@@ -1,7 +1,7 @@
 r"""Paper Appendix A: one bubble of a tilted capillary train with gravity (five contacts).
 
 Equation labels are those of Ginot et al., "Juggling bubbles in square capillaries"; the
-reduction is derived in docs/theory.md (§7). Units: forces in γR0,
+reduction is derived in docs/theory.md. Units: forces in γR0,
 lengths in R0 (x) or 2R0 (``L_B_over_2R0``), Bo = Δρ g R0²/γ, tilt β in degrees
 (0: horizontal, 90: vertical).
 

@@ -18,7 +18,7 @@ Osmotic pressure by the virial (docs/trajectories.md), Π = Σ_c F_c d_c / (3V) 
 Turning point: dx/df = s'(f) − Σ_j G = 0 at f_t = Λ exp(4π ΣG − 1) (the uniform mode);
 ∇²Φ = s'(f) I − G loses negative definiteness when s'(f) reaches the smallest eigenvalue
 μ_min of G: f_valid = Λ exp(4π μ_min − 1) ≤ f_t (the uniform mode has μ = ΣG). For fcc
-f_t ≈ 0.5607 (docs/engine.md, lattice laws).
+f_t ≈ 0.5607 (docs/engine.md).
 """
 
 from __future__ import annotations
