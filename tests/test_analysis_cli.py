@@ -1,4 +1,7 @@
-"""``mwsim render-experiment`` and ``mwsim analyze``: the closed loop and the errors (docs/analysis.md)."""
+"""``mwsim render-experiment`` and ``mwsim analyze``: the closed loop and the errors.
+
+See docs/analysis.md.
+"""
 
 import csv
 import json

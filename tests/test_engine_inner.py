@@ -21,7 +21,7 @@ def one_bubble(dirs, gaps, radius=1.0, entry_contact=None):
 @pytest.mark.parametrize("radius", [1.0, 1.7])
 @pytest.mark.parametrize("x", [-0.005, -0.03, -0.08])
 def test_plates_closed_form(radius, x):
-    """Bubble between two plates: x = (f/4π) ln(f/8π) (eq. interactionlaw, G(π) = 5/24π), f = F/R."""
+    """Bubble between two plates: x = (f/4π) ln(f/8π) (eqs. interactionlaw, Gpi), f = F/R."""
     p = one_bubble([[0, 0, 1], [0, 0, -1]], [x * radius] * 2, radius)
     F = solve_contact_forces(p).forces
     f = F / radius
