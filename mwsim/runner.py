@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import math
 import os
-import sys
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -109,29 +108,6 @@ def scene_pressure(scene, contacts, forces) -> float | None:
     return None
 
 
-class _Progress:
-    """A tqdm bar over outer iterations showing the residual (stderr; off when quiet)."""
-
-    def __init__(self, enabled: bool, force_tol: float):
-        self.bar = None
-        self.tol = force_tol
-        if enabled:
-            from tqdm import tqdm
-            self.bar = tqdm(total=None, unit="step", file=sys.stderr, leave=False,
-                            mininterval=0.5, dynamic_ncols=True)
-        self.last = 0
-
-    def update(self, step, residual):
-        if self.bar is not None:
-            self.bar.update(step - self.last)
-            self.last = step
-            self.bar.set_postfix_str(f"residual {residual:.2e} → {self.tol:.0e}", refresh=False)
-
-    def close(self):
-        if self.bar is not None:
-            self.bar.close()
-
-
 def run_scenario(scenario: Scenario, *, trajectory: str | None = None, every: int | None = None,
                  resume: bool = False, progress: bool = False, model: str | None = None,
                  max_steps: int | None = None) -> RunOutcome:
@@ -146,6 +122,7 @@ def run_scenario(scenario: Scenario, *, trajectory: str | None = None, every: in
     from mwsim.engine.relax import ForceField, default_fire_params, relax
     from mwsim.io.h5md import TrajectoryWriter, read_frame, read_static, truncate_copy
     from mwsim.models import canonical_model_name
+    from mwsim.progress import Progress
     from mwsim.scenes.scenario import build_scene
 
     cfg = scenario.config
@@ -185,10 +162,10 @@ def run_scenario(scenario: Scenario, *, trajectory: str | None = None, every: in
                                   {"model": model, "kind": scenario.kind,
                                    "length_unit": scenario.unit_name,
                                    "R0_in_length_unit": scenario.R0})
-    bar = _Progress(progress, solver["force_tol"])
+    bar = Progress(progress, unit="step", leave=False, mininterval=0.5, dynamic_ncols=True)
 
     def frame_observer(step, state, ev, residual):
-        bar.update(step, residual)
+        bar.update_to(step, f"residual {residual:.2e} → {solver['force_tol']:.0e}")
         if writer is not None:
             writer.append(_frame_from(step, state, ev, residual, scene, ff))
 
