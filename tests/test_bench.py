@@ -230,16 +230,17 @@ def test_cli_writes_the_report(tmp_path, capsys):
 def test_mw_rows_above_the_tile_base_start_from_copies_of_its_relaxed_packing(monkeypatch):
     """N = base · t³ above MW_TILE_BASE: t³ copies of the relaxed base packing (same
     positions in each copy); other sizes: their own relaxed yardstick."""
+    from mwsim.bench import measure
     from mwsim.bench.yardstick import relaxed_yardstick
 
-    monkeypatch.setattr(report, "MW_TILE_BASE", 64)
-    sc, how = report._mw_start(512)
+    monkeypatch.setattr(measure, "MW_TILE_BASE", 64)
+    sc, how = measure._mw_start(512)
     assert sc.n_bubbles == 512 and how.startswith("2³ copies") and "64" in how
     base = relaxed_yardstick(64, 0)
     np.testing.assert_array_equal(sc.positions[:64], base.positions)
     np.testing.assert_allclose(sc.positions[64:128] - base.positions,
                                np.broadcast_to([0, 0, base.box.lengths[0]], (64, 3)), atol=1e-12)
-    sc2, how2 = report._mw_start(100)
+    sc2, how2 = measure._mw_start(100)
     assert sc2.n_bubbles == 100 and how2 == "relaxed yardstick"
 
 

@@ -36,7 +36,7 @@ import tracemalloc
 import numba
 import numpy as np
 
-from mwsim.bench.report import MW_TARGET_RATIO
+from mwsim.bench.measure import MW_TARGET_RATIO
 
 #: residual at which method "newton" hands over from FIRE to Newton
 NEWTON_START = 1e-5
@@ -129,7 +129,7 @@ def summarize(rows) -> str:
     under TARGET_RATIO. The MW relaxation's path (which rearrangements, which local
     minimum) changes from one start to the next, and so do its steps: one start is one
     sample."""
-    from mwsim.bench.report import mean_std
+    from mwsim.bench.measure import mean_std
 
     groups = _groups(rows)
     lines = ["| N | method | seeds | MW steps | MW s | MW / pairwise | standard error | median | "

@@ -1,0 +1,275 @@
+"""The text of the ``mwsim bench`` report (docs/benchmarks.md): markdown tables and notes.
+
+:func:`render_markdown` turns the measured data (the JSON-ready dict of
+:func:`mwsim.bench.report.run_bench`) into the report: a machine line, one section per
+measured part (a table, its description, its figure and the section's time and load), and
+the notes on how to read them. Units as measured: lengths R0, forces γR0, pressures γ/R0,
+times s (wall clock), memory bytes.
+"""
+
+from __future__ import annotations
+
+from mwsim.bench.measure import MW_FULL, MW_TARGET_RATIO, SECTIONS
+
+#: the full MW relaxation's method (MW_FULL["method"]) in words
+MW_FULL_TEXT = {"lbfgs": "L-BFGS on the radial residual (mwsim.engine.lbfgs), preconditioned "
+                         "by the contact stiffness (mwsim.engine.precondition), to 1e-10",
+                "newton": "FIRE to max |r| = 1e-5, then Newton",
+                "fire": "FIRE to 1e-10"}
+#: its first stage (MW_FULL["prerelax"]) in words
+MW_PRERELAX_TEXT = {"two-body": "after a two-body stage (the two-body law relaxed by "
+                                "L-BFGS to max |r| < 1e-3, in the time)"}
+
+
+def _pm(m, s, fmt=".3g"):
+    return "—" if m is None else f"{m:{fmt}} ± {s:{fmt}}"
+
+
+def _g(v, fmt=".2e"):
+    return "—" if v is None else f"{v:{fmt}}"
+
+
+def _md_speed(sec):
+    lines = ["| scene | method | force_tol | wall s (mean ± sd) | iterations | residual | "
+             "err f_B | err f_C | err L_B | converged |", "|" + "---|" * 10]
+    for r in sec["rows"]:
+        scene = "unit cell" if r["count"] == 1 else f"train of {r['count']}"
+        lines.append(f"| {scene} | {r['method']} | {r['force_tol']:.0e} | "
+                     f"{_pm(r['seconds'], r['seconds_std'])} | {r['iterations']} | "
+                     f"{_g(r['residual'])} | {_g(r['err_f_B'])} | {_g(r['err_f_C'])} | "
+                     f"{_g(r['err_L_B'])} | {r['converged']} |")
+    cf = sec["closed_form"]
+    return (f"Scene: W_C/2R0 = {sec['confinement']}, period L_B = {sec['period']} R0, Bo = 0; "
+            f"centres moved by up to 0.01 R0 (seed 1) before relaxing. Closed form (eqs. "
+            f"XBF4, XCf3): f_B = {cf['f_B']:.10f}, f_C = {cf['f_C']:.10f} γR0. Errors are the "
+            f"largest over contacts (forces, γR0) and bubbles (L_B, R0). In the unit cell "
+            f"L_B is the period itself (the bubble touches its own image), so its L_B error "
+            f"is 0 by construction.\n\n" + "\n".join(lines))
+
+
+def _growth_text(g):
+    if not g:
+        return "—"
+    return f"{g['exponent']:.2f} ± {g['exponent_err']:.2f}"
+
+
+def _mw_full_text() -> str:
+    """How the full MW relaxations run (MW_FULL), in words."""
+    text = MW_FULL_TEXT[MW_FULL["method"]]
+    if MW_FULL.get("prerelax"):
+        text += f", {MW_PRERELAX_TEXT[MW_FULL['prerelax']]}"
+    return text
+
+
+def _md_scaling(sec):
+    out = []
+    for model in ("pairwise", "morse-witten"):
+        rows = sec[model]["rows"]
+        lines = [f"**{model}**\n", "| N | steps timed | ms / step (mean ± sd) | µs / bubble-step | "
+                 "full relaxation s (mean ± sd) | full steps | converged (residual) | "
+                 "traced bytes / bubble |", "|" + "---|" * 8]
+        for r in rows:
+            full = ("—", "—", "not run")
+            if "full_seconds" in r:
+                steps = str(r["full_steps"])
+                parts = [f"{r[k]} {name}" for k, name in (
+                    ("full_prerelax_steps", "two-body"),
+                    ("full_lbfgs_steps", "L-BFGS"), ("full_fire_steps", "FIRE"),
+                    ("full_newton_iterations", "Newton")) if r.get(k)]
+                if parts:
+                    steps = " + ".join(parts)
+                once = r.get("full_repeats", 0) == 1
+                full = (f"{r['full_seconds']:.3g} (one run)" if once
+                        else _pm(r["full_seconds"], r["full_seconds_std"]), steps,
+                        f"{r['full_converged']} ({_g(r['full_residual'], '.1e')})")
+            lines.append(f"| {r['N']} | {r['steps']} | "
+                         f"{_pm(r['seconds_per_step'] * 1e3, r['seconds_per_step_std'] * 1e3)} | "
+                         f"{r['seconds_per_step'] / r['N'] * 1e6:.3f} | {full[0]} | {full[1]} | "
+                         f"{full[2]} | {r['bytes_per_bubble']:.0f} |")
+        if model == "morse-witten":
+            lines.append(f"\nFull MW relaxations: method {MW_FULL['method']!r} "
+                         f"({_mw_full_text()}). Time per step is a FIRE step with its inner "
+                         "solve.")
+            tiled = [f"N = {r['N']}: {r['start']}" for r in rows
+                     if r.get("start", "relaxed yardstick") != "relaxed yardstick"]
+            lines.append("Each row starts from the pairwise-relaxed yardstick of its size"
+                         + (f" except {'; '.join(tiled)} (an exactly relaxed periodic packing "
+                            f"of that size, see MW_TILE_BASE)." if tiled else "."))
+        g = sec[model]["growth"]
+        lines.append(f"\nGrowth exponents b (t ∝ N^b, least squares on log–log, ± its standard "
+                     f"error): time per step {_growth_text(g['seconds_per_step'])}, full "
+                     f"relaxation {_growth_text(g['full_seconds'])}, bytes per bubble "
+                     f"{_growth_text(g['bytes_per_bubble'])}.\n")
+        out.append("\n".join(lines))
+    return "\n".join(out)
+
+
+def _md_yardstick(sec):
+    from mwsim.bench.yardstick import format_table
+
+    text = format_table(sec["rows"])
+    if sec["lammps"]:
+        ours = {r["N"]: r for r in sec["rows"] if r["threads"] == 1}
+        text += ("\n\nLAMMPS in the same run (same start; pair_style harmonic/cut with "
+                 "k = 1/(2σ²), r_c = σ per type pair; min_style fire with mwsim's FIRE "
+                 "parameters: timestep 0.1, tmax 5, delaystep 5, alpha0 0.1, dmax 0.1; "
+                 "min_modify norm max; minimize 0 1e-10; one MPI rank; time of `minimize` "
+                 "only):\n\n| N | LAMMPS s (mean ± sd) | steps | µs / particle-step | "
+                 "final max \\|F\\| | energy | mwsim energy | mwsim s (1 thread) |\n"
+                 "|---|---|---|---|---|---|---|---|\n")
+        text += "\n".join(
+            f"| {r['N']} | {_pm(r['seconds'], r['seconds_std'])} | {r['steps']} | "
+            f"{_pm(r['us_per_particle_step'], r['us_std'])} | {r['fmax']:.1e} | "
+            f"{r['energy']:.6f} | "
+            f"{_g(ours.get(r['N'], {}).get('energy'), '.6f')} | "
+            f"{_pm(ours[r['N']]['seconds'], ours[r['N']]['seconds_std']) if r['N'] in ours else '—'} |"
+            for r in sec["lammps"])
+        text += ("\n\nBoth stop at max |F_i| < 1e-10 in different local minima of the same "
+                 "energy landscape (FIRE paths from a random start diverge), so the energies "
+                 "agree only roughly.")
+    else:
+        text += f"\n\nLAMMPS: skipped — {sec['lammps_note']}."
+    return text
+
+
+def _md_mw_target(sec):
+    lines = ["| N | pairwise FIRE s (one thread) | pairwise steps | MW s | MW steps | "
+             f"MW / pairwise | ≤ {sec['target']:g} | converged (residual) |", "|" + "---|" * 8]
+    for r in sec["rows"]:
+        pair = (f"{r['pairwise_seconds']:.3g}" + (f" (mean of {r['pairwise_repeats']}, the "
+                                                   "yardstick table)"
+                                                   if r["pairwise_repeats"] > 1 else " (one run)"))
+        steps = (f"{r['mw_prerelax_steps']} two-body + {r['mw_steps']} MW"
+                 if r["mw_prerelax_steps"] else str(r["mw_steps"]))
+        src = " (the scaling row)" if r["mw_source"] == "scaling" else " (one run)"
+        lines.append(f"| {r['N']} | {pair} | {r['pairwise_steps']} | {r['mw_seconds']:.3g}{src} "
+                     f"| {steps} | {r['ratio']:.2f} | {'yes' if r['met'] else 'no'} | "
+                     f"{r['mw_converged']} ({_g(r['mw_residual'], '.1e')}) |")
+    lines.append(
+        f"\nThe Morse-Witten benchmark of docs/performance.md (\"Morse-Witten re-relaxation "
+        f"of the yardstick\"): the relaxed yardstick (seed 0) relaxed again under "
+        f"Morse-Witten ({_mw_full_text()}; radii as bubble radii, numba's threads), target "
+        f"at most {sec['target']:g}× the pairwise FIRE time on one thread. One start per size is one sample: the MW path "
+        "(which rearrangements, which local minimum) and its steps change from start to "
+        "start. Means over many starts, with their standard errors and the ratio of total "
+        "times: `python -m mwsim.bench.engine_mw --seeds …`, docs/engine.md \"Performance\".")
+    return "\n".join(lines)
+
+
+def _md_model(sec):
+    cf = sec["capillary_closed_form"]["curves"]
+    lines = ["Closed forms on the unit cell, f_B from 0.05 to 0.98·min(f_B*, 1):\n",
+             "| W_C/2R0 | max \\|ΔL_B/2R0\\| two-body | max relative error of f_C two-body | "
+             "largest MW f_C |", "|---|---|---|---|"]
+    for c in cf:
+        lines.append(f"| {c['confinement']} | {c['max_err_L_B']:.3e} | {c['max_rel_err_f_C']:.3f} "
+                     f"| {c['max_f_C_mw']:.3f} |")
+    if any(c["max_f_C_mw"] > 1.0 for c in cf):
+        lines.append("\nWhere the largest MW f_C exceeds 1 the points are past the model's nominal "
+                     "validity (f < 1; eq. XCf3 still has a negative definite solution up to f_B*), "
+                     "so the errors there compare two extrapolations.")
+    lines.append("\nEngine, each model against Morse-Witten (Newton to 1e-10):\n")
+    lines.append("| scene | N | model | contacts MW / model (differing) | max \\|ΔF\\| γR0 | "
+                 "mean \\|ΔF\\| / mean F_MW | max \\|Δr\\| R0 | max \\|ΔL_B\\| R0 | "
+                 "pressure MW → model (rel. err.) |")
+    lines.append("|" + "---|" * 9)
+    for scene, ent in sec["engine"].items():
+        for m, e in ent["models"].items():
+            pr = "—"
+            if "pressure" in e:
+                pr = f"{e['pressure_ref']:.4f} → {e['pressure']:.4f} ({e['rel_pressure_err']:.2%})"
+            lines.append(f"| {scene} | {ent['N']} | {m} | {e['contacts_ref']} / {e['contacts']} "
+                         f"({e['contacts_only_one']}) | {e['max_abs_force_err']:.3e} | "
+                         f"{e['rel_mean_force_err']:.2%} | {e['max_displacement']:.3e} | "
+                         f"{_g(e.get('max_err_L_B'), '.3e')} | {pr} |")
+    return "\n".join(lines)
+
+
+def _md_evolver(sec):
+    if sec.get("skipped"):
+        return f"Skipped: {sec['note']}."
+    lines = ["| L_B (R0) | level | facets (whole bubble) | Evolver s (one run, not repeated) | group | F_vw | p·A | F_MW | "
+             "(F_MW − F_vw)/F_vw |", "|" + "---|" * 9]
+    for r in sec["rows"]:
+        for g, v in r["groups"].items():
+            rel = "—" if v["rel_err_mw"] is None else f"{v['rel_err_mw']:+.2%}"
+            lines.append(f"| {r['L_B']} | {r['level']} | {r['facets_full']} | {r['seconds']:.1f} | "
+                         f"{g} | {v['force_vw']:.4f} | {v['force_pA']:.4f} | "
+                         f"{_g(v['force_mw'], '.4f')} | {rel} |")
+    return ("Unit cell W_C/2R0 = 0.95 (octant mesh), forces per plane in γR0; the mesh error of "
+            "F_vw at low levels is a few % (docs/evolver.md), so differences below that are not "
+            "resolved here.\n\n" + "\n".join(lines))
+
+
+_MARKDOWN = {"speed_error": ("Speed against error: the capillary scene", _md_speed),
+             "scaling": ("Scaling with N", _md_scaling),
+             "yardstick": ("The pairwise yardstick (and LAMMPS)", _md_yardstick),
+             "mw_target": ("Morse-Witten against the pairwise yardstick (target ≤ "
+                           f"{MW_TARGET_RATIO:g}×)", _md_mw_target),
+             "model_error": ("Model error: two-body and harmonic against Morse-Witten", _md_model),
+             "evolver": ("Morse-Witten against Surface Evolver", _md_evolver)}
+
+
+NOTES = """## How to read these figures
+
+* **Scaling, time per step**: a fixed number of steps (``steps timed``) from the start each
+  model really starts from: the pairwise FIRE from the random yardstick start, Morse-Witten
+  from the relaxed pairwise packing (its first steps solve the inner problem from zero and
+  take more projected-Newton iterations than later ones, so these ms/step are above the
+  per-step cost late in a relaxation: full relaxation seconds / full steps in the same row
+  is the average over a whole one, with the L-BFGS method). Full relaxations (force_tol
+  1e-10) only up to the sizes shown; above that the time to converge is not measured, not
+  extrapolated.
+* **Memory**: tracemalloc peak of one fixed-step run divided by N (tracemalloc sees every
+  numpy array the kernels use; it slows numpy, so it is a separate run from the timings).
+* **Growth exponent**: least squares of log t on log N over the rows shown, ± the standard
+  error of the slope (0 with two points: no error estimate).
+* **Model error**: the harmonic law uses the engine's default stiffness k = 1 γR0² (not fitted
+  to Morse-Witten), so its error mostly measures that choice; the two-body law uses Lacasse's
+  κ(z), α(z) with z = 6 (the paper's value for trains) in the train and the packing alike. In
+  the periodic capillary cell L_B is fixed by the period for every model, so the length error
+  of the two-body law is the closed-form one (first table).
+* **Surface Evolver**: a low refinement level (octant mesh); its own mesh error is a few %
+  (docs/evolver.md measures it), so only differences larger than that are resolved.
+* Not covered: LAMMPS whenever the ``lammps`` module is absent (noted in its section); timings
+  with two threads outside the yardstick table.
+"""
+
+
+def render_markdown(data: dict, figures: dict) -> str:
+    """The report text; ``figures`` maps section → relative PNG path."""
+    m = data["machine"]
+    load = ", ".join(f"{v:.2f}" for v in m["load_average"])
+    load_end = ", ".join(f"{v:.2f}" for v in m.get("load_average_end") or [])
+    parts = [
+        "# Benchmarks (`mwsim bench" + (" --quick" if data["quick"] else "") + "`)\n",
+        "Generated by `mwsim bench`; do not edit by hand (machine-readable data: "
+        "`benchmarks.json`).\n",
+        f"Machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']}, "
+        f"numba {m['numba']}; run at {m['utc']} UTC; load average (1, 5, 15 min) {load} at the "
+        f"start, {load_end} at the end; total {data['total_seconds']:.0f} s. Timings: wall "
+        f"clock, mean ± sample sd over {data['config']['repeats']} repeats, numba compilation "
+        f"excluded; pairwise on one thread unless stated, the Morse-Witten inner solve on "
+        f"numba's {m.get('numba_threads', '?')} threads. The machine is shared, so a figure "
+        f"is no better "
+        f"than the load allows (see docs/performance.md: ±30 % between runs).\n",
+    ]
+    for name in SECTIONS:
+        if name not in data:
+            continue
+        title, fn = _MARKDOWN[name]
+        sec = data[name]
+        parts.append(f"## {title}\n")
+        if "error" in sec:
+            parts.append(f"Not measured: {sec['error']}\n")
+            continue
+        parts.append(fn(sec) + "\n")
+        if name in figures:
+            parts.append(f"![{title}]({figures[name]})\n")
+        la = sec.get("load_average")
+        if la:
+            parts.append(f"_Section took {sec['section_seconds']:.1f} s; load average at its "
+                         f"end {la[0]:.2f}._\n")
+    parts.append(NOTES)
+    return "\n".join(parts)
+
