@@ -22,7 +22,7 @@ def train(tmp_path_factory):
 def shot(view, points=(), camera="xz", **scene):
     pl = render.make_plotter(SIZE)
     try:
-        actors = render.build_scene(pl, view, **scene)
+        actors = render.add_view_actors(pl, view, **scene)
         render.set_camera(pl, camera, view)
         img = pl.screenshot(return_img=True)
         px = render.project(pl, points) if len(points) else np.zeros((0, 2))

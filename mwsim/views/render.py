@@ -4,7 +4,7 @@ Off screen (no display) pyvista renders through Mesa's EGL; this module selects
 ``VTK_DEFAULT_OPENGL_WINDOW=vtkEGLRenderWindow`` when no display exists (before VTK is
 imported), which also silences VTK's X warning. Movies go through imageio-ffmpeg.
 
-Scene content (:func:`build_scene`):
+Scene content (:func:`add_view_actors`):
 
 * bubbles: each in its Morse-Witten shape (:mod:`mwsim.views.shapes`), all merged into
   ONE mesh actor, coloured per bubble by ``color_by`` ("pressure": virial pressure Π_b in
@@ -35,8 +35,8 @@ from mwsim.errors import InputError, MwsimError
 #: Above this many bubbles, bubbles are drawn by the fast path (one points actor).
 FAST_PATH_BUBBLES = 10_000
 #: Up to this many bubbles, each is drawn in its Morse-Witten shape (merged in one mesh);
-#: between it and FAST_PATH_BUBBLES as sphere glyphs (one actor). The shapes cost ~1.5 ms
-#: of CPU per bubble at icosphere level 2 (numpy), too much for 10⁴ bubbles per frame.
+#: between it and FAST_PATH_BUBBLES as sphere glyphs (one actor), since each bubble's shape
+#: is meshed in numpy for every frame, too slow for 10⁴ bubbles per frame.
 SHAPE_BUBBLES = 2_000
 STYLES = ("shapes", "glyphs", "points")
 #: Default colour of the contact tubes (absent from the default colour map viridis).
@@ -107,14 +107,16 @@ def bubble_points(view, color_by: str = "max_force"):
 
 
 def bubble_glyphs(view, color_by: str = "max_force", resolution: int = 12):
-    """Undeformed spheres of radius R_b as one glyph mesh (the mid-size path)."""
+    """Undeformed spheres of radius R_b (scene length unit) as one glyph mesh (the mid-size
+    path); ``resolution``: the sphere's θ and φ divisions."""
     pv = import_pyvista()
     sphere = pv.Sphere(radius=1.0, theta_resolution=resolution, phi_resolution=resolution)
     return bubble_points(view, color_by).glyph(geom=sphere, scale="radius", orient=False)
 
 
 def network_segments(view):
-    """(points (2S,3), force (S,)) of the centroid → contact-centre segments of loaded contacts."""
+    """(points (2S,3), force (S,)) of the centroid → contact-centre segments of loaded
+    contacts (points in the scene's length unit, force f in γR)."""
     load = view.force > 0
     a = view.a[load]
     b = view.b[load]
@@ -127,7 +129,8 @@ def network_segments(view):
 
 
 def network_tubes(view, tube_radius=(0.03, 0.18), sides: int = 12):
-    """Tubes of the force network, radius r_min + (r_max − r_min) F/F_max (× mean R)."""
+    """Tubes of the force network, radius r_min + (r_max − r_min) F/F_max, ``tube_radius``
+    = (r_min, r_max) in units of the mean bubble radius; None without loaded contacts."""
     pv = import_pyvista()
     pts, F = network_segments(view)
     if F.size == 0:
@@ -203,17 +206,22 @@ def box_outline(view):
     return pv.Box(bounds=(lo[0], hi[0], lo[1], hi[1], lo[2], hi[2])).outline()
 
 
-def build_scene(plotter, view, *, color_by: str = "max_force", cmap: str = "viridis",
-                clim=None, network: bool = True, walls: bool = True, box: bool = True,
-                level: int | None = None, style: str | None = None,
-                bubble_opacity: float | None = None, network_color: str = NETWORK_COLOR,
-                tube_radius=(0.03, 0.18), scalar_bar: bool = True) -> dict:
-    """Add a frame's actors to ``plotter``; returns {"bubbles", "network", "walls", "box"}.
+def add_view_actors(plotter, view, *, color_by: str = "max_force", cmap: str = "viridis",
+                    clim=None, network: bool = True, walls: bool = True, box: bool = True,
+                    level: int | None = None, style: str | None = None,
+                    bubble_opacity: float | None = None, network_color: str = NETWORK_COLOR,
+                    tube_radius=(0.03, 0.18), scalar_bar: bool = True) -> dict:
+    """Add a frame's actors (bubbles, force network, walls, box) to a pyvista ``plotter``;
+    returns {"bubbles", "network", "walls", "box"} (the actors, None or [] where absent).
 
-    ``style``: "shapes" (MW meshes), "glyphs" (spheres, one actor) or "points" (one
-    points_gaussian actor); None picks by size: shapes up to SHAPE_BUBBLES, glyphs up to
-    FAST_PATH_BUBBLES, points above. ``clim``: colour range
-    (default: the frame's min/max; pass one for a movie so colours mean the same throughout).
+    ``view``: a :class:`mwsim.views.scene.FrameView` (lengths in its scene unit).
+    ``color_by``: "pressure" (Π_b, γ/R0), "max_force" (f, γR) or "none". ``style``:
+    "shapes" (MW meshes), "glyphs" (spheres, one actor) or "points" (one points_gaussian
+    actor); None picks by size: shapes up to SHAPE_BUBBLES, glyphs up to
+    FAST_PATH_BUBBLES, points above. ``clim``: colour range in the unit of ``color_by``
+    (default: the frame's min/max; pass one for a movie so colours mean the same
+    throughout). ``tube_radius``: (r_min, r_max) of the network tubes in units of the mean
+    bubble radius; ``bubble_opacity`` in (0, 1] (default 0.35 with the network, else 1).
     """
     values, title = view.color_values(color_by)
     if style is None:
@@ -291,6 +299,8 @@ def _check_size(window_size):
 
 
 def make_plotter(window_size=(800, 600), off_screen: bool = True):
+    """A pyvista Plotter of ``window_size`` (width, height in pixels, 16..8192) on the
+    report's background colour; off screen unless ``off_screen`` is False."""
     pv = import_pyvista(off_screen)
     pl = pv.Plotter(off_screen=off_screen, window_size=_check_size(window_size))
     pl.set_background(BACKGROUND)
@@ -301,7 +311,7 @@ def render_view(view, out=None, *, window_size=(800, 600), camera: str = "iso", 
     """Render a FrameView off screen; write a PNG to ``out`` if given; return the RGB image."""
     pl = make_plotter(window_size)
     try:
-        build_scene(pl, view, **scene)
+        add_view_actors(pl, view, **scene)
         set_camera(pl, camera, view)
         img = pl.screenshot(filename=None, return_img=True)
     finally:
@@ -314,7 +324,8 @@ def render_view(view, out=None, *, window_size=(800, 600), camera: str = "iso", 
 
 
 def render_frame(path, out=None, frame: int = -1, **opts):
-    """Render frame ``frame`` of an H5MD trajectory (see :func:`build_scene` for ``opts``)."""
+    """Render frame ``frame`` of an H5MD trajectory off screen (``out``: PNG path; ``opts``:
+    those of :func:`render_view` and :func:`add_view_actors`); returns the RGB image."""
     from mwsim.views.scene import load_frame
 
     return render_view(_load(path, frame, load_frame), out, **opts)
@@ -356,7 +367,7 @@ def render_movie(path, out, frames=None, *, fps: float = 10.0, window_size=(640,
     try:
         for k, v in enumerate(views):
             pl.clear_actors()
-            build_scene(pl, v, color_by=color_by, clim=clim, **scene)
+            add_view_actors(pl, v, color_by=color_by, clim=clim, **scene)
             if k == 0:
                 set_camera(pl, camera, v)
             writer.append_data(pl.screenshot(return_img=True))
@@ -376,7 +387,7 @@ def view_interactive(path, frame: int = -1, **scene) -> None:
 
     v = _load(path, frame, load_frame)
     pl = make_plotter(off_screen=False)
-    build_scene(pl, v, **scene)
+    add_view_actors(pl, v, **scene)
     pl.add_text(f"step {v.step}: {v.n_bubbles} bubbles, {int((v.force > 0).sum())} loaded contacts",
                 font_size=10, color="black")
     set_camera(pl, "iso", v)
