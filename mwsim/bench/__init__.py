@@ -1,5 +1,9 @@
-"""Benchmarks (folded into ``mwsim bench`` by the validation issue).
+"""Benchmarks: ``mwsim bench`` (:mod:`mwsim.bench.report`) and two stand-alone programs.
 
-``mwsim.bench.yardstick``: FIRE on the bidisperse harmonic packing (issue 3 "Performance").
-``mwsim.bench.engine_mw``: its Morse-Witten re-relaxation (ENGINE's module).
+``mwsim.bench.report``: the report (docs/benchmarks.md), its sections measured by
+``mwsim.bench.measure`` and ``mwsim.bench.accuracy``, written by ``mwsim.bench.markdown``
+and ``mwsim.bench.plots``.
+``mwsim.bench.yardstick``: FIRE on the bidisperse harmonic packing (docs/performance.md).
+``mwsim.bench.engine_mw``: its Morse-Witten re-relaxation (docs/performance.md,
+"Morse-Witten re-relaxation of the yardstick"; docs/engine.md "Performance").
 """

@@ -1,22 +1,23 @@
-"""Morse-Witten re-relaxation of the pairwise yardstick packing (issue 3, "Performance").
+"""Morse-Witten re-relaxation of the pairwise yardstick packing (docs/performance.md).
 
 Protocol: the yardstick (mwsim.bench.yardstick: 50:50 radii 0.5/0.7, periodic cube at
 φ = 0.70, uniform random start with numpy default_rng(seed), harmonic FIRE to 1e-10) is
 relaxed first with the fused pairwise FIRE (timed: the pairwise time; on one thread, the
-issue's one-core figure, or ``--pair-threads``). Its relaxed
-positions are then relaxed again under morse-witten with ``mwsim.relax`` (radii as bubble
-radii, gas fraction 0.70, force_tol 1e-10; method "fire"; "newton": FIRE to
-max |r| = NEWTON_START = 1e-5, then Newton — dense below 3000 unknowns, Newton–Krylov
-above; "lbfgs": L-BFGS on the radial residual, mwsim.engine.lbfgs; or "two-body+lbfgs":
+one-core figure the target is set on, or ``--pair-threads``). Its relaxed positions are
+then relaxed again under morse-witten with ``mwsim.relax`` (radii as bubble radii, gas
+fraction 0.70, force_tol 1e-10) by one of the methods: "fire"; "newton": FIRE to
+max |r| = NEWTON_START = 1e-5, then Newton (dense below 3000 unknowns, Newton–Krylov
+above); "lbfgs": L-BFGS on the radial residual, mwsim.engine.lbfgs; "two-body+lbfgs":
 ``relax(..., method="lbfgs", prerelax="two-body")``, the two-body law relaxed first by
 L-BFGS to PRERELAX_TOL = 1e-3, then MW L-BFGS from there, both stages in the MW time and
-the two-body steps in their own column; the report's protocol since 2026-12-21, seventh
-session, docs/engine.md "Performance"). Reported: steps
-(FIRE or L-BFGS steps + Newton iterations), total seconds, ms per step,
-µs per bubble-step (of the MW stage), the ratio MW time / pairwise time (target ≤ 5), and memory per bubble
-(tracemalloc peak / N of a separate MW run of MEMORY_STEPS = 300 steps, since tracemalloc
-slows the run it watches; target ≤ 2 KB). Compilation is excluded (a warm-up on N = 256, where
-both neighbour lists use cells).
+the two-body steps in their own column (the protocol of the report's full MW
+relaxations, docs/engine.md "Performance").
+
+Reported: steps (FIRE or L-BFGS steps + Newton iterations), total seconds, ms per step and
+µs per bubble-step (of the MW stage), the ratio MW time / pairwise time (target ≤ 5), and
+memory per bubble (tracemalloc peak / N of a separate MW run of MEMORY_STEPS = 300 steps,
+since tracemalloc slows the run it watches; target ≤ 2 KB). Compilation is excluded (a
+warm-up on N = 256, where both neighbour lists use cells).
 
 Command line: ``python -m mwsim.bench.engine_mw [--sizes 1000,4096] [--method lbfgs,fire,newton]
 [--max-steps 200000] [--seed 0] [--seeds 0,1,2]``: with several seeds (yardstick starts) a
@@ -55,8 +56,10 @@ def _mw_scene(relaxed):
 def run_one(N: int, seed: int = 0, method: str = "fire", max_steps: int = 200_000,
             memory: bool = True, pair_threads: int = 1) -> dict:
     """One row: pairwise yardstick time (on ``pair_threads`` threads, one by default: the
-    figure the issue's yardstick target is set on), then the MW re-relaxation's time (on
-    numba's threads) and memory. The MW start is the packing of that pairwise run."""
+    figure the yardstick target is set on), then the MW re-relaxation's time (on numba's
+    threads) and memory. The MW start is the packing of that pairwise run. Times in s
+    (wall; ``mw_cpu_seconds`` process CPU), ``ms_per_step`` and ``us_per_bubble_step`` of
+    the MW stage, memory in bytes per bubble, forces f in γR."""
     from mwsim.bench.yardstick import relax_yardstick
     from mwsim.engine.relax import relax
 
@@ -102,6 +105,7 @@ def run_one(N: int, seed: int = 0, method: str = "fire", max_steps: int = 200_00
 
 
 def format_rows(rows) -> str:
+    """The rows of :func:`run_one` as a markdown table (times s, ms and µs as headed)."""
     head = ("| N | seed | method | threads | pairwise threads | pairwise steps | pairwise s | "
             "two-body steps | MW steps | MW s | ms/step | µs/bubble-step | MW/pairwise | "
             "bytes/bubble | converged | max f | load |")
@@ -118,7 +122,7 @@ def format_rows(rows) -> str:
     return "\n".join(lines)
 
 
-#: the issue's target for MW / pairwise (the report's, one constant)
+#: the target for MW / pairwise (the report's, one constant)
 TARGET_RATIO = MW_TARGET_RATIO
 
 
@@ -190,6 +194,7 @@ def compare_methods(rows) -> str:
 
 
 def main(argv=None) -> int:
+    """Command line (see the module docstring); prints the tables; returns 0."""
     ap = argparse.ArgumentParser(prog="python -m mwsim.bench.engine_mw", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", default="1000,4096")
@@ -204,8 +209,8 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=0,
                     help="numba threads for the MW kernels (default: numba's, all cores)")
     ap.add_argument("--pair-threads", type=int, default=1,
-                    help="threads of the pairwise yardstick FIRE (default 1: the issue's "
-                         "one-core figure; 2 compares thread for thread)")
+                    help="threads of the pairwise yardstick FIRE (default 1: the "
+                         "one-core figure of the target; 2 compares thread for thread)")
     ap.add_argument("--no-memory", action="store_true", help="skip tracemalloc (it slows numpy)")
     a = ap.parse_args(argv)
     if a.threads > 0:
@@ -222,8 +227,8 @@ def main(argv=None) -> int:
         ap.error(f"--seeds must be comma-separated integers, got {a.seeds!r}")
     for m in methods:
         # compile everything first, the cell-list paths too (N ≥ BRUTE_BELOW = 128; at
-        # N = 64 both neighbour lists are brute force, and the first N = 1000 row's
-        # pairwise time held the cell list's compilation, 3.5 s)
+        # N = 64 both neighbour lists are brute force, and the first timed row would
+        # hold the cell list's compilation)
         run_one(WARM_UP_N, seeds[0], m, memory=False, pair_threads=a.pair_threads)
     rows = []
     for N in (int(x) for x in a.sizes.split(",")):

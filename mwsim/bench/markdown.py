@@ -22,10 +22,12 @@ MW_PRERELAX_TEXT = {"two-body": "after a two-body stage (the two-body law relaxe
 
 
 def _pm(m, s, fmt=".3g"):
+    """"m ± s" in ``fmt`` ("—" when there is no value)."""
     return "—" if m is None else f"{m:{fmt}} ± {s:{fmt}}"
 
 
 def _g(v, fmt=".2e"):
+    """``v`` in ``fmt`` ("—" when there is no value)."""
     return "—" if v is None else f"{v:{fmt}}"
 
 

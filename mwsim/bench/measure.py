@@ -316,8 +316,9 @@ def _mw_start(N: int):
 
 def scaling(pair_sizes, mw_sizes, *, pair_steps=200, mw_steps=10, pair_full_max=1024,
             mw_full_max=128, repeats=3, progress=None) -> dict:
-    """Both models' scaling rows with growth exponents of time per step, full time and
-    memory (see :func:`growth_exponent`)."""
+    """Both models' scaling rows (:func:`scaling_pairwise`, :func:`scaling_mw`) with the
+    growth exponents of time per step (s), full relaxation time (s) and memory (bytes per
+    bubble) against N (see :func:`growth_exponent`)."""
     pair_sizes = _check_sizes(pair_sizes, "pair_sizes")
     mw_sizes = _check_sizes(mw_sizes, "mw_sizes")
     out = {}
@@ -394,7 +395,8 @@ def lammps_yardstick(N: int, seed: int = 0, force_tol: float = 1e-10) -> dict:
 
 def yardstick(sizes=(1000,), threads=(1,), repeats: int = 3, progress=None) -> dict:
     """The yardstick rows (mwsim.bench.yardstick.run_yardstick) and LAMMPS's time on the
-    same packings in the same run when LAMMPS is importable."""
+    same packings in the same run when LAMMPS is importable (s, mean ± sd over
+    ``repeats``; µs per particle-step)."""
     from mwsim.bench.yardstick import run_yardstick
 
     sizes = _check_sizes(sizes, "yardstick sizes")

@@ -29,6 +29,8 @@ def plot_figures(data: dict, fig_dir) -> dict:
 
 
 def _plot_speed_error(sec, path):
+    """Force error (γR0) and L_B error (R0) against wall time (s), log-log, per scene and
+    method."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -63,6 +65,8 @@ def _plot_speed_error(sec, path):
 
 
 def _plot_scaling(sec, path):
+    """Time per step (s), full relaxation time (s) and traced bytes per bubble against N,
+    log-log, both models."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -102,6 +106,7 @@ def _plot_scaling(sec, path):
 
 
 def _plot_model_error(sec, path):
+    """Unit-cell closed forms against f_B (γR0): L_B/2R0 and f_C (γR0), MW and two-body."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -126,6 +131,7 @@ def _plot_model_error(sec, path):
 
 
 def _plot_evolver(sec, path):
+    """Relative difference of the MW force from Evolver's per plane group against L_B (R0)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

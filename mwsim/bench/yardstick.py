@@ -1,6 +1,6 @@
 """The pairwise yardstick: FIRE on the bidisperse harmonic packing the field benchmarks with.
 
-Problem (issue 3, "Performance"): N spheres, 50:50 radii 0.5 / 0.7 (the first N//2 small),
+Problem (docs/performance.md, "The problem"): N spheres, 50:50 radii 0.5 / 0.7 (the first N//2 small),
 uniform random positions (``numpy.random.default_rng(seed)``) in a periodic cube at packing
 fraction φ = Σ (4/3)πR³ / L³ = 0.70; E = ½(1 − r/σ)² for r < σ = R_i + R_j (harmonic, k = 1);
 FIRE (``mwsim.engine.fire.fire_relax_pairwise``, default FireParams) to max_i |F_i| < 1e-10.
@@ -19,8 +19,8 @@ API
 ---
 ``yardstick_packing(N, seed=0, phi=0.70) -> (positions, radii, box)``  the random start.
 ``relax_yardstick(N, seed=0, threads=1, force_tol=1e-10, params=None) -> YardstickRelaxed``
-    ``.positions, .radii, .box, .result`` (FireResult), ``.seconds``; ENGINE re-relaxes it under
-    Morse-Witten.
+    ``.positions, .radii, .box, .result`` (FireResult), ``.seconds``; the start of its
+    Morse-Witten re-relaxation (mwsim.bench.engine_mw).
 ``relaxed_yardstick(N, seed=0)`` the same, one thread, computed once per process;
 ``tiled_yardstick(N, tiles, seed=0) -> (positions, radii, box)`` tiles³ copies of it.
 ``run_yardstick(sizes=(1000, 4096, 16384), threads=(1, 2), repeats=3, seed=0) -> list[dict]``
@@ -50,6 +50,10 @@ PHI = 0.70
 
 @dataclass
 class YardstickRelaxed:
+    """A relaxed yardstick: positions (wrapped into the box) and radii (0.5, 0.7; the
+    lengths' unit), the periodic box, the FireResult, and the relaxation's wall and
+    process CPU seconds."""
+
     positions: np.ndarray
     radii: np.ndarray
     box: object
@@ -141,7 +145,9 @@ def _memory_per_bubble(N, seed, threads):
 
 def run_yardstick(sizes=(1000, 4096, 16384), threads=(1, 2), repeats: int = 3, seed: int = 0,
                   verbose: bool = False) -> list[dict]:
-    """Time the yardstick; one row per (N, threads). Compilation excluded (warm-up first)."""
+    """Time the yardstick; one row per (N, threads): FIRE steps, wall seconds and µs per
+    particle-step (mean ± sd over ``repeats``, best), CPU µs, list builds, the final energy
+    Σ ½(1 − r/σ)², memory in bytes per bubble. Compilation excluded (warm-up first)."""
     _warm_up(threads)
     rows = []
     for N in sizes:
@@ -193,6 +199,7 @@ def cpu_model() -> str:
 
 
 def machine_description() -> str:
+    """One line: CPU, cores, Python, numba and its threading layer, load average now."""
     cpu = cpu_model()
     import numba
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
@@ -209,6 +216,7 @@ def _row_line(r) -> str:
 
 
 def format_table(rows) -> str:
+    """The rows of :func:`run_yardstick` as a markdown table (times s and µs, memory bytes)."""
     head = ("| N | threads | FIRE steps | wall s (mean ± sd) | wall µs / particle-step (mean ± sd) "
             "| best wall µs / p-step | CPU µs / p-step (mean ± sd) | list builds | traced bytes / "
             "bubble | ru_maxrss growth bytes / bubble | load avg |\n"
@@ -217,6 +225,7 @@ def format_table(rows) -> str:
 
 
 def main(argv=None) -> int:
+    """Command line (see the module docstring); prints the table; 0 when rows were timed."""
     ap = argparse.ArgumentParser(prog="python -m mwsim.bench.yardstick",
                                  description="FIRE on the bidisperse harmonic yardstick packing.")
     ap.add_argument("--sizes", default="1000,4096,16384", help="comma-separated N")

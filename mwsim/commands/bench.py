@@ -1,4 +1,4 @@
-"""``mwsim bench [--quick] [-o docs/]``: speed against error, scaling, model error (issue 6 §1).
+"""``mwsim bench [--quick] [-o docs/]``: speed against error, scaling, model error.
 
 Writes ``benchmarks.md``, ``benchmarks.json`` and ``benchmarks/*.png`` into the output folder
 (see mwsim.bench.report). Progress goes to stderr.
@@ -24,6 +24,7 @@ def _ints(text, name):
 
 
 def register(sub):
+    """Add the ``bench`` subcommand to the argparse subparsers ``sub``."""
     from mwsim.bench.report import SECTIONS
 
     p = sub.add_parser("bench", help="benchmarks: speed against error, scaling, model error",
@@ -47,6 +48,7 @@ def register(sub):
 
 
 def main(args) -> int:
+    """Run the benchmark and write the report; 1 when a section failed, else 0."""
     import os
 
     from mwsim.bench.report import SECTIONS, run_bench, write_report
