@@ -340,6 +340,8 @@ def run_cell(cell, levels: int = 2, *, octant: bool = True, eps: float = DEFAULT
     workdir : folder for the datafile and log (default: a temporary folder).
     progress : callable(str) receiving each result line as it arrives.
 
+    Notes
+    -----
     Raises EvolverNotFound, EvolverFailed (Evolver error or volume off 4π/3 by more than
     1e-8 relative), ConvergenceError (timeout).
     """

@@ -68,6 +68,8 @@ def capillary_train(count: int, confinement: float, tilt_deg: float = 90.0, bond
         (box length count·period). A one-bubble cell (count=1) touches its own image.
     gap : initial clearance (R0) between neighbouring free poles (default 0: touching).
 
+    Notes
+    -----
     Bubble n sits at z = n·spacing (n = 0 the lowest), spacing = 2R0·L_B/2R0 of an isolated
     bubble (+ gap) or ``period``; the cap touches the top bubble's free pole.
     """

@@ -261,6 +261,8 @@ def sweep(scenario, vary=None, *, zip: bool = False, output: str = "sweep",
     point_function : callable(scenario, trajectory_path, mode) -> PointOutcome run on the
         workers instead of :func:`run_point` (it must be importable there).
 
+    Notes
+    -----
     A re-run with the same output folder skips the points already done (module docstring).
     To get the futures before the points finish, use :func:`submit`.
     """

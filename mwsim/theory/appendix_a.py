@@ -413,6 +413,8 @@ def solve(f_Bt, f_Bb, confinement, bond, tilt_deg, method: str = "newton", *,
     warn : bool
         Warn (ValidityWarning) when a force exceeds 1.
 
+    Notes
+    -----
     Returns an :class:`AppendixASolution`. Raises InputError for bad arguments,
     ModelValidityError where the model has no solution, ConvergenceError.
     """
