@@ -1,7 +1,8 @@
 """Run a scenario: build the scene, relax it, write the trajectory, report (``mwsim run``).
 
 ``run_scenario(scenario, trajectory=..., every=..., resume=False)`` returns a
-:class:`RunOutcome`; ``outcome_json(outcome)`` is the JSON contract of issue 4::
+:class:`RunOutcome`; ``outcome_json(outcome)`` is the JSON contract of ``mwsim run --json``
+(keys are kept; new keys are added)::
 
     {"converged": bool, "residual": float, "iterations": int, "pressure": float | null,
      "validity": {"max_force": float, "contacts_above_1": int, "bound": float,

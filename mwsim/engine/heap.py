@@ -5,9 +5,8 @@ inner solve's vectors, the contact table, the preconditioner. They are freed at 
 of the step. With glibc's default settings the heap is then trimmed back to the
 operating system (the free top of the heap exceeds M_TRIM_THRESHOLD), and the next step
 touches the same amount of fresh memory again: every page is a page fault and a page of
-zeros written by the kernel. At N = 4096 that was ~900 page faults a step (3.6 MB) and
-2.5 ms of system CPU time a step; at N = 16 384, 4300 faults and 11.6 ms of system time
-(docs/engine.md "Performance").
+zeros written by the kernel: thousands of page faults and milliseconds of system CPU time
+a step on large packings (docs/engine.md "Threads, memory order and the heap").
 
 :func:`retain_freed_memory` raises the trim threshold to TRIM_THRESHOLD and fixes the
 mmap threshold at MMAP_THRESHOLD (glibc's largest allowed value; fixing it also stops

@@ -1,9 +1,9 @@
 r"""L-BFGS on the radial-force residual, with a per-bubble step cap (no line search).
 
-The Morse-Witten radial residual r(X) (PHYSICS.md "An energy for the engine") is not the
-gradient of any energy: −∂U/∂X also holds the terms of G(θ_ij) moving, ~2 % of the forces
-in the yardstick packing (L2 norms, N = 300). It is close to one, though, and that is all
-a quasi-Newton method needs. Each step (Nocedal & Wright, Numerical Optimization, Algorithm 7.4):
+The Morse-Witten radial residual r(X) (docs/energy.md "Radial-force equilibrium") is not
+the gradient of any energy: −∂U/∂X also holds the terms of G(θ_ij) moving, a few per cent
+of the forces in a packing. It is close to one, though, and that is all a quasi-Newton
+method needs. Each step (Nocedal & Wright, Numerical Optimization, Algorithm 7.4):
 
     p = H_k r_k                      two-loop recursion over the last m pairs
     s_k = x_{k+1} − x_k,  y_k = r_k − r_{k+1}      (r plays −∇U)
@@ -24,10 +24,8 @@ curvature) is not stored. Safeguards:
   ("stalled"): the caller goes on with FIRE. Progress is the best residual halving OR
   the energy (when force_fn gives one) reaching a new low by more than ENERGY_PROGRESS
   (relative): a large glassy packing rearranges for thousands of steps with its residual
-  wandering around 1e-2 while its energy keeps falling (the MW yardstick at N = 16 384:
-  23.43 → 20.69 γR0² in 2500 steps), which is progress the residual alone does not see
-  (with it alone that run was handed to FIRE at step 2500, which then took 2250 steps to
-  bring the energy down as far as L-BFGS does in 500: 20.69 → 20.51).
+  wandering around 1e-2 while its energy keeps falling, which is progress the residual
+  alone does not see (handing such a run to FIRE would lose it).
 
 With ``precondition`` the recursion starts from H₀ = γ P instead of γ I, P ≈ (K + M)⁻¹ the
 contact-stiffness preconditioner of :mod:`mwsim.engine.precondition` (M = diag(μ_b) its
@@ -37,9 +35,8 @@ the two vectors of a step at once by ``P.apply_many(y, q)`` where it has one) an
 (Nocedal & Wright eq. 7.20 with H₀ = P); the first step (and the one after a memory reset)
 goes along P r.
 
-Yardstick re-relaxation under Morse-Witten (N = 1000, one run): FIRE 10 698 steps, 102.6 s;
-FIRE + Newton 7493 steps, 63.4 s; this L-BFGS 1371 steps to 1e-10, 15.3 s; preconditioned,
-over eight starts 367 ± 162 steps instead of 1413 ± 599 (docs/engine.md "Performance").
+On Morse-Witten packings this is the fastest method, preconditioned the more so
+(docs/engine.md "L-BFGS"; the figures are in docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -69,7 +66,7 @@ class LbfgsParams:
     contact-stiffness preconditioner P ≈ (K + M)⁻¹ of :mod:`mwsim.engine.precondition`
     (relax builds it at every step from the last evaluation), default False here; relax's
     default is True for morse-witten, False for the pairwise laws, whose evaluation costs
-    less than the preconditioner's CG (:func:`mwsim.engine.relax.default_lbfgs_params`)."""
+    less than the preconditioner's CG (``ContactLaw.lbfgs_params``)."""
 
     memory: int = 10
     max_step: float = 0.1
@@ -113,7 +110,7 @@ class LbfgsResult:
 @njit(cache=True)
 def _dot(a, b):
     """a·b by a plain loop: no BLAS call, whose spinning threads would slow numba's
-    parallel kernels (2 cores: the N = 4096 MW step went from 60 to 220 ms with np.dot here)."""
+    parallel kernels on a machine with few cores."""
     t = 0.0
     for i in range(a.shape[0]):
         t += np.float64(a[i]) * np.float64(b[i])     # float32 pairs: products in float64

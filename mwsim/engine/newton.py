@@ -9,8 +9,8 @@ Differentiating at fixed contact topology,
     H_AA dF_A + B dX = 0,          B = ∂g_A/∂X |_F,
     J dX = C dF_A + D dX,          C = ∂r/∂F_A, D = ∂r/∂X |_F,
 
-so J = D − C H_AA⁻¹ B with H = Σ_b ∇²Φ_b (PHYSICS.md; dF_A/dδ_A = H_AA⁻¹). The Newton step
-solves the bordered sparse system [[H_AA, B], [C, D − μI]] [dF; dX] = [0; −r] (SuperLU via
+so J = D − C H_AA⁻¹ B with H = Σ_b ∇²Φ_b (docs/energy.md; dF_A/dδ_A = H_AA⁻¹). The Newton
+step solves the bordered sparse system ``[[H_AA, B], [C, D − μI]] [dF; dX] = [0; −r]`` (SuperLU via
 scipy.sparse.linalg.spsolve) instead of forming H⁻¹. B holds −∂δ_c/∂X (= Σ_{e∈c} u_e on the
 bubble of e) AND the terms of G(θ_ij) changing with the directions,
 ∂(R_b x_e)/∂X = −Σ_{e'} G'(cos θ_ee') F_e' ∂cos θ_ee'/∂X, so J is the exact Jacobian of the
@@ -50,8 +50,8 @@ def single_threaded_blas():
     """Context limiting BLAS to one thread (threadpoolctl).
 
     The dense solves here are small to moderate; multithreaded OpenBLAS on a 2-core
-    machine that is busy elsewhere (numba threads, other processes) was measured at
-    0.5 s for a 160×160 solve that takes 1 ms on one thread.
+    machine that is busy elsewhere (numba threads, other processes) can be hundreds of
+    times slower than one thread on these small solves.
     """
     if "ctl" not in _BLAS:
         from threadpoolctl import ThreadpoolController

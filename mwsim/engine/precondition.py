@@ -19,45 +19,32 @@ L-BFGS with a scalar H₀ crawls along; P amplifies them.
   contacts' Green coupling left out (it is what makes the outer problem many-body; P need
   only be close). Pairwise laws: k_c = −dF/dd of the law.
 * μ = MU_FRACTION · mean k_c regularises the soft directions instead of inverting them:
-  measured over eight yardstick starts at N = 1000 (harmonic packing re-relaxed under
-  Morse-Witten, force_tol 1e-10), mean L-BFGS steps 1413 with H₀ = γ I; with this P (CG
-  to 1e-3) and μ / mean k = 1e-3, 1e-2, 5e-2, 0.1, 0.3, 1: 6747 (one start did not
-  converge), 809, 352, 348, 547, 730 (docs/engine.md).
+  much smaller μ lets P stretch near-null directions without bound, much larger μ turns
+  P back into a scalar (docs/engine.md "The stiffness preconditioner").
 * μ_b = μ (1 + max(0, MU_COORDINATION − z_b)), z_b the loaded contacts of bubble b
   (walls included; MU_COORDINATION = 6, the isostatic mean of frictionless spheres): a
   bubble held by fewer contacts has soft directions of its own, along which P would
   stretch its residual by ~1/μ, and since every L-BFGS step is scaled so that its largest
-  bubble displacement stays under the cap, those few bubbles set the step of all the
-  others (N = 4096, seed 0: 56 % of the steps capped, by a median factor of 2.7–3.5 on
-  the plateau, the largest steps on bubbles with a median z of 5 against 8 overall).
-  MW yardstick re-relaxation, 32 starts at N = 4096: 1384 ± 669 → 1067 ± 362 steps (each
-  start's after / before: geometric mean 0.81, its log −0.21 ± 0.08; Wilcoxon p = 0.02);
-  at N = 1000, 32 starts, 442 ± 205 → 492 ± 238 (1.10, log +0.10 ± 0.07: not resolved);
-  N = 16 384 in docs/engine.md. ``mu_coordination=0`` is the uniform μ.
+  bubble displacement stays under the cap, those few bubbles would set the step of all
+  the others. ``mu_coordination=0`` is the uniform μ.
 * P is applied by block-Jacobi preconditioned conjugate gradients on K + M (SPD: μ_b > 0),
-  to a relative residual of CG_RTOL = 1e-2 (~10 iterations at N = 1000; in the engine over
-  the eight starts: 367 steps and 16.0 s in all, against 353 steps and 19.3 s at 1e-3),
-  matrix-free over the per-bubble contact lists: y_b = μ_b v_b + Σ_{e ∈ b}
-  k_e n_e (n_e · (v_b − v_{o(e)})), o(e) the partner bubble (none for a wall); each
-  iteration is three parallel passes over NCHUNK fixed blocks of bubbles, the same bits
-  for any thread count (:func:`stiffness_pcg`). Looser, 3e-2 and 5e-2 (64 starts at
-  N = 1000, 2026-12-22): the same steps and ~6 % less time, but at 4096 not resolved over
-  24 starts, and a truncated CG resolves the soft modes, which P is there to amplify,
-  last: kept at 1e-2 (docs/engine.md). A truncated
+  to a relative residual of CG_RTOL = 1e-2, matrix-free over the per-bubble contact
+  lists: y_b = μ_b v_b + Σ_{e ∈ b} k_e n_e (n_e · (v_b − v_{o(e)})), o(e) the partner
+  bubble (none for a wall); each iteration is three parallel passes over NCHUNK fixed
+  blocks of bubbles, the same bits for any thread count (:func:`stiffness_pcg`). A looser
+  CG resolves the soft modes, which P is there to amplify, last. A truncated
   CG iterate x_k from zero is the (K + M)-orthogonal projection of the exact solution onto
   the Krylov space, so vᵀ P v = x_kᵀ (K + M) x_k > 0: the steepest-descent fallback P r
   goes downhill; a two-loop direction that does not (p · r ≤ 0) drops the memory, as
   without P.
 * γ = sᵀy / yᵀ P y from the newest pair (Nocedal & Wright eq. 7.20 with H₀ = P; one more
-  application of P per step): scale-free, so P needs no absolute stiffness; γ = 1 took 382
-  steps and sᵀKs / sᵀy 463 (CG to 1e-3). P y and P q (the two-loop's vector) are one CG run
-  with two right-hand sides (:meth:`StiffnessPreconditioner.apply_many`): each iteration's
-  three parallel passes serve both, and each result has the bits of its own run.
+  application of P per step): scale-free, so P needs no absolute stiffness. P y and P q
+  (the two-loop's vector) are one CG run with two right-hand sides
+  (:meth:`StiffnessPreconditioner.apply_many`): each iteration's three parallel passes
+  serve both, and each result has the bits of its own run.
 
-P is rebuilt at every step from the last evaluation (a mean of 809 steps against 759 when
-kept for 50 steps, at μ = 1e-2 mean k: the same within the spread over starts), and held
-only between two evaluations: it adds nothing to the peak memory,
-which is inside the inner solve.
+P is rebuilt at every step from the last evaluation and held only between two
+evaluations: it adds nothing to the peak memory, which is inside the inner solve.
 """
 
 from __future__ import annotations

@@ -117,6 +117,7 @@ def relax(scene: Scene, model="morse-witten", options: RelaxOptions | None = Non
 
     Parameters
     ----------
+    scene : the :class:`mwsim.engine.state.Scene` to relax (positions R0).
     model : a law name — "morse-witten" (alias "mw"), "two-body", "harmonic", "hertz" or any
         registered law (``mwsim.models.LAWS``) — or a law object with its parameters,
         e.g. ``mwsim.models.get_law("harmonic", k=2.0)`` (docs/models.md).
@@ -149,7 +150,7 @@ def relax(scene: Scene, model="morse-witten", options: RelaxOptions | None = Non
         overlaps) — relaxed directly, such a start meets loaded contacts closer than 15°
         (ContactGeometryError) or no inner solution; ``prerelax="two-body"`` relaxes it in
         one call. From a relaxed harmonic packing it also saves MW steps at large N
-        (docs/engine.md, "The two-body continuation"; docs/benchmarks.md). The stage runs
+        (docs/engine.md, "The two-body continuation"). The stage runs
         on :class:`mwsim.engine.fire.FusedPairwiseForces` (see :func:`_prerelax`). The
         final state is an equilibrium of ``model``,
         in general another local minimum than without the stage. ``info["prerelax"]``
@@ -164,13 +165,15 @@ def relax(scene: Scene, model="morse-witten", options: RelaxOptions | None = Non
         trajectory frames, or continues from one, keeps the scene's numbering, so that its
         frames and restarts stay exact); True always (not with those three), False never.
         Only the rounding changes: the per-bubble gathers of every step stay in cache
-        (docs/engine.md, "Bubble order").
+        (docs/engine.md, "Threads, memory order and the heap").
+        Should the reordered run raise, relax runs again in the scene's numbering, whose
+        error then names the scene's bubbles.
     retain_heap : keep the memory each step frees for the next (glibc malloc settings,
         process-wide, :func:`mwsim.engine.heap.retain_freed_memory`; default True, the
         environment variable ``MWSIM_RETAIN_HEAP=0`` turns it off).
-        Should the reordered run raise, relax runs again in the scene's numbering, whose
-        error then names the scene's bubbles.
 
+    Notes
+    -----
     Raises ModelValidityError / ContactGeometryError when the law has no
     solution at some configuration (e.g. a crystal compressed past its turning point).
     Returns a :class:`RelaxResult`; ``converged`` False (with ``reason``) when the budget

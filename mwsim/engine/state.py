@@ -1,4 +1,4 @@
-r"""The state of a scene: bubbles, box, walls and body forces (issue 3 §1).
+r"""The state of a scene: bubbles, box, walls and body forces.
 
 Units: lengths in R0 (the reference radius, ``r0``, default 1), forces in γR0, energies
 in γR0² with γ = 1. ``bond`` is Bo = Δρ g R0²/γ.
