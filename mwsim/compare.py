@@ -22,6 +22,9 @@ from mwsim.errors import InputError
 
 @dataclass
 class Comparison:
+    """One scenario relaxed under several laws: per-law results, pressures (γ/R0),
+    convergence, and the contact-by-contact differences against the first law."""
+
     models: list
     reference: str
     per_bubble: dict          # model -> {quantity: (N,) array}
@@ -112,6 +115,7 @@ def compare_models(scenario, models) -> Comparison:
 
 
 def comparison_json(cmp: Comparison) -> dict:
+    """The ``mwsim compare --json`` object of ``cmp`` (lengths in the scene's unit, forces γR of each bubble)."""
     def arr(v):
         return [float(x) for x in np.asarray(v)]
 

@@ -43,6 +43,7 @@ CLI_MODELS = ("morse-witten", "two-body")
 
 
 def register(subparsers) -> None:
+    """Add ``mwsim capillary`` (the capillary closed forms, Bo → 0 and Appendix A) to the CLI."""
     p = subparsers.add_parser(
         "capillary", help="bubble train in a square capillary: forces vs length (MW, two-body)",
         description="Morse-Witten theory of a bubble train in a square capillary (Ginot et al., "
@@ -91,6 +92,7 @@ def _floats(text: str, flag: str) -> list[float]:
 
 
 def parse_confinements(text: str) -> list[float]:
+    """``--confinement``: comma-separated W_C/2R0 values (> 0)."""
     vals = _floats(text, "--confinement")
     bad = [v for v in vals if v <= 0.0]
     if bad:
@@ -99,6 +101,7 @@ def parse_confinements(text: str) -> list[float]:
 
 
 def parse_forces(text: str) -> list[float]:
+    """``--fb``: comma-separated f_B values (≥ 0, units γR0 of the bubble) or a range."""
     text = str(text).strip()
     if ":" in text and "," not in text:
         parts = text.split(":")
@@ -121,6 +124,7 @@ def parse_forces(text: str) -> list[float]:
 
 
 def parse_models(text: str) -> list[str]:
+    """``--model``: the laws with a capillary theory (morse-witten, two-body) or "all"."""
     from mwsim.models import canonical_model_name
     if str(text).strip().lower() == "all":
         return list(CLI_MODELS)
@@ -260,6 +264,7 @@ def _finite_or_none(obj):
 # ---------------------------------------------------------------------------
 
 def format_table(obj: dict) -> str:
+    """The text table of one confinement's curve (f_B, L_B/2R0, wall forces; γR0, R0)."""
     grav = bool(obj["points"]) and "f_Ct" in obj["points"][0]
     head = (f"# {obj['model']}, W_C/2R0 = {obj['confinement']:g}, Bo = {obj['bond']:g}, "
             f"tilt = {obj['tilt_deg']:g}°" + (" (isolated bubble)" if obj["isolated"] else ""))
@@ -272,6 +277,7 @@ def format_table(obj: dict) -> str:
 
 
 def run(args) -> int:
+    """Compute, print and optionally plot the closed forms for ``args``; exit status 0 or 2."""
     confinements = parse_confinements(args.confinement)
     models = parse_models(args.model)
     gravity = _check_gravity(args)

@@ -6,6 +6,7 @@ import json
 
 
 def register(sub):
+    """Add ``mwsim compare`` (one scenario relaxed under several laws, compared) to the CLI."""
     p = sub.add_parser("compare", help="run one scenario under several models and compare",
                        description="Relax the scenario's scene under each model (the first is "
                                    "the reference) and report per-bubble and per-contact "
@@ -19,6 +20,7 @@ def register(sub):
 
 
 def main(args) -> int:
+    """Compare the laws of ``args.models`` on the scenario; exit status 0, or 2 for bad input."""
     from mwsim.compare import comparison_figure, comparison_json, comparison_table, compare_models
     from mwsim.scenes.schema import load
 

@@ -7,6 +7,7 @@ import sys
 
 
 def register(sub):
+    """Add ``mwsim run`` (a scenario file: relax, write the trajectory, report) to the CLI."""
     p = sub.add_parser("run", help="run a scenario file (TOML)",
                        description="Build the scene of a scenario file, relax it, write its "
                                    "trajectory and report. Exit status 0 when converged (also "
@@ -24,6 +25,7 @@ def register(sub):
 
 
 def main(args) -> int:
+    """Run the scenario of ``args``; exit status 0, or 2 for bad input or no solution."""
     from mwsim.runner import outcome_json, run_scenario, summary_text
     from mwsim.scenes.schema import load
 

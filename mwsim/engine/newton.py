@@ -443,6 +443,9 @@ def mw_newton_step(ev, n_bubbles: int, mu: float, cache: dict | None = None) -> 
 
 @dataclass
 class NewtonResult:
+    """Outcome of :func:`newton_relax`: positions (N, 3) R0, converged, reason, Newton
+    iterations, and the residual history (γR0, one value per accepted iterate)."""
+
     positions: np.ndarray
     converged: bool
     reason: str
