@@ -166,32 +166,26 @@ def find_contacts(positions, radii, box, walls=None, margin=0.0, pairs=None) -> 
     if a.size and (a.min() < 0 or b.max() >= pos.shape[0]):
         raise InputError(f"pairs name bubbles outside 0..{pos.shape[0] - 1}")
     a, b, s = _sorted_unique(a, b, s)
-    dr, dist = pair_geometry(pos, box, a, b, s)
-    gap = dist - rad[a] - rad[b]
-    keep = gap < margin
-    a, b, s, dr, dist, gap = a[keep], b[keep], s[keep], dr[keep], dist[keep], gap[keep]
-    if np.any(dist <= 0):
-        k = int(np.flatnonzero(dist <= 0)[0])
+    return _table_of(pos, rad, box, walls, margin, a, b, s)
+
+
+def _table_of(pos, rad, box, walls, margin, a, b, s) -> ContactSet:
+    """The contacts among the canonical, sorted candidates (a, b, s) and the walls, by the
+    engine's contact-table kernel (:func:`mwsim.geometry.contact_table._contacts_kernel`:
+    one contact finder for both), in int64 with the walls after the pairs."""
+    from mwsim.geometry.contact_table import _contacts_kernel
+
+    wpts = np.ascontiguousarray(walls.points, np.float64).reshape(-1, 3)
+    wnrm = np.ascontiguousarray(walls.normals, np.float64).reshape(-1, 3)
+    out = _contacts_kernel(np.ascontiguousarray(pos, np.float64),
+                           np.ascontiguousarray(rad, np.float64), a, b,
+                           np.ascontiguousarray(s, np.int64),
+                           np.ascontiguousarray(box.lengths, np.float64), wpts, wnrm,
+                           margin, np.zeros(0), np.empty(0, np.int64))
+    ca, cb, cw, csh, nrm, dist, gap, coincident = out[:8]
+    if coincident >= 0:
+        k = int(coincident)
         raise InputError(f"bubbles {int(a[k])} and {int(b[k])} (shift {s[k].tolist()}) have "
                          f"coincident centres; contact direction undefined")
-    normal = dr / dist[:, None]
-    wa = np.empty(0, np.int64)
-    ww = np.empty(0, np.int64)
-    wdist = np.empty(0)
-    if len(walls) and pos.shape[0]:
-        dmat = walls.distances(pos)                 # (N, W)
-        wgap = dmat - rad[:, None]
-        wa, ww = np.nonzero(wgap < margin)          # row-major: sorted by (a, wall)
-        wa = wa.astype(np.int64)
-        ww = ww.astype(np.int64)
-        wdist = dmat[wa, ww]
-    nw = wa.size
-    return ContactSet(
-        a=np.concatenate([a, wa]),
-        b=np.concatenate([b, -np.ones(nw, np.int64)]),
-        wall=np.concatenate([-np.ones(a.size, np.int64), ww]),
-        shift=np.concatenate([s, np.zeros((nw, 3), np.int64)]),
-        normal=np.concatenate([normal, -walls.normals[ww] if nw else np.empty((0, 3))]),
-        distance=np.concatenate([dist, wdist]),
-        gap=np.concatenate([gap, wdist - rad[wa]]),
-    )
+    return ContactSet(ca.astype(np.int64), cb.astype(np.int64), cw.astype(np.int64),
+                      csh.astype(np.int64), nrm, dist, gap)
