@@ -1,8 +1,8 @@
 r"""The Morse-Witten (MW) many-body contact law for one bubble, and many bubbles.
 
 Units: lengths in units of the bubble radius R, forces in γR, energies in γR².
-All equation labels refer to Ginot et al., "Juggling bubbles in square capillaries"
-(``shared/seed``); see docs/theory.md.
+All equation labels refer to Ginot et al., "Juggling bubbles in square capillaries";
+see docs/theory.md.
 
 Interaction law (eq. ``interactionlaw``), for contacts i = 1..k of one bubble with
 unit directions n_i and forces f_i ≥ 0::
@@ -20,8 +20,9 @@ with Hessian ∇²Φ = diag(s'(f_i)) − G, negative definite while the model is
 Given targets x, the forces maximise Ψ(f) = Φ(f) − f·x over f ≥ 0; the maximum is the
 deformation energy E(x) = Φ(f*) − f*·x with dE/dx_i = −f_i (Legendre transform).
 
-Everything hot is a numba kernel (``cache=True``); all kernels that call each other
-live in this one module so numba's on-disk cache never goes stale across modules.
+Everything hot is a numba kernel (``cache=True``; docs/numba-cache.md says how its
+on-disk cache is kept in step with the sources). The Cholesky factorisation of the
+per-bubble blocks is :mod:`mwsim.models.linalg`'s, shared with the engine's inner solve.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from numba import njit, prange, vectorize
 
 from mwsim.errors import (ContactGeometryError, ConvergenceError, InputError, ModelValidityError,
                           ValidityWarning)
+from mwsim.models.linalg import cholesky_in_place, cholesky_solve, next_shift
 
 PI = math.pi
 #: Λ = 8π e^(−5/6): s(f) = (f/4π) ln(f/Λ) (paper, Appendix A).
@@ -50,10 +52,20 @@ MIN_CONTACT_ANGLE_DEG = 15.0
 #: Nominal upper bound of the law's validity: forces above it are reported.
 F_VALID = 1.0
 
-# status codes shared by the kernels
+#: Force f (units γR of the bubble) past which a solve declares a runaway, no bounded
+#: maximiser near the loading branch: 50 F_TURN, far beyond the turning point.
+F_RUNAWAY = 50.0 * F_TURN
+
+# status codes of the solves (one bubble here, all contacts in mwsim.engine.inner)
+#: converged, and ∇²Φ is negative definite on the loaded contacts
 OK = 0
+#: the iteration budget ran out
 MAXITER = 1
+#: ∇²Φ is not negative definite on the loaded contacts at the solution: no solution
+#: within the model
 NOT_DEFINITE = 2
+#: forces past F_RUNAWAY: no bounded maximiser, no solution within the model
+RUNAWAY = 3
 
 
 # ---------------------------------------------------------------------------
@@ -230,34 +242,12 @@ def bubble_hessian(f, Gm):
 
 @njit(cache=True)
 def _cholesky_neg(H, idx, n, L):
-    """Cholesky of −H restricted to idx[:n], written to L[:n,:n]; False if not SPD."""
+    """Cholesky of −H restricted to idx[:n], written to L[:n,:n]; False if not SPD
+    (:func:`mwsim.models.linalg.cholesky_in_place` of the gathered block)."""
     for a in range(n):
         for b in range(a + 1):
-            acc = -H[idx[a], idx[b]]
-            for c in range(b):
-                acc -= L[a, c] * L[b, c]
-            if a == b:
-                if not (acc > 0.0):
-                    return False
-                L[a, a] = math.sqrt(acc)
-            else:
-                L[a, b] = acc / L[b, b]
-    return True
-
-
-@njit(cache=True)
-def _chol_solve(L, n, rhs, out):
-    """Solve (L Lᵀ) out = rhs for the leading n×n block."""
-    for a in range(n):
-        acc = rhs[a]
-        for c in range(a):
-            acc -= L[a, c] * out[c]
-        out[a] = acc / L[a, a]
-    for a in range(n - 1, -1, -1):
-        acc = out[a]
-        for c in range(a + 1, n):
-            acc -= L[c, a] * out[c]
-        out[a] = acc / L[a, a]
+            L[a, b] = -H[idx[a], idx[b]]
+    return cholesky_in_place(L, n)
 
 
 @njit(cache=True)
@@ -356,7 +346,7 @@ def solve_bubble_kernel(Gm, x, f, tol, maxiter):
         shift = 0.0
         ok = _cholesky_neg(H, idx, n, L)
         while not ok:
-            shift = 1e-3 if shift == 0.0 else 10.0 * shift
+            shift = next_shift(shift)
             for a in range(n):
                 H[idx[a], idx[a]] -= shift
             ok = _cholesky_neg(H, idx, n, L)
@@ -364,7 +354,7 @@ def solve_bubble_kernel(Gm, x, f, tol, maxiter):
                 return NOT_DEFINITE, it
         for a in range(n):
             rhs[a] = g[idx[a]]
-        _chol_solve(L, n, rhs, sol)          # d_F = (−H_FF)^{-1} g_F (ascent)
+        cholesky_solve(L, n, rhs, sol)       # d_F = (−H_FF)^{-1} g_F (ascent)
         for i in range(k):
             d[i] = 0.0
         for a in range(n):
@@ -396,7 +386,7 @@ def solve_bubble_kernel(Gm, x, f, tol, maxiter):
             f[i] = ft[i]
         # runaway past the turning point: no bounded maximiser near the loading branch
         for i in range(k):
-            if f[i] > 50.0 * F_TURN:
+            if f[i] > F_RUNAWAY:
                 return NOT_DEFINITE, it
     return MAXITER, maxiter
 
