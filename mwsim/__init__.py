@@ -7,6 +7,8 @@ dependencies (h5py, matplotlib, pyvista, dask) are imported only where used.
 from __future__ import annotations
 
 from mwsim._lazy import lazy_getattr
+from mwsim._numba_cache import configure_numba_cache
+configure_numba_cache()
 
 __version__ = "0.1.0"
 
