@@ -42,7 +42,11 @@ def _restart_h(F, rs, nr, a, c0):
 
 @njit(cache=True)
 def restart_force(rs, nr, a, c0):
-    """Root F > 0 of h(F) = 0 given h(0) = c0 > 0 (h decreasing on (0, R_min Λ/e))."""
+    """Root F > 0 (γR0) of h(F) = Σ_i R_i s(F/R_i) + a F + c0 = 0 given h(0) = c0 > 0
+    (a length, R0), h decreasing on (0, R_min Λ/e): the exact 1-D maximiser of Π* along
+    one contact. ``rs[:nr]``: the radii (R0) of the contact's one or two entries'
+    bubbles; ``a`` (R0/(γR0)): −G between a self-image contact's two entries, else 0.
+    R_min F_TURN when h does not change sign below it."""
     rmin = rs[0]
     for i in range(nr):
         rmin = min(rmin, rs[i])

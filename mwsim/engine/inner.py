@@ -175,14 +175,18 @@ def _final_status(offsets, entry_contact, G, hd, gofs, F, free, shifts, kmax):
 @njit(cache=True)
 def solve_kernel(offsets, entry_contact, entry_bubble, rows, index, sign, c_ent, radii,
                  gaps, F, tol, maxiter, cg_rtol, xe, pot):
-    """Maximise Π* under F ≥ 0 (see module docstring). ``F`` is the warm start, in place.
+    """Maximise Π* under F ≥ 0 (see module docstring). ``F`` (m,), forces in γR0, is the
+    warm start and the result, in place; radii (N,) and gaps (m,) in R0, ``tol`` on the
+    projected gradient in R0.
 
-    Entry directions from (rows, index, sign) (:func:`_direction`). On return ``xe`` (E,) holds x of every entry and ``pot`` (N,) R_b² Φ_b at the final F.
+    Entry directions from (rows, index, sign) (:func:`_direction`). On return ``xe`` (E,)
+    holds x of every entry (units of its bubble's radius) and ``pot`` (N,) R_b² Φ_b
+    (γR0²) at the final F.
     Returns (status, iterations, bad_bubble, cg_iterations_total, cos_max), cos_max the
     largest cos θ between two entries of one bubble (see :func:`green_blocks`).
     status: OK, MAXITER, NOT_DEFINITE (∇²Φ_b of bubble bad_bubble is not negative
-    definite on its loaded contacts at the solution) or RUNAWAY (forces past the
-    turning point: no bounded maximiser, i.e. no solution within the model).
+    definite on its loaded contacts at the solution) or RUNAWAY (forces past F_RUNAWAY
+    R_b: no bounded maximiser, i.e. no solution within the model).
     """
     m = F.shape[0]
     ne = entry_contact.shape[0]
@@ -308,7 +312,9 @@ def contact_entries(offsets, entry_contact, m):
 
 @njit(cache=True)
 def close_loaded_pair(offsets, entry_contact, rows, index, sign, F, cos_min):
-    """First (bubble, entry i, entry j, cos) of two LOADED contacts closer than the limit."""
+    """First (bubble, entry i, entry j, cos θ_ij) of two LOADED contacts (F > 0) of one
+    bubble whose directions are closer than the limit, cos θ_ij > ``cos_min``
+    (dimensionless); (−1, −1, −1, 1.0) if none."""
     nb = offsets.shape[0] - 1
     for b in range(nb):
         lo = offsets[b]
@@ -325,7 +331,6 @@ def close_loaded_pair(offsets, entry_contact, rows, index, sign, F, cos_min):
                 if c > cos_min:
                     return b, i, j, c
     return -1, -1, -1, 1.0
-
 
 
 # ---------------------------------------------------------------------------
@@ -353,7 +358,8 @@ class InnerSolution:
 class InnerProblem:
     """The CSR description of a packing's contacts for the inner solve.
 
-    radii (N,); offsets (N+1,); entry_contact (E,); gaps (m,) δ_c; the unit direction of
+    radii (N,) in R0; offsets (N+1,); entry_contact (E,); gaps (m,) δ_c in R0 (centre
+    distance minus the radii; negative: overlapping); the unit direction of
     each entry from its bubble's centre toward the contact, given either as ``entry_dir``
     (E, 3) or, as the engine does, by the contacts' normals ``contact_normal`` (m, 3) and
     ``entry_sign`` (E,) (+1 on a contact's bubble a, −1 on its b: the direction is
@@ -411,9 +417,12 @@ class InnerProblem:
 
     @property
     def n_contacts(self) -> int:
+        """Number of contacts m."""
         return int(self.gaps.shape[0])
 
     def global_contacts_of(self, bubble: int) -> tuple[int, ...]:
+        """Indices of the contacts of ``bubble``, in its CSR order (a self-image contact
+        twice)."""
         lo, hi = self.offsets[bubble], self.offsets[bubble + 1]
         return tuple(int(c) for c in self.entry_contact[lo:hi])
 
@@ -423,7 +432,9 @@ def solve_contact_forces(problem: InnerProblem, F0=None, *, tol: float | None = 
     """All contact forces of a packing at fixed centroids (Morse-Witten, docs/engine.md).
 
     ``F0`` warm start (m,) in γR0 (default zeros). ``tol``: projected-gradient tolerance,
-    a length (default 1e-13 · max R). Raises ModelValidityError (naming the bubble and its
+    a length in R0 (default 1e-13 · max R). ``maxiter`` Newton iterations at most;
+    ``cg_rtol`` the smallest relative CG residual of a Newton step. Returns the forces, x
+    of every entry and the energies (:class:`InnerSolution`). Raises ModelValidityError (naming the bubble and its
     global contact indices) when no solution exists within the model, ContactGeometryError
     when two loaded contacts of one bubble are closer than MIN_CONTACT_ANGLE_DEG (15°),
     ConvergenceError when the iteration budget runs out.

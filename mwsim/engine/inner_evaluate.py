@@ -165,7 +165,8 @@ def _evaluate(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F, ga
 
 @njit(cache=True)
 def _bubble_energies(offsets, entry_contact, radii, F, xe, pot):
-    """R_b² E_b = R_b² Φ_b − Σ_e F_e R_b x_e per bubble (the Legendre transform E = Φ − f·x; γR0²)."""
+    """R_b² E_b = R_b² Φ_b − Σ_e F_e R_b x_e per bubble (γR0²; the Legendre transform
+    E = Φ − f·x of eq. interactionlaw's potential)."""
     nb = offsets.shape[0] - 1
     be = np.empty(nb)
     for b in range(nb):

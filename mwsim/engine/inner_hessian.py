@@ -225,7 +225,9 @@ def _neg_hess_diagonal(offsets, c_ent, entry_bubble, G, gofs, hd, shifts, diag):
 def pcg(offsets, entry_contact, c_ent, entry_bubble, G, gofs, hd, shifts, free, rhs, out,
         rtol, maxiter):
     """Solve −(H + shifts)_FF out = rhs_F by Jacobi-preconditioned CG (``rhs`` is read on
-    the free contacts only; ``out`` is 0 elsewhere); returns iterations, or
+    the free contacts only; ``out`` is 0 elsewhere): the Newton direction in γR0 for a
+    gradient rhs = g in R0. Stops at a largest residual ≤ ``rtol`` × the largest |rhs_F|
+    or after ``maxiter`` iterations. Returns iterations, or
     −1 − (iterations done) when it meets a non-positive diagonal or curvature p·q ≤ 0
     (``out`` then holds the last iterate). The preconditioned residual z = r/diag is
     formed on the fly, not stored."""

@@ -74,7 +74,8 @@ RUNAWAY = 3
 
 @vectorize(["float64(float64)"], cache=True)
 def s(f):
-    """Self term s(f) = f/(24π) [5 + 6 ln(f/8π)] of eq. interactionlaw; s(0) = 0."""
+    """Self term s(f) = f/(24π) [5 + 6 ln(f/8π)] of eq. interactionlaw (f in γR, s in R);
+    s(0) = 0."""
     if f <= 0.0:
         return 0.0
     return f / (4.0 * PI) * math.log(f / LAMBDA)
@@ -82,7 +83,8 @@ def s(f):
 
 @vectorize(["float64(float64)"], cache=True)
 def s_prime(f):
-    """ds/df = [ln(f/Λ) + 1]/(4π); −∞ at f = 0 (contacts are infinitely soft at onset)."""
+    """ds/df = [ln(f/Λ) + 1]/(4π) (f in γR, s' in 1/γ); −∞ at f = 0 (contacts are
+    infinitely soft at onset)."""
     if f <= 0.0:
         return -math.inf
     return (math.log(f / LAMBDA) + 1.0) / (4.0 * PI)
@@ -90,7 +92,8 @@ def s_prime(f):
 
 @vectorize(["float64(float64)"], cache=True)
 def phi(f):
-    """φ(f) = f² [1 + 3 ln(f/8π)] / (24π), the antiderivative of s with φ(0) = 0."""
+    """φ(f) = f² [1 + 3 ln(f/8π)] / (24π), the antiderivative of s with φ(0) = 0 (f in γR,
+    φ in γR²)."""
     if f <= 0.0:
         return 0.0
     return f * f * (1.0 + 3.0 * math.log(f / (8.0 * PI))) / (24.0 * PI)
@@ -98,7 +101,8 @@ def phi(f):
 
 @njit(cache=True)
 def s_terms(f):
-    """(s(f), s'(f), φ(f)) for f > 0 with one logarithm: with L = ln(f/Λ),
+    """(s(f), s'(f), φ(f)) for f > 0 (γR; units R, 1/γ, γR²) with one logarithm: with
+    L = ln(f/Λ),
     s = f L/(4π), s' = (L + 1)/(4π) and, since ln(f/8π) = L − 5/6 (Λ = 8π e^(−5/6)),
     φ = f² (3L − 3/2)/(24π). The inner solve needs all three at every entry of every
     evaluation; three calls cost three logarithms."""
@@ -114,7 +118,8 @@ def s_terms_of_log(f, L):
 
 @vectorize(["float64(float64)"], cache=True)
 def green_cos(c):
-    """G as a function of c = cos θ: −1/(4π)[1/2 + 4c/3 + c ln((1 − c)/2)] (eq. green).
+    """G as a function of c = cos θ: −1/(4π)[1/2 + 4c/3 + c ln((1 − c)/2)] (eq. green;
+    dimensionless, a displacement in R per force in γR).
 
     Uses sin²(θ/2) = (1 − cos θ)/2. Diverges (+∞) as c → 1.
     """
@@ -132,7 +137,7 @@ def green(theta):
 
 @njit(cache=True)
 def s_inverse(t):
-    """Force f ∈ [0, Λ/e] on the loading branch with s(f) = t (t ≤ 0).
+    """Force f ∈ [0, Λ/e] (γR) on the loading branch with s(f) = t (t ≤ 0, in R).
 
     t ≥ 0 gives 0 (no load); t below the minimum s(Λ/e) = −Λ/(4πe) gives Λ/e
     (the turning point: no solution on the branch). Safeguarded Newton in ln f.
@@ -173,7 +178,8 @@ def s_inverse(t):
 
 @njit(cache=True)
 def green_matrix(normals):
-    """k×k matrix G_ij = G(θ_ij) between unit contact directions; zero diagonal."""
+    """k×k matrix G_ij = G(θ_ij) (eq. green, dimensionless) between unit contact
+    directions ``normals`` (k, 3); zero diagonal."""
     k = normals.shape[0]
     Gm = np.zeros((k, k))
     for i in range(k):
@@ -206,7 +212,7 @@ def closest_pair(normals):
 
 @njit(cache=True)
 def bubble_potential(f, Gm):
-    """Φ(f) = Σ φ(f_i) − ½ Σ_{i≠j} G_ij f_i f_j for one bubble."""
+    """Φ(f) = Σ φ(f_i) − ½ Σ_{i≠j} G_ij f_i f_j for one bubble (f in γR, Φ in γR²)."""
     k = f.shape[0]
     tot = 0.0
     for i in range(k):
@@ -218,7 +224,7 @@ def bubble_potential(f, Gm):
 
 @njit(cache=True)
 def bubble_displacements(f, Gm):
-    """x = ∇Φ(f): x_i = s(f_i) − Σ_{j≠i} G_ij f_j (eq. interactionlaw)."""
+    """x = ∇Φ(f): x_i = s(f_i) − Σ_{j≠i} G_ij f_j (eq. interactionlaw; f in γR, x in R)."""
     k = f.shape[0]
     x = np.empty(k)
     for i in range(k):
@@ -232,7 +238,8 @@ def bubble_displacements(f, Gm):
 
 @njit(cache=True)
 def bubble_hessian(f, Gm):
-    """∇²Φ = diag(s'(f_i)) − G (entries for f_i = 0 have −∞ on the diagonal)."""
+    """∇²Φ = diag(s'(f_i)) − G (units 1/γ; entries for f_i = 0 have −∞ on the
+    diagonal)."""
     k = f.shape[0]
     H = -Gm.copy()
     for i in range(k):
@@ -252,7 +259,8 @@ def _cholesky_neg(H, idx, n, L):
 
 @njit(cache=True)
 def is_negative_definite(f, Gm):
-    """True when ∇²Φ restricted to loaded contacts (f_i > 0) is negative definite."""
+    """True when ∇²Φ restricted to loaded contacts (f_i > 0, γR) is negative definite
+    (a Cholesky of −∇²Φ, :mod:`mwsim.models.linalg`)."""
     k = f.shape[0]
     idx = np.empty(k, dtype=np.int64)
     n = 0
@@ -279,7 +287,8 @@ def _objective(f, Gm, x):
 
 @njit(cache=True)
 def projected_gradient_norm(f, g):
-    """max_i |P(g)_i| under f ≥ 0: g_i where f_i > 0, max(g_i, 0) at the bound f_i = 0."""
+    """max_i |P(g)_i| under f ≥ 0: g_i where f_i > 0, max(g_i, 0) at the bound f_i = 0
+    (in the units of g: a length for the MW solves)."""
     m = 0.0
     for i in range(f.shape[0]):
         gi = g[i] if f[i] > 0.0 else max(g[i], 0.0)
@@ -290,7 +299,7 @@ def projected_gradient_norm(f, g):
 
 @njit(cache=True)
 def solve_bubble_kernel(Gm, x, f, tol, maxiter):
-    """Forces f ≥ 0 of one bubble with x_i = ∇Φ_i(f) on loaded contacts.
+    """Forces f ≥ 0 (γR) of one bubble with x_i = ∇Φ_i(f) (R) on loaded contacts.
 
     Maximises the concave Ψ(f) = Φ(f) − f·x under f ≥ 0 by projected Newton with an
     Armijo arc search; a contact at f = 0 whose gradient asks for load is started by
@@ -395,7 +404,9 @@ def solve_bubble_kernel(Gm, x, f, tol, maxiter):
 def solve_bubbles_kernel(offsets, normals, x, f, tol, maxiter, status, iters):
     """Per-bubble solve for many independent bubbles (CSR layout, parallel over bubbles).
 
-    Contacts of bubble b are rows offsets[b]:offsets[b+1] of ``normals``/``x``/``f``.
+    Contacts of bubble b are rows offsets[b]:offsets[b+1] of ``normals``/``x``/``f``
+    (x in R, f in γR, in place); ``status``, ``iters`` (nb,) as :func:`solve_bubble_kernel`
+    returns them.
     """
     nb = offsets.shape[0] - 1
     for b in prange(nb):
@@ -415,7 +426,7 @@ def solve_bubbles_kernel(offsets, normals, x, f, tol, maxiter, status, iters):
 
 @njit(cache=True, parallel=True)
 def potentials_kernel(offsets, normals, f, out_phi, out_x):
-    """Φ_b and x = ∇Φ_b for many bubbles (CSR layout)."""
+    """Φ_b (γR²) and x = ∇Φ_b (R) for many bubbles (CSR layout, f in γR)."""
     nb = offsets.shape[0] - 1
     for b in prange(nb):
         lo = offsets[b]
@@ -431,7 +442,7 @@ def potentials_kernel(offsets, normals, f, out_phi, out_x):
 
 @njit(cache=True)
 def free_surface_kernel(normals, f, directions):
-    """r(n)/R = 1 − Σ_j G(θ(n, n_j)) f_j for each row of ``directions``."""
+    """r(n)/R = 1 − Σ_j G(θ(n, n_j)) f_j (f in γR) for each row of ``directions``."""
     m = directions.shape[0]
     k = normals.shape[0]
     r = np.empty(m)
@@ -462,7 +473,8 @@ def _as_normals(normals) -> np.ndarray:
 
 def check_contact_angles(normals, bubble: int | None = None,
                          min_angle_deg: float = MIN_CONTACT_ANGLE_DEG) -> None:
-    """Raise ContactGeometryError when two contact directions are closer than ``min_angle_deg``."""
+    """Raise ContactGeometryError when two contact directions are closer than
+    ``min_angle_deg`` (degrees)."""
     n = _as_normals(normals)
     if n.shape[0] < 2:
         return
@@ -478,19 +490,19 @@ def check_contact_angles(normals, bubble: int | None = None,
 
 
 def potential(normals, f) -> float:
-    """Φ(f) of one bubble (energy-like potential whose gradient is x)."""
+    """Φ(f) of one bubble (γR²; the potential whose gradient is x), f in γR."""
     n = _as_normals(normals)
     return float(bubble_potential(np.asarray(f, dtype=np.float64), green_matrix(n)))
 
 
 def displacements(normals, f) -> np.ndarray:
-    """x_i = s(f_i) − Σ_{j≠i} G(θ_ij) f_j, eq. interactionlaw (units of R)."""
+    """x_i = s(f_i) − Σ_{j≠i} G(θ_ij) f_j, eq. interactionlaw (x in R, f in γR)."""
     n = _as_normals(normals)
     return bubble_displacements(np.asarray(f, dtype=np.float64), green_matrix(n))
 
 
 def hessian(normals, f) -> np.ndarray:
-    """∇²Φ = diag(s'(f)) − G of one bubble."""
+    """∇²Φ = diag(s'(f)) − G of one bubble (units 1/γ), f in γR."""
     n = _as_normals(normals)
     return bubble_hessian(np.asarray(f, dtype=np.float64), green_matrix(n))
 
@@ -505,7 +517,8 @@ def deformation_energy(normals, x, f=None) -> float:
 
 
 def free_surface(normals, f, directions) -> np.ndarray:
-    """Free-surface radius r(n)/R = 1 − Σ_j G(θ(n, n_j)) f_j in each direction.
+    """Free-surface radius r(n)/R = 1 − Σ_j G(θ(n, n_j)) f_j in each direction (f in γR,
+    r/R dimensionless).
 
     Valid away from contacts only: within about √(f_j/2π) of contact j the true surface
     is the flat contact (see mwsim.views for drawing).
@@ -595,7 +608,8 @@ def solve_bubbles(offsets, normals, x, f0=None, *, tol: float = 1e-13, maxiter: 
     """Vectorised :func:`solve_bubble` over independent bubbles in CSR layout.
 
     ``offsets`` (nb+1,) int: contacts of bubble b are rows offsets[b]:offsets[b+1]
-    of ``normals`` (m, 3) and ``x`` (m,). Returns the forces (m,). Errors name the bubble.
+    of ``normals`` (m, 3) and ``x`` (m,) (in R). Returns the forces (m,) in γR. Errors name
+    the bubble.
     """
     offsets = np.ascontiguousarray(offsets, dtype=np.int64)
     n = np.ascontiguousarray(_as_normals(normals))
@@ -626,7 +640,8 @@ def solve_bubbles(offsets, normals, x, f0=None, *, tol: float = 1e-13, maxiter: 
 
 
 def potentials(offsets, normals, f):
-    """(Φ_b per bubble, x per contact) for many bubbles in CSR layout."""
+    """(Φ_b per bubble in γR², x per contact in R) for many bubbles in CSR layout, f in
+    γR."""
     offsets = np.ascontiguousarray(offsets, dtype=np.int64)
     n = np.ascontiguousarray(_as_normals(normals))
     f = np.ascontiguousarray(f, dtype=np.float64)
