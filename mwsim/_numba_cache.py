@@ -56,6 +56,12 @@ def cache_base() -> Path:
     return base / "mwsim" / "numba"
 
 
+def _temporary_base() -> Path:
+    """Fallback for :func:`cache_base`: ``<temporary directory>/mwsim-numba-<uid>``."""
+    user = getattr(os, "getuid", lambda: "user")()
+    return Path(tempfile.gettempdir()) / f"mwsim-numba-{user}"
+
+
 def _writable_dir(path: Path) -> bool:
     """Create ``path`` if needed; whether files can be written there."""
     try:
@@ -102,8 +108,11 @@ def hashed_cache_dir(root: str | os.PathLike | None = None) -> Path:
     that base is not writable. Created, and its use recorded (its time stamp)."""
     root = Path(__file__).parent if root is None else Path(root)
     digest = source_hash(root)
-    user = getattr(os, "getuid", lambda: "user")()
-    for base in (cache_base(), Path(tempfile.gettempdir()) / f"mwsim-numba-{user}"):
+    try:
+        bases = (cache_base(), _temporary_base())
+    except RuntimeError:                # no home directory
+        bases = (_temporary_base(),)
+    for base in bases:
         path = base / digest
         if _writable_dir(path):
             try:
@@ -128,11 +137,15 @@ def configure_numba_cache() -> str:
     """Point numba's cache at :func:`hashed_cache_dir` unless the user set
     ``NUMBA_CACHE_DIR``; returns the folder in use. Sets the environment variable (read
     when numba is imported, and by subprocesses) and, where numba is already imported,
-    ``numba.config.CACHE_DIR`` as well. Does not import numba."""
+    ``numba.config.CACHE_DIR`` as well. Does not import numba. Where no folder can be
+    created at all, numba's own default (``__pycache__``) stays and "" is returned."""
     user = user_cache_dir()
     if user is not None:
         return user
-    path = str(hashed_cache_dir())
+    try:
+        path = str(hashed_cache_dir())
+    except OSError:
+        return ""
     os.environ["NUMBA_CACHE_DIR"] = path
     os.environ[_OWN_MARK] = path
     config = sys.modules.get("numba.core.config")

@@ -193,7 +193,8 @@ def _local_finish(offsets, entry_contact, c_ent, entry_bubble, G, gofs, radii, F
     (eq. interactionlaw), so g of their contacts by −G_e'e ΔF; those above ``target``
     join the queue. g is kept up to date incrementally. ``touched`` (N,) int32: on return
     touched[:n] lists the n bubbles whose forces changed (n is the second value returned),
-    all the caller has to evaluate again (:func:`_evaluate_bubbles`)."""
+    all the caller has to evaluate again
+    (:func:`mwsim.engine.inner_evaluate._evaluate_bubbles`)."""
     m = F.shape[0]
     queue = np.empty(m, dtype=np.int32)
     queued = np.zeros(m, dtype=np.bool_)

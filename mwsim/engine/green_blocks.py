@@ -101,8 +101,8 @@ def _packed_cosines(offsets, rows, index, sign):
 
 @njit(cache=True)
 def _split_half_gap(C, lo, n, xf, xi, kf):
-    """:func:`_split_exponent` of x = (1 − c_j)/2, c_j = max(C[lo + j], −1). x is normal
-    for c ≤ _COS_CLAMP (x ≥ 7.6e-11)."""
+    """:func:`mwsim.engine.vector_log._split_exponent` of x = (1 − c_j)/2,
+    c_j = max(C[lo + j], −1). x is normal for c ≤ _COS_CLAMP (x ≥ 7.6e-11)."""
     for j in range(n):
         xf[j] = 0.5 * (1.0 - max(C[lo + j], -1.0))
     _split_exponent(xf, xi, kf, n)

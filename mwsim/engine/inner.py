@@ -179,11 +179,12 @@ def solve_kernel(offsets, entry_contact, entry_bubble, rows, index, sign, c_ent,
     warm start and the result, in place; radii (N,) and gaps (m,) in R0, ``tol`` on the
     projected gradient in R0.
 
-    Entry directions from (rows, index, sign) (:func:`_direction`). On return ``xe`` (E,)
-    holds x of every entry (units of its bubble's radius) and ``pot`` (N,) R_b² Φ_b
-    (γR0²) at the final F.
+    Entry directions from (rows, index, sign) (:func:`mwsim.engine.green_blocks._direction`).
+    On return ``xe`` (E,) holds x of every entry (units of its bubble's radius) and
+    ``pot`` (N,) R_b² Φ_b (γR0²) at the final F.
     Returns (status, iterations, bad_bubble, cg_iterations_total, cos_max), cos_max the
-    largest cos θ between two entries of one bubble (see :func:`green_blocks`).
+    largest cos θ between two entries of one bubble
+    (:func:`mwsim.engine.green_blocks.green_blocks`).
     status: OK, MAXITER, NOT_DEFINITE (∇²Φ_b of bubble bad_bubble is not negative
     definite on its loaded contacts at the solution) or RUNAWAY (forces past F_RUNAWAY
     R_b: no bounded maximiser, i.e. no solution within the model).
@@ -434,10 +435,12 @@ def solve_contact_forces(problem: InnerProblem, F0=None, *, tol: float | None = 
     ``F0`` warm start (m,) in γR0 (default zeros). ``tol``: projected-gradient tolerance,
     a length in R0 (default 1e-13 · max R). ``maxiter`` Newton iterations at most;
     ``cg_rtol`` the smallest relative CG residual of a Newton step. Returns the forces, x
-    of every entry and the energies (:class:`InnerSolution`). Raises ModelValidityError (naming the bubble and its
-    global contact indices) when no solution exists within the model, ContactGeometryError
-    when two loaded contacts of one bubble are closer than MIN_CONTACT_ANGLE_DEG (15°),
-    ConvergenceError when the iteration budget runs out.
+    of every entry and the energies (:class:`InnerSolution`).
+
+    Raises ModelValidityError (naming the bubble and its global contact indices) when no
+    solution exists within the model, ContactGeometryError when two loaded contacts of one
+    bubble are closer than MIN_CONTACT_ANGLE_DEG (15°), ConvergenceError when the
+    iteration budget runs out.
     """
     p = problem
     m = p.n_contacts

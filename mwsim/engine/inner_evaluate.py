@@ -89,11 +89,13 @@ def _terms_of_bubble(b, offsets, entry_contact, G, gofs, radii, F, xe, pot, hd, 
 @njit(cache=True, parallel=True, fastmath=FAST)
 def _bubble_terms(offsets, entry_contact, G, gofs, radii, F, xe, pot, hd):
     """One pass per bubble: x_e = s(f_e) − Σ_e' G_ee' f_e' (eq. interactionlaw),
-    R_b² Φ_b = R_b² [Σ_e φ(f_e) − ½ Σ_e f_e Σ_e' G_ee' f_e'] (the potential whose gradient is x)
-    and the Hessian diagonal hd_e = s'(f_e) (−1e300 at f = 0, as :func:`_hessian_diagonal`),
-    s, s' and φ from one logarithm per entry (:func:`s_terms_of_log`), the logarithms of
-    each chunk's entries taken first in one vectorised pass (:func:`_log_forces`). G·F in
-    column order into a local buffer, as :func:`_neg_hess_entries`."""
+    R_b² Φ_b = R_b² [Σ_e φ(f_e) − ½ Σ_e f_e Σ_e' G_ee' f_e'] (γR0²; the potential whose
+    gradient is x) and the Hessian diagonal hd_e = s'(f_e) (−1e300 at f = 0, as
+    :func:`mwsim.engine.inner_hessian._hessian_diagonal`), s, s' and φ from one logarithm
+    per entry (:func:`mwsim.models.morse_witten.s_terms_of_log`), the logarithms of each
+    chunk's entries taken first in one vectorised pass (:func:`_log_forces`). G·F in
+    column order into a local buffer, as
+    :func:`mwsim.engine.inner_hessian._neg_hess_entries`."""
     nb = offsets.shape[0] - 1
     kmax = _max_block(offsets)
     nchunk = min(nb, 16)

@@ -1,7 +1,7 @@
 r"""The inner problem's Hessian: per-bubble blocks, definiteness, shifts, and the CG solve.
 
 H = ∇²Π* is a sum of per-bubble blocks ∇²Φ_b = diag(s'(f_e)) − G (eq. interactionlaw,
-eq. green; the R_b factors cancel, so H is dimensionless: units R0/(γR0)). It is never
+eq. green; the R_b factors cancel: units R0/(γR0) = 1/γ). It is never
 stored: products with −H are formed matrix-free from the packed G
 (:mod:`mwsim.engine.green_blocks`) and the per-entry diagonal hd_e = s'(f_e). Each block
 is tested for negative definiteness on its free contacts by Gershgorin (plain or
