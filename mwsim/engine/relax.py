@@ -123,6 +123,9 @@ def relax(scene: Scene, model="morse-witten", options: RelaxOptions | None = Non
         e.g. ``mwsim.models.get_law("harmonic", k=2.0)`` (docs/models.md).
     options : a :class:`RelaxOptions` holding every keyword below; keywords given as well
         override its fields.
+
+    Other Parameters
+    ----------------
     method : "fire" (default), "newton" or "lbfgs". "newton": FIRE to ``newton_start``
         (γR0, default 1e-3), then Newton; when Newton does not converge quadratically, FIRE
         resumes to a 100× tighter stage and Newton is tried again (at most ``max_newton``

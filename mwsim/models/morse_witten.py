@@ -572,6 +572,8 @@ def solve_bubble(normals, x, f0=None, *, tol: float = 1e-13, maxiter: int = 200,
     tol : float
         Tolerance on the projected gradient, relative to max |x_i| (default 1e-13).
 
+    Notes
+    -----
     A contact whose plane lies beyond the free surface (x cannot be reached with f ≥ 0)
     is released (f = 0). Raises ContactGeometryError for directions closer than
     MIN_CONTACT_ANGLE_DEG, ModelValidityError when ∇²Φ is not negative definite at the
