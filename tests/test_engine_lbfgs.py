@@ -11,6 +11,7 @@ from mwsim.engine.relax import relax
 from mwsim.errors import InputError, ModelValidityError
 from mwsim.scenes.builders import capillary_train, periodic_lattice, random_packing
 from mwsim.theory import appendix_a
+from balance import assert_each_bubble_balanced
 
 
 def quadratic_field(n, seed, skew=0.0):
@@ -118,8 +119,7 @@ def test_packing_converges_like_fire(packing, model):
     assert r.converged and r.residual < 1e-10, r.reason
     assert r.info["lbfgs_steps"] == r.iterations and r.info["fire_steps"] == 0
     assert np.all(np.isfinite(r.residual_history))
-    assert np.abs(r.residual_forces.sum(axis=0)).max() < 1e-8
-    assert r.pressure > 0
+    assert_each_bubble_balanced(r, packing)
     fire = relax(packing, model, method="fire")
     assert r.iterations < fire.iterations / 2
     assert r.energy == pytest.approx(fire.energy, rel=0.05)

@@ -12,6 +12,7 @@ from mwsim.engine.state import Scene
 from mwsim.errors import InputError, ValidityWarning
 from mwsim.geometry import find_contacts, plates
 from mwsim.scenes.builders import capillary_train, random_packing, single_bubble
+from balance import assert_each_bubble_balanced
 
 
 def s_plates(f):
@@ -117,9 +118,7 @@ def test_polydisperse_packing_converges(packing, model):
     r = relax(packing, model, method="newton")
     assert r.converged and r.residual < 1e-10, r.reason
     assert np.all(np.isfinite(r.residual_history))
-    # force balance of the whole packing and the virial pressure is positive
-    assert np.abs(r.residual_forces.sum(axis=0)).max() < 1e-8
-    assert r.pressure > 0
+    assert_each_bubble_balanced(r, packing)
     if model == "morse-witten":
         assert r.validity.ok
 
