@@ -48,8 +48,22 @@ from mwsim.errors import InputError
 DEFAULT_CUTOFF = 0.25
 #: min_θ G(θ) of the MW Green function (paper eq. green), reached at θ ≈ 75.16°.
 G_MIN = -0.046806261751
-#: Default Verlet skin (units R0).
+#: Verlet skins (units R0). The list holds the candidates within R_i + R_j + cutoff + skin
+#: and is rebuilt once a bubble has moved more than skin/2: a wider skin means fewer builds
+#: and more candidates to examine at every force evaluation. Each skin also fixes when the
+#: list is rebuilt, hence the order of the force sums: changing one changes that path's
+#: relaxations bit for bit (the benchmark's step counts included).
+#:
+#: DEFAULT_SKIN: :class:`NeighbourList`'s default, the skin of the Morse-Witten path (relax).
+#: Its range already reaches DEFAULT_CUTOFF beyond the spheres, and every candidate goes
+#: through the contact search at every evaluation, so the skin stays narrow.
 DEFAULT_SKIN = 0.2
+#: PAIRWISE_SKIN: the skin of the fused pairwise path (mwsim.engine.fused_pairwise:
+#: fire_relax_pairwise, FusedPairwiseForces, pairwise_force_fn), whose list range is
+#: R_i + R_j + skin (cutoff 0). There a candidate costs one distance test per step while a
+#: list build costs about as much as nine steps of pair forces (docs/performance.md, "Where
+#: the time goes"), so a wider skin that builds less often pays.
+PAIRWISE_SKIN = 0.3
 #: method="auto" uses brute force below this many bubbles.
 BRUTE_BELOW = 128
 METHODS = ("auto", "cells", "brute")

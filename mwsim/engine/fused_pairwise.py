@@ -1,0 +1,551 @@
+r"""The fused pairwise engine: neighbour list, pair forces and FIRE in numba, for pairwise laws.
+
+Units: lengths in R0, forces in γR0, energies in γR0²; FIRE time in τ (mwsim.engine.fire).
+
+Pairwise forces (the law is :func:`mwsim.models.pairwise.pair_law`): contact c between a and
+b along the unit normal n_c (a → b) with magnitude F_c = −dU/dd ≥ 0 pushes a by −F_c n_c and
+b by +F_c n_c; a wall contact (σ = R_a, the wall as a mirror bubble) pushes a by +F_c along
+the wall normal. Body forces (N,3) are added.
+
+API
+---
+``fire_relax_pairwise(positions, radii, box, law, walls=None, body_forces=None,
+force_tol=1e-10, params=None, state=None, max_steps=100_000, skin=PAIRWISE_SKIN, threads=1,
+observer=None, every=1000, method="auto")``: FIRE (the update of :mod:`mwsim.engine.fire`,
+the same kernels as :func:`mwsim.engine.fire.fire_relax`) with neighbour list, pair forces
+and update fused in one numba loop that returns to Python only to rebuild the neighbour list
+(or to call the observer every ``every`` steps). ``info``: n_builds, build_steps, energy
+(γR0²), threads, method.
+``FusedPairwiseForces(radii, box, law, walls=None, body_forces=None, skin=PAIRWISE_SKIN,
+method="auto")``: the same list and pair kernel as a force function
+``forces(positions) -> (F, U)`` (for L-BFGS: relax's ``prerelax`` stage).
+``pairwise_force_fn(radii, box, law, walls=None, body_forces=None, skin=PAIRWISE_SKIN)``: the
+obvious reference force function (find_contacts + PairwiseLaw), for ``fire_relax``.
+
+Neighbour list: candidates within R_a + R_b + skin (PAIRWISE_SKIN, mwsim.geometry.neighbours),
+rebuilt when a bubble has moved more than skin/2 since the last build. At each build the
+bubbles are renumbered in cell order (partners close in memory); the kernels run on the
+renumbered copies and results come back in the caller's order.
+
+The pair kernel (:func:`_pair_forces`): the candidate pairs split into fixed chunks, each
+summed into its own force buffer, the buffers then added bubble by bubble in chunk order.
+The chunks depend only on the pair count and the chunk count, never on the numba thread
+count, so the forces are deterministic. ``fire_relax_pairwise`` uses ``threads`` chunks (one
+chunk: the serial loop); ``FusedPairwiseForces`` PAIR_CHUNKS chunks after a first one that
+holds the body forces alone, so its forces are the same bit for bit on any thread count.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import get_num_threads, njit, prange, set_num_threads
+
+from mwsim.engine.fire import (FireParams, FireResult, FireState, _check_run_args,
+                               _fire_scalars, _fire_step)
+from mwsim.errors import ConvergenceError, InputError
+from mwsim.geometry import neighbours as nb
+from mwsim.geometry.contacts import find_contacts
+from mwsim.geometry.neighbours import PAIRWISE_SKIN
+from mwsim.geometry.walls import as_walls, check_positions_radii
+from mwsim.models.pairwise import PairwiseLaw, pair_law
+
+__all__ = ["FusedPairwiseForces", "PAIR_CHUNKS", "PAIRWISE_SKIN", "fire_relax_pairwise",
+           "pairwise_force_fn"]
+
+#: status codes of the fused loop (:func:`_fire_pairwise_loop`)
+_CONVERGED = 0        # max_i |F_i| < force_tol
+_MAXSTEPS = 1         # the step budget of this call is used up (a pause or the end)
+_REBUILD = 2          # a bubble moved more than skin/2: the list must be rebuilt
+_NONFINITE = -1       # a force or the energy is not finite
+
+#: pair chunks of :class:`FusedPairwiseForces` (a fixed number, not the thread count, so the
+#: forces are the same bit for bit on any number of threads)
+PAIR_CHUNKS = 8
+
+
+# ---------------------------------------------------------------------------
+# arguments
+# ---------------------------------------------------------------------------
+def _as_law(law) -> PairwiseLaw:
+    """``law`` as a PairwiseLaw (a name is looked up); InputError otherwise."""
+    if isinstance(law, PairwiseLaw):
+        return law
+    if isinstance(law, str):
+        return PairwiseLaw(law)
+    raise InputError(f"law must be a PairwiseLaw or one of 'two-body', 'harmonic', 'hertz'; "
+                     f"got {law!r}")
+
+
+def _body_array(body_forces, n):
+    """Body forces (γR0) as a C-contiguous (n, 3) array: None → zeros, (3,) → every bubble."""
+    if body_forces is None:
+        return np.zeros((n, 3))
+    body = np.asarray(body_forces, dtype=np.float64)
+    if body.shape == (3,):
+        body = np.broadcast_to(body, (n, 3))
+    if body.shape != (n, 3) or not np.all(np.isfinite(body)):
+        raise InputError(f"body_forces must be finite with shape ({n}, 3) or (3,), got "
+                         f"shape {body.shape}")
+    return np.ascontiguousarray(body)
+
+
+# ---------------------------------------------------------------------------
+# the reference force function
+# ---------------------------------------------------------------------------
+def pairwise_force_fn(radii, box, law, walls=None, body_forces=None, skin=PAIRWISE_SKIN,
+                      method="auto"):
+    """``force_fn(positions) -> (forces (N,3) γR0, energy γR0²)`` for
+    :func:`mwsim.engine.fire.fire_relax`: the obvious path.
+
+    find_contacts on a NeighbourList's candidates (``skin`` in R0), then
+    PairwiseLaw.evaluate per contact (bubble pairs σ = R_a + R_b; walls σ = R_a), forces
+    scattered with np.add.at. ``force_fn.neighbour_list`` is its NeighbourList.
+    """
+    law = _as_law(law)
+    rad = np.asarray(radii, dtype=np.float64)
+    walls = as_walls(walls)
+    body = _body_array(body_forces, rad.shape[0])
+    nl = nb.NeighbourList(box, cutoff=0.0, skin=skin, method=method)
+
+    def force_fn(positions):
+        nl.update(positions, rad)
+        cs = find_contacts(positions, rad, box, walls, margin=0.0, pairs=nl.candidates)
+        wall = cs.wall >= 0
+        sigma = np.where(wall, rad[cs.a], rad[cs.a] + rad[np.maximum(cs.b, 0)])
+        rbar = np.where(wall, rad[cs.a], 0.5 * sigma)
+        Fc, Uc, _ = law.evaluate(cs.distance, sigma, rbar)
+        F = body.copy()
+        pair = ~wall
+        np.add.at(F, cs.a[pair], -Fc[pair, None] * cs.normal[pair])
+        np.add.at(F, cs.b[pair], Fc[pair, None] * cs.normal[pair])
+        np.add.at(F, cs.a[wall], -Fc[wall, None] * cs.normal[wall])   # normal = −wall normal
+        return F, float(Uc.sum())
+
+    force_fn.neighbour_list = nl
+    return force_fn
+
+
+# ---------------------------------------------------------------------------
+# the pair kernel
+# ---------------------------------------------------------------------------
+@njit(cache=True)
+def _add_pair_forces(x, radii, pi, pj, svec, law, p0, p1, lo, hi, F):
+    """Add the forces of candidate pairs lo:hi to F (a on −, b on +); return their energy."""
+    U = 0.0
+    for c in range(lo, hi):
+        i = pi[c]
+        j = pj[c]
+        d0 = x[j, 0] + svec[c, 0] - x[i, 0]
+        d1 = x[j, 1] + svec[c, 1] - x[i, 1]
+        d2 = x[j, 2] + svec[c, 2] - x[i, 2]
+        sig = radii[i] + radii[j]
+        r2 = d0 * d0 + d1 * d1 + d2 * d2
+        if r2 < sig * sig:
+            d = math.sqrt(r2)
+            fc, uc, _ = pair_law(law, p0, p1, d, sig, 0.5 * sig)
+            U += uc
+            g = fc / d
+            F[i, 0] -= g * d0
+            F[i, 1] -= g * d1
+            F[i, 2] -= g * d2
+            F[j, 0] += g * d0
+            F[j, 1] += g * d1
+            F[j, 2] += g * d2
+    return U
+
+
+@njit(cache=True)
+def _add_wall_forces(x, radii, law, p0, p1, wpts, wnrm, F):
+    """Add the wall contacts' forces to F (σ = R_a, along each wall's normal); return their
+    energy."""
+    U = 0.0
+    for w in range(wpts.shape[0]):
+        for i in range(x.shape[0]):
+            dist = ((x[i, 0] - wpts[w, 0]) * wnrm[w, 0] + (x[i, 1] - wpts[w, 1]) * wnrm[w, 1]
+                    + (x[i, 2] - wpts[w, 2]) * wnrm[w, 2])
+            if dist < radii[i]:
+                fc, uc, _ = pair_law(law, p0, p1, dist, radii[i], radii[i])
+                U += uc
+                F[i, 0] += fc * wnrm[w, 0]
+                F[i, 1] += fc * wnrm[w, 1]
+                F[i, 2] += fc * wnrm[w, 2]
+    return U
+
+
+@njit(cache=True)
+def _start_chunk(Ft, body, t):
+    """Chunk t's buffer before its pairs: the body forces for t = 0, else zero."""
+    if t == 0:
+        for i in range(Ft.shape[0]):
+            Ft[i, 0] = body[i, 0]
+            Ft[i, 1] = body[i, 1]
+            Ft[i, 2] = body[i, 2]
+    else:
+        for i in range(Ft.shape[0]):
+            Ft[i, 0] = 0.0
+            Ft[i, 1] = 0.0
+            Ft[i, 2] = 0.0
+
+
+@njit(cache=True, parallel=True)
+def _pair_forces(x, radii, pi, pj, svec, law, p0, p1, wpts, wnrm, body, bounds, Fbuf, Ubuf):
+    """Fbuf[0] ← body + pair forces + wall forces (γR0); returns the energy U (γR0²).
+
+    Chunk t = 0 … T−1 (T = len(bounds) − 1) adds the candidate pairs bounds[t]:bounds[t+1]
+    into its own buffer Fbuf[t], which starts from the body forces for t = 0 and from zero
+    otherwise; then each bubble's buffers are added in chunk order into Fbuf[0], and the
+    walls last. Both passes run in parallel over chunks; the sums depend on ``bounds`` only,
+    not on the thread count. T = 1 is the serial loop (no parallel region). Ubuf (T,)
+    receives the chunks' energies.
+    """
+    n = x.shape[0]
+    nchunk = bounds.shape[0] - 1
+    if nchunk == 1:
+        _start_chunk(Fbuf[0], body, 0)
+        Ubuf[0] = _add_pair_forces(x, radii, pi, pj, svec, law, p0, p1, bounds[0], bounds[1],
+                                   Fbuf[0])
+    else:
+        for t in prange(nchunk):
+            _start_chunk(Fbuf[t], body, t)
+            Ubuf[t] = _add_pair_forces(x, radii, pi, pj, svec, law, p0, p1, bounds[t],
+                                       bounds[t + 1], Fbuf[t])
+        for t in prange(nchunk):
+            for i in range((n * t) // nchunk, (n * (t + 1)) // nchunk):
+                for k in range(3):
+                    s = Fbuf[0, i, k]
+                    for u in range(1, nchunk):
+                        s += Fbuf[u, i, k]
+                    Fbuf[0, i, k] = s
+    U = 0.0
+    for t in range(nchunk):
+        U += Ubuf[t]
+    U += _add_wall_forces(x, radii, law, p0, p1, wpts, wnrm, Fbuf[0])
+    return U
+
+
+def _chunk_bounds(m, nchunk):
+    """Bounds (nchunk + 1,) of nchunk fixed chunks of m pairs: chunk t is
+    m t // nchunk : m (t + 1) // nchunk."""
+    return np.arange(nchunk + 1, dtype=np.int64) * int(m) // nchunk
+
+
+# ---------------------------------------------------------------------------
+# the neighbour list in slot order
+# ---------------------------------------------------------------------------
+@njit(cache=True)
+def _gather_rows(src, perm, dst):
+    """dst[k] = src[perm[k]] for (N,3) arrays."""
+    for k in range(perm.shape[0]):
+        p = perm[k]
+        dst[k, 0] = src[p, 0]
+        dst[k, 1] = src[p, 1]
+        dst[k, 2] = src[p, 2]
+
+
+@njit(cache=True)
+def _scatter_rows(src, perm, dst):
+    """dst[perm[k]] = src[k] for (N,3) arrays."""
+    for k in range(perm.shape[0]):
+        p = perm[k]
+        dst[p, 0] = src[k, 0]
+        dst[p, 1] = src[k, 1]
+        dst[p, 2] = src[k, 2]
+
+
+@njit(cache=True)
+def _relabel_pairs(pi, pj, inv, perm, qi, qj):
+    """qi/qj = slot numbers of pi/pj (inv = inverse of perm, built here)."""
+    for k in range(perm.shape[0]):
+        inv[perm[k]] = k
+    for c in range(pi.shape[0]):
+        qi[c] = inv[pi[c]]
+        qj[c] = inv[pj[c]]
+
+
+class _PairBuilder:
+    """Candidate pairs for the fused loop, rebuilt into reused buffers.
+
+    With the cell list, bubbles are also renumbered in cell order (``perm``: slot → bubble) so
+    that partners sit close in memory; the loop runs on the renumbered copies.
+    """
+
+    def __init__(self, box, radii, skin, method):
+        if method not in nb.METHODS:
+            raise InputError(f"neighbour list method {method!r} not allowed; allowed: "
+                             f"{nb.METHODS}")
+        self.box = box
+        self.radii = radii
+        self.skin = skin
+        n = radii.shape[0]
+        possible = nb.cells_possible(box, radii, skin)
+        if method == "cells" and not possible:
+            raise InputError("neighbour list method 'cells' needs every periodic box length ≥ "
+                             f"3 × {nb.cell_range(radii, skin):g}; box is {box!r}")
+        self.method_used = ("cells" if possible and (method == "cells" or (
+            method == "auto" and n >= nb.BRUTE_BELOW)) else "brute")
+        self.work = nb.CellWork()
+        self.svec = np.empty((0, 3))
+        self.qi = np.empty(0, np.int64)
+        self.qj = np.empty(0, np.int64)
+        self.inv = np.empty(n, np.int64)
+        self.perm = np.arange(n, dtype=np.int64)
+        self.n_builds = 0
+        self.build_steps = []
+
+    def build(self, x, step=0):
+        """(perm, pi, pj, svec) with pair indices in slots (views into reused buffers)."""
+        if self.method_used == "cells":
+            m = nb.cell_candidates_into(x, self.radii, self.box, self.skin, self.work)
+            pi, pj, sh = self.work.pi[:m], self.work.pj[:m], self.work.sh[:m]
+            self.perm[:] = self.work.order
+        else:
+            pi, pj, sh = nb.brute_candidates(x, self.radii, self.box, self.skin)
+            m = pi.shape[0]
+        if self.svec.shape[0] < m:
+            cap = int(1.25 * m) + 16
+            self.svec = np.empty((cap, 3))
+            self.qi = np.empty(cap, np.int64)
+            self.qj = np.empty(cap, np.int64)
+        svec = self.svec[:m]
+        np.multiply(sh, self.box.lengths, out=svec)
+        qi, qj = self.qi[:m], self.qj[:m]
+        _relabel_pairs(pi, pj, self.inv, self.perm, qi, qj)
+        self.n_builds += 1
+        self.build_steps.append(int(step))
+        return self.perm, qi, qj, svec
+
+
+# ---------------------------------------------------------------------------
+# the force function
+# ---------------------------------------------------------------------------
+class FusedPairwiseForces:
+    """``forces(positions (N,3) R0) -> (F (N,3) γR0, U γR0²)`` for a pairwise law on the fused
+    path.
+
+    The candidate pairs of :func:`fire_relax_pairwise` (cell list in cell order, rebuilt
+    when a bubble has moved more than skin/2, ``skin`` in R0, since the last build) and its
+    pair kernel :func:`_pair_forces`: a first chunk with the body forces alone, then the
+    pairs in PAIR_CHUNKS fixed chunks, so the forces are the same bit for bit on any number of
+    threads. The same forces as :func:`pairwise_force_fn` up to round-off without its contact
+    table: the force function of a pairwise L-BFGS (relax's ``prerelax`` stage).
+    ``n_builds``: neighbour-list builds so far. Memory: the chunk buffers are
+    (PAIR_CHUNKS + 1) × 24 = 216 B per bubble (the first also returns the forces), plus the
+    renumbered copies (56 B) and the list. Raises ConvergenceError on non-finite forces.
+    """
+
+    def __init__(self, radii, box, law, walls=None, body_forces=None, skin=PAIRWISE_SKIN,
+                 method="auto"):
+        law = _as_law(law)
+        self.radii = np.ascontiguousarray(radii, dtype=np.float64)
+        n = self.radii.shape[0]
+        walls = as_walls(walls)
+        self._wpts = np.ascontiguousarray(walls.points, np.float64).reshape(-1, 3)
+        self._wnrm = np.ascontiguousarray(walls.normals, np.float64).reshape(-1, 3)
+        self._body = _body_array(body_forces, n)
+        self._law = (law.law_id, *law.params)
+        self._half_skin = 0.5 * float(skin)
+        self._builder = _PairBuilder(box, self.radii, float(skin), method)
+        self._ref = None
+        self._list = None
+        self._bounds = None
+        self._xs = np.empty((n, 3))
+        self._rs = np.empty(n)
+        self._bs = np.empty((n, 3))
+        self._Fbuf = np.empty((PAIR_CHUNKS + 1, n, 3))
+        self._Ubuf = np.empty(PAIR_CHUNKS + 1)
+
+    @property
+    def n_builds(self) -> int:
+        """Neighbour-list builds so far."""
+        return self._builder.n_builds
+
+    def _rebuild(self, x):
+        """A new list at x, and the per-slot copies that depend on it."""
+        self._ref = x.copy()
+        self._list = self._builder.build(self._ref)
+        perm, pi = self._list[0], self._list[1]
+        self._rs[:] = self.radii[perm]
+        _gather_rows(self._body, perm, self._bs)
+        self._bounds = np.concatenate(([0], _chunk_bounds(pi.shape[0], PAIR_CHUNKS)))
+
+    def __call__(self, positions):
+        x = np.ascontiguousarray(positions, dtype=np.float64)
+        if self._ref is None or nb._moved_more_than(x, self._ref, self._half_skin):
+            self._rebuild(x)
+        perm, pi, pj, svec = self._list
+        _gather_rows(x, perm, self._xs)
+        law, p0, p1 = self._law
+        U = _pair_forces(self._xs, self._rs, pi, pj, svec, law, p0, p1, self._wpts,
+                         self._wnrm, self._bs, self._bounds, self._Fbuf, self._Ubuf)
+        F = np.empty((x.shape[0], 3))
+        _scatter_rows(self._Fbuf[0], perm, F)
+        if not (math.isfinite(U) and np.isfinite(F).all()):
+            raise ConvergenceError("non-finite forces in the fused pairwise path")
+        return F, float(U)
+
+
+# ---------------------------------------------------------------------------
+# fused FIRE
+# ---------------------------------------------------------------------------
+@njit(cache=True)
+def _fire_pairwise_loop(x, v, ref, half_skin, radii, pi, pj, svec, law, p0, p1, wpts, wnrm,
+                        body, bounds, Fbuf, Ubuf, dt, alpha, npos, dt_max, max_step, n_min,
+                        f_inc, f_dec, alpha_start, f_alpha, tol, max_steps, hist, ehist):
+    """Fused FIRE: up to max_steps updates; stops at convergence or when the list needs a rebuild.
+
+    Forces by :func:`_pair_forces` (chunks ``bounds``, result in Fbuf[0]); hist/ehist receive
+    the residual (γR0) / energy (γR0²) of each force evaluation. Returns
+    (status, steps taken, evaluations, dt, α, n₊).
+    """
+    steps = 0
+    evals = 0
+    F = Fbuf[0]
+    while True:
+        U = _pair_forces(x, radii, pi, pj, svec, law, p0, p1, wpts, wnrm, body, bounds, Fbuf,
+                         Ubuf)
+        P, vv, ff, fmax2 = _fire_scalars(F, v)
+        res = math.sqrt(fmax2)
+        hist[evals] = res
+        ehist[evals] = U
+        evals += 1
+        if not math.isfinite(ff):
+            return _NONFINITE, steps, evals, dt, alpha, npos
+        if res < tol:
+            return _CONVERGED, steps, evals, dt, alpha, npos
+        if steps >= max_steps:
+            return _MAXSTEPS, steps, evals, dt, alpha, npos
+        dt, alpha, npos, moved = _fire_step(x, v, F, P, vv, ff, dt, alpha, npos, dt_max,
+                                            max_step, n_min, f_inc, f_dec, alpha_start, f_alpha,
+                                            ref, half_skin)
+        steps += 1
+        if moved:
+            return _REBUILD, steps, evals, dt, alpha, npos
+
+
+def _check_skin_and_threads(skin, threads):
+    """``skin`` (R0) as a float; InputError unless skin > 0 is finite and threads ≥ 1."""
+    if not (isinstance(threads, (int, np.integer)) and threads >= 1):
+        raise InputError(f"threads must be an integer ≥ 1, got {threads!r}")
+    skin = float(skin)
+    if not (math.isfinite(skin) and skin > 0):
+        raise InputError(f"skin must be positive and finite, got {skin}")
+    return skin
+
+
+def _resumed_origin(state_origin, x, skin):
+    """Where to build the first list: a resumed run's ``list_origin`` when it is this run's
+    (shape of x, no bubble farther than skin/2 from it), else None (build at x)."""
+    if state_origin is None:
+        return None
+    origin = np.asarray(state_origin, dtype=np.float64)
+    if origin.shape != x.shape or np.max(np.einsum("ij,ij->i", x - origin, x - origin),
+                                         initial=0.0) > (0.5 * skin) ** 2:
+        return None
+    return origin
+
+
+def fire_relax_pairwise(positions, radii, box, law, walls=None, body_forces=None,
+                        force_tol: float = 1e-10, params: FireParams | None = None,
+                        state: FireState | None = None, max_steps: int = 100_000,
+                        skin: float = PAIRWISE_SKIN, threads: int = 1, observer=None,
+                        every: int = 1000, method: str = "auto") -> FireResult:
+    """FIRE for a pairwise law with neighbour list, forces and update fused in numba.
+
+    positions : (N, 3), R0; the run starts from rest there unless ``state`` (a FireState,
+        e.g. from an earlier result) is given, in which case ``positions`` is ignored.
+    radii : (N,), R0.   box : Box.   law : PairwiseLaw or its name.
+    walls : Walls or None.   body_forces : (N, 3) or (3,), γR0, or None.
+    force_tol : convergence on max_i |F_i| (γR0).   params : FireParams.
+    skin : Verlet skin (R0), default PAIRWISE_SKIN.
+    threads : the pair kernel's chunk count: 1 = the serial loop, ≥ 2 = that many fixed
+        chunks on as many numba threads (set for the call); deterministic for a given count.
+    observer : ``observer(step, state, residual γR0)`` every ``every`` steps and at the end.
+    method : neighbour list, "auto", "cells" or "brute".
+    FireResult.info: {"n_builds", "build_steps", "energy" (γR0²), "threads", "method"}.
+    """
+    params = params or FireParams()
+    _check_run_args(force_tol, max_steps, every)
+    law = _as_law(law)
+    skin = _check_skin_and_threads(skin, threads)
+    st = (state.copy() if state is not None else FireState.start(positions, params))
+    x, rad = check_positions_radii(st.positions, radii)
+    x = np.ascontiguousarray(x)
+    st.positions = x
+    v = np.ascontiguousarray(st.velocities, dtype=np.float64)
+    st.velocities = v
+    n = x.shape[0]
+    walls = as_walls(walls)
+    wpts = np.ascontiguousarray(walls.points)
+    wnrm = np.ascontiguousarray(walls.normals)
+    body = _body_array(body_forces, n)
+    law_id = law.law_id
+    p0, p1 = law.params
+    dt_max, max_step, n_min, f_inc, f_dec, alpha_start, f_alpha = params.as_tuple()
+    Fbuf = np.zeros((threads, n, 3))
+    Ubuf = np.zeros(threads)
+    builder = _PairBuilder(box, rad, skin, method)
+    hist = np.empty(min(max_steps + 1, 4096))      # grown on demand
+    ehist = np.empty_like(hist)
+    dt, alpha, npos = float(st.dt), float(st.alpha), int(st.n_since_negative)
+    steps = 0
+    evals = 0
+    status = _REBUILD
+    # renumbered working copies (slot order of the current list)
+    xs, vs, bs, refs = (np.empty((n, 3)) for _ in range(4))
+    rs = np.empty(n)
+    origin = _resumed_origin(st.list_origin, x, skin)
+    old_threads = get_num_threads()
+    if threads >= 2:
+        set_num_threads(min(threads, old_threads) if old_threads else threads)
+    try:
+        while True:
+            if status == _REBUILD:
+                base = np.ascontiguousarray(origin) if origin is not None else x.copy()
+                origin = None
+                perm, pi, pj, svec = builder.build(base, st.step)
+                bounds = _chunk_bounds(pi.shape[0], threads)
+                st.list_origin = base
+                _gather_rows(x, perm, xs)
+                _gather_rows(v, perm, vs)
+                _gather_rows(body, perm, bs)
+                _gather_rows(base, perm, refs)
+                rs[:] = rad[perm]
+            if hist.shape[0] - evals < 2:
+                grow = max(2, min(hist.shape[0], max_steps + 2 - hist.shape[0]))
+                hist = np.concatenate([hist, np.empty(grow)])
+                ehist = np.concatenate([ehist, np.empty(grow)])
+            budget = min(max_steps - steps, hist.shape[0] - evals - 1)
+            if observer is not None:
+                budget = min(budget, every - st.step % every)
+            status, k, e, dt, alpha, npos = _fire_pairwise_loop(
+                xs, vs, refs, 0.5 * skin, rs, pi, pj, svec, law_id, p0, p1, wpts, wnrm, bs,
+                bounds, Fbuf, Ubuf, dt, alpha, npos, dt_max, max_step, n_min, f_inc, f_dec,
+                alpha_start, f_alpha, float(force_tol), budget, hist[evals:], ehist[evals:])
+            _scatter_rows(xs, perm, x)
+            _scatter_rows(vs, perm, v)
+            steps += k
+            st.step += k
+            st.dt, st.alpha, st.n_since_negative = dt, alpha, npos
+            if status == _NONFINITE:
+                raise ConvergenceError(f"FIRE step {st.step}: non-finite forces in the pairwise "
+                                       f"fast path")
+            evals += e
+            finished = status == _CONVERGED or (status == _MAXSTEPS and steps >= max_steps)
+            if observer is not None and (finished or st.step % every == 0):
+                observer(st.step, st, float(hist[evals - 1]))
+            if finished:
+                break
+            if status == _MAXSTEPS:       # a pause (observer, history buffer): re-entry
+                evals -= 1                # evaluates these positions again
+    finally:
+        if threads >= 2:
+            set_num_threads(old_threads)
+    # history: one entry per force evaluation at distinct positions
+    res = float(hist[evals - 1])
+    return FireResult(state=st, converged=status == _CONVERGED, residual=res, steps=steps,
+                      history=hist[:evals].copy(), energies=ehist[:evals].copy(),
+                      info={"n_builds": builder.n_builds, "build_steps": builder.build_steps,
+                            "energy": float(ehist[evals - 1]), "threads": threads,
+                            "method": builder.method_used})
