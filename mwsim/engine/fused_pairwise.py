@@ -196,28 +196,30 @@ def _pair_forces(x, radii, pi, pj, svec, law, p0, p1, wpts, wnrm, body, bounds, 
     Chunk t = 0 … T−1 (T = len(bounds) − 1) adds the candidate pairs bounds[t]:bounds[t+1]
     into its own buffer Fbuf[t], which starts from the body forces for t = 0 and from zero
     otherwise; then each bubble's buffers are added in chunk order into Fbuf[0], and the
-    walls last. Both passes run in parallel over chunks; the sums depend on ``bounds`` only,
-    not on the thread count. T = 1 is the serial loop (no parallel region). Ubuf (T,)
-    receives the chunks' energies.
+    walls last. The chunks run in parallel (one parallel region per call: FIRE calls this at
+    every step, and each region costs a synchronisation of the threads); the sums depend on
+    ``bounds`` only, not on the thread count. T = 1 is the serial loop (no parallel region).
+    Ubuf (T,) receives the chunks' energies.
     """
     n = x.shape[0]
     nchunk = bounds.shape[0] - 1
     if nchunk == 1:
+        # bounds = (0, m); the literal start lets the compiler drop the negative-index
+        # checks from the serial loop (the one-thread benchmark's speed)
         _start_chunk(Fbuf[0], body, 0)
-        Ubuf[0] = _add_pair_forces(x, radii, pi, pj, svec, law, p0, p1, bounds[0], bounds[1],
+        Ubuf[0] = _add_pair_forces(x, radii, pi, pj, svec, law, p0, p1, 0, pi.shape[0],
                                    Fbuf[0])
     else:
         for t in prange(nchunk):
             _start_chunk(Fbuf[t], body, t)
             Ubuf[t] = _add_pair_forces(x, radii, pi, pj, svec, law, p0, p1, bounds[t],
                                        bounds[t + 1], Fbuf[t])
-        for t in prange(nchunk):
-            for i in range((n * t) // nchunk, (n * (t + 1)) // nchunk):
-                for k in range(3):
-                    s = Fbuf[0, i, k]
-                    for u in range(1, nchunk):
-                        s += Fbuf[u, i, k]
-                    Fbuf[0, i, k] = s
+        for i in range(n):
+            for k in range(3):
+                s = Fbuf[0, i, k]
+                for t in range(1, nchunk):
+                    s += Fbuf[t, i, k]
+                Fbuf[0, i, k] = s
     U = 0.0
     for t in range(nchunk):
         U += Ubuf[t]
