@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 
 from mwsim.errors import ConvergenceError, InputError
-from mwsim.engine.fire import (FireParams, FireState, FusedPairwiseForces, fire_relax,
-                               fire_relax_pairwise, pairwise_force_fn)
+from mwsim.engine.fire import FireParams, FireState, fire_relax
+from mwsim.engine.fused_pairwise import (FusedPairwiseForces, fire_relax_pairwise,
+                                         pairwise_force_fn)
 from mwsim.geometry import Box, plates
 from mwsim.models.pairwise import PairwiseLaw
 
@@ -208,3 +209,38 @@ def test_generic_observer_interval_and_final_call():
     assert [s for s, _ in calls[:-1]] == list(range(0, res.steps, 50))
     assert calls[-1] == (res.steps, res.residual)
     assert all(r == res.history[s] for s, r in calls)
+
+
+def test_fire_module_still_exports_the_fused_pairwise_names():
+    import mwsim.engine.fire as fire
+    import mwsim.engine.fused_pairwise as fused
+    from mwsim.geometry import neighbours
+    for name in ("FusedPairwiseForces", "fire_relax_pairwise", "pairwise_force_fn",
+                 "PAIRWISE_SKIN", "PAIR_CHUNKS"):
+        assert getattr(fire, name) is getattr(fused, name)
+    assert fire.PAIRWISE_SKIN is neighbours.PAIRWISE_SKIN == 0.3
+    assert neighbours.DEFAULT_SKIN == 0.2
+
+
+def test_fused_paths_are_pinned_bit_for_bit():
+    """Steps, list builds and bits of the fused paths for the harmonic law (its kernels use
+    IEEE-exact +, −, ×, ÷ and √ only): fire_relax_pairwise on 1, 2 and 3 chunks
+    and with walls and body forces, FusedPairwiseForces with body forces. A change of the
+    pair kernel's summation order shows here."""
+    pos, rad, box = bidisperse(200, seed=11)
+    for threads, energy in ((1, "0x1.820fc352862bap-3"), (2, "0x1.820fc352862bap-3"),
+                            (3, "0x1.820fc352862b6p-3")):
+        r = fire_relax_pairwise(pos, rad, box, "harmonic", threads=threads)
+        assert (r.steps, r.info["n_builds"]) == (893, 33)
+        assert r.state.positions.sum().hex() == "0x1.e08cbc3bced34p+10"
+        assert r.info["energy"].hex() == energy
+    F, U = FusedPairwiseForces(rad, box, "harmonic", None, [0, 0, 0.01])(pos)
+    assert ((F * F).sum().hex(), U.hex()) == ("0x1.0f9ff6741e4c4p+6", "0x1.89ee35f3dfdc0p+4")
+    pos, rad, box, walls, body = slab()
+    for threads, energy in ((1, "0x1.9f5cc1d73524ep+2"), (2, "0x1.9f5cc1d73524dp+2")):
+        r = fire_relax_pairwise(pos, rad, box, "harmonic", walls, body, threads=threads)
+        assert (r.steps, r.info["n_builds"]) == (503, 23)
+        assert r.state.positions.sum().hex() == "0x1.bd568b4f7ed12p+8"
+        assert r.info["energy"].hex() == energy
+    F, U = FusedPairwiseForces(rad, box, "harmonic", walls, body)(pos)
+    assert ((F * F).sum().hex(), U.hex()) == ("0x1.09a01e4230936p+7", "0x1.e02818a672c8ep+4")

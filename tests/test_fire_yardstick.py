@@ -5,7 +5,7 @@ import pytest
 
 from mwsim.bench import yardstick as ys
 from mwsim.bench.yardstick import format_table, relax_yardstick, run_yardstick, yardstick_packing
-from mwsim.engine.fire import pairwise_force_fn
+from mwsim.engine.fused_pairwise import pairwise_force_fn
 
 
 def test_yardstick_packing_definition():

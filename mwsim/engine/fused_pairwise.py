@@ -19,7 +19,8 @@ and update fused in one numba loop that returns to Python only to rebuild the ne
 ``FusedPairwiseForces(radii, box, law, walls=None, body_forces=None, skin=PAIRWISE_SKIN,
 method="auto")``: the same list and pair kernel as a force function
 ``forces(positions) -> (F, U)`` (for L-BFGS: relax's ``prerelax`` stage).
-``pairwise_force_fn(radii, box, law, walls=None, body_forces=None, skin=PAIRWISE_SKIN)``: the
+``pairwise_force_fn(radii, box, law, walls=None, body_forces=None, skin=PAIRWISE_SKIN,
+method="auto")``: the
 obvious reference force function (find_contacts + PairwiseLaw), for ``fire_relax``.
 
 Neighbour list: candidates within R_a + R_b + skin (PAIRWISE_SKIN, mwsim.geometry.neighbours),
@@ -58,7 +59,7 @@ __all__ = ["FusedPairwiseForces", "PAIR_CHUNKS", "PAIRWISE_SKIN", "fire_relax_pa
 _CONVERGED = 0        # max_i |F_i| < force_tol
 _MAXSTEPS = 1         # the step budget of this call is used up (a pause or the end)
 _REBUILD = 2          # a bubble moved more than skin/2: the list must be rebuilt
-_NONFINITE = -1       # a force or the energy is not finite
+_NONFINITE = -1       # a force is not finite (Σ_i |F_i|² is not)
 
 #: pair chunks of :class:`FusedPairwiseForces` (a fixed number, not the thread count, so the
 #: forces are the same bit for bit on any number of threads)

@@ -54,9 +54,11 @@ G_MIN = -0.046806261751
 #: list is rebuilt, hence the order of the force sums: changing one changes that path's
 #: relaxations bit for bit (the benchmark's step counts included).
 #:
-#: DEFAULT_SKIN: :class:`NeighbourList`'s default, the skin of the Morse-Witten path (relax).
-#: Its range already reaches DEFAULT_CUTOFF beyond the spheres, and every candidate goes
-#: through the contact search at every evaluation, so the skin stays narrow.
+#: DEFAULT_SKIN: :class:`NeighbourList`'s default, the skin of relax's contact-table path
+#: (mwsim.engine.relax, Morse-Witten and pairwise models alike). Every candidate goes
+#: through the contact search at every evaluation, and a list build is cheap beside an
+#: evaluation (for Morse-Witten, beside the inner solve; its range also adds
+#: DEFAULT_CUTOFF), so the skin stays narrow.
 DEFAULT_SKIN = 0.2
 #: PAIRWISE_SKIN: the skin of the fused pairwise path (mwsim.engine.fused_pairwise:
 #: fire_relax_pairwise, FusedPairwiseForces, pairwise_force_fn), whose list range is
