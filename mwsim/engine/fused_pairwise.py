@@ -20,8 +20,8 @@ and update fused in one numba loop that returns to Python only to rebuild the ne
 method="auto")``: the same list and pair kernel as a force function
 ``forces(positions) -> (F, U)`` (for L-BFGS: relax's ``prerelax`` stage).
 ``pairwise_force_fn(radii, box, law, walls=None, body_forces=None, skin=PAIRWISE_SKIN,
-method="auto")``: the
-obvious reference force function (find_contacts + PairwiseLaw), for ``fire_relax``.
+method="auto")``: the obvious reference force function (find_contacts + PairwiseLaw), for
+``fire_relax``.
 
 Neighbour list: candidates within R_a + R_b + skin (PAIRWISE_SKIN, mwsim.geometry.neighbours),
 rebuilt when a bubble has moved more than skin/2 since the last build. At each build the
