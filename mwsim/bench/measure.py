@@ -218,7 +218,7 @@ def speed_error(tols=DEFAULT_TOLS, repeats: int = 3, *, counts=(1, 4),
 
 def _pair_run(N: int, max_steps: int, force_tol: float = 1e-10):
     from mwsim.bench.yardstick import yardstick_packing
-    from mwsim.engine.fire import fire_relax_pairwise
+    from mwsim.engine.fused_pairwise import fire_relax_pairwise
 
     pos, rad, box = yardstick_packing(N, 0)
     return fire_relax_pairwise(pos, rad, box, "harmonic", force_tol=force_tol,

@@ -81,7 +81,7 @@ def yardstick_packing(N: int, seed: int = 0, phi: float = PHI):
 def relax_yardstick(N: int, seed: int = 0, threads: int = 1, force_tol: float = 1e-10,
                     params=None, max_steps: int = 1_000_000) -> YardstickRelaxed:
     """Relax the yardstick packing with the fused pairwise FIRE; positions wrapped into the box."""
-    from mwsim.engine.fire import fire_relax_pairwise
+    from mwsim.engine.fused_pairwise import fire_relax_pairwise
 
     pos, rad, box = yardstick_packing(N, seed)
     c0 = time.process_time()

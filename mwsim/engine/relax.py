@@ -462,7 +462,7 @@ def _prerelax(scene, law, prerelax, max_steps, neighbours, fire_state):
     The stage runs on the fused pairwise forces (:class:`mwsim.engine.fire.
     FusedPairwiseForces`: no contact table), with the pairwise law's L-BFGS parameters;
     should L-BFGS stall, the fused pairwise FIRE goes on from there, as relax does."""
-    from mwsim.engine.fire import FusedPairwiseForces, fire_relax_pairwise
+    from mwsim.engine.fused_pairwise import FusedPairwiseForces, fire_relax_pairwise
     from mwsim.engine.lbfgs import lbfgs_relax
 
     pre = get_law(prerelax).for_scene(scene)

@@ -20,12 +20,12 @@ API
 Ranges (units R0). ``cutoff`` is a length added to R_i + R_j: it must cover how far the
 Morse-Witten free surfaces can bulge out under the other contacts' forces, since such a
 contact closes before the spheres of radius R overlap. The bulge of bubble b towards n is
-−R_b Σ_j G(θ_j) f_j (PHYSICS.md, free surface; paper eq. green), and G(θ) ≥ G_MIN = −0.0468
+−R_b Σ_j G(θ_j) f_j (docs/green-function.md; paper eq. green), and G(θ) ≥ G_MIN = −0.0468
 (its minimum, at θ ≈ 75°; G(π/2) = −1/8π = −0.0398), so the bulge is at most
 |G_MIN| R_b Σ_j f_j and a gap δ_ab can only close if δ_ab < |G_MIN| (R_a Σf_a + R_b Σf_b).
 ``bulge_cutoff(radii, force_sums)`` returns that bound, 2 |G_MIN| max_b R_b Σ_j f_{b,j} (the
 dimensionless forces f = F/γR_b). The default DEFAULT_CUTOFF = 0.25 R0 covers every bubble
-with R_b Σ_j f_j ≤ 2.67 R0 (e.g. six contacts each at f ≤ 0.44); past that, ENGINE passes bulge_cutoff from the
+with R_b Σ_j f_j ≤ 2.67 R0 (e.g. six contacts each at f ≤ 0.44); past that, the force field passes bulge_cutoff from the
 current forces. Pairwise laws need cutoff = 0.
 
 Cell list: cells of edge ≥ r_c = 2 max R + cutoff + skin along every axis; periodic axes

@@ -9,7 +9,8 @@ configuration's forces moved along each contact's flat-film stiffness.
 
 Open gaps are candidate contacts when the free surfaces could close them: a bubble's free
 surface bulges out by at most |min G| L_b with L_b = Σ_c F_c of its contacts
-(BULGE_PER_FORCE = |min G(θ)| = 0.0475, at θ ≈ 75°), which :meth:`solve` returns per
+(BULGE_PER_FORCE = 0.0475, just above |min G(θ)| = |G_MIN| = 0.0468 at θ ≈ 75°,
+mwsim.geometry.neighbours.G_MIN), which :meth:`solve` returns per
 bubble so the engine can widen the candidate set where needed.
 
 Units: lengths R0, forces γR0, energies γR0².
@@ -24,7 +25,8 @@ from mwsim.models.morse_witten import F_VALID
 
 from mwsim.geometry.contact_table import MIN_MARGIN, bubble_loads
 
-#: |min G(θ)|: the largest outward bulge per unit force of the MW free surface.
+#: a bound on the outward bulge per unit force of the MW free surface, just above
+#: |G_MIN| = |min G(θ)| (the candidate set errs on the safe side)
 BULGE_PER_FORCE = 0.0475
 
 

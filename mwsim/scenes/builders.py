@@ -221,7 +221,7 @@ def random_packing(count: int, gas_fraction: float = 0.70, polydispersity: float
             "polydispersity": polydispersity, "seed": seed, "bidisperse": bidisperse,
             "pairwise_stage": None}
     if relax_pairwise:
-        from mwsim.engine.fire import fire_relax_pairwise
+        from mwsim.engine.fused_pairwise import fire_relax_pairwise
         from mwsim.models.pairwise import PairwiseLaw
 
         fr = fire_relax_pairwise(pos, R, box, PairwiseLaw("harmonic"), force_tol=force_tol,

@@ -117,7 +117,7 @@ def random_monolayer(count: int, gas_fraction: float, polydispersity: float, gap
     from a state without deep overlaps. The plates ("bottom" z = 0, "top" z = gap) squeeze
     the bubbles when gap < 2R.
     """
-    from mwsim.engine.fire import fire_relax_pairwise
+    from mwsim.engine.fused_pairwise import fire_relax_pairwise
     from mwsim.engine.state import Scene
     from mwsim.geometry import Box, plates
     from mwsim.models.pairwise import PairwiseLaw
