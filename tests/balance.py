@@ -1,4 +1,4 @@
-"""An independent check of mechanical equilibrium, bubble by bubble.
+"""Independent checks shared by tests: mechanical equilibrium bubble by bubble, and thread counts.
 
 The residual of each bubble is recomputed from a result's contact table alone (normals,
 forces) and the buoyancy of the scene, Σ_c (−F_c u_{b,c}) + (4π/3) Bo (R_b/R0)³ (−ĝ),
@@ -33,3 +33,17 @@ def assert_each_bubble_balanced(res, scene, force_tol: float = 1e-10) -> None:
     worst = float(np.sqrt((r * r).sum(axis=1)).max()) if r.size else 0.0
     assert worst < force_tol, f"largest recomputed bubble residual {worst:.3g} γR0"
     np.testing.assert_allclose(r, res.residual_forces, atol=1e-12 + 1e-9 * force_tol)
+
+
+def require_two_threads() -> int:
+    """The thread count a thread-determinism test compares with one thread (at most 2);
+    skips visibly where numba has only one thread (such a test would compare one thread
+    with one thread)."""
+    import numba
+    import pytest
+
+    n = int(numba.config.NUMBA_NUM_THREADS)
+    if n < 2:
+        pytest.skip(f"needs ≥ 2 numba threads to compare thread counts (NUMBA_NUM_THREADS "
+                    f"= {n})")
+    return min(2, n)

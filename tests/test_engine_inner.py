@@ -7,6 +7,7 @@ import pytest
 
 from mwsim.engine.inner import InnerProblem, solve_contact_forces
 from mwsim.errors import ContactGeometryError, InputError, ModelValidityError
+from balance import require_two_threads
 
 E6 = np.vstack([np.eye(3), -np.eye(3)])
 
@@ -174,13 +175,14 @@ def test_solution_does_not_depend_on_the_thread_count():
     so one and two numba threads give the same forces bit for bit."""
     import numba
 
+    two = require_two_threads()
     _, _, ev = _packing_problem()
     p = ev.problem
     F0 = 0.9 * ev.forces
     old = numba.get_num_threads()
     try:
         sols = []
-        for threads in (1, min(2, numba.config.NUMBA_NUM_THREADS)):
+        for threads in (1, two):
             numba.set_num_threads(threads)
             sols.append(solve_contact_forces(p, F0.copy()))
     finally:

@@ -15,6 +15,7 @@ from mwsim.errors import InputError
 from mwsim.geometry import Box
 from mwsim.models.morse_witten import s
 from mwsim.scenes.builders import capillary_train, random_packing
+from balance import require_two_threads
 
 
 def regulariser(P):
@@ -301,12 +302,13 @@ def test_preconditioner_does_not_depend_on_the_thread_count(packing_eval):
     bit for bit alike (so relaxations do not depend on them)."""
     import numba
 
+    two = require_two_threads()
     sc, ev = packing_eval
     r = np.random.default_rng(5).normal(size=(sc.n_bubbles, 3))
     old = numba.get_num_threads()
     out = []
     try:
-        for threads in (1, min(2, numba.config.NUMBA_NUM_THREADS)):
+        for threads in (1, two):
             numba.set_num_threads(threads)
             P = preconditioner_for(ev)
             out.append((P.apply(r), P.iterations, contact_stiffness(ev)))

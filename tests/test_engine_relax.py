@@ -12,7 +12,7 @@ from mwsim.engine.state import Scene
 from mwsim.errors import InputError, ValidityWarning
 from mwsim.geometry import find_contacts, plates
 from mwsim.scenes.builders import capillary_train, random_packing, single_bubble
-from balance import assert_each_bubble_balanced
+from balance import assert_each_bubble_balanced, require_two_threads
 
 
 def s_plates(f):
@@ -203,7 +203,7 @@ def test_contact_table_is_the_same_for_any_thread_count():
     old = numba.get_num_threads()
     try:
         tables = []
-        for threads in (1, numba.config.NUMBA_NUM_THREADS):
+        for threads in (1, require_two_threads()):
             numba.set_num_threads(threads)
             tables.append(R._contacts_kernel(*args))
         # two bubbles moved onto others, in different blocks of candidates

@@ -42,4 +42,7 @@ def test_cli_runs_and_each_bubble_matches_appendix_a(tmp_path, capsys):
         for b in train["bubbles"]:     # the bottom one has a free pole, the top one the cap
             sol = appendix_a.solve_train_bubble(b["n"], c, Bo, beta, warn=False)
             assert b["L_B_over_2R0"] == pytest.approx(sol.L_B_over_2R0, rel=3e-5)
-            assert b["f"] == pytest.approx(sol.f_Bm, rel=1e-12)
+            # the paper's force calculation in closed form: the film below bubble n carries
+            # the buoyancy of n − 1 bubbles, the one above of n; f is their mean
+            unit = 4.0 * math.pi / 3.0 * Bo * math.sin(math.radians(beta))
+            assert b["f"] == pytest.approx((b["n"] - 0.5) * unit, rel=1e-12)

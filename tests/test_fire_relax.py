@@ -10,6 +10,7 @@ from mwsim.engine.fused_pairwise import (FusedPairwiseForces, fire_relax_pairwis
                                          pairwise_force_fn)
 from mwsim.geometry import Box, plates
 from mwsim.models.pairwise import PairwiseLaw
+from balance import require_two_threads
 
 
 def bidisperse(n, phi=0.70, seed=0):
@@ -140,11 +141,12 @@ def test_fused_pairwise_forces_equal_the_obvious_path(name):
 
 def test_fused_pairwise_forces_do_not_depend_on_the_thread_count():
     from numba import get_num_threads, set_num_threads
+    two = require_two_threads()
     pos, rad, box = bidisperse(400, seed=9)
     old = get_num_threads()
     out = []
     try:
-        for t in (1, old):
+        for t in (1, two):
             set_num_threads(t)
             out.append(FusedPairwiseForces(rad, box, "two-body")(pos))
     finally:
