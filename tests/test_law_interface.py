@@ -199,3 +199,23 @@ def test_engine_never_asks_which_law_it_is():
         for number, line in enumerate(path.read_text().splitlines(), 1):
             for t in tests:
                 assert not t.search(line), f"{path.name}:{number}: {line.strip()}"
+
+
+def test_every_keyword_relax_took_still_works():
+    """relax's keywords are the fields of RelaxOptions; passing each explicitly (with its
+    former default) gives the result of the defaults, bit for bit."""
+    import dataclasses
+
+    former = dict(method="fire", force_tol=1e-10, max_steps=100_000, fire=None, observer=None,
+                  every=1, log_every=500, neighbours="auto", inner_tol=None,
+                  newton_start=1e-3, max_newton=60, warn=True, force_field=None,
+                  fire_state=None, frame_observer=None, lbfgs=None, prerelax=None,
+                  reorder=None)
+    assert set(former) <= {f.name for f in dataclasses.fields(RelaxOptions)}
+    scene = capillary_train(3, 0.91, tilt_deg=90.0, bond=0.05)
+    plain = relax(scene, "mw")
+    explicit = relax(scene, "mw", **former)
+    via_options = relax(scene, "mw", RelaxOptions(**former))
+    for r in (explicit, via_options):
+        np.testing.assert_array_equal(r.positions, plain.positions)
+        assert r.iterations == plain.iterations
