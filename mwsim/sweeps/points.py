@@ -166,13 +166,16 @@ def scenario_key(scenario) -> str:
     The config is the validated one (defaults filled in, lengths in R0, Bo computed), so
     two files that describe the same run share a key; the model name is canonical ("mw"
     is "morse-witten"); ``[output] trajectory`` (where a trajectory goes, not what is
-    computed) is left out.
+    computed) is left out; the ``[model]`` table is the law's own, with its declared defaults
+    filled in.
     """
-    from mwsim.models import canonical_model_name
+    from mwsim.models import get_law
 
     cfg = dict(scenario.config)
     if "model" in cfg:
-        cfg["model"] = dict(cfg["model"], name=canonical_model_name(cfg["model"]["name"]))
+        law = get_law(cfg["model"])        # canonical name, every parameter (defaults filled)
+        cfg["model"] = {"name": law.name, **{k: v for k, v in law.params.items()
+                                             if v is not None}}
     if "output" in cfg:
         cfg["output"] = {k: v for k, v in cfg["output"].items() if k != "trajectory"}
     text = json.dumps(_canonical(cfg), sort_keys=True, separators=(",", ":"), allow_nan=False)
