@@ -6,10 +6,12 @@ Layout (H5MD 1.1 where it has a place for the data, documented extensions elsewh
       author                   attrs name
       creator                  attrs name = "mwsim", version
     /particles/bubbles
-      position/{value (T,N,3), step (T,), time (T,)}     scene length unit (R0 or [units])
-      radius                   (N,) time-independent
+      position/{value (T,N,3), step (T,), time (T,)}     length unit R0
+      radius                   (N,) time-independent, R0
       box                      attrs dimension = 3, boundary = ["periodic"|"none"] * 3
-        edges                  (3,) periodic lengths; 0 on an axis that is not periodic
+        edges/{value (T,3,3), step (T,), time (T,)}   box matrix per frame, R0: row i is
+                               the edge vector of axis i; a zero row on an axis that is
+                               not periodic
     /observables/<name>/{value (T,), step, time}   energy (γR0²), residual (γR0),
                                pressure (γ/R0; 0 with attr valid = 0 where undefined),
                                max_force (dimensionless f)
@@ -20,13 +22,14 @@ Layout (H5MD 1.1 where it has a place for the data, documented extensions elsewh
       shift (M,3)              periodic image of b: partner at position[b] + shift·edges
       force (M,)               contact force in γR0
       x_a, x_b (M,)            contact displacement on each side (units of that bubble's R)
-      gap (M,)                 δ = d − R_a − R_b (wall: d − R_a), scene length unit
+      gap (M,)                 δ = d − R_a − R_b (wall: d − R_a), R0
     /walls                     (mwsim extension) name (W,), point (W,3), normal (W,3)
     /restart                   (mwsim extension) what an exact restart needs, per frame:
       velocities (T,N,3), dt (T,), alpha (T,), n_since_negative (T,), step (T,),
       margin (T,)              contact-candidate margin of the force field (R0)
       inner_tol (T,)           tolerance of the inner solve that gave the frame's forces
-    /parameters                attrs scenario (the TOML text), mwsim_version, model, ...
+    /parameters                attrs scenario (the TOML text), mwsim_version, model,
+                               box_edges (3,) (the box when the file was created), ...
 
 Frames are appended to chunked, resizable datasets and flushed one by one with HDF5's
 single-writer/multiple-reader (SWMR) mode, whose ordered metadata writes keep the file
@@ -34,6 +37,15 @@ readable if the writer is killed (kill -9) mid-frame. ``/h5md`` attr ``frames`` 
 written last in each frame: a frame is complete when its index is below it. A file that
 was killed while open is read with ``swmr=True`` (the only way HDF5 opens it), and
 :func:`truncate_copy` rewrites its complete frames into a fresh file to resume from.
+
+Units: lengths are in R0 and forces in γR0, which no H5MD unit string names; the files
+carry no ``unit`` attributes (a reader such as MDAnalysis's, which rejects a length unit
+it does not know, opens them with ``convert_units=False``). ``/parameters`` attrs
+``length_unit`` and ``R0_in_length_unit`` give R0 in the scenario's ``[units] length``.
+Time is the relaxation step (``time`` = ``step``).
+
+Files written with a time-independent box (``box/edges`` a (3,) dataset of periodic
+lengths) still read: their box is that diagonal in every frame.
 """
 
 from __future__ import annotations
@@ -57,7 +69,9 @@ class Frame:
 
     ``contacts``: dict of arrays with the keys of CONTACT_FIELDS (same length);
     ``observables``: energy, residual, pressure (None where undefined), max_force;
-    ``restart``: velocities (N,3) and dt, alpha, n_since_negative, step.
+    ``restart``: velocities (N,3) and dt, alpha, n_since_negative, step;
+    ``box``: (3,3) box matrix in R0, rows the edge vectors (zero row: axis not periodic);
+    None writes the writer's box.
     """
 
     step: int
@@ -66,6 +80,44 @@ class Frame:
     observables: dict
     restart: dict = field(default_factory=dict)
     time: float | None = None
+    box: np.ndarray | None = None
+
+
+def _create_box(particles, edges, chunk_frames: int) -> None:
+    """The H5MD box group of *particles*: ``edges`` a time series of (3,3) box matrices.
+
+    *edges* (3,) periodic lengths in R0, 0 on an axis that is not periodic (its boundary
+    is "none" and its row of the matrix zero).
+    """
+    box = particles.create_group("box")
+    box.attrs["dimension"] = 3
+    box.attrs["boundary"] = np.array([b"periodic" if e > 0 else b"none" for e in edges])
+    g = box.create_group("edges")
+    g.create_dataset("value", shape=(0, 3, 3), maxshape=(None, 3, 3), dtype="f8",
+                     chunks=(chunk_frames, 3, 3))
+    g.create_dataset("step", shape=(0,), maxshape=(None,), dtype="i8", chunks=(chunk_frames,))
+    g.create_dataset("time", shape=(0,), maxshape=(None,), dtype="f8", chunks=(chunk_frames,))
+
+
+def _is_static_box(f) -> bool:
+    """True for a file whose ``box/edges`` is one (3,) dataset (the box of every frame)."""
+    import h5py
+
+    return isinstance(f["particles/bubbles/box/edges"], h5py.Dataset)
+
+
+def _box_edges(f) -> np.ndarray:
+    """The (3,) periodic lengths (R0) the file was created with, 0 on open axes."""
+    if _is_static_box(f):
+        return f["particles/bubbles/box/edges"][()]
+    return np.asarray(f["parameters"].attrs["box_edges"], dtype=float)
+
+
+def _frame_box(f, i: int) -> np.ndarray:
+    """Frame *i*'s (3,3) box matrix in R0 (rows the edge vectors)."""
+    if _is_static_box(f):
+        return np.diag(f["particles/bubbles/box/edges"][()])
+    return f["particles/bubbles/box/edges/value"][i]
 
 
 def _open_read(path):
@@ -113,11 +165,9 @@ class TrajectoryWriter:
         pos.create_dataset("step", shape=(0,), maxshape=(None,), dtype="i8", chunks=(cf,))
         pos.create_dataset("time", shape=(0,), maxshape=(None,), dtype="f8", chunks=(cf,))
         p.create_dataset("radius", data=radii)
-        box = p.create_group("box")
-        edges = np.asarray(box_edges, dtype=float)
-        box.attrs["dimension"] = 3
-        box.attrs["boundary"] = np.array([b"periodic" if e > 0 else b"none" for e in edges])
-        box.create_dataset("edges", data=edges)
+        edges = np.asarray(box_edges, dtype=float).reshape(3)
+        self.box_matrix = np.diag(edges)
+        _create_box(p, edges, cf)
         obs = f.create_group("observables")
         for name in OBSERVABLES:
             g = obs.create_group(name)
@@ -145,6 +195,7 @@ class TrajectoryWriter:
         par = f.create_group("parameters")
         par.attrs["scenario"] = scenario_text
         par.attrs["mwsim_version"] = __version__
+        par.attrs["box_edges"] = edges
         for k, v in (parameters or {}).items():
             par.attrs[k] = v
         f.swmr_mode = True
@@ -168,6 +219,11 @@ class TrajectoryWriter:
         self._append(f["particles/bubbles/position/value"], pos)
         self._append(f["particles/bubbles/position/step"], frame.step)
         self._append(f["particles/bubbles/position/time"], t)
+        edges = f["particles/bubbles/box/edges"]
+        box = self.box_matrix if frame.box is None else frame.box
+        self._append(edges["value"], np.asarray(box, dtype=float).reshape(3, 3))
+        self._append(edges["step"], frame.step)
+        self._append(edges["time"], t)
         for name in OBSERVABLES:
             v = frame.observables.get(name)
             g = f["observables"][name]
@@ -216,14 +272,17 @@ def complete_frames(f) -> int:
     """Number of complete frames of an open file (written last in each frame)."""
     n = int(f["h5md"].attrs.get("frames", 0))
     # a crash can leave a dataset longer than the counter but never shorter
-    return min(n, f["particles/bubbles/position/value"].shape[0], f["contacts/count"].shape[0],
-               f["restart/step"].shape[0])
+    lengths = [f["particles/bubbles/position/value"].shape[0], f["contacts/count"].shape[0],
+               f["restart/step"].shape[0]]
+    if not _is_static_box(f):
+        lengths.append(f["particles/bubbles/box/edges/value"].shape[0])
+    return min(n, *lengths)
 
 
 def read_frame(path, index: int = -1) -> Frame:
     """Frame ``index`` (negative: from the end) of the complete frames of a trajectory.
 
-    Positions in the scene's length unit, forces in γR0 (see the layout above).
+    Positions and box in R0, forces in γR0 (see the layout above).
     """
     with _open_read(path) as f:
         n = complete_frames(f)
@@ -245,22 +304,24 @@ def read_frame(path, index: int = -1) -> Frame:
         restart = {"velocities": r["velocities"][i]}
         restart.update({k: (r[k][i].item() if k in r else None) for k in RESTART_SCALARS})
         return Frame(step=step, positions=pos, contacts=contacts, observables=obs,
-                     restart=restart, time=float(f["particles/bubbles/position/time"][i]))
+                     restart=restart, time=float(f["particles/bubbles/position/time"][i]),
+                     box=_frame_box(f, i))
 
 
 def read_static(path) -> dict:
-    """Time-independent content as a dict: radii and box edges (scene length unit), walls,
+    """Time-independent content as a dict: radii and box edges (R0), walls,
     scenario text, parameters, number of complete frames, creator."""
     with _open_read(path) as f:
         w = f["walls"]
         return {
             "radii": f["particles/bubbles/radius"][()],
-            "box_edges": f["particles/bubbles/box/edges"][()],
+            "box_edges": _box_edges(f),
             "boundary": [b.decode() for b in f["particles/bubbles/box"].attrs["boundary"]],
             "walls": ([s.decode() for s in w["name"][()]], w["point"][()], w["normal"][()]),
             "scenario": str(f["parameters"].attrs.get("scenario", "")),
             "parameters": {k: (v.item() if hasattr(v, "item") else v)
-                           for k, v in f["parameters"].attrs.items() if k != "scenario"},
+                           for k, v in f["parameters"].attrs.items()
+                           if k not in ("scenario", "box_edges")},
             "frames": complete_frames(f),
             "creator": dict(f["h5md/creator"].attrs),
         }
