@@ -3,7 +3,7 @@
     mwsim analyze IMAGE|PROFILE.csv --width W_C --pixel-size S --tilt-deg T
                   [--gamma γ] [--density ρ] [--zero-tilt IMAGE | --radius R0]
                   [--bottom left|right|top|bottom] [--axis-deg A] [--first-n N]
-                  [--out DIR] [--no-plots]
+                  [-o DIR] [--no-plots] [--json]
 
 Units: lengths in mm, pixel size in mm per pixel, γ in N/m (default 0.034), density in
 kg/m³ (default 1000), tilt in degrees. Writes into DIR (default: the current folder)
@@ -67,7 +67,11 @@ def register(subparsers) -> None:
                         "image x axis (default: found automatically)")
     p.add_argument("--first-n", type=int, metavar="N",
                    help="index of the lowest bubble seen, when the image shows part of a train")
-    p.add_argument("--out", default=".", metavar="DIR", help="output folder (default: .)")
+    p.add_argument("-o", "--output", "--out", dest="out", default=".", metavar="DIR",
+                   help="output folder for the CSV, JSON and PNG files (default: .)")
+    p.add_argument("--json", action="store_true",
+                   help="print the analysis as one JSON object (as in <stem>_analysis.json) "
+                        "instead of the table")
     p.add_argument("--no-plots", action="store_true", help="write no PNG figures")
     p.set_defaults(func=run)
 
@@ -82,7 +86,9 @@ def run(args) -> int:
 
     Bad input raises :class:`~mwsim.errors.InputError` (exit status 2 through the CLI).
     """
-    from mwsim.analysis.pipeline import AnalysisWarning, analyze
+    import json
+
+    from mwsim.analysis.pipeline import AnalysisWarning, _json_default, analyze
     width = _positive("--width")(args.width)
     pixel = _positive("--pixel-size")(args.pixel_size)
     gamma = _positive("--gamma")(args.gamma)
@@ -126,10 +132,13 @@ def run(args) -> int:
         result.plot_profile(base + "_profile.png")
         result.plot_forces(base + "_forces.png")
         written += [base + "_profile.png", base + "_forces.png"]
-    _print_table(result)
+    if args.json:
+        print(json.dumps(result.to_dict(), indent=1, default=_json_default))
+    else:
+        _print_table(result)
     for w in result.warnings:
         print(f"mwsim analyze: warning: {w}", file=sys.stderr)
-    print("wrote " + ", ".join(written))
+    print("wrote " + ", ".join(written), file=sys.stderr if args.json else sys.stdout)
     return 0
 
 

@@ -34,7 +34,9 @@ def register(sub):
                                    "4096); default: the full report (N up to 10^5, under "
                                    "thirty minutes).")
     p.add_argument("--quick", action="store_true", help="small sizes and mesh levels")
-    p.add_argument("-o", "--output", default="docs", help="output folder (default docs)")
+    p.add_argument("-o", "--output", default="docs", metavar="DIR",
+                   help="output folder for benchmarks.md, benchmarks.json and "
+                        "benchmarks/*.png (default docs)")
     p.add_argument("--repeats", type=int, default=None,
                    help="timing repeats per figure (default 3; at least 1)")
     p.add_argument("--sections", default=None,
@@ -43,7 +45,8 @@ def register(sub):
                    help="comma-separated force_tol values of the speed/error section")
     p.add_argument("--pair-sizes", default=None, help="comma-separated N, pairwise scaling")
     p.add_argument("--mw-sizes", default=None, help="comma-separated N, Morse-Witten scaling")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.add_argument("--quiet", "--no-progress", dest="no_progress", action="store_true",
+                   help="no progress bar on stderr")
     p.set_defaults(func=main)
 
 

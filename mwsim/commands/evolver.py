@@ -23,7 +23,8 @@ def register(subparsers) -> None:
     sub = p.add_subparsers(dest="evolver_command", metavar="ACTION")
     ex = sub.add_parser("export", help="write the .fe datafile")
     ex.add_argument("scene", help="scenario TOML file")
-    ex.add_argument("-o", "--output", default="bubble.fe", help="datafile (default bubble.fe)")
+    ex.add_argument("-o", "--output", default="bubble.fe", metavar="FILE.fe",
+                    help="output file: the Evolver datafile (default bubble.fe)")
     ex.add_argument("--full", action="store_true",
                     help="mesh the whole bubble instead of the octant with mirror planes")
     ex.set_defaults(func=_export)
@@ -32,6 +33,7 @@ def register(subparsers) -> None:
     ru.add_argument("--levels", type=int, default=2,
                     help="last refinement level (16·4^L facets per octant; default 2)")
     ru.add_argument("--json", action="store_true", help="print one JSON object")
+    ru.add_argument("--quiet", action="store_true", help="no per-level progress lines on stderr")
     ru.add_argument("--full", action="store_true",
                     help="mesh the whole bubble instead of the octant (8× slower)")
     ru.add_argument("--eps", type=float, default=1e-3,
@@ -64,7 +66,7 @@ def _run(args) -> int:
             print(f"  level {parts[2]}: {int(parts[3])} facets in the mesh, energy "
                   f"{float(parts[5]):.8f}; virtual work ...", file=sys.stderr, flush=True)
 
-    progress = None if args.json else progress
+    progress = None if args.json or args.quiet else progress
     result = run_cell(cell, levels=args.levels, octant=not args.full, eps=args.eps,
                       evolver=args.evolver, timeout=args.timeout, progress=progress)
     if args.json:

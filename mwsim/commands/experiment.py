@@ -16,12 +16,14 @@ def register(sub):
                     "engine and draw per-bubble f(n) against the simulated L_B/2R0 over the "
                     "theory curves (Bo → 0, two-body, Appendix A). The paper's measured points "
                     "are not available: every point drawn is simulated.")
-    p.add_argument("-o", "--output-dir", default="experiment", metavar="DIR",
-                   help="where figures and results.json go (default: ./experiment)")
+    p.add_argument("-o", "--output", "--output-dir", dest="output_dir", default="experiment",
+                   metavar="DIR", help="output folder for the figures and results.json "
+                                       "(default: ./experiment)")
     p.add_argument("--tilts", default=None, metavar="LIST",
                    help="tilts in degrees, comma-separated (default 0,5,...,30)")
     p.add_argument("--quick", action="store_true", help="tilts 0,15,30 only")
     p.add_argument("--json", action="store_true", help="print the per-train results as JSON")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=main)
 
 
@@ -49,7 +51,7 @@ def main(args) -> int:
     tilts = _tilts(args)
     specs = ex.plan() if tilts is None else ex.plan(tilts=tilts)
     os.makedirs(args.output_dir, exist_ok=True)
-    results = ex.run_experiment(specs, progress=sys.stderr.isatty() and not args.json)
+    results = ex.run_experiment(specs, progress=sys.stderr.isatty() and not (args.json or args.quiet))
     rows = ex.results_json(results)
     with open(os.path.join(args.output_dir, "results.json"), "w") as fh:
         json.dump({"simulated_trains": rows,

@@ -8,7 +8,8 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("export", help="export frames for ParaView/OVITO (VTP + PVD, XYZ)",
                               description=__doc__)
     p.add_argument("trajectory", help="H5MD trajectory written by mwsim")
-    p.add_argument("-o", "--outdir", required=True, help="output folder (created if missing)")
+    p.add_argument("-o", "--output", "--outdir", dest="outdir", required=True, metavar="DIR",
+                   help="output folder for the VTP series, .pvd and .xyz (created if missing)")
     p.add_argument("--frames", help="a:b[:step] or a comma list (default all)")
     p.add_argument("--shapes", action="store_true", help="also write the Morse-Witten surfaces")
     p.add_argument("--level", type=int, default=3, help="icosphere level of the surfaces (default 3)")

@@ -60,8 +60,10 @@ def register(subparsers) -> None:
                               description=__doc__)
     p.add_argument("trajectory", help="H5MD trajectory written by mwsim")
     p.add_argument("--frame", type=int, default=-1, help="frame index (default -1: the last)")
-    p.add_argument("-o", "--output", help="output PNG (or figure file) path")
-    p.add_argument("--movie", help="write an MP4 of --frames (default all) to this path")
+    p.add_argument("-o", "--output", metavar="FILE",
+                   help="output file: the frame as PNG, or the --figure (PNG, PDF, SVG)")
+    p.add_argument("--movie", metavar="FILE.mp4",
+                   help="also write an MP4 of --frames (default all) to this file")
     p.add_argument("--frames", help="movie frames: a:b[:step] or a comma list (default all)")
     p.add_argument("--fps", type=float, default=10.0, help="movie frame rate (default 10)")
     p.add_argument("--size", default="800x600", help="image size WxH in pixels (default 800x600)")

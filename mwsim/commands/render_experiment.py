@@ -1,6 +1,6 @@
 """``mwsim render-experiment``: a synthetic side-view photograph of a capillary train.
 
-    mwsim render-experiment OUT.png --count N --width W_C --radius R0 --tilt-deg T
+    mwsim render-experiment -o OUT.png --count N --width W_C --radius R0 --tilt-deg T
         [--gamma γ] [--density ρ] [--pixel-size S] [--noise σ] [--blur PX]
         [--gradient G] [--band-width MM] [--spot-width MM] [--spot-spacing MM]
         [--spot-contrast C] [--side-contrast C] [--random-optics] [--seed K]
@@ -16,6 +16,7 @@ pixels, f(n)). Lengths in mm. Exit code 0, or 2 on bad input.
 
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import math
@@ -47,7 +48,13 @@ def register(subparsers) -> None:
         description="Draw a side view of a bubble train in a square capillary (Bo → 0 "
                     "theory shapes): dark bubble borders, three bright spots at each film, "
                     "with noise, blur and a lighting gradient. Lengths in mm.")
-    p.add_argument("output", metavar="OUT.png", help="image file to write (PNG or TIFF)")
+    p.add_argument("-o", "--output", metavar="OUT.png",
+                   help="output file: the image (PNG or TIFF); the ground truth goes beside "
+                        "it as OUT.truth.json and OUT.truth.csv")
+    p.add_argument("image", nargs="?", metavar="OUT.png", default=argparse.SUPPRESS,
+                   help="the output file given without -o (the same as -o OUT.png)")
+    p.add_argument("--json", action="store_true",
+                   help="print the ground truth (as in OUT.truth.json) as one JSON object")
     p.add_argument("--count", type=int, default=12, help="number of bubbles (default 12)")
     p.add_argument("--width", required=True, metavar="W_C", help="capillary inner width, mm")
     p.add_argument("--radius", required=True, metavar="R0", help="bubble radius R0, mm")
@@ -114,6 +121,9 @@ def run(args) -> int:
     rho = _num("--density", args.density, positive=True)
     pix = _num("--pixel-size", args.pixel_size, positive=True)
     axis = _num("--axis-deg", args.axis_deg)
+    args.output = getattr(args, "image", None) or args.output
+    if not args.output:
+        raise InputError("give the image file to write: -o/--output OUT.png")
     ext = os.path.splitext(args.output)[1].lower()
     if ext not in (".png", ".tif", ".tiff"):
         raise InputError(f"OUT.png must end in .png, .tif or .tiff, got {args.output!r}")
@@ -171,6 +181,10 @@ def run(args) -> int:
         w.writeheader()
         for b in truth["bubbles"]:
             w.writerow(b)
+    if args.json:
+        print(json.dumps({"image": args.output, "truth_json": stem + ".truth.json",
+                          "truth_csv": stem + ".truth.csv", **truth}, indent=1))
+        return 0
     print(f"wrote {args.output} ({rendered.pixels.shape[1]}×{rendered.pixels.shape[0]} px, "
           f"{train.count} bubbles, W_C/2R0 = {W / (2 * R0):.4f}, Bo = {bo:.4g}, source: "
           f"{train.source}), {stem}.truth.json, {stem}.truth.csv")

@@ -15,7 +15,8 @@ def register(sub):
                                    "the run did not converge or the model has no solution, 2 "
                                    "for bad input.")
     p.add_argument("file", help="scenario file (TOML, see docs/scenarios.md)")
-    p.add_argument("-o", "--output", metavar="TRAJ.h5", help="H5MD trajectory (default: [output] trajectory)")
+    p.add_argument("-o", "--output", metavar="TRAJ.h5",
+                   help="output file: the H5MD trajectory (default: [output] trajectory)")
     p.add_argument("--json", action="store_true", help="print one JSON object (the run --json contract)")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     p.add_argument("--resume", action="store_true",

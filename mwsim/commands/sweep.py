@@ -37,7 +37,8 @@ def register(sub):
                    help="address of a running Dask scheduler, e.g. tcp://host:8786 "
                         "(default: a LocalCluster on this machine)")
     p.add_argument("-o", "--output", metavar="DIR", default="sweep",
-                   help="results folder (default: sweep)")
+                   help="output folder for the results table and trajectories "
+                        "(default: sweep)")
     p.add_argument("--plot", action="store_true",
                    help="plots for one- and two-parameter sweeps (DIR/plots)")
     p.add_argument("--retries", type=int, default=2, metavar="N",
