@@ -20,6 +20,9 @@ def train(tmp_path_factory):
 
 
 def shot(view, points=(), camera="xz", **scene):
+    """(image, pixels of points, actors, colour-bar titles, number of 3D actors)."""
+    import vtk
+
     pl = render.make_plotter(SIZE)
     try:
         actors = render.add_view_actors(pl, view, **scene)
@@ -27,7 +30,7 @@ def shot(view, points=(), camera="xz", **scene):
         img = pl.screenshot(return_img=True)
         px = render.project(pl, points) if len(points) else np.zeros((0, 2))
         bars = list(pl.scalar_bars.keys())
-        n_actors = len(pl.renderer.actors)
+        n_actors = sum(not isinstance(a, vtk.vtkActor2D) for a in pl.renderer.actors.values())
     finally:
         pl.close()
     return img.astype(int), np.round(px).astype(int), actors, bars, n_actors
@@ -115,9 +118,9 @@ def test_large_scene_takes_one_points_actor():
     g = np.stack(np.meshgrid(*[np.arange(22)] * 3, indexing="ij"), -1).reshape(-1, 3)[:n] * 2.5
     v = frame_view(g.astype(float), np.ones(n), {"a": [], "b": [], "wall": [],
                                                   "shift": np.zeros((0, 3)), "force": []})
-    img, _, actors, _, n_actors = shot(v, camera="iso", network=True, color_by="pressure")
+    img, _, actors, bars, n_actors = shot(v, camera="iso", network=True, color_by="pressure")
     assert type(actors["bubbles"].mapper).__name__ == "PointGaussianMapper"
-    assert n_actors == 2                        # the bubbles and the colour bar
+    assert n_actors == 1 and len(bars) == 1     # the bubbles (one actor) and the colour bar
     assert nonwhite(img).sum() > 1000
 
 
@@ -166,3 +169,77 @@ def test_bad_render_input_is_named(train, tmp_path):
     with pytest.raises(SystemExit) as exc:                        # argparse: bad choice
         main(["render", str(train), "-o", str(tmp_path / "x.png"), "--style", "blobs"])
     assert exc.value.code == 2
+
+
+def _tilted_train(tilt_deg=10.0, bond=0.06, n=5):
+    from mwsim.engine.state import gravity_from_tilt
+
+    pos = np.zeros((n, 3))
+    pos[:, 2] = 2.0 * np.arange(n)
+    a = np.arange(n - 1)
+    contacts = {"a": a, "b": a + 1, "wall": np.full(n - 1, -1), "shift": np.zeros((n - 1, 3)),
+                "force": np.linspace(0.1, 0.3, n - 1)}
+    return frame_view(pos, np.ones(n), contacts, gravity=gravity_from_tilt(tilt_deg), bond=bond)
+
+
+@pytest.mark.parametrize("camera", ["xz", "iso"])
+def test_tilted_capillary_is_drawn_tilted_with_gravity_down(camera):
+    v = _tilted_train(10.0)
+    _, tail, tip = render.gravity_arrow(v)
+    _, px, actors, _, _ = shot(v, [v.positions[0], v.positions[-1], tail, tip], camera=camera)
+    assert actors["gravity"] is not None
+    (c0, r0), (c1, r1), (ct, rt), (cg, rg) = px
+    assert r1 < r0                                # the upper end of the train is higher
+    assert rg > rt + 10 and abs(cg - ct) <= 2     # gravity points straight down the picture
+    if camera == "xz":                            # seen from the side: the tilt itself
+        angle = np.degrees(np.arctan2(r0 - r1, abs(c1 - c0)))
+        assert angle == pytest.approx(10.0, abs=1.5)
+
+
+def test_scene_without_gravity_has_no_arrow():
+    v = _tilted_train(bond=0.0)
+    assert render.gravity_arrow(v) is None
+    _, _, actors, _, _ = shot(v)
+    assert actors["gravity"] is None
+
+
+@pytest.mark.parametrize("size", [(400, 400), (800, 600), (320, 240)])
+def test_colour_bar_text_clear_of_the_bar_and_the_scene(train, size):
+    v = load_frame(train, -1)
+    lo, hi = render._walled_extent(v)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                        for z in (lo[2], hi[2])])
+    pl = render.make_plotter(size)
+    try:
+        render.add_view_actors(pl, v, network=False)
+        render.set_camera(pl, "xz", v)
+        img = pl.screenshot(return_img=True).astype(int)
+        px = render.project(pl, corners)
+    finally:
+        pl.close()
+    h = size[1]
+    top_of_band = int(h * (1 - render.COLOR_BAR_BAND))
+    assert px[:, 1].max() < top_of_band                   # the scene stays above the band
+    band = img[top_of_band:]
+    sat = band.max(-1) - band.min(-1)
+    text_rows = np.flatnonzero(((sat < 30) & (band.max(-1) < 120)).any(axis=1))
+    bar_rows = np.flatnonzero((sat > 60).sum(axis=1) > 0.3 * size[0])
+    assert bar_rows.size and text_rows.size
+    assert not set(text_rows) & set(bar_rows)             # no label or title on the bar
+    assert text_rows.min() < bar_rows.min() < bar_rows.max() < text_rows.max()  # title, labels
+
+
+def test_load_frame_takes_gravity_from_the_stored_scenario(tmp_path):
+    import pathlib
+
+    from mwsim.engine.state import gravity_from_tilt
+    from mwsim.io.h5md import Frame, TrajectoryWriter
+
+    text = (pathlib.Path(__file__).parents[1] / "scenarios" / "capillary_train.toml").read_text()
+    p = tmp_path / "t.h5"
+    with TrajectoryWriter(p, np.ones(2), [0, 0, 0], scenario_text=text) as w:
+        w.append(Frame(step=0, positions=np.array([[0, 0, 0], [0, 0, 2.0]]), contacts={},
+                       observables={}))
+    v = load_frame(p, -1)
+    np.testing.assert_allclose(v.gravity, gravity_from_tilt(10.0))
+    assert v.bond == pytest.approx(0.06) and v.has_gravity

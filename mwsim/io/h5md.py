@@ -308,6 +308,13 @@ def read_frame(path, index: int = -1) -> Frame:
                      box=_frame_box(f, i))
 
 
+def _attr_value(v):
+    """An HDF5 attribute as a Python value: scalars as numbers, arrays as lists."""
+    if isinstance(v, np.ndarray) and v.size != 1:
+        return v.tolist()
+    return v.item() if hasattr(v, "item") else v
+
+
 def read_static(path) -> dict:
     """Time-independent content as a dict: radii and box edges (R0), walls,
     scenario text, parameters, number of complete frames, creator."""
@@ -319,8 +326,7 @@ def read_static(path) -> dict:
             "boundary": [b.decode() for b in f["particles/bubbles/box"].attrs["boundary"]],
             "walls": ([s.decode() for s in w["name"][()]], w["point"][()], w["normal"][()]),
             "scenario": str(f["parameters"].attrs.get("scenario", "")),
-            "parameters": {k: (v.item() if hasattr(v, "item") else v)
-                           for k, v in f["parameters"].attrs.items()
+            "parameters": {k: _attr_value(v) for k, v in f["parameters"].attrs.items()
                            if k not in ("scenario", "box_edges")},
             "frames": complete_frames(f),
             "creator": dict(f["h5md/creator"].attrs),

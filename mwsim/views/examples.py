@@ -139,13 +139,15 @@ def write_capillary_train(path, n_bubbles: int = 4, confinement: float = 0.91,
     """Sedimented train (see module doc); ``frames`` frames with Bo ramped up to ``bond``.
 
     The walls do not move, so every frame is consistent with the static H5MD walls.
+    ``/parameters`` hold ``bond`` and ``gravity`` = (0, 0, −1): the drops sink.
     Returns the contact table of the last frame.
     """
     from mwsim.io.h5md import Frame, TrajectoryWriter
 
     _, contacts, walls = capillary_train_state(n_bubbles, confinement, bond)
     with TrajectoryWriter(path, np.ones(n_bubbles), [0, 0, 0], walls,
-                          parameters={"model": "mw", "bond": bond}) as w:
+                          parameters={"model": "mw", "bond": bond,
+                                      "gravity": np.array([0.0, 0.0, -1.0])}) as w:
         for i in range(frames):
             bo = bond * (i + 1) / frames
             pos, contacts, _ = capillary_train_state(n_bubbles, confinement, bo)

@@ -21,6 +21,13 @@ Scene content (:func:`add_view_actors`):
   so that the tubes inside them are seen.
 * walls: translucent rectangles covering the scene's extent; periodic box: outline of
   [0, L) on the periodic axes (the bubbles' extent on the open ones).
+* gravity (scenes with Bo > 0): an arrow along ĝ beyond the scene's upper end, labelled
+  with Bo; the camera's up direction is −ĝ, so that a tilted capillary is drawn tilted
+  and gravity points down the picture (:func:`set_camera`).
+* colour bar: horizontal, in a band at the bottom of the picture that the scene leaves
+  free (``COLOR_BAR_BAND``): the bar drawn by VTK without text, its labels below it and
+  its title above it as text actors placed here (VTK's own horizontal layout lets labels
+  and title run into the bar).
 """
 
 from __future__ import annotations
@@ -42,6 +49,15 @@ STYLES = ("shapes", "glyphs", "points")
 #: Default colour of the contact tubes (absent from the default colour map viridis).
 NETWORK_COLOR = "crimson"
 BACKGROUND = "white"
+#: Fraction of the picture's height kept free for the colour bar at the bottom.
+COLOR_BAR_BAND = 0.16
+#: Colour-bar layout, fractions of the picture (bottom up): labels, bar, title.
+_BAR_X = (0.2, 0.8)
+_LABELS_Y = 0.012
+_BAR_Y = (0.055, 0.095)
+_TITLE_Y = 0.105
+_BAR_LABELS = 4
+GRAVITY_COLOR = "navy"
 
 
 class NoDisplayError(MwsimError, RuntimeError):
@@ -173,6 +189,63 @@ def _walled_extent(view):
     return lo, hi
 
 
+def gravity_arrow(view):
+    """(arrow mesh, tail, tip) of the gravity arrow, or None without gravity (Bo = 0).
+
+    The arrow, of length 2⟨R⟩ along ĝ, sits beyond the end of the scene's longest extent
+    that lies against gravity (a capillary's upper end), clear of the bubbles.
+    """
+    if not view.has_gravity or not view.n_bubbles:
+        return None
+    pv = import_pyvista()
+    g = view.gravity
+    lo, hi = _walled_extent(view)
+    r = float(np.mean(view.radii))
+    length = 2.0 * r
+    k = int(np.argmax(hi - lo))
+    up_end = hi[k] if g[k] <= 0 else lo[k]
+    centre = 0.5 * (lo + hi)
+    centre[k] = up_end + np.sign(-g[k] or 1.0) * (0.8 * r + 0.5 * length * abs(g[k]))
+    tail, tip = centre - 0.5 * length * g, centre + 0.5 * length * g
+    mesh = pv.Arrow(start=tail, direction=g, scale=length, tip_length=0.3, tip_radius=0.12,
+                    shaft_radius=0.04)
+    return mesh, tail, tip
+
+
+def _text_2d(plotter, text: str, x: float, y: float, size: int):
+    """A black text actor centred at x, bottom at y (fractions of the picture)."""
+    import vtk
+
+    actor = vtk.vtkTextActor()
+    actor.SetInput(text)
+    actor.SetTextScaleModeToNone()
+    coord = actor.GetPositionCoordinate()
+    coord.SetCoordinateSystemToNormalizedViewport()
+    coord.SetValue(x, y)
+    prop = actor.GetTextProperty()
+    prop.SetFontSize(int(size))
+    prop.SetColor(0.0, 0.0, 0.0)
+    prop.SetJustificationToCentered()
+    prop.SetVerticalJustificationToBottom()
+    plotter.add_actor(actor, reset_camera=False)
+    return actor
+
+
+def _color_bar_text(plotter, title: str, clim) -> None:
+    """The colour bar's labels (below the bar) and title (above it); the bar itself is
+    VTK's, stripped of its own text."""
+    bar = plotter.scalar_bars[title]
+    bar.SetTitle("")
+    bar.SetBarRatio(1.0)
+    bar.DrawTickLabelsOff()
+    h = plotter.window_size[1]
+    lo, hi = (float(v) for v in clim)
+    for t in np.linspace(0.0, 1.0, _BAR_LABELS):
+        x = _BAR_X[0] + t * (_BAR_X[1] - _BAR_X[0]) * 0.99
+        _text_2d(plotter, f"{lo + t * (hi - lo):.3g}", x, _LABELS_Y, max(8, round(0.024 * h)))
+    _text_2d(plotter, title, 0.5, _TITLE_Y, max(9, round(0.027 * h)))
+
+
 def wall_meshes(view):
     """A translucent rectangle per wall, covering the (walled) scene extent in its plane."""
     pv = import_pyvista()
@@ -211,8 +284,9 @@ def add_view_actors(plotter, view, *, color_by: str = "max_force", cmap: str = "
                     level: int | None = None, style: str | None = None,
                     bubble_opacity: float | None = None, network_color: str = NETWORK_COLOR,
                     tube_radius=(0.03, 0.18), scalar_bar: bool = True) -> dict:
-    """Add a frame's actors (bubbles, force network, walls, box) to a pyvista ``plotter``;
-    returns {"bubbles", "network", "walls", "box"} (the actors, None or [] where absent).
+    """Add a frame's actors (bubbles, force network, walls, box, gravity) to a pyvista
+    ``plotter``; returns {"bubbles", "network", "walls", "box", "gravity"} (the actors,
+    None or [] where absent).
 
     ``view``: a :class:`mwsim.views.scene.FrameView` (lengths in its scene unit).
     ``color_by``: "pressure" (Π_b, γ/R0), "max_force" (f, γR) or "none". ``style``:
@@ -232,7 +306,7 @@ def add_view_actors(plotter, view, *, color_by: str = "max_force", cmap: str = "
     opacity = (0.35 if network else 1.0) if bubble_opacity is None else float(bubble_opacity)
     if not 0.0 < opacity <= 1.0:
         raise InputError(f"bubble_opacity must be in (0, 1], got {opacity}")
-    actors = {"bubbles": None, "network": None, "walls": [], "box": None}
+    actors = {"bubbles": None, "network": None, "walls": [], "box": None, "gravity": None}
     if clim is None and values is not None and len(values):
         lo, hi = float(np.min(values)), float(np.max(values))
         if hi - lo <= 1e-9 * max(1.0, abs(hi)):      # equal values (a crystal): one colour
@@ -243,10 +317,11 @@ def add_view_actors(plotter, view, *, color_by: str = "max_force", cmap: str = "
                   opacity=opacity)
         if values is not None:
             kw["scalars"] = "value"
-            kw["scalar_bar_args"] = {"title": title, "vertical": False, "position_x": 0.2,
-                                     "position_y": 0.02, "height": 0.07, "width": 0.6,
-                                     "color": "black", "title_font_size": 14,
-                                     "label_font_size": 12, "fmt": "%.3g", "n_labels": 4}
+            kw["scalar_bar_args"] = {"title": title, "vertical": False,
+                                     "position_x": _BAR_X[0], "position_y": _BAR_Y[0],
+                                     "width": _BAR_X[1] - _BAR_X[0],
+                                     "height": _BAR_Y[1] - _BAR_Y[0], "color": "black",
+                                     "n_labels": 0, "fmt": "%.3g"}
         else:
             kw["color"] = "lightsteelblue"
         if style == "points":
@@ -261,6 +336,8 @@ def add_view_actors(plotter, view, *, color_by: str = "max_force", cmap: str = "
             mesh = bubble_mesh(view, level, color_by)
             act = plotter.add_mesh(mesh, smooth_shading=True, split_sharp_edges=True, **kw)
         actors["bubbles"] = act
+        if kw["show_scalar_bar"]:
+            _color_bar_text(plotter, title, act.mapper.scalar_range)
     if network:
         tubes = network_tubes(view, tube_radius)
         if tubes is not None:
@@ -272,11 +349,52 @@ def add_view_actors(plotter, view, *, color_by: str = "max_force", cmap: str = "
         outline = box_outline(view)
         if outline is not None:
             actors["box"] = plotter.add_mesh(outline, color="black", line_width=2)
+    arrow = gravity_arrow(view)
+    if arrow is not None:
+        mesh, tail, _ = arrow
+        actors["gravity"] = plotter.add_mesh(mesh, color=GRAVITY_COLOR)
+        plotter.add_point_labels([tail], [f"gravity, Bo = {view.bond:.3g}"], font_size=12,
+                                 text_color=GRAVITY_COLOR, shape=None, show_points=False,
+                                 always_visible=True)
     return actors
 
 
+def _level_iso(plotter, gravity) -> None:
+    """The iso camera made level: looking horizontally (⟂ ĝ) from the iso azimuth, so
+    that what rises in the scene rises in the picture."""
+    iso = np.ones(3) / np.sqrt(3.0)
+    h = iso - np.dot(iso, gravity) * gravity
+    if np.linalg.norm(h) < 0.1:                   # gravity along the iso diagonal
+        h = np.cross(gravity, [1.0, 0.0, 0.0] if abs(gravity[0]) < 0.9 else [0.0, 1.0, 0.0])
+    plotter.camera_position = [tuple(h / np.linalg.norm(h)), (0.0, 0.0, 0.0), tuple(-gravity)]
+
+
+def _gravity_up(plotter, gravity) -> None:
+    """Turn the camera about its view direction so that −ĝ points up the picture (where
+    the view direction is not along gravity)."""
+    cam = plotter.camera
+    d = np.asarray(cam.focal_point, float) - np.asarray(cam.position, float)
+    d /= np.linalg.norm(d)
+    up = -gravity - np.dot(-gravity, d) * d
+    if np.linalg.norm(up) > 0.1:
+        cam.up = tuple(up / np.linalg.norm(up))
+
+
+def _leave_band_for_color_bar(plotter) -> None:
+    """Shrink and lift the scene so that the bottom COLOR_BAR_BAND of the picture is free."""
+    b = 2.0 * COLOR_BAR_BAND                 # the band in viewport units ([-1, 1])
+    zoom = 1.0 - 0.5 * b
+    plotter.camera.zoom(zoom)
+    plotter.camera.SetWindowCenter(0.0, -0.5 * b)
+
+
 def set_camera(plotter, view: str = "iso", frame=None):
-    """Point the camera along ``view`` (iso, xy, xz, yz) at the frame's (walled) extent."""
+    """Point the camera along ``view`` (iso, xy, xz, yz) at the frame's (walled) extent.
+
+    With gravity (Bo > 0) −ĝ is up (a tilted capillary is drawn tilted; "iso" then looks
+    horizontally from the iso azimuth) and the gravity arrow is in the picture; with a
+    colour bar the scene leaves its band free.
+    """
     views = {"iso": None, "xy": "xy", "xz": "xz", "yz": "yz"}
     if view not in views:
         raise InputError(f"camera must be one of {', '.join(views)}, got {view!r}")
@@ -284,11 +402,21 @@ def set_camera(plotter, view: str = "iso", frame=None):
         plotter.camera_position = "iso"
     else:
         getattr(plotter, f"view_{view}")()
+    if frame is not None and frame.has_gravity:
+        if view == "iso":
+            _level_iso(plotter, frame.gravity)
+        _gravity_up(plotter, frame.gravity)
     if frame is not None and frame.n_bubbles:
         lo, hi = _walled_extent(frame)
+        arrow = gravity_arrow(frame)
+        if arrow is not None:
+            ends = np.array(arrow[1:])
+            lo, hi = np.minimum(lo, ends.min(axis=0)), np.maximum(hi, ends.max(axis=0))
         plotter.reset_camera(bounds=(lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]))
     else:
         plotter.reset_camera()
+    if len(plotter.scalar_bars):
+        _leave_band_for_color_bar(plotter)
 
 
 def _check_size(window_size):

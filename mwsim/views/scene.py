@@ -38,7 +38,8 @@ class FrameView:
     the wall point), ``x_a``, ``x_b``, ``gap``.
     Per bubble side of a contact (CSR): ``offsets`` (N+1,), ``entry_dir`` (m,3) from the
     bubble, ``entry_f`` (m,) dimensionless f = F/R_bubble, ``entry_contact`` (m,) row index.
-    Scene: ``box_edges`` (3,), ``walls`` (names, points, normals), ``step``, ``observables``.
+    Scene: ``box_edges`` (3,), ``walls`` (names, points, normals), ``step``, ``observables``,
+    ``gravity`` the unit vector ĝ and ``bond`` Bo = Δρ g R0²/γ (None and 0 without gravity).
     """
 
     positions: np.ndarray
@@ -63,6 +64,13 @@ class FrameView:
     walls: tuple
     step: int = 0
     observables: dict | None = None
+    gravity: np.ndarray | None = None
+    bond: float = 0.0
+
+    @property
+    def has_gravity(self) -> bool:
+        """True when buoyancy acts (Bo > 0 and a gravity direction is known)."""
+        return self.gravity is not None and self.bond > 0
 
     @property
     def n_bubbles(self) -> int:
@@ -91,12 +99,13 @@ def _contacts_dict(contacts, m):
 
 def frame_view(positions, radii, contacts: dict, box_edges=(0.0, 0.0, 0.0),
                walls=((), np.zeros((0, 3)), np.zeros((0, 3))), step: int = 0,
-               observables: dict | None = None) -> FrameView:
+               observables: dict | None = None, gravity=None, bond: float = 0.0) -> FrameView:
     """Build a :class:`FrameView` from arrays in the H5MD layout (see module docstring).
 
     ``contacts`` holds a, b, wall, shift, force and optionally x_a, x_b, gap (0 when
     missing: contact centres then sit at R from the centroid). The drawn shapes do not use
     the stored x: they take x from the forces with the MW law (mwsim.views.shapes).
+    ``gravity``: direction ĝ (normalised here), ``bond``: Bo; both only for drawing.
     """
     pos = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     radii = np.asarray(radii, dtype=np.float64).ravel()
@@ -155,9 +164,15 @@ def frame_view(positions, radii, contacts: dict, box_edges=(0.0, 0.0, 0.0),
     pressure /= 3.0 * vol
     max_force = np.zeros(n)
     np.maximum.at(max_force, owner, e_f)
+    g = None
+    if gravity is not None:
+        g = np.asarray(gravity, dtype=np.float64).reshape(3)
+        if not (np.all(np.isfinite(g)) and np.linalg.norm(g) > 0):
+            raise InputError(f"gravity must be a non-zero finite 3-vector, got {gravity!r}")
+        g = g / np.linalg.norm(g)
     return FrameView(pos, radii, a, b, wall, force, u, point_a, point_b, x_a, x_b, gap,
                      offsets, np.ascontiguousarray(e_dir), e_f, e_c, pressure, max_force,
-                     edges, (list(names), wpts, wnrm), int(step), observables)
+                     edges, (list(names), wpts, wnrm), int(step), observables, g, float(bond))
 
 
 def _read(path, what, *args):
@@ -183,8 +198,39 @@ def load_frame(path, index: int = -1) -> FrameView:
 
     static = _read(path, read_static)
     fr = _read(path, read_frame, index)
+    gravity, bond = scene_gravity(static)
     return frame_view(fr.positions, static["radii"], fr.contacts, static["box_edges"],
-                      static["walls"], fr.step, fr.observables)
+                      static["walls"], fr.step, fr.observables, gravity, bond)
+
+
+def scene_gravity(static: dict) -> tuple[np.ndarray | None, float]:
+    """(ĝ, Bo) of a trajectory's scene from its ``read_static`` dict; (None, 0.0) if unknown.
+
+    ``/parameters`` attrs ``gravity`` (3,) and ``bond`` where the writer stored them, else
+    the stored scenario: a capillary train's ĝ = (−cos β, 0, −sin β) for its tilt β
+    (mwsim.engine.state.gravity_from_tilt), other scenes ``[gravity] direction``; Bo from
+    ``[gravity] bond`` or ``[units]``.
+    """
+    par = static.get("parameters", {})
+    if "gravity" in par:
+        return np.asarray(par["gravity"], dtype=float), float(par.get("bond", 0.0))
+    text = static.get("scenario", "")
+    if not text.strip():
+        return None, 0.0
+    from mwsim.engine.state import gravity_from_tilt
+    from mwsim.errors import MwsimError
+    from mwsim.scenes.schema import loads
+
+    try:
+        cfg = loads(text, source="<trajectory scenario>").config
+    except (MwsimError, OSError, ValueError):     # e.g. a custom scene whose table is elsewhere
+        return None, 0.0
+    grav = cfg.get("gravity", {})
+    if cfg["scene"]["kind"] == "capillary_train":
+        g = gravity_from_tilt(cfg["capillary"]["tilt_deg"])
+    else:
+        g = np.asarray(grav.get("direction", (0.0, 0.0, -1.0)), dtype=float)
+    return g, float(grav.get("bond", 0.0))
 
 
 def frame_count(path) -> int:
