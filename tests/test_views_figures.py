@@ -71,13 +71,59 @@ def test_compare_figure_plots_every_model_against_the_reference(tmp_path):
         figures.compare_figure(table, reference="nope")
 
 
-def test_render_command_writes_figures(tmp_path):
+def test_render_command_writes_figures(tmp_path, capsys):
     from mwsim.cli import main
 
     path = tmp_path / "t.h5"
     examples.write_capillary_train(path, n_bubbles=3, frames=2)
+    said = {"residual": "residual history of", "forces": "loaded contacts of frame -1"}
     for kind in ("residual", "forces"):
         out = tmp_path / f"{kind}.png"
         assert main(["render", str(path), "--figure", kind, "-o", str(out)]) == 0
         assert out.stat().st_size > 1000
+        printed = capsys.readouterr().out
+        assert printed.startswith(f"wrote {out}: ") and said[kind] in printed
     assert main(["render", str(path), "--figure", "residual"]) == 2          # no -o
+
+
+def _shown_ticks(ax):
+    out = []
+    for axis, lim, coord in ((ax.xaxis, sorted(ax.get_xlim()), 0), (ax.yaxis, sorted(ax.get_ylim()), 1)):
+        for minor in (False, True):
+            for t in axis.get_ticklabels(minor=minor):
+                v = t.get_position()[coord]
+                if t.get_visible() and t.get_text() and lim[0] <= v <= lim[1]:
+                    out.append(t)
+    return out
+
+
+def overlapping_text(fig):
+    """Pairs of texts (titles, axis labels, tick labels) whose boxes overlap."""
+    import itertools
+
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    texts = []
+    if fig._suptitle is not None:
+        texts.append(("suptitle", fig._suptitle))
+    for i, ax in enumerate(fig.axes):
+        texts += [(f"ax{i} title", ax.title), (f"ax{i} xlabel", ax.xaxis.label),
+                  (f"ax{i} ylabel", ax.yaxis.label)]
+        texts += [(f"ax{i} tick {t.get_text()}", t) for t in _shown_ticks(ax)]
+    boxes = [(n, t.get_window_extent(r)) for n, t in texts if t.get_text()]
+    return [(a, b) for (a, ba), (b, bb) in itertools.combinations(boxes, 2) if ba.overlaps(bb)]
+
+
+def test_figures_have_no_overlapping_titles_labels_or_ticks(tmp_path):
+    rng = np.random.default_rng(0)
+    path = tmp_path / "t.h5"
+    examples.write_capillary_train(path, n_bubbles=3, frames=3)
+    table = {"mw": {"force": np.arange(5.0), "length": np.arange(5.0) + 1},
+             "two-body": {"force": 1.1 * np.arange(5.0), "length": np.arange(5.0) + 1.2}}
+    made = [figures.residual_figure(path),
+            figures.force_distribution_figure(rng.exponential(size=300)),
+            figures.force_length_figure(np.linspace(0.9, 1.0, 5), np.linspace(0.1, 0.5, 5),
+                                        confinement=0.91),
+            figures.compare_figure(table)]
+    for fig in made:
+        assert overlapping_text(fig) == []

@@ -90,13 +90,18 @@ def run(args) -> int:
         from mwsim.views import figures
 
         if args.figure == "residual":
+            steps, _ = figures.residual_history(args.trajectory)
             figures.residual_figure(args.trajectory, path=args.output)
+            what = (f"residual history of {args.trajectory} ({len(steps)} frames"
+                    + (f", steps {steps[0]}..{steps[-1]})" if len(steps) else ")"))
         else:
             from mwsim.views.scene import load_frame
 
             v = load_frame(args.trajectory, args.frame)
             figures.force_distribution_figure(v.force, args.output)
-        print(f"wrote {args.output}")
+            what = (f"P(f/<f>) of the {int((v.force > 0).sum())} loaded contacts of frame "
+                    f"{args.frame} (step {v.step}) of {args.trajectory}")
+        print(f"wrote {args.output}: {what}")
         return 0
     if not (args.output or args.movie):
         raise InputError("give -o/--output (PNG) and/or --movie (MP4)")

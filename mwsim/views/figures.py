@@ -10,7 +10,8 @@
 * :func:`compare_figure` — two or more models side by side (``mwsim compare``).
 
 Every function writes ``path`` (format from the suffix) when given, and returns the
-matplotlib Figure.
+matplotlib Figure. Figures use matplotlib's constrained layout, so titles, axis labels and
+tick labels of neighbouring panels never overlap; log axes label their decades only.
 """
 
 from __future__ import annotations
@@ -31,6 +32,18 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def _subplots(plt, nrows=1, ncols=1, **kw):
+    """``plt.subplots`` with the constrained layout (no overlapping text)."""
+    return plt.subplots(nrows, ncols, layout="constrained", **kw)
+
+
+def _decades_only(axis) -> None:
+    """Label a log axis at its decades only (the minor labels crowd each other)."""
+    from matplotlib.ticker import NullFormatter
+
+    axis.set_minor_formatter(NullFormatter())
 
 
 def _finish(fig, path):
@@ -62,7 +75,7 @@ def force_length_figure(lengths, forces, path=None, *, confinement=None, labels=
     Fs = forces if isinstance(forces, (list, tuple)) and np.ndim(forces[0]) else [forces]
     if len(Ls) != len(Fs):
         raise InputError(f"lengths has {len(Ls)} series but forces has {len(Fs)}")
-    fig, ax = plt.subplots(figsize=(5.5, 4.0))
+    fig, ax = _subplots(plt, figsize=(5.5, 4.0))
     for i, (L, F) in enumerate(zip(Ls, Fs)):
         L, F = _array(L, "lengths"), _array(F, "forces")
         if L.shape != F.shape:
@@ -107,9 +120,10 @@ def residual_figure(steps, residuals=None, path=None, *, tol: float | None = Non
     s, r = _array(steps, "steps"), _array(residuals, "residuals")
     if s.shape != r.shape:
         raise InputError(f"steps ({s.size}) and residuals ({r.size}) must have the same length")
-    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    fig, ax = _subplots(plt, figsize=(5.5, 3.8))
     pos = r > 0
     ax.semilogy(s[pos], r[pos], ".-", lw=1)
+    _decades_only(ax.yaxis)
     if tol is not None:
         ax.axhline(tol, color="k", ls="--", lw=0.8, label=f"tolerance {tol:g}")
         ax.legend(fontsize=8)
@@ -136,11 +150,12 @@ def force_distribution_figure(forces, path=None, *, bins: int = 30, label: str |
     """P(f/⟨f⟩) of contact forces (dimensionless), linear and semi-log panels; the Figure."""
     plt = _plt()
     c, p = force_distribution(forces, bins)
-    fig, axes = plt.subplots(1, 2, figsize=(8.5, 3.6))
+    fig, axes = _subplots(plt, 1, 2, figsize=(8.5, 3.6))
     for ax, log in zip(axes, (False, True)):
         ax.step(c, p, where="mid", label=label)
         if log:
             ax.set_yscale("log")
+            _decades_only(ax.yaxis)
         ax.set_xlabel("$f/\\langle f\\rangle$")
         ax.set_ylabel("$P(f/\\langle f\\rangle)$")
     axes[0].set_title(f"contact forces ({int(np.sum(np.asarray(forces) > 0))} loaded)")
@@ -172,8 +187,8 @@ def compare_figure(table: dict, path=None, *, reference: str | None = None,
             raise InputError(f"model {m!r} lacks quantities {sorted(missing)}")
     if not quantities:
         raise InputError("table: no quantity to plot")
-    fig, axes = plt.subplots(len(quantities), 2, figsize=(9.0, 3.3 * len(quantities)),
-                             squeeze=False)
+    fig, axes = _subplots(plt, len(quantities), 2, figsize=(9.0, 3.3 * len(quantities)),
+                          squeeze=False)
     for row, q in zip(axes, quantities):
         r = _array(table[ref][q], f"{ref}.{q}")
         for m in models:
@@ -193,5 +208,4 @@ def compare_figure(table: dict, path=None, *, reference: str | None = None,
         row[0].legend(fontsize=8)
         row[1].legend(fontsize=8)
     fig.suptitle(title or f"models compared ({', '.join(models)})")
-    fig.tight_layout()
     return _finish(fig, path)
