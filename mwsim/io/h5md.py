@@ -110,7 +110,10 @@ def _box_edges(f) -> np.ndarray:
     """The (3,) periodic lengths (R0) the file was created with, 0 on open axes."""
     if _is_static_box(f):
         return f["particles/bubbles/box/edges"][()]
-    return np.asarray(f["parameters"].attrs["box_edges"], dtype=float)
+    if "box_edges" in f["parameters"].attrs:
+        return np.asarray(f["parameters"].attrs["box_edges"], dtype=float)
+    value = f["particles/bubbles/box/edges/value"]        # a file from another H5MD writer
+    return np.diag(value[0]) if value.shape[0] else np.zeros(3)
 
 
 def _frame_box(f, i: int) -> np.ndarray:
