@@ -8,7 +8,11 @@ is the reference) and returns a :class:`Comparison` with, per model,
   reference's position;
 * per contact, over the union of every model's loaded contacts matched by identity
   (a, b, wall, periodic shift): the force F in γR0 (0 where a model leaves it open);
-* the pressure (γ/R0) where the scene defines one (see mwsim.runner).
+* the pressure (γ/R0) where the scene defines one (see mwsim.runner);
+* its validity report (mwsim.engine.validity): a model whose contacts lie outside its own
+  range (f > 1, or for a pairwise law an overlap past ξ₁ ≈ 0.19, docs/models.md
+  "Validity") is compared outside the regime the comparison means, which the table and
+  the JSON say.
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ class Comparison:
     pressure: dict            # model -> float | None
     converged: dict           # model -> bool
     reasons: dict = field(default_factory=dict)
+    validity: dict = field(default_factory=dict)   # model -> ValidityReport
 
     def differences(self) -> dict:
         """model -> {quantity: max |model − reference|} (and contact force)."""
@@ -66,7 +71,7 @@ def compare_models(scenario, models) -> Comparison:
     models = [canonical_model_name(m) for m in models]
     if len(models) < 2 or len(set(models)) != len(models):
         raise InputError(f"--models: give two or more different models, got {','.join(models)}")
-    results, per_bubble, pressure, conv, reasons = {}, {}, {}, {}, {}
+    results, per_bubble, pressure, conv, reasons, validity = {}, {}, {}, {}, {}, {}
     for m in models:
         out = run_scenario(scenario, model=m, trajectory="")
         if out.result is None:
@@ -76,6 +81,7 @@ def compare_models(scenario, models) -> Comparison:
                                      out.result.contacts.force)
         conv[m] = bool(out.result.converged)
         reasons[m] = out.result.reason
+        validity[m] = out.result.validity
     scale = scenario.R0
     ref = models[0]
     n = results[ref].positions.shape[0]
@@ -111,7 +117,8 @@ def compare_models(scenario, models) -> Comparison:
         if r.axial_length is not None:
             q["axial_length"] = np.asarray(r.axial_length) * scale
         per_bubble[m] = q
-    return Comparison(models, ref, per_bubble, keys, per_contact, pressure, conv, reasons)
+    return Comparison(models, ref, per_bubble, keys, per_contact, pressure, conv, reasons,
+                      validity)
 
 
 def comparison_json(cmp: Comparison) -> dict:
@@ -125,7 +132,8 @@ def comparison_json(cmp: Comparison) -> dict:
             "contacts": [{"a": k[0], "b": k[1], "wall": k[2], "shift": list(k[3]),
                           "force": {m: float(cmp.per_contact[m][i]) for m in cmp.models}}
                          for i, k in enumerate(cmp.contact_keys)],
-            "max_differences": cmp.differences()}
+            "max_differences": cmp.differences(),
+            "validity": {m: cmp.validity[m].to_dict() for m in cmp.models if m in cmp.validity}}
 
 
 def comparison_table(cmp: Comparison, max_rows: int = 40) -> str:
@@ -153,7 +161,21 @@ def comparison_table(cmp: Comparison, max_rows: int = 40) -> str:
     for m in ms:
         if not cmp.converged[m]:
             lines.append(f"warning: {m} did not converge ({cmp.reasons[m]})")
+    lines.extend(validity_lines(cmp))
     return "\n".join(lines)
+
+
+def validity_lines(cmp: Comparison) -> list[str]:
+    """One warning line per model whose result lies outside its own range."""
+    from mwsim.models import get_law
+
+    lines = []
+    for m in cmp.models:
+        v = cmp.validity.get(m)
+        if v is not None and not v.ok:
+            lines.append(f"warning: {m} is outside its range, so is the comparison: {v}; "
+                         f"{get_law(m).validity_meaning()}")
+    return lines
 
 
 def comparison_figure(cmp: Comparison, path: str) -> str:

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mwsim.errors import ContactGeometryError, ConvergenceError, InputError, ModelValidityError
-from mwsim.scenes.schema import Scenario
+from mwsim.scenes.schema import Scenario, ScenarioError
 
 
 @dataclass
@@ -131,7 +131,12 @@ def run_scenario(scenario: Scenario, *, trajectory: str | None = None, every: in
     every = int(every or cfg.get("output", {}).get("every", 10))
     path = _trajectory_path(scenario, trajectory)
     t0 = time.perf_counter()
-    scene = build_scene(scenario)
+    try:
+        scene = build_scene(scenario)
+    except InputError as exc:                   # name the file once (schema errors do)
+        if isinstance(exc, ScenarioError):
+            raise
+        raise ScenarioError(f"{scenario.source}: {exc}") from None
     law = scenario_law(scenario, model).for_scene(scene)
     model = law.name
     ff = ForceField(scene, law)

@@ -31,7 +31,8 @@ def test_bubble_between_plates_centres_and_obeys_closed_form(model):
         assert s_plates(F[0]) == pytest.approx(-0.05, abs=1e-10)       # x = (f/4π) ln(f/8π)
         assert np.allclose(r.contacts.x_a, -0.05, atol=1e-10)
     else:
-        assert F[0] == pytest.approx(0.05, abs=2e-10)                   # F = (k/σ)(1 − d/σ)
+        from mwsim.models.pairwise_law import HARMONIC_K        # the default k
+        assert F[0] == pytest.approx(HARMONIC_K * 0.05, abs=2e-10)      # F = (k/σ)(1 − d/σ)
 
 
 def test_bubble_in_cube_and_cuboid():

@@ -276,6 +276,18 @@ def format_table(obj: dict) -> str:
     return "\n".join(lines)
 
 
+def check_mw_confinements(confinements, models) -> None:
+    """InputError, said once, when the Morse-Witten model is asked for a confinement below
+    1 − 2/e², where none of its points has a solution (mwsim.theory.capillary)."""
+    from mwsim.theory import capillary as cap
+
+    low = [c for c in confinements if c < cap.CONFINEMENT_MIN]
+    if "morse-witten" in models and low:
+        raise InputError(f"--confinement {','.join(f'{c:g}' for c in low)}: "
+                         f"{cap.BELOW_CONFINEMENT_MIN}; --model two-body gives the two-body "
+                         f"law alone")
+
+
 def run(args) -> int:
     """Compute, print and optionally plot the closed forms for ``args``; exit status 0 or 2."""
     confinements = parse_confinements(args.confinement)
@@ -286,6 +298,7 @@ def run(args) -> int:
     if args.isolated and args.fb is not None:
         raise InputError("--isolated and --fb exclude each other (--isolated is f_B = 0)")
     forces = parse_forces(args.fb) if args.fb is not None else default_forces(gravity)
+    check_mw_confinements(confinements, models)
     objs = compute(confinements, models, forces, gravity, args.method, args.z, args.isolated)
     if args.plot:
         from mwsim.commands import capillary as me

@@ -7,7 +7,13 @@ Gravity and buoyancy (paper Appendix A): buoyancy on bubble b is
 
     F_buoy,b = (4π/3) Bo (R_b/R0)³ (−ĝ)      (units γR0; eqs. constraint2–3 per bubble)
 
-with ĝ the unit gravity direction. For a capillary along z the tilt β rotates gravity in
+with ĝ the unit gravity direction.
+
+Scenes that cannot exist are refused when made (:func:`check_possible`), where the input
+alone tells: bubbles whose volume exceeds what the periodic box and walls enclose (gas
+volume is conserved), and buoyancy so strong that the highest bubble presses on the walls
+above it with f ≥ F_TURN, past the largest force any Morse-Witten contact carries
+(docs/models.md "Scenes that cannot exist"). For a capillary along z the tilt β rotates gravity in
 the x–z plane, ĝ = (−cos β, 0, −sin β): β = 90° is a vertical capillary (bubbles rise
 along +z), β = 0 a horizontal one whose +x wall is the top wall; the ±y walls stay
 parallel to gravity as in Appendix A.
@@ -110,6 +116,7 @@ class Scene:
                 raise InputError(f"coordination must be None or an integer ≥ 0, got "
                                  f"{self.coordination!r}")
             self.coordination = int(self.coordination)
+        check_possible(self)
 
     @property
     def n_bubbles(self) -> int:
@@ -140,3 +147,84 @@ class Scene:
     def __repr__(self) -> str:
         return (f"Scene(N={self.n_bubbles}, box={self.box!r}, walls={list(self.walls.names)}, "
                 f"bond={self.bond:g}, gravity={self.gravity.tolist()})")
+
+
+def _enclosed_extent(scene: Scene, axis: int) -> float | None:
+    """Length (R0) the scene leaves the bubbles along ``axis``: the periodic length, or the
+    distance between two walls facing each other across it; None when unbounded."""
+    box = scene.box
+    if bool(box.periodic[axis]):
+        return float(box.lengths[axis])
+    walls = scene.walls
+    if walls is None or len(walls) == 0:
+        return None
+    n = np.asarray(walls.normals, dtype=np.float64)
+    pts = np.asarray(walls.points, dtype=np.float64)
+    lower = [pts[i, axis] for i in range(len(n)) if n[i, axis] > 1.0 - 1e-12]
+    upper = [pts[i, axis] for i in range(len(n)) if n[i, axis] < -1.0 + 1e-12]
+    if not lower or not upper:
+        return None
+    return float(min(upper) - max(lower))
+
+
+def check_volume(scene: Scene) -> None:
+    """InputError when Σ (4π/3) R_b³ exceeds the volume that the periodic box and walls
+    enclose (every axis periodic or between two walls facing each other): bubbles keep
+    their volume, so no packing of them exists (a gas fraction above 1)."""
+    extents = [_enclosed_extent(scene, k) for k in range(3)]
+    if any(e is None for e in extents):
+        return
+    room = float(np.prod(extents))
+    gas = float(np.sum(4.0 * math.pi / 3.0 * scene.radii ** 3))
+    if gas > room:
+        raise InputError(
+            f"the bubbles' volume Σ (4π/3) R³ = {gas:.4g} R0³ exceeds the {room:.4g} R0³ that the "
+            f"periodic box (lengths {[float(v) for v in scene.box.lengths]}) and the walls "
+            f"enclose (gas fraction {gas / room:.3g} > 1): bubbles keep their volume, so no "
+            f"such packing exists; enlarge the box ([box] periodic in a scenario) or the plate "
+            f"gap ([plates] gap), or use fewer or smaller bubbles")
+
+
+def least_top_force(scene: Scene) -> float | None:
+    """A lower bound on the largest f = F/(γR) that some wall contact must carry under
+    buoyancy, from the input alone, or None where it gives none.
+
+    Whichever bubble ends highest along −ĝ, its bubble neighbours push it up (repulsive
+    contacts from below), so the walls facing down on it balance at least its buoyancy:
+    Σ_w F_w (n_w·ĝ) ≥ (4π/3) Bo R³/R0² (γR0), and with each n_w·ĝ ≤ 1 its most loaded wall
+    contact carries f ≥ (4π/3) Bo (R_min/R0)³ / (R_min Σ_w max(n_w·ĝ, 0)). None without gravity,
+    without a wall facing down, or when gravity has a component along a periodic axis
+    (no highest bubble)."""
+    if scene.bond <= 0 or scene.walls is None or len(scene.walls) == 0:
+        return None
+    g = scene.gravity
+    if np.any(np.abs(g[np.asarray(scene.box.periodic, dtype=bool)]) > 1e-12):
+        return None
+    down = np.clip(np.asarray(scene.walls.normals, dtype=np.float64) @ g, 0.0, None).sum()
+    if down <= 1e-12:
+        return None
+    r_min = float(np.min(scene.radii))
+    return (4.0 * math.pi / 3.0) * scene.bond * (r_min / scene.r0) ** 3 / r_min / float(down)
+
+
+def check_buoyancy(scene: Scene) -> None:
+    """InputError when :func:`least_top_force` reaches F_TURN = Λ/e ≈ 4.02, where s'(f) = 0:
+    a Morse-Witten contact cannot carry more (∇²Φ stops being negative definite, eq.
+    interactionlaw), and every pairwise law here is meant for f < 1."""
+    from mwsim.models.morse_witten import F_TURN
+
+    f = least_top_force(scene)
+    if f is not None and f >= F_TURN:
+        bo_max = F_TURN / (f / scene.bond)
+        raise InputError(
+            f"Bond number Bo = {scene.bond:g} ([gravity] bond in a scenario) is too large for "
+            f"this scene: the highest bubble presses on the walls above it with at least its "
+            f"own buoyancy, f ≥ {f:.4g} on one contact, past F_TURN = {F_TURN:.4f}, the "
+            f"largest force a Morse-Witten contact can carry (s'(f) = 0 there); the bubble "
+            f"would flatten far beyond every law here (meant for f < 1). Use Bo < {bo_max:.3g}")
+
+
+def check_possible(scene: Scene) -> None:
+    """The checks of a scene that cannot exist, whatever the law (module docstring)."""
+    check_volume(scene)
+    check_buoyancy(scene)

@@ -49,6 +49,12 @@ F_C_BRANCH = 8.0 * PI / E**2
 CONFINEMENT_MIN = 1.0 - 2.0 / E**2
 #: Nominal validity bound of the MW law on any force (paper: f < 1).
 F_VALID = 1.0
+#: Why no Morse-Witten capillary solution exists below CONFINEMENT_MIN (for messages).
+BELOW_CONFINEMENT_MIN = (
+    f"below a confinement W_C/2R0 = 1 − 2/e² ≈ {CONFINEMENT_MIN:.4f} the Morse-Witten isolated-bubble "
+    f"solution does not exist: W₋₁(x_C e/2) in eq. aspectratio needs x_C e/2 ≥ −1/e, and "
+    f"eq. XCf3 then has no real wall force for any f_B ≥ 0 (a real bubble still fits, by "
+    f"elongating beyond the model's small deformations)")
 #: Coefficients of the paper's cubic fit λ(c) (eq. IsolatedBubbles), highest power first.
 ASPECT_FIT_COEFFS = (-19.6, 60.0, -62.6, 23.2)
 #: Confinement range over which we accept the cubic fit without a warning. The paper
@@ -215,8 +221,7 @@ def _raise_out_of_domain(f_B, c, in_domain):
     cc = float(np.broadcast_to(c, in_domain.shape).ravel()[bad[0]])
     fmax = 4.0 * PI * (cc - 1.0) + F_C_BRANCH
     if fmax < 0:
-        why = (f"confinement W_C/2R0 = {cc:g} is below {CONFINEMENT_MIN:.4f} = 1 − 2/e², where "
-               f"even an isolated bubble has no solution")
+        why = f"W_C/2R0 = {cc:g}: {BELOW_CONFINEMENT_MIN}"
     else:
         why = f"at W_C/2R0 = {cc:g} it has one only for f_B ≤ 4π x_C + 8π/e² = {fmax:.6g}"
     raise ModelValidityError(
@@ -301,9 +306,7 @@ def isolated_length(confinement):
     q = 1.0 + x_C * E * E / 2.0
     q = np.where((q < 0.0) & (q > -1e-14), 0.0, q)
     if np.any(q < 0.0):
-        raise ModelValidityError(
-            f"confinement W_C/2R0 = {float(np.min(c)):g} is below 1 − 2/e² = "
-            f"{CONFINEMENT_MIN:.6f}: W₋₁(x_C e/2) in eq. aspectratio has no real value")
+        raise ModelValidityError(BELOW_CONFINEMENT_MIN)
     out = np.ones(np.shape(c))
     touching = x_C < 0.0
     if np.any(touching):
