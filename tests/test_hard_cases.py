@@ -166,7 +166,8 @@ def test_plates_at_onset_x_minus_1e8(model):
         F = float(PairwiseLaw(model).evaluate(np.array([h]), np.array([1.0]), np.array([1.0]))[0][0])
     sc = single_bubble("plates", (1, 1, h), offset=(0, 0, 1.5e-8))
     assert sc.walls.distances(sc.positions)[0].max() > 1.0      # the bottom wall starts open
-    r = relax(sc, model, method="newton", force_tol=1e-5 * F)
+    law = get_law(model, k=1.0) if model in ("harmonic", "hertz") else model   # PairwiseLaw's k
+    r = relax(sc, law, method="newton", force_tol=1e-5 * F)
     assert r.converged, r.reason
     assert len(r.contacts) == 2
     np.testing.assert_allclose(r.contacts.force, F, rtol=1e-4)
@@ -292,12 +293,12 @@ def test_harmonic_law_too_soft_to_hold_the_train_names_the_bubble():
     """Harmonic with k = 1: a wall pushes at most k/R = 1 γR0 (centre on the wall), less
     than the 6.3 γR0 the cap must take at Bo = 0.5: no equilibrium in front of the cap."""
     with pytest.raises(ModelValidityError, match=r"bubble \d: its centre .* wall 'cap'") as info:
-        relax(capillary_train(3, C, 90.0, 0.5), "harmonic", method="newton")
+        relax(capillary_train(3, C, 90.0, 0.5), get_law("harmonic", k=1.0), method="newton")
     assert info.value.bubble in (0, 1, 2)
 
 
 def test_harmonic_law_too_soft_via_cli(tmp_path, capsys):
-    text = TRAIN_TOML.format(count=3, bond=0.5) + '[model]\nname = "harmonic"\n'
+    text = TRAIN_TOML.format(count=3, bond=0.5) + '[model]\nname = "harmonic"\nk = 1.0\n'
     rc, js, _ = cli_run(tmp_path, capsys, text)
     assert rc == 1 and js["error"].startswith("ModelValidityError: bubble ")
     assert "wall 'cap'" in js["error"]
