@@ -408,7 +408,7 @@ def test_radius_ratio_3_chain_pairwise(model):
     assert r.converged, r.reason
     t = r.contacts
     np.testing.assert_allclose(t.force, t.force[0], rtol=1e-9)      # one force along a chain
-    law = PairwiseLaw(model)
+    law = r.law.kernel_law()                                          # the k relax used
     sigma = np.where(t.b >= 0, 2.0, r.radii[t.a])
     rbar = np.where(t.b >= 0, 1.0, r.radii[t.a])
     F = law.evaluate(t.distance, sigma, rbar)[0]
@@ -565,7 +565,7 @@ def test_wedge_of_walls_5_degrees_apart_names_the_bubble():
     with pytest.raises(ContactGeometryError, match="bubble 0: .* 5° apart") as info:
         relax(sc, "mw")
     assert info.value.bubble == 0
-    r = relax(sc, "harmonic")
+    r = relax(sc, get_law("harmonic", k=1.0))
     assert r.converged and sorted(r.contacts.wall_name) == ["floor", "top"]
     np.testing.assert_allclose(r.contacts.force, r.contacts.force[0], rtol=1e-9)
 

@@ -221,7 +221,8 @@ def test_json_contract_keys_and_no_nan(tmp_path, capsys):
     assert rc == 0
     js = json.loads(capsys.readouterr().out)
     assert {"converged", "residual", "iterations", "pressure", "validity", "bubbles"} <= set(js)
-    assert set(js["validity"]) == {"max_force", "contacts_above_1", "bound", "margin"}
+    assert set(js["validity"]) == {"max_force", "contacts_above_1", "bound", "margin",
+                                   "max_overlap", "overlap_bound"}
     assert js["validity"]["margin"] == pytest.approx(1 - js["validity"]["max_force"] / js["validity"]["bound"])
     b = js["bubbles"][0]
     assert {"id", "position", "radius", "axial_length", "contacts"} <= set(b)

@@ -117,8 +117,8 @@ def test_equivalent_spellings_share_a_key(scenario):
     specs = make_points(scenario, grid({"capillary.tilt_deg": [20, 20.0, 30]}))
     assert specs[0].key == specs[1].key != specs[2].key
     # a default left out and given explicitly, the model alias, and the trajectory path
-    explicit = TRAIN.replace('name = "harmonic"', 'name = "harmonic"\nk = 1.0') \
-        .replace("[solver]", '[output]\ntrajectory = "elsewhere.h5"\n[solver]\nmax_steps = 200000')
+    explicit = TRAIN.replace(
+        "[solver]", '[output]\ntrajectory = "elsewhere.h5"\n[solver]\nmax_steps = 200000')
     assert scenario_key(loads(explicit)) == scenario_key(loads(TRAIN))
     mw = TRAIN.replace('"harmonic"', '"morse-witten"')
     assert scenario_key(loads(mw)) == scenario_key(loads(mw.replace('"morse-witten"', '"mw"')))
