@@ -178,8 +178,8 @@ def check_volume(scene: Scene) -> None:
     gas = float(np.sum(4.0 * math.pi / 3.0 * scene.radii ** 3))
     if gas > room:
         raise InputError(
-            f"the bubbles' volume Σ (4π/3) R³ = {gas:.4g} R0³ exceeds the {room:.4g} R0³ that the "
-            f"periodic box (lengths {[float(v) for v in scene.box.lengths]}) and the walls "
+            f"the bubbles' volume Σ (4π/3) R³ = {gas:.4g} R0³ exceeds the {room:.4g} R0³ "
+            f"that the periodic box (lengths {[float(v) for v in scene.box.lengths]}) and the walls "
             f"enclose (gas fraction {gas / room:.3g} > 1): bubbles keep their volume, so no "
             f"such packing exists; enlarge the box ([box] periodic in a scenario) or the plate "
             f"gap ([plates] gap), or use fewer or smaller bubbles")
@@ -191,10 +191,10 @@ def least_top_force(scene: Scene) -> float | None:
 
     Whichever bubble ends highest along −ĝ, its bubble neighbours push it up (repulsive
     contacts from below), so the walls facing down on it balance at least its buoyancy:
-    Σ_w F_w (n_w·ĝ) ≥ (4π/3) Bo R³/R0² (γR0), and with each n_w·ĝ ≤ 1 its most loaded wall
-    contact carries f ≥ (4π/3) Bo (R_min/R0)³ / (R_min Σ_w max(n_w·ĝ, 0)). None without gravity,
-    without a wall facing down, or when gravity has a component along a periodic axis
-    (no highest bubble)."""
+    Σ_w F_w (n_w·ĝ) ≥ (4π/3) Bo (R/R0)³ (γR0), and its most loaded wall contact carries
+    f ≥ (4π/3) Bo (R_min/R0)³ / (R_min Σ_w max(n_w·ĝ, 0)) (f in γR of that bubble).
+    None without gravity, without a wall facing down, or when gravity has a component
+    along a periodic axis (no highest bubble)."""
     if scene.bond <= 0 or scene.walls is None or len(scene.walls) == 0:
         return None
     g = scene.gravity

@@ -184,7 +184,8 @@ class TwoBodyLaw(PairwiseContactLaw):
         return PairwiseLaw("two-body", z=6 if self.z is None else self.z)
 
     def overlap_of_force(self, forces, sigma, rbar) -> np.ndarray:
-        """ξ with f(−ξ) = F/R̄ (eq. masonlaw), by bisection on ξ ∈ [0, 1) (f rises with ξ)."""
+        """ξ with f(−ξ) = F/R̄ (eq. masonlaw), by bisection on ξ ∈ [0, 1) (f rises
+        with ξ)."""
         kappa, alpha = LACASSE[6 if self.z is None else self.z]
         f = np.asarray(forces, dtype=np.float64) / np.asarray(rbar, dtype=np.float64)
         lo = np.zeros_like(f)
@@ -237,8 +238,8 @@ class HertzLaw(PairwiseContactLaw):
     aliases = ("hertzian",)
     summary = "Hertzian repulsion U = (2k/5)(1 − d/σ)^(5/2)"
     default_k = HERTZ_K
-    parameters = (Parameter("k", "float", f"stiffness (default {HERTZ_K:.4g} = 2/ξ₁^(3/2): f = 1 "
-                            f"at a lone Morse-Witten contact's overlap at f = 1, docs/models.md)",
+    parameters = (Parameter("k", "float", f"stiffness (default {HERTZ_K:.4g} = 2/ξ₁^(3/2): "
+                            f"f = 1 at a lone Morse-Witten contact's overlap at f = 1, docs/models.md)",
                             min=0.0, min_open=True, units="γR0²"),)
 
     def for_scene(self, scene) -> "HertzLaw":

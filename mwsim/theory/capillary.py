@@ -51,8 +51,8 @@ CONFINEMENT_MIN = 1.0 - 2.0 / E**2
 F_VALID = 1.0
 #: Why no Morse-Witten capillary solution exists below CONFINEMENT_MIN (for messages).
 BELOW_CONFINEMENT_MIN = (
-    f"below a confinement W_C/2R0 = 1 − 2/e² ≈ {CONFINEMENT_MIN:.4f} the Morse-Witten isolated-bubble "
-    f"solution does not exist: W₋₁(x_C e/2) in eq. aspectratio needs x_C e/2 ≥ −1/e, and "
+    f"below a confinement W_C/2R0 = 1 − 2/e² ≈ {CONFINEMENT_MIN:.4f} the Morse-Witten "
+    f"isolated-bubble solution does not exist: W₋₁(x_C e/2) in eq. aspectratio needs x_C e/2 ≥ −1/e, and "
     f"eq. XCf3 then has no real wall force for any f_B ≥ 0 (a real bubble still fits, by "
     f"elongating beyond the model's small deformations)")
 #: Coefficients of the paper's cubic fit λ(c) (eq. IsolatedBubbles), highest power first.
