@@ -167,7 +167,8 @@ def test_plates_at_onset_x_minus_1e8(model):
         F = float(PairwiseLaw(model).evaluate(np.array([h]), np.array([1.0]), np.array([1.0]))[0][0])
     sc = single_bubble("plates", (1, 1, h), offset=(0, 0, 1.5e-8))
     assert sc.walls.distances(sc.positions)[0].max() > 1.0      # the bottom wall starts open
-    r = relax(sc, model, method="newton", force_tol=1e-5 * F)
+    law = get_law(model, k=1.0) if model in ("harmonic", "hertz") else model   # PairwiseLaw's k
+    r = relax(sc, law, method="newton", force_tol=1e-5 * F)
     assert r.converged, r.reason
     assert len(r.contacts) == 2
     np.testing.assert_allclose(r.contacts.force, F, rtol=1e-4)
@@ -293,12 +294,12 @@ def test_harmonic_law_too_soft_to_hold_the_train_names_the_bubble():
     """Harmonic with k = 1: a wall pushes at most k/R = 1 γR0 (centre on the wall), less
     than the 6.3 γR0 the cap must take at Bo = 0.5: no equilibrium in front of the cap."""
     with pytest.raises(ModelValidityError, match=r"bubble \d: its centre .* wall 'cap'") as info:
-        relax(capillary_train(3, C, 90.0, 0.5), "harmonic", method="newton")
+        relax(capillary_train(3, C, 90.0, 0.5), get_law("harmonic", k=1.0), method="newton")
     assert info.value.bubble in (0, 1, 2)
 
 
 def test_harmonic_law_too_soft_via_cli(tmp_path, capsys):
-    text = TRAIN_TOML.format(count=3, bond=0.5) + '[model]\nname = "harmonic"\n'
+    text = TRAIN_TOML.format(count=3, bond=0.5) + '[model]\nname = "harmonic"\nk = 1.0\n'
     rc, js, _ = cli_run(tmp_path, capsys, text)
     assert rc == 1 and js["error"].startswith("ModelValidityError: bubble ")
     assert "wall 'cap'" in js["error"]
@@ -408,7 +409,7 @@ def test_radius_ratio_3_chain_pairwise(model):
     assert r.converged, r.reason
     t = r.contacts
     np.testing.assert_allclose(t.force, t.force[0], rtol=1e-9)      # one force along a chain
-    law = PairwiseLaw(model)
+    law = r.law.kernel_law()                                          # the k relax used
     sigma = np.where(t.b >= 0, 2.0, r.radii[t.a])
     rbar = np.where(t.b >= 0, 1.0, r.radii[t.a])
     F = law.evaluate(t.distance, sigma, rbar)[0]
@@ -565,7 +566,7 @@ def test_wedge_of_walls_5_degrees_apart_names_the_bubble():
     with pytest.raises(ContactGeometryError, match="bubble 0: .* 5° apart") as info:
         relax(sc, "mw")
     assert info.value.bubble == 0
-    r = relax(sc, "harmonic")
+    r = relax(sc, get_law("harmonic", k=1.0))
     assert r.converged and sorted(r.contacts.wall_name) == ["floor", "top"]
     np.testing.assert_allclose(r.contacts.force, r.contacts.force[0], rtol=1e-9)
 
