@@ -4,12 +4,18 @@ Each subcommand lives in its own module under ``mwsim/commands/`` and exposes
 ``register(subparsers)``, which adds its parser and sets ``func`` (a callable taking
 the parsed arguments and returning the exit code). Add a module name to ``COMMANDS``
 to make it available.
+
+Every outcome ends in an exit status and, under ``--json``, one JSON object on stdout: a
+command's result, or ``{"error": message}`` for bad input (exit 2; usage errors included)
+and Ctrl-C (exit 130). A command may set ``error_json`` (a callable of the message) to give
+its error objects the shape of its results (``mwsim run`` does).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import sys
 
 from mwsim.errors import MwsimError
@@ -25,9 +31,29 @@ COMMANDS = [
 ]
 
 
+#: exit status of a run stopped by Ctrl-C (128 + SIGINT, as shells report it)
+EXIT_INTERRUPTED = 130
+
+
+class UsageError(Exception):
+    """A command line argparse rejects; ``parser`` is the (sub)parser that rejected it."""
+
+    def __init__(self, message: str, parser: argparse.ArgumentParser):
+        super().__init__(message)
+        self.parser = parser
+
+
+class Parser(argparse.ArgumentParser):
+    """ArgumentParser whose usage errors raise :class:`UsageError` (so that ``--json``
+    can report them as JSON) instead of exiting."""
+
+    def error(self, message):
+        raise UsageError(message, self)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``mwsim`` argument parser, one subparser per module in ``COMMANDS``."""
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="mwsim",
         description="Bubbles and droplets with non-pairwise Morse-Witten contacts.")
     from mwsim import __version__
@@ -41,19 +67,51 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Run ``mwsim`` on *argv* (default ``sys.argv[1:]``); returns the exit status.
 
-    0 on success, the subcommand's own status otherwise; 2 for no subcommand or an
-    :class:`~mwsim.errors.MwsimError` (printed as one line on stderr).
+    0 on success, the subcommand's own status otherwise; 2 for no subcommand, a usage
+    error or an :class:`~mwsim.errors.MwsimError` (printed as one line on stderr, and as
+    a JSON object on stdout under ``--json``); 130 for Ctrl-C.
     """
+    argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except UsageError as exc:
+        exc.parser.print_usage(sys.stderr)
+        print(f"{exc.parser.prog}: error: {exc}", file=sys.stderr)
+        if "--json" in argv:
+            print(json.dumps({"error": str(exc)}))
+        return 2
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
     try:
         return int(args.func(args) or 0)
     except MwsimError as exc:
-        print(f"mwsim {args.command}: error: {exc}", file=sys.stderr)
+        report_error(args, f"mwsim {args.command}: error: {exc}", str(exc))
+        if getattr(exc, "unclosed", False):
+            _leave_without_hdf5_shutdown(2)
         return 2
+    except KeyboardInterrupt:
+        report_error(args, f"mwsim {args.command}: interrupted", "interrupted")
+        return EXIT_INTERRUPTED
+
+
+def _leave_without_hdf5_shutdown(status: int) -> None:
+    """End the process now: HDF5 holds a file it could not close (TrajectoryWriteError's
+    ``unclosed``) and would crash retrying it at exit; the file on disk is complete."""
+    import os
+
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)
+
+
+def report_error(args, line: str, message: str) -> None:
+    """Print ``line`` on stderr and, under ``--json``, the error object of ``message``."""
+    print(line, file=sys.stderr)
+    if getattr(args, "json", False):
+        make = getattr(args, "error_json", None)
+        print(json.dumps(make(message) if make else {"error": message}, allow_nan=False))
 
 
 if __name__ == "__main__":  # pragma: no cover

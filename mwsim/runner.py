@@ -19,6 +19,12 @@ cell area, h the plate gap, d_∥ the in-plane part of the centre distance); nul
 Every contact is listed under both of its bubbles (a self-image contact twice under its
 bubble, once per side). ``axial_length`` is null outside capillary scenes.
 
+Every outcome prints one such object. Without a result (bad input, a trajectory that
+cannot be written, no solution of the model, Ctrl-C) it holds ``"error"`` (the message),
+``converged`` false, ``residual`` and ``pressure`` null, ``iterations`` 0, no bubbles and
+``validity`` {"max_force": null, "contacts_above_1": 0, "bound": the law's bound or null,
+"margin": null}: ``validity`` is an object in every outcome.
+
 Exactness of ``--resume``: each frame stores the FIRE state (positions, velocities, dt, α,
 steps since P < 0), the contact forces (the inner solve's warm start) and the contact
 margin and the inner tolerance, so a resumed FIRE run retraces the uninterrupted one (to
@@ -52,6 +58,7 @@ class RunOutcome:
     trajectory: str | None = None
     frames: int = 0
     warnings: list = field(default_factory=list)
+    law: object | None = None
 
     @property
     def ok(self) -> bool:
@@ -110,26 +117,72 @@ def scene_pressure(scene, contacts, forces) -> float | None:
     return None
 
 
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C during :func:`run_scenario`: how far the run got, for the one-line report.
+
+    ``step``: optimizer step of the last frame written (None before the first),
+    ``frames``: complete frames in ``trajectory`` (None when no trajectory is written).
+    """
+
+    def __init__(self, step, frames, trajectory):
+        super().__init__(step, frames, trajectory)
+        self.step = step
+        self.frames = frames
+        self.trajectory = trajectory
+
+
 def run_scenario(scenario: Scenario, *, trajectory: str | None = None, every: int | None = None,
                  resume: bool = False, progress: bool = False, model: str | None = None,
-                 max_steps: int | None = None) -> RunOutcome:
+                 max_steps: int | None = None, overwrite: bool = True) -> RunOutcome:
     """Build, relax and record ``scenario`` (see the module docstring).
 
     ``trajectory``: H5MD path (default None: ``[output] trajectory``, relative to the
     scenario file; "" or False: no trajectory); ``every``: frame interval in outer iterations (default ``[output] every``);
     ``resume``: continue the trajectory from its last complete frame; ``model``: override
-    ``[model] name`` (used by ``mwsim compare``).
+    ``[model] name`` (used by ``mwsim compare``); ``overwrite``: False refuses an existing
+    trajectory (``mwsim run`` without ``--force``).
+
+    The trajectory is checked (writable, not a directory) and locked against a second
+    writer before any work. Raises InputError for a path that cannot be written, a
+    trajectory that exists (with ``overwrite=False``) or is being written by another
+    process; TrajectoryWriteError when a frame cannot be written (the complete frames are
+    kept and resumable); RunInterrupted on Ctrl-C (the trajectory closed with its complete
+    frames).
     """
+    from mwsim.io.h5md import TrajectoryLock
+    from mwsim.io.paths import check_output_path
+
+    path = _trajectory_path(scenario, trajectory)
+    if resume and not path:
+        raise InputError("--resume needs a trajectory to continue (-o or [output] trajectory)")
+    lock = None
+    if path:
+        check_output_path(path, "--resume: trajectory" if resume else "trajectory",
+                          must_exist=resume)
+        lock = TrajectoryLock(path).acquire()
+    try:
+        if path and not resume and not overwrite and os.path.exists(path):
+            raise InputError(f"trajectory {path!r} exists: pass --force to overwrite it or "
+                             f"--resume to continue it")
+        return _run_locked(scenario, path, lock, every=every, resume=resume,
+                           progress=progress, model=model, max_steps=max_steps)
+    finally:
+        if lock is not None:
+            lock.release()      # a no-op once the writer has closed it
+
+
+def _run_locked(scenario, path, lock, *, every, resume, progress, model, max_steps):
+    """:func:`run_scenario` once ``path`` is checked and ``lock`` (its TrajectoryLock) held."""
     from mwsim.engine.fire import FireState
     from mwsim.engine.relax import ForceField, relax
-    from mwsim.io.h5md import TrajectoryWriter, read_frame, read_static, truncate_copy
+    from mwsim.io.h5md import TrajectoryWriteError, TrajectoryWriter, read_frame, read_static, \
+        truncate_copy
     from mwsim.progress import Progress
     from mwsim.scenes.scenario import build_scene, scenario_law
 
     cfg = scenario.config
     solver = cfg["solver"]
     every = int(every or cfg.get("output", {}).get("every", 10))
-    path = _trajectory_path(scenario, trajectory)
     t0 = time.perf_counter()
     scene = build_scene(scenario)
     law = scenario_law(scenario, model).for_scene(scene)
@@ -137,9 +190,8 @@ def run_scenario(scenario: Scenario, *, trajectory: str | None = None, every: in
     ff = ForceField(scene, law)
     fire_state = None
     writer = None
+    notes = [lock.note] if lock is not None and lock.note else []
     if resume:
-        if not path or not os.path.exists(path):
-            raise InputError(f"--resume: trajectory {path!r} does not exist")
         static = read_static(path)
         if static["scenario"].strip() != scenario.text.strip():
             raise InputError(f"--resume: {path} was written by a different scenario; "
@@ -154,7 +206,8 @@ def run_scenario(scenario: Scenario, *, trajectory: str | None = None, every: in
         r = last.restart
         fire_state = FireState(np.array(last.positions), np.array(r["velocities"]), float(r["dt"]),
                                float(r["alpha"]), int(r["n_since_negative"]), int(r["step"]))
-        writer = truncate_copy(path, static["frames"] - 1)   # the last frame is re-written
+        # the last frame is re-written
+        writer = truncate_copy(path, static["frames"] - 1, lock=lock)
     elif path:
         walls = scene.walls
         wtuple = ((), np.zeros((0, 3)), np.zeros((0, 3))) if walls is None or len(walls) == 0 \
@@ -163,13 +216,15 @@ def run_scenario(scenario: Scenario, *, trajectory: str | None = None, every: in
                                   wtuple, scenario.text,
                                   {"model": model, "kind": scenario.kind,
                                    "length_unit": scenario.unit_name,
-                                   "R0_in_length_unit": scenario.R0})
+                                   "R0_in_length_unit": scenario.R0}, lock=lock)
     bar = Progress(progress, unit="step", leave=False, mininterval=0.5, dynamic_ncols=True)
+    last_step = [None]
 
     def frame_observer(step, state, ev, residual):
         bar.update_to(step, f"residual {residual:.2e} → {solver['force_tol']:.0e}")
         if writer is not None:
             writer.append(_frame_from(step, state, ev, residual, scene, ff))
+        last_step[0] = int(step)
 
     error = None
     result = None
@@ -185,13 +240,23 @@ def run_scenario(scenario: Scenario, *, trajectory: str | None = None, every: in
         caught = [str(w.message) for w in wlist]
     except (ModelValidityError, ContactGeometryError, ConvergenceError) as exc:
         error = f"{type(exc).__name__}: {exc}"
+    except TrajectoryWriteError as exc:
+        hint = ("; continue the run with --resume once the disk has room" if exc.frames
+                else "; run it again with --force once the disk has room")
+        raise TrajectoryWriteError(f"{exc}{hint}", exc.path, exc.frames, exc.unclosed) from None
+    except KeyboardInterrupt:
+        bar.close()
+        frames = writer.frames if writer is not None else None
+        if writer is not None:
+            writer.close()
+        raise RunInterrupted(last_step[0], frames, path) from None
     finally:
         bar.close()
         frames = writer.frames if writer is not None else 0
         if writer is not None:
             writer.close()
     return RunOutcome(scenario, scene, model, result, time.perf_counter() - t0, error, path,
-                      frames, caught)
+                      frames, notes + caught, law)
 
 
 def _per_side(table, radii):
@@ -213,8 +278,9 @@ def outcome_json(outcome: RunOutcome) -> dict:
     sc = outcome.scenario
     scale = sc.R0
     if res is None:
-        return {"converged": False, "residual": None, "iterations": 0, "pressure": None,
-                "validity": None, "bubbles": [], "error": outcome.error}
+        out = error_json(outcome.error, getattr(outcome.law, "validity_bound", None))
+        out["model"] = outcome.model
+        return out
     per = {}
     for bubble, partner, f, x in _per_side(res.contacts, res.radii):
         per.setdefault(bubble, []).append({"with": partner, "force": f, "x": x})
@@ -240,6 +306,15 @@ def outcome_json(outcome: RunOutcome) -> dict:
     if outcome.trajectory:
         out["trajectory"] = outcome.trajectory
     return out
+
+
+def error_json(message: str, bound: float | None = None) -> dict:
+    """The ``mwsim run --json`` object of an outcome without a result (module docstring):
+    bad input, an unwritable trajectory, no solution of the model, an interrupted run."""
+    return {"converged": False, "residual": None, "iterations": 0, "pressure": None,
+            "validity": {"max_force": None, "contacts_above_1": 0,
+                         "bound": None if bound is None else float(bound), "margin": None},
+            "bubbles": [], "error": message}
 
 
 class _ContactView:

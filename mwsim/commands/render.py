@@ -76,12 +76,19 @@ def register(subparsers) -> None:
 def run(args) -> int:
     """Write the PNG, MP4 or figure asked for in *args*; returns exit status 0.
 
-    A missing trajectory or output raises :class:`~mwsim.errors.InputError`.
+    A missing trajectory or output, or an output that cannot be written (a directory, a
+    missing or read-only folder), raises :class:`~mwsim.errors.InputError` before any
+    rendering.
     """
     import os
 
+    from mwsim.io.paths import check_output_path
+
     if not os.path.exists(args.trajectory):
         raise InputError(f"trajectory {args.trajectory!r} does not exist")
+    for flag, path in (("-o/--output", args.output), ("--movie", args.movie)):
+        if path:
+            check_output_path(path, flag)
     if args.figure:
         if not args.output:
             raise InputError("--figure needs -o/--output")

@@ -34,14 +34,31 @@ readable if the writer is killed (kill -9) mid-frame. ``/h5md`` attr ``frames`` 
 written last in each frame: a frame is complete when its index is below it. A file that
 was killed while open is read with ``swmr=True`` (the only way HDF5 opens it), and
 :func:`truncate_copy` rewrites its complete frames into a fresh file to resume from.
+
+One writer per file: a writer holds ``<path>.lock`` (:class:`TrajectoryLock`, the pid and
+host of its process, created atomically) from before it opens the file until it closes
+it, so a second writer is refused (:class:`TrajectoryLockedError`) instead of mixing one
+run's ``/parameters`` with another's frames. A lock left by a process that no longer runs
+on this host (kill -9) is taken over, with a note. A frame whose writing fails (full
+disk, I/O error) raises :class:`TrajectoryWriteError`: the writer lets go of the file
+without writing anything more, so the frames completed before stay readable and
+resumable, as after kill -9.
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno as _errno
+import io
 import os
+import re
+import socket
+import sys
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from mwsim.errors import InputError, MwsimError
 
 H5MD_VERSION = (1, 1)
 CONTACT_FIELDS = {"a": ("i8", ()), "b": ("i8", ()), "wall": ("i8", ()), "shift": ("i8", (3,)),
@@ -68,6 +85,154 @@ class Frame:
     time: float | None = None
 
 
+class TrajectoryLockedError(InputError):
+    """The trajectory is being written by another process (named in the message)."""
+
+
+class TrajectoryWriteError(MwsimError, OSError):
+    """A frame could not be written; ``frames`` complete frames of ``path`` are kept.
+
+    ``unclosed``: HDF5 could not close the file (it holds chunks it cannot write, e.g. on
+    a full disk). The file on disk is complete up to ``frames`` (flushed frame by frame),
+    but HDF5 retries the close when the process ends and may crash there: a process that
+    sees ``unclosed`` should leave with ``os._exit`` (the ``mwsim`` command does).
+    """
+
+    def __init__(self, message: str, path: str, frames: int, unclosed: bool = False):
+        super().__init__(message)
+        self.path = path
+        self.frames = frames
+        self.unclosed = unclosed
+
+
+def _pid_running(pid: int) -> bool:
+    """Whether process ``pid`` exists on this host (signal 0 probes without signalling)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+class TrajectoryLock:
+    """``<path>.lock``: one writer per trajectory, across processes and hosts.
+
+    The lock file is created with O_CREAT|O_EXCL (atomic on local and NFSv3+ file
+    systems) and holds ``pid host``. :meth:`acquire` raises TrajectoryLockedError naming
+    the holder; a lock whose holder no longer runs on this host is taken over and
+    :attr:`note` says so. :meth:`release` removes the file if it is still this lock's.
+    """
+
+    def __init__(self, path):
+        self.path = os.fspath(path)
+        self.lock_path = self.path + ".lock"
+        self.token = f"{os.getpid()} {socket.gethostname()}\n"
+        self.held = False
+        self.note = None
+
+    def _create(self) -> bool:
+        try:
+            fd = os.open(self.lock_path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            return False
+        except OSError as exc:
+            raise InputError(f"cannot create the lock {self.lock_path!r} of trajectory "
+                             f"{self.path!r}: {exc.strerror}") from None
+        with os.fdopen(fd, "w") as fh:
+            fh.write(self.token)
+        return True
+
+    def _holder(self):
+        """(pid, host) written in the lock file, or None when it cannot be read."""
+        try:
+            with open(self.lock_path) as fh:
+                pid, host = fh.read().split()
+            return int(pid), host
+        except (OSError, ValueError):
+            return None
+
+    def acquire(self) -> "TrajectoryLock":
+        """Take the lock (see the class docstring); returns self."""
+        if self._create():
+            self.held = True
+            return self
+        holder = self._holder()
+        if holder is not None and holder[1] == socket.gethostname() \
+                and not _pid_running(holder[0]):
+            try:
+                os.unlink(self.lock_path)
+            except FileNotFoundError:
+                pass
+            if self._create():
+                self.held = True
+                self.note = (f"took over the lock {self.lock_path} of process {holder[0]} "
+                             f"on {holder[1]}, which no longer runs")
+                return self
+            holder = self._holder()
+        who = (f"process {holder[0]} on host {holder[1]}" if holder is not None
+               else "another process")
+        raise TrajectoryLockedError(
+            f"trajectory {self.path!r} is being written by {who} (lock {self.lock_path}); "
+            f"wait for it to end or write to another file (remove the lock if that "
+            f"process is gone)")
+
+    def release(self) -> None:
+        """Remove the lock file if this lock holds it; idempotent."""
+        if not self.held:
+            return
+        self.held = False
+        try:
+            with open(self.lock_path) as fh:
+                mine = fh.read() == self.token
+            if mine:
+                os.unlink(self.lock_path)
+        except OSError:
+            pass
+
+    def __enter__(self):
+        return self.acquire()
+
+    def __exit__(self, *exc):
+        self.release()
+
+
+def _io_reason(exc: BaseException) -> str:
+    """A short reason of an h5py write error (its errno's text), e.g. 'No space left'."""
+    if isinstance(exc, OSError) and exc.errno:
+        return f"{os.strerror(exc.errno)} [errno {exc.errno}]"
+    m = re.search(r"errno = (\d+)", str(exc))
+    if m:
+        code = int(m.group(1))
+        return f"{os.strerror(code)} [errno {_errno.errorcode.get(code, code)}]"
+    return str(exc).split("\n")[0]
+
+
+@contextlib.contextmanager
+def _quiet_h5py_dealloc():
+    """Hold back h5py's reports of objects it fails to free (their chunks cannot be
+    written, e.g. on a full disk), which Cython prints on sys.stderr and passes to
+    sys.unraisablehook. Yields a list: set its first item to True to drop what was held
+    back (a TrajectoryWriteError says what happened); otherwise it is printed."""
+    previous_hook, previous_err = sys.unraisablehook, sys.stderr
+    held, drop = [], [False]
+
+    def hook(unraisable):
+        held.append(unraisable)
+    sys.unraisablehook = hook
+    sys.stderr = io.StringIO()
+    try:
+        yield drop
+    finally:
+        text, sys.stderr = sys.stderr.getvalue(), previous_err
+        sys.unraisablehook = previous_hook
+        if not drop[0]:
+            sys.stderr.write(text)
+            for u in held:
+                previous_hook(u)
+
+
 def _open_read(path):
     import h5py
 
@@ -82,17 +247,30 @@ class TrajectoryWriter:
 
     Parameters: ``radii`` (N,), ``box_edges`` (3,) with 0 for non-periodic axes, ``walls``
     as (names, points (W,3), normals (W,3)), ``scenario_text`` stored under /parameters,
-    ``parameters`` extra attributes (str, numbers).
+    ``parameters`` extra attributes (str, numbers). ``lock``: True takes ``<path>.lock``
+    (:class:`TrajectoryLock`) before the file is opened, a held TrajectoryLock is taken
+    over, False writes without one; the lock is released by :meth:`close`.
     """
 
     def __init__(self, path, radii, box_edges, walls=((), np.zeros((0, 3)), np.zeros((0, 3))),
                  scenario_text: str = "", parameters: dict | None = None,
-                 author: str | None = None, chunk_frames: int = 16):
+                 author: str | None = None, chunk_frames: int = 16, lock=True):
+        self.path = os.fspath(path)
+        self.f = None
+        self.frames = 0
+        self.lock = TrajectoryLock(self.path).acquire() if lock is True else (lock or None)
+        try:
+            self._create(radii, box_edges, walls, scenario_text, parameters, author,
+                         chunk_frames)
+        except BaseException:
+            self._let_go()
+            raise
+
+    def _create(self, radii, box_edges, walls, scenario_text, parameters, author, chunk_frames):
         import h5py
 
         from mwsim import __version__
 
-        self.path = os.fspath(path)
         radii = np.asarray(radii, dtype=float)
         n = radii.shape[0]
         self.n = n
@@ -161,7 +339,36 @@ class TrajectoryWriter:
         ds.flush()
 
     def append(self, frame: Frame) -> None:
-        """Write one frame and flush it; the frame counts once ``/h5md`` frames is updated."""
+        """Write one frame and flush it; the frame counts once ``/h5md`` frames is updated.
+
+        A failed write (full disk, I/O error) closes the writer and raises
+        TrajectoryWriteError; the frames completed before stay in the file.
+        """
+        with _quiet_h5py_dealloc() as drop:
+            try:
+                self._write(frame)
+                return
+            except Exception as exc:
+                reason = _io_reason(exc)
+                exc.__traceback__ = None    # drop _write's frame and the h5py objects it holds
+            drop[0] = True
+            closed = self._let_go()
+            # HDF5 still holds a file it could not close: reading it back would read that
+            kept = self._frames_on_disk() if closed else self.frames
+        kept_text = (f"its {kept} complete frame(s) are kept" if kept
+                     else "it holds no complete frame")
+        raise TrajectoryWriteError(
+            f"writing frame {kept} of trajectory {self.path!r} failed ({reason}); "
+            f"{kept_text}", self.path, kept, unclosed=not closed)
+
+    def _frames_on_disk(self) -> int:
+        """Complete frames of the closed file, read back (the counter of the file itself)."""
+        try:
+            return int(read_static(self.path)["frames"])
+        except Exception:
+            return 0
+
+    def _write(self, frame: Frame) -> None:
         f = self.f
         t = float(frame.step if frame.time is None else frame.time)
         pos = np.asarray(frame.positions, dtype=float).reshape(self.n, 3)
@@ -195,15 +402,35 @@ class TrajectoryWriter:
         for name, dt in RESTART_SCALARS.items():
             default = frame.step if name == "step" else 0
             self._append(r[name], np.asarray(frame.restart.get(name, default), dtype=dt))
-        self.frames += 1
-        f["h5md"].attrs["frames"] = self.frames
+        f["h5md"].attrs["frames"] = self.frames + 1
         f.flush()
+        self.frames += 1
 
     def close(self):
-        """Close the file (the frames already appended stay complete); idempotent."""
-        if self.f:
-            self.f.close()
-            self.f = None
+        """Close the file (the frames already appended stay complete) and release the
+        lock; idempotent."""
+        try:
+            if self.f:
+                f, self.f = self.f, None
+                f.close()
+        finally:
+            if self.lock is not None:
+                self.lock.release()
+                self.lock = None
+
+    def _let_go(self) -> bool:
+        """Close after a failure: errors of the close itself are dropped (the file on disk
+        keeps its last flushed, complete frames) and the lock is released. Returns whether
+        HDF5 closed the file."""
+        import gc
+
+        try:
+            self.close()
+        except Exception:
+            return False
+        finally:
+            gc.collect()
+        return True
 
     def __enter__(self):
         return self
@@ -266,27 +493,39 @@ def read_static(path) -> dict:
         }
 
 
-def truncate_copy(path, frames: int | None = None) -> "TrajectoryWriter":
+def truncate_copy(path, frames: int | None = None, lock=True) -> "TrajectoryWriter":
     """Rewrite the first ``frames`` complete frames of ``path`` into a fresh file at ``path``.
 
     Returns a writer positioned after them, ready to append (used by ``mwsim run --resume``,
-    since HDF5 cannot reopen a file whose writer was killed for writing).
+    since HDF5 cannot reopen a file whose writer was killed for writing). ``lock`` as for
+    :class:`TrajectoryWriter`: the lock of ``path`` is held from before the file is read
+    and passes to the returned writer. The file at ``path`` is replaced only once the copy
+    is complete (a failed copy leaves it as it was).
     """
-    static = read_static(path)
-    n = static["frames"] if frames is None else min(frames, static["frames"])
-    kept = [read_frame(path, i) for i in range(n)]
-    tmp = os.fspath(path) + ".resume-tmp"
-    w = TrajectoryWriter(tmp, static["radii"], static["box_edges"], static["walls"],
-                         static["scenario"], static["parameters"])
-    for fr in kept:
-        w.append(fr)
-    w.close()
-    os.replace(tmp, path)
     import h5py
 
-    w.f = h5py.File(path, "r+", libver="latest")
-    w.f.swmr_mode = True
-    w.path = os.fspath(path)
+    held = TrajectoryLock(path).acquire() if lock is True else (lock or None)
+    tmp = os.fspath(path) + ".resume-tmp"
+    try:
+        static = read_static(path)
+        n = static["frames"] if frames is None else min(frames, static["frames"])
+        kept = [read_frame(path, i) for i in range(n)]
+        w = TrajectoryWriter(tmp, static["radii"], static["box_edges"], static["walls"],
+                             static["scenario"], static["parameters"], lock=False)
+        for fr in kept:
+            w.append(fr)
+        w.close()
+        os.replace(tmp, path)
+        w.path = os.fspath(path)
+        w.f = h5py.File(path, "r+", libver="latest")
+        w.f.swmr_mode = True
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        if held is not None:
+            held.release()
+        raise
+    w.lock = held
     return w
 
 
