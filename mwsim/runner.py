@@ -243,7 +243,8 @@ def _run_locked(scenario, path, lock, *, every, resume, progress, model, max_ste
     except TrajectoryWriteError as exc:
         hint = ("; continue the run with --resume once the disk has room" if exc.frames
                 else "; run it again with --force once the disk has room")
-        raise TrajectoryWriteError(f"{exc}{hint}", exc.path, exc.frames, exc.unclosed) from None
+        raise TrajectoryWriteError(f"{exc}{hint}", exc.path, exc.frames, exc.unclosed,
+                                   exc.reason) from None
     except KeyboardInterrupt:
         bar.close()
         frames = writer.frames if writer is not None else None

@@ -92,17 +92,20 @@ class TrajectoryLockedError(InputError):
 class TrajectoryWriteError(MwsimError, OSError):
     """A frame could not be written; ``frames`` complete frames of ``path`` are kept.
 
+    ``reason``: the system's words for the failure (e.g. "No space left on device").
     ``unclosed``: HDF5 could not close the file (it holds chunks it cannot write, e.g. on
     a full disk). The file on disk is complete up to ``frames`` (flushed frame by frame),
     but HDF5 retries the close when the process ends and may crash there: a process that
     sees ``unclosed`` should leave with ``os._exit`` (the ``mwsim`` command does).
     """
 
-    def __init__(self, message: str, path: str, frames: int, unclosed: bool = False):
+    def __init__(self, message: str, path: str, frames: int, unclosed: bool = False,
+                 reason: str = ""):
         super().__init__(message)
         self.path = path
         self.frames = frames
         self.unclosed = unclosed
+        self.reason = reason
 
 
 def _pid_running(pid: int) -> bool:
@@ -260,11 +263,21 @@ class TrajectoryWriter:
         self.frames = 0
         self.lock = TrajectoryLock(self.path).acquire() if lock is True else (lock or None)
         try:
-            self._create(radii, box_edges, walls, scenario_text, parameters, author,
-                         chunk_frames)
+            with _quiet_h5py_dealloc() as drop:
+                try:
+                    self._create(radii, box_edges, walls, scenario_text, parameters, author,
+                                 chunk_frames)
+                    return
+                except Exception as exc:
+                    reason = _io_reason(exc)
+                    exc.__traceback__ = None
+                drop[0] = True
+                closed = self._let_go()
         except BaseException:
             self._let_go()
             raise
+        raise TrajectoryWriteError(f"cannot create trajectory {self.path!r} ({reason})",
+                                   self.path, 0, not closed, reason)
 
     def _create(self, radii, box_edges, walls, scenario_text, parameters, author, chunk_frames):
         import h5py
@@ -359,7 +372,7 @@ class TrajectoryWriter:
                      else "it holds no complete frame")
         raise TrajectoryWriteError(
             f"writing frame {kept} of trajectory {self.path!r} failed ({reason}); "
-            f"{kept_text}", self.path, kept, unclosed=not closed)
+            f"{kept_text}", self.path, kept, not closed, reason)
 
     def _frames_on_disk(self) -> int:
         """Complete frames of the closed file, read back (the counter of the file itself)."""
@@ -510,11 +523,16 @@ def truncate_copy(path, frames: int | None = None, lock=True) -> "TrajectoryWrit
         static = read_static(path)
         n = static["frames"] if frames is None else min(frames, static["frames"])
         kept = [read_frame(path, i) for i in range(n)]
-        w = TrajectoryWriter(tmp, static["radii"], static["box_edges"], static["walls"],
-                             static["scenario"], static["parameters"], lock=False)
-        for fr in kept:
-            w.append(fr)
-        w.close()
+        try:
+            w = TrajectoryWriter(tmp, static["radii"], static["box_edges"], static["walls"],
+                                 static["scenario"], static["parameters"], lock=False)
+            for fr in kept:
+                w.append(fr)
+            w.close()
+        except TrajectoryWriteError as exc:
+            raise TrajectoryWriteError(
+                f"cannot rewrite trajectory {os.fspath(path)!r} to resume it ({exc.reason}); "
+                f"the file is unchanged", os.fspath(path), n, exc.unclosed, exc.reason) from None
         os.replace(tmp, path)
         w.path = os.fspath(path)
         w.f = h5py.File(path, "r+", libver="latest")
