@@ -48,6 +48,7 @@ class Parser(argparse.ArgumentParser):
     can report them as JSON) instead of exiting."""
 
     def error(self, message):
+        """Raise UsageError (argparse would print the usage and exit 2 here)."""
         raise UsageError(message, self)
 
 
@@ -67,9 +68,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Run ``mwsim`` on *argv* (default ``sys.argv[1:]``); returns the exit status.
 
-    0 on success, the subcommand's own status otherwise; 2 for no subcommand, a usage
-    error or an :class:`~mwsim.errors.MwsimError` (printed as one line on stderr, and as
-    a JSON object on stdout under ``--json``); 130 for Ctrl-C.
+    0 on success, the subcommand's own status otherwise; 2 for no subcommand or an
+    :class:`~mwsim.errors.MwsimError` (printed as one line on stderr, and as a JSON
+    object on stdout under ``--json``); 130 for Ctrl-C. A usage error raises
+    ``SystemExit(2)`` as argparse does (after the JSON object under ``--json``).
     """
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser()
@@ -80,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{exc.parser.prog}: error: {exc}", file=sys.stderr)
         if "--json" in argv:
             print(json.dumps({"error": str(exc)}))
-        return 2
+        raise SystemExit(2) from None       # as argparse itself leaves
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

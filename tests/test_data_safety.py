@@ -284,8 +284,9 @@ def test_json_bad_input_prints_one_error_object(tmp_path, capsys):
     assert rc == 2 and js["error"] and "count" in js["error"] and "count" in err
     assert js["converged"] is False and js["bubbles"] == []
     assert set(js["validity"]) == {"max_force", "contacts_above_1", "bound", "margin"}
-    assert main(["run", str(bad), "--json", "--every", "x"]) == 2     # a usage error
-    assert "error" in json.loads(capsys.readouterr().out)
+    with pytest.raises(SystemExit) as exc:                              # a usage error
+        main(["run", str(bad), "--json", "--every", "x"])
+    assert exc.value.code == 2 and "error" in json.loads(capsys.readouterr().out)
 
 
 def test_validity_is_an_object_when_the_model_has_no_solution(scen):
