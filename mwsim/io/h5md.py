@@ -54,6 +54,7 @@ import os
 import re
 import socket
 import sys
+import threading
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -164,10 +165,13 @@ class TrajectoryLock:
         holder = self._holder()
         if holder is not None and holder[1] == socket.gethostname() \
                 and not _pid_running(holder[0]):
-            try:
-                os.unlink(self.lock_path)
-            except FileNotFoundError:
-                pass
+            # remove the stale lock only if it is still that one (another process may have
+            # taken it over meanwhile), then create ours exclusively as for a free lock
+            if self._holder() == holder:
+                try:
+                    os.unlink(self.lock_path)
+                except FileNotFoundError:
+                    pass
             if self._create():
                 self.held = True
                 self.note = (f"took over the lock {self.lock_path} of process {holder[0]} "
@@ -203,13 +207,16 @@ class TrajectoryLock:
 
 def _io_reason(exc: BaseException) -> str:
     """A short reason of an h5py write error (its errno's text), e.g. 'No space left'."""
-    if isinstance(exc, OSError) and exc.errno:
-        return f"{os.strerror(exc.errno)} [errno {exc.errno}]"
+    code = exc.errno if isinstance(exc, OSError) and exc.errno else None
     m = re.search(r"errno = (\d+)", str(exc))
-    if m:
+    if code is None and m:
         code = int(m.group(1))
+    if code is not None:
         return f"{os.strerror(code)} [errno {_errno.errorcode.get(code, code)}]"
     return str(exc).split("\n")[0]
+
+
+_STDERR_SWAP = threading.RLock()
 
 
 @contextlib.contextmanager
@@ -217,23 +224,25 @@ def _quiet_h5py_dealloc():
     """Hold back h5py's reports of objects it fails to free (their chunks cannot be
     written, e.g. on a full disk), which Cython prints on sys.stderr and passes to
     sys.unraisablehook. Yields a list: set its first item to True to drop what was held
-    back (a TrajectoryWriteError says what happened); otherwise it is printed."""
-    previous_hook, previous_err = sys.unraisablehook, sys.stderr
-    held, drop = [], [False]
+    back (a TrajectoryWriteError says what happened); otherwise it is printed. Writers
+    in several threads take turns here (h5py serialises their writes anyway)."""
+    with _STDERR_SWAP:
+        previous_hook, previous_err = sys.unraisablehook, sys.stderr
+        held, drop = [], [False]
 
-    def hook(unraisable):
-        held.append(unraisable)
-    sys.unraisablehook = hook
-    sys.stderr = io.StringIO()
-    try:
-        yield drop
-    finally:
-        text, sys.stderr = sys.stderr.getvalue(), previous_err
-        sys.unraisablehook = previous_hook
-        if not drop[0]:
-            sys.stderr.write(text)
-            for u in held:
-                previous_hook(u)
+        def hook(unraisable):
+            held.append(unraisable)
+        sys.unraisablehook = hook
+        sys.stderr = io.StringIO()
+        try:
+            yield drop
+        finally:
+            text, sys.stderr = sys.stderr.getvalue(), previous_err
+            sys.unraisablehook = previous_hook
+            if not drop[0]:
+                sys.stderr.write(text)
+                for u in held:
+                    previous_hook(u)
 
 
 def _open_read(path):
@@ -268,7 +277,7 @@ class TrajectoryWriter:
                     self._create(radii, box_edges, walls, scenario_text, parameters, author,
                                  chunk_frames)
                     return
-                except Exception as exc:
+                except (OSError, RuntimeError) as exc:     # h5py's I/O errors
                     reason = _io_reason(exc)
                     exc.__traceback__ = None
                 drop[0] = True
@@ -361,13 +370,14 @@ class TrajectoryWriter:
             try:
                 self._write(frame)
                 return
-            except Exception as exc:
+            except (OSError, RuntimeError) as exc:     # h5py's I/O errors
                 reason = _io_reason(exc)
                 exc.__traceback__ = None    # drop _write's frame and the h5py objects it holds
             drop[0] = True
             closed = self._let_go()
             # HDF5 still holds a file it could not close: reading it back would read that
             kept = self._frames_on_disk() if closed else self.frames
+            self.frames = kept
         kept_text = (f"its {kept} complete frame(s) are kept" if kept
                      else "it holds no complete frame")
         raise TrajectoryWriteError(
