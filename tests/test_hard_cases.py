@@ -583,7 +583,8 @@ def test_parallel_walls_facing_the_same_side_are_refused(z2, tmp_path, capsys):
     text = WALLS_TOML.format(floor=0.0, ceiling=1.95) + (
         f'[[walls]]\nname = "floor2"\npoint = [0.0, 0.0, {z2}]\nnormal = [0.0, 0.0, 1.0]\n')
     rc, js, err = cli_run(tmp_path, capsys, text, "x,y,z,radius\n0,0,0.975,1\n")
-    assert rc == 2 and js is None and "walls 'floor' and 'floor2'" in err
+    assert rc == 2 and "walls 'floor' and 'floor2'" in err
+    assert "walls 'floor' and 'floor2'" in js["error"]          # --json: one error object
 
 
 def test_walls_facing_away_are_refused(tmp_path, capsys):
@@ -592,7 +593,7 @@ def test_walls_facing_away_are_refused(tmp_path, capsys):
                                              Wall("ceiling", [0, 0, -1], [0, 0, -1]))))
     rc, js, err = cli_run(tmp_path, capsys, WALLS_TOML.format(floor=1.0, ceiling=-1.0),
                           "x,y,z,radius\n0,0,0,1\n")
-    assert rc == 2 and js is None
+    assert rc == 2 and "face away from each other" in js["error"]
     assert "walls 'floor' and 'ceiling' face away from each other" in err
 
 
@@ -601,7 +602,7 @@ def test_bubble_behind_a_wall_is_refused(tmp_path, capsys):
         Scene(np.array([[0, 0, 1.0], [0, 0, 5.0]]), walls=plates(2.0, 0.0))
     rc, js, err = cli_run(tmp_path, capsys, WALLS_TOML.format(floor=0.0, ceiling=2.0),
                           "x,y,z,radius\n0,0,1,1\n0,0,5,1\n")
-    assert rc == 2 and js is None
+    assert rc == 2 and "wrong side of wall 'ceiling'" in js["error"]
     assert "bubble 1" in err and "wrong side of wall 'ceiling'" in err
 
 
