@@ -59,13 +59,16 @@ class RunOutcome:
 
 
 def _trajectory_path(scenario: Scenario, override) -> str | None:
-    """``override``: a path, None (use ``[output] trajectory``) or "" / False (none)."""
+    """The H5MD path a run writes: ``override`` (a path), else ``[output] trajectory``.
+
+    ``override`` None uses ``[output] trajectory``; "" or False: no trajectory. A relative
+    path is relative to the current directory, as for every output of the command line
+    (the scenario file's folder is only where its inputs, such as a custom CSV, are read).
+    """
     if override is False or override == "":
         return None
     path = override or scenario.config.get("output", {}).get("trajectory")
-    if not path:
-        return None
-    return path if os.path.isabs(path) or override else os.path.join(scenario.base_dir, path)
+    return os.fspath(path) if path else None
 
 
 def frame_contacts(table) -> dict:
@@ -115,8 +118,9 @@ def run_scenario(scenario: Scenario, *, trajectory: str | None = None, every: in
                  max_steps: int | None = None) -> RunOutcome:
     """Build, relax and record ``scenario`` (see the module docstring).
 
-    ``trajectory``: H5MD path (default None: ``[output] trajectory``, relative to the
-    scenario file; "" or False: no trajectory); ``every``: frame interval in outer iterations (default ``[output] every``);
+    ``trajectory``: H5MD path (default None: ``[output] trajectory``; a relative path is
+    relative to the current directory; "" or False: no trajectory); ``every``: frame
+    interval in outer iterations (default ``[output] every``);
     ``resume``: continue the trajectory from its last complete frame; ``model``: override
     ``[model] name`` (used by ``mwsim compare``).
     """

@@ -318,3 +318,22 @@ def test_solver_prerelax_runs_a_two_body_stage_first(tmp_path):
         'method = "lbfgs"', 'method = "lbfgs"\nprerelax = "lattice"')
     with pytest.raises(ScenarioError, match="prerelax"):
         loads(text, base_dir=str(SCEN))
+
+
+def test_relative_trajectory_lands_in_the_current_directory(tmp_path, monkeypatch):
+    """[output] trajectory = "cell.h5" is written in the current directory, never beside
+    the scenario file (where the example scenarios live)."""
+    folder, work = tmp_path / "scenarios", tmp_path / "work"
+    folder.mkdir()
+    work.mkdir()
+    path = folder / "cell.toml"
+    path.write_text((SCEN / "capillary_unit_cell.toml").read_text()
+                    + '[output]\ntrajectory = "cell.h5"\n')
+    monkeypatch.chdir(work)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        out = run_scenario(load(path))
+    assert out.error is None and out.frames > 0
+    assert (work / "cell.h5").is_file()
+    assert not (folder / "cell.h5").exists()
+    assert out.trajectory == "cell.h5"
