@@ -176,3 +176,46 @@ def test_summary_csv_and_h5_hold_every_point_without_nan(tmp_path):
     col = table["residual"]
     assert col[0] == 1e-10 and math.isnan(col[2])      # the in-memory view marks missing
     assert table.failed == 1 and not table.all_converged
+
+
+def _status_table(statuses):
+    specs = [PointSpec(i, {"capillary.tilt_deg": 10 * i}, f"k{i}", "", "", ".")
+             for i in range(len(statuses))]
+    recs = [_record(i, status=s, converged=s == "ok") for i, s in enumerate(statuses)]
+    return SweepTable([_row(sp, r) for sp, r in zip(specs, recs)], ["capillary.tilt_deg"])
+
+
+def test_summary_counts_points_by_status_and_sets_the_exit_status():
+    from mwsim.sweeps.table import exit_status
+
+    table = _status_table(["ok", "ok", "ok", "no-solution"])
+    assert table.counts_text() == "4 points: 3 converged, 1 no solution, 0 not converged, 0 failed"
+    assert exit_status(table) == 0             # no solution is an answer of the model
+    assert exit_status(_status_table(["ok", "not-converged"])) == 1
+    assert exit_status(_status_table(["no-solution", "failed"])) == 1
+    assert "1 failed" in _status_table(["ok", "failed"]).counts_text()
+
+
+def test_cli_prints_counts_and_a_summarised_warning(monkeypatch, capsys, tmp_path):
+    import warnings
+
+    import mwsim.sweeps
+    from mwsim.cli import main
+    from mwsim.errors import ValidityWarning
+
+    table = _status_table(["ok", "no-solution"])
+    table.csv_path, table.h5_path = "s.csv", "s.h5"
+
+    def fake_sweep(*args, **kwargs):
+        for _ in range(2):
+            warnings.warn(ValidityWarning("1 sweep point(s) have contacts above f = 1"))
+        return table
+
+    monkeypatch.setattr(mwsim.sweeps, "sweep", fake_sweep)
+    code = main(["sweep", str(tmp_path / "x.toml"), "--vary", "capillary.tilt_deg=0,10"])
+    err = capsys.readouterr().err
+    assert code == 0
+    assert "2 points: 1 converged, 1 no solution, 0 not converged, 0 failed" in err
+    lines = [ln for ln in err.splitlines() if "above f = 1" in ln]
+    assert lines == ["mwsim sweep: warning: 1 sweep point(s) have contacts above f = 1"]
+    assert "ValidityWarning" not in err and ".py:" not in err

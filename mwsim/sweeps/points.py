@@ -160,19 +160,27 @@ def _canonical(obj):
     return obj
 
 
+def _resolved_model(model: dict) -> dict:
+    """``[model]`` with the canonical name and every declared parameter default filled in."""
+    from mwsim.models import canonical_model_name, law_class
+
+    name = canonical_model_name(model["name"])
+    out = {p.name: p.default for p in law_class(name).parameters if p.default is not None}
+    out.update(model, name=name)
+    return out
+
+
 def scenario_key(scenario) -> str:
     """16 hex digits of the SHA-256 of the canonical resolved config of ``scenario``.
 
     The config is the validated one (defaults filled in, lengths in R0, Bo computed), so
     two files that describe the same run share a key; the model name is canonical ("mw"
-    is "morse-witten"); ``[output] trajectory`` (where a trajectory goes, not what is
+    is "morse-witten") and the law's declared defaults are filled in; ``[output] trajectory`` (where a trajectory goes, not what is
     computed) is left out.
     """
-    from mwsim.models import canonical_model_name
-
     cfg = dict(scenario.config)
     if "model" in cfg:
-        cfg["model"] = dict(cfg["model"], name=canonical_model_name(cfg["model"]["name"]))
+        cfg["model"] = _resolved_model(cfg["model"])
     if "output" in cfg:
         cfg["output"] = {k: v for k, v in cfg["output"].items() if k != "trajectory"}
     text = json.dumps(_canonical(cfg), sort_keys=True, separators=(",", ":"), allow_nan=False)

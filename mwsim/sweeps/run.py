@@ -60,7 +60,8 @@ def _import_distributed():
     try:
         import distributed
     except ImportError:
-        raise InputError("sweeps need dask.distributed: pip install 'mwsim[dask]'") from None
+        raise InputError("sweeps need dask.distributed, the dask extra: pip install -e "
+                         "'.[dask]' in the mwsim clone") from None
     return distributed
 
 

@@ -13,6 +13,21 @@ from mwsim.sweeps.points import PointSpec
 from mwsim.sweeps.worker import OUTPUT_COLUMNS, PER_BUBBLE
 
 
+#: the statuses of a point, as the summary counts them (mwsim.sweeps.worker.outcome_record)
+STATUS_LABELS = {"ok": "converged", "no-solution": "no solution",
+                 "not-converged": "not converged", "failed": "failed"}
+#: statuses that answer the point: the model converged, or it has no equilibrium there
+ANSWERED_STATUSES = ("ok", "no-solution")
+
+
+def exit_status(table) -> int:
+    """Exit status of ``mwsim sweep`` for a finished sweep: 0 when every point is answered
+    (converged, or "no-solution": the model has no equilibrium at that point, which is a
+    result of the sweep: where the model stops holding), 1 when some point did not converge
+    within its iteration budget or failed (an exception, a lost worker)."""
+    return 0 if table.all_answered else 1
+
+
 #: float columns of the summary (units in the module docstring)
 FLOAT_OUTPUTS = ("residual", "energy", "pressure", "max_force", "mean_force",
                  "axial_length_min", "axial_length_mean", "axial_length_max", "wall_s")
@@ -65,6 +80,25 @@ class SweepTable:
         """Whether every point has status "ok"."""
         return all(r["status"] == "ok" for r in self.rows)
 
+    def status_counts(self) -> dict:
+        """Points per status, every status of STATUS_LABELS listed (zeros included)."""
+        counts = dict.fromkeys(STATUS_LABELS, 0)
+        for r in self.rows:
+            counts[r["status"]] = counts.get(r["status"], 0) + 1
+        return counts
+
+    @property
+    def all_answered(self) -> bool:
+        """Whether every point ended with an answer of the model: converged ("ok") or
+        "no-solution" (the model has no equilibrium there); see :func:`exit_status`."""
+        return all(r["status"] in ANSWERED_STATUSES for r in self.rows)
+
+    def counts_text(self) -> str:
+        """"4 points: 3 converged, 1 no solution, 0 not converged, 0 failed"."""
+        counts = self.status_counts()
+        return (f"{len(self)} point{'s' if len(self) != 1 else ''}: "
+                + ", ".join(f"{n} {STATUS_LABELS.get(s, s)}" for s, n in counts.items()))
+
     def to_pandas(self):
         """The table as a pandas DataFrame (needs pandas, not a dependency of mwsim)."""
         try:
@@ -91,7 +125,7 @@ class SweepTable:
         return "\n".join(lines)
 
     def __repr__(self):
-        return f"SweepTable({len(self)} points, {self.failed} failed)\n{self.text()}"
+        return f"SweepTable({self.counts_text()})\n{self.text()}"
 
 
 def _row(spec: PointSpec, rec: dict) -> dict:

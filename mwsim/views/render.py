@@ -62,7 +62,8 @@ def import_pyvista(off_screen: bool = True):
     try:
         import pyvista as pv
     except ImportError as exc:  # pragma: no cover - depends on the installation
-        raise MwsimError("rendering needs pyvista: pip install 'mwsim[view]'") from exc
+        raise MwsimError("rendering needs pyvista, the view extra: pip install -e '.[view]' "
+                         "in the mwsim clone") from exc
     if off_screen:
         pv.OFF_SCREEN = True
     return pv
