@@ -133,3 +133,23 @@ def test_engine_train_image_is_analysed_back_to_the_engine_lengths(tmp_path):
     assert len(interior) == 3
     for b in interior:
         assert abs(b["L_B_mm"] - tl[b["n"]]) < 0.01          # within a pixel
+
+
+@pytest.mark.parametrize("pixel, words", [
+    ("0.005", ["shorter than a bubble", "--pixel-size 0.005 mm/px is likely too small",
+               "--radius 0.5 mm too large"]),
+    ("0.02", ["longer than", "--pixel-size 0.02 mm/px is likely too large"]),
+])
+def test_analyze_impossible_lengths_are_an_error(rendered, capsys, pixel, words):
+    """A scale that makes every length impossible (half or twice the photograph's 0.01
+    mm/px) is exit 2 naming the likely wrong input, not a table of flags; no file is written."""
+    _, img, _ = rendered
+    out = img.parent / f"impossible{pixel}"
+    rc = main(["analyze", str(img), "--width", "0.9", "--pixel-size", pixel, "--tilt-deg", "20",
+               "--radius", "0.5", "--no-plots", "--out", str(out)])
+    captured = capsys.readouterr()
+    assert rc == 2
+    assert "physically impossible" in captured.err
+    for w in words:
+        assert w in captured.err
+    assert "interior" not in captured.out and not out.exists()

@@ -50,6 +50,11 @@ MISSING_FILM_RATIO = 1.6
 SHORT_RATIO = 0.55
 
 
+#: no bubble of a train is longer than this many isolated-bubble lengths (eq. aspectratio):
+#: its neighbours only push, which shortens it; the margin covers the measurement's error
+LONGEST_OVER_ISOLATED = 1.25
+
+
 class AnalysisWarning(UserWarning):
     """Something in the picture could not be measured as expected (flagged in the output)."""
 
@@ -422,6 +427,66 @@ def _mw_force_from_length(bubbles, W):
             b.f_mw_from_length = float(fi)
 
 
+def shortest_possible_length(confinement) -> float:
+    """The shortest L_B/2R0 a bubble of volume (4/3)π R0³ can have in a square capillary of
+    side W_C: it lies between its two film planes (or pole and film) inside the walls, so
+    (4/3)π R0³ ≤ W_C² L_B, i.e. L_B/2R0 ≥ π / (6 (W_C/2R0)²) (dimensionless)."""
+    return math.pi / (6.0 * float(confinement) ** 2)
+
+
+def longest_possible_length(confinement) -> float | None:
+    """The longest L_B/2R0 of a bubble in a train: :data:`LONGEST_OVER_ISOLATED` times the
+    isolated bubble's length (eq. aspectratio); None where that has no solution
+    (W_C/2R0 < 1 − 2/e²)."""
+    from mwsim.theory.capillary import isolated_length
+    try:
+        return LONGEST_OVER_ISOLATED * float(isolated_length(float(confinement)))
+    except ModelValidityError:
+        return None
+
+
+def check_lengths_possible(meas: TrainMeasurement, radius_given: bool) -> None:
+    """InputError (naming the inputs likely wrong) when every measured bubble length is
+    physically impossible for its R0: shorter than :func:`shortest_possible_length` or
+    longer than :func:`longest_possible_length`. A length in mm is the pixel count times
+    --pixel-size, and L_B/2R0 also scales with 1/R0, so one of these is wrong."""
+    checked = [b for b in meas.bubbles if b.count == 1 and b.R0_exact_mm
+               and b.kind in ("interior", "end_of_train")]
+    if not checked:
+        return
+    short, long_ = [], []
+    for b in checked:
+        c = meas.width_mm / (2.0 * b.R0_exact_mm)
+        L = b.length_over_2R0("exact")
+        hi = longest_possible_length(c)
+        if L < shortest_possible_length(c):
+            short.append(b)
+        elif hi is not None and L > hi:
+            long_.append(b)
+    if len(short) + len(long_) < len(checked):
+        return
+    lengths = [b.length_over_2R0("exact") for b in checked]
+    R0 = checked[0].R0_exact_mm
+    c = meas.width_mm / (2.0 * R0)
+    span = f"L_B/2R0 = {min(lengths):.3g}–{max(lengths):.3g}" if len(lengths) > 1 \
+        else f"L_B/2R0 = {lengths[0]:.3g}"
+    scale = f"--pixel-size {meas.pixel_size:g} mm/px"
+    if len(short) >= len(long_):
+        why = (f"shorter than a bubble of R0 = {R0:.4g} mm can be in a W_C = "
+               f"{meas.width_mm:g} mm capillary (its volume needs L_B/2R0 ≥ π/(6 (W_C/2R0)²) "
+               f"= {shortest_possible_length(c):.3g})")
+        likely = (f"{scale} is likely too small, or --radius {R0:g} mm too large"
+                  if radius_given else f"{scale} is likely too small, or --width too large")
+    else:
+        why = (f"longer than {LONGEST_OVER_ISOLATED:g} × the isolated bubble's length "
+               f"(L_B/2R0 = {longest_possible_length(c):.3g} at W_C/2R0 = {c:.3g}), which no "
+               f"bubble of a train exceeds: its neighbours only push")
+        likely = (f"{scale} is likely too large, or --radius {R0:g} mm too small"
+                  if radius_given else f"{scale} is likely too large, or --width too small")
+    raise InputError(f"{meas.profile.source}: every measured bubble length is physically "
+                     f"impossible: {span}, {why}; {likely}")
+
+
 def analyze(source, width_mm: float, pixel_size: float, tilt_deg: float,
             gamma: float = GAMMA_DEFAULT, density: float = DENSITY_DEFAULT,
             zero_tilt=None, radius_mm: float | None = None, bottom: str | None = None,
@@ -521,6 +586,7 @@ def analyze(source, width_mm: float, pixel_size: float, tilt_deg: float,
             else:
                 b.R0_exact_mm, b.R0_fit_mm = r_mean_e, r_mean_f
                 b.R0_source = "train mean"
+    check_lengths_possible(meas, radius_given=radius_mm is not None)
     bo_e = bond_number(r_mean_e * 1e-3, rho, gam, _g())
     bo_f = bond_number(r_mean_f * 1e-3, rho, gam, _g())
     # --- forces, paper's force calculation

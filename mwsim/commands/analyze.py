@@ -9,7 +9,9 @@ Units: lengths in mm, pixel size in mm per pixel, γ in N/m (default 0.034), den
 kg/m³ (default 1000), tilt in degrees. Writes into DIR (default: the current folder)
 ``<stem>_bubbles.csv``, ``<stem>_analysis.json``, ``<stem>_profile.png`` (borders on the
 profile) and ``<stem>_forces.png`` (f(n) over the MW and two-body curves); prints a
-table. Exit code 0 on success (warnings on stderr), 2 on bad input.
+table. Exit code 0 on success (warnings on stderr), 2 on bad input, including a picture
+whose bubble lengths are all physically impossible for the R0 and scale given (the
+message names the inputs likely wrong: ``mwsim.analysis.pipeline.check_lengths_possible``).
 """
 
 from __future__ import annotations
@@ -108,7 +110,6 @@ def run(args) -> int:
     _check_file(args.input, "IMAGE|PROFILE.csv")
     if args.zero_tilt is not None:
         _check_file(args.zero_tilt, "--zero-tilt")
-    os.makedirs(args.out, exist_ok=True)
     from mwsim.errors import ValidityWarning
     with warnings.catch_warnings():
         # both are collected in result.warnings and printed below
@@ -117,6 +118,7 @@ def run(args) -> int:
         result = analyze(args.input, width, pixel, tilt, gamma, density,
                          zero_tilt=args.zero_tilt, radius_mm=radius, bottom=args.bottom,
                          axis_deg=axis, first_n=args.first_n)
+    os.makedirs(args.out, exist_ok=True)
     stem = os.path.splitext(os.path.basename(args.input))[0]
     base = os.path.join(args.out, stem)
     result.write_csv(base + "_bubbles.csv")
