@@ -74,7 +74,7 @@ def test_markdown_names_every_figure_and_figures_exist(tiny):
     expected = set(report.FIGURES) - ({"evolver"} if data["evolver"].get("skipped") else set())
     assert set(paths["figures"]) == expected
     for name in expected:
-        rel = f"benchmarks/{report.FIGURES[name]}"
+        rel = f"benchmarks-quick/{report.FIGURES[name]}"
         assert rel in linked
         png = out / rel
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -221,10 +221,30 @@ def test_cli_writes_the_report(tmp_path, capsys):
     rc = main(["bench", "--quick", "-o", str(tmp_path), "--sections", "speed_error",
                "--tols", "1e-4", "--repeats", "1", "--no-progress"])
     assert rc == 0
-    data = json.loads((tmp_path / "benchmarks.json").read_text())
+    data = json.loads((tmp_path / "benchmarks-quick.json").read_text())
     assert data["config"]["sections"] == ["speed_error"] and data["quick"] is True
-    assert (tmp_path / "benchmarks" / "speed_error.png").is_file()
-    assert "speed_error.png" in (tmp_path / "benchmarks.md").read_text()
+    assert (tmp_path / "benchmarks-quick" / "speed_error.png").is_file()
+    assert "benchmarks-quick/speed_error.png" in (tmp_path / "benchmarks-quick.md").read_text()
+
+
+def test_quick_report_never_replaces_the_full_one(tmp_path, capsys):
+    """`mwsim bench --quick -o DIR` writes benchmarks-quick.*: a full report in DIR (the
+    committed docs/benchmarks.md, .json and figures) stays as it was."""
+    from mwsim.cli import main
+
+    full = {"benchmarks.md": "# full\n", "benchmarks.json": "{}",
+            "benchmarks/speed_error.png": "png"}
+    for name, text in full.items():
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_text(text)
+    rc = main(["bench", "--quick", "-o", str(tmp_path), "--sections", "speed_error",
+               "--tols", "1e-4", "--repeats", "1", "--no-progress"])
+    assert rc == 0
+    for name, text in full.items():
+        assert (tmp_path / name).read_text() == text
+    assert (tmp_path / "benchmarks-quick.md").is_file()
+    assert "benchmarks-quick.md" in capsys.readouterr().out
+    assert report.report_stem({"quick": False}) == "benchmarks"
 
 
 def test_mw_rows_above_the_tile_base_start_from_copies_of_its_relaxed_packing(monkeypatch):

@@ -2,7 +2,9 @@
 
 :func:`run_bench` runs the selected sections and returns one JSON-ready dict;
 :func:`write_report` writes ``benchmarks.md``, ``benchmarks.json`` and
-``benchmarks/*.png`` into one folder. The work is split by responsibility:
+``benchmarks/*.png`` into one folder (a quick report: ``benchmarks-quick.md``,
+``benchmarks-quick.json``, ``benchmarks-quick/*.png``, beside the full one). The work is
+split by responsibility:
 
 * :mod:`mwsim.bench.measure`: the timed sections (speed_error, scaling, yardstick,
   mw_target) and the timing helpers;
@@ -191,17 +193,31 @@ def _finite_json(obj):
     return obj
 
 
+#: file stems of the two reports: a quick report never replaces the full one
+FULL_STEM = "benchmarks"
+QUICK_STEM = "benchmarks-quick"
+
+
+def report_stem(data: dict) -> str:
+    """``benchmarks`` for the full report, ``benchmarks-quick`` for a quick one (``data``
+    from :func:`run_bench`), so that ``mwsim bench --quick -o docs`` leaves the committed
+    full report (docs/benchmarks.md, .json, benchmarks/) as it is."""
+    return QUICK_STEM if data.get("quick") else FULL_STEM
+
+
 def write_report(data: dict, out_dir="docs") -> dict:
-    """Write benchmarks.md, benchmarks.json and benchmarks/*.png under ``out_dir``;
+    """Write ``<stem>.md``, ``<stem>.json`` and ``<stem>/*.png`` under ``out_dir``, the stem
+    from :func:`report_stem` (benchmarks, or benchmarks-quick for a quick report);
     returns {"markdown", "json", "figures": {section: path}}."""
+    stem = report_stem(data)
     out = Path(out_dir)
-    fig_dir = out / "benchmarks"
+    fig_dir = out / stem
     fig_dir.mkdir(parents=True, exist_ok=True)
-    figures = {name: f"benchmarks/{fname}"
+    figures = {name: f"{stem}/{fname}"
                for name, fname in plot_figures(data, fig_dir).items()}
-    md = out / "benchmarks.md"
+    md = out / f"{stem}.md"
     md.write_text(render_markdown(data, figures))
-    js = out / "benchmarks.json"
+    js = out / f"{stem}.json"
     js.write_text(json.dumps(data, indent=1, allow_nan=False))
     return {"markdown": str(md), "json": str(js),
             "figures": {k: str(out / v) for k, v in figures.items()}}

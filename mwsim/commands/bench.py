@@ -1,7 +1,9 @@
 """``mwsim bench [--quick] [-o docs/]``: speed against error, scaling, model error.
 
-Writes ``benchmarks.md``, ``benchmarks.json`` and ``benchmarks/*.png`` into the output folder
-(see mwsim.bench.report). Progress goes to stderr.
+Writes ``benchmarks.md``, ``benchmarks.json`` and ``benchmarks/*.png`` into the output folder;
+with ``--quick`` ``benchmarks-quick.md``, ``benchmarks-quick.json`` and
+``benchmarks-quick/*.png``, so a quick run never replaces the full report
+(mwsim.bench.report.report_stem). Progress goes to stderr.
 """
 
 from __future__ import annotations
@@ -29,12 +31,18 @@ def register(sub):
 
     p = sub.add_parser("bench", help="benchmarks: speed against error, scaling, model error",
                        description="Run the benchmarks and write benchmarks.md, "
-                                   "benchmarks.json and PNG plots into the output folder. "
-                                   "--quick: under two minutes on a 2-core machine (N up to "
-                                   "4096); default: the full report (N up to 10^5, under "
-                                   "thirty minutes).")
-    p.add_argument("--quick", action="store_true", help="small sizes and mesh levels")
-    p.add_argument("-o", "--output", default="docs", help="output folder (default docs)")
+                                   "benchmarks.json and the PNG plots (benchmarks/) into the "
+                                   "output folder: the full report (N up to 10^5, under "
+                                   "thirty minutes). --quick: small sizes and mesh levels "
+                                   "(N up to 4096), about 3 minutes of CPU time, up to 10 "
+                                   "minutes on a loaded 2-core machine; it writes "
+                                   "benchmarks-quick.md, benchmarks-quick.json and "
+                                   "benchmarks-quick/, beside the full report, never over it.")
+    p.add_argument("--quick", action="store_true",
+                   help="small sizes and mesh levels; writes benchmarks-quick.* (the full "
+                        "report stays)")
+    p.add_argument("-o", "--output", default="docs",
+                   help="output folder of the report (default docs)")
     p.add_argument("--repeats", type=int, default=None,
                    help="timing repeats per figure (default 3; at least 1)")
     p.add_argument("--sections", default=None,
@@ -55,7 +63,8 @@ def main(args) -> int:
 
     if os.path.exists(args.output) and not os.path.isdir(args.output):
         raise InputError(f"-o/--output {args.output!r} exists and is not a folder: give a "
-                         f"folder for benchmarks.md, benchmarks.json and benchmarks/*.png")
+                         f"folder for the report (benchmarks.md, benchmarks.json, "
+                         f"benchmarks/*.png; with --quick benchmarks-quick.*)")
     over = {}
     if args.repeats is not None:
         if args.repeats < 1:
