@@ -28,13 +28,19 @@ def local_cluster(n_workers: int | None = None, threads_per_worker: int = 1, **k
     """A ``distributed.LocalCluster`` of worker processes, one thread each.
 
     NUMBA_NUM_THREADS=1 in each worker (the points are the parallelism); ``n_workers``
-    default :func:`machine_workers`.
+    default :func:`machine_workers`; the cluster's log is silenced (``silence_logs``): a
+    point's failure is in its record.
     """
+    import logging
+
     from distributed import LocalCluster
 
     env = {"NUMBA_NUM_THREADS": "1"}
     env.update(kwargs.pop("env", {}))
     kwargs.setdefault("dashboard_address", ":0")
+    # the cluster's own log (workers killed at shutdown, heartbeats to a scheduler that
+    # closed first) stays off stderr: what happened to each point is in its record
+    kwargs.setdefault("silence_logs", logging.CRITICAL)
     kwargs.setdefault("processes", True)
     return LocalCluster(n_workers=n_workers or machine_workers(),
                         threads_per_worker=threads_per_worker, env=env, **kwargs)
