@@ -18,7 +18,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 #: how `mwsim` is run here: the package of this tree, whatever `mwsim` is installed
-MWSIM = [sys.executable, "-c", "import sys; from mwsim.cli import main; sys.exit(main())"]
+MWSIM = [sys.executable, "-m", "mwsim.cli"]
 #: what the copy leaves out: version control, caches, and at the top the outputs of runs
 CACHES = shutil.ignore_patterns("__pycache__", "*.egg-info", ".pytest_cache")
 TOP_OUTPUTS = shutil.ignore_patterns(".git", ".venv", "site", "experiment", "sweep", "bench",
