@@ -84,7 +84,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                                                                 "hertz")),
     },
     "output": {
-        "trajectory": Key("str", "H5MD trajectory file, relative to the scenario file"),
+        "trajectory": Key("str", "H5MD trajectory file; a relative path resolves against the current directory"),
         "every": Key("int", "frame interval (outer iterations)", default=10, min=1),
     },
     "lattice": {
