@@ -109,6 +109,95 @@ class Evaluation:
         return self.state
 
 
+@dataclass
+class ForceFieldState:
+    """What a :class:`ForceField`'s next evaluation depends on besides the positions.
+
+    :meth:`ForceField.restart_state` gives it as it was before the last evaluation, and
+    :meth:`ForceField.restore` puts it back: evaluating those positions again then gives
+    the same contacts, in the same order, the same warm start and inner tolerance, hence
+    the same forces bit for bit (an exact restart). Fields: ``margin`` contact-candidate
+    margin (R0); ``reach`` (N,) per-bubble candidate reach (R0) or None; ``last_residual``
+    max_b |r_b| of the evaluation before (γR0; inf: none yet, the first-evaluation
+    refinement applies); ``next_tol`` one-shot inner tolerance (R0) or None; ``keys``,
+    ``forces`` (γR0), ``gaps`` (R0, or None: no force prediction) of the previous contact
+    table (the warm start, matched by contact identity); ``source_index`` (m,),
+    ``source_size`` and ``source_list`` (generation, builds): which neighbour-list
+    candidate each previous contact came from (None: match by identity); ``list_cutoff``
+    (R0), ``list_origin`` (N, 3) R0 or None, ``list_builds`` and ``list_generation``: the
+    neighbour list (:attr:`mwsim.geometry.NeighbourList.origin`).
+    """
+
+    margin: float
+    reach: np.ndarray | None
+    last_residual: float
+    next_tol: float | None
+    keys: np.ndarray
+    forces: np.ndarray
+    gaps: np.ndarray | None
+    source_index: np.ndarray | None
+    source_size: int
+    source_list: tuple
+    list_cutoff: float
+    list_origin: np.ndarray | None
+    list_builds: int
+    list_generation: int
+
+    #: ``as_record`` names: arrays (flattened) and scalars of a trajectory frame's restart
+    RECORD_ARRAYS = ("ff_keys", "ff_forces", "ff_gaps", "ff_source", "ff_reach", "nl_origin")
+    RECORD_SCALARS = ("ff_flags", "ff_margin", "ff_last_residual", "ff_next_tol", "ff_source_size",
+                      "ff_source_generation", "ff_source_builds", "nl_cutoff", "nl_builds",
+                      "nl_generation")
+
+    def as_record(self) -> dict:
+        """Flat arrays and scalars (``RECORD_ARRAYS``, ``RECORD_SCALARS``) for a trajectory
+        frame's restart group; ``ff_flags`` says which optional arrays are present."""
+        flags = ((self.gaps is not None) | (self.reach is not None) << 1
+                 | (self.source_index is not None) << 2 | (self.list_origin is not None) << 3)
+        return {"ff_keys": np.asarray(self.keys, np.int64),
+                "ff_forces": np.asarray(self.forces, np.float64),
+                "ff_gaps": _flat(self.gaps, np.float64), "ff_source": _flat(self.source_index,
+                                                                              np.int64),
+                "ff_reach": _flat(self.reach, np.float64),
+                "nl_origin": _flat(self.list_origin, np.float64),
+                "ff_flags": int(flags), "ff_margin": float(self.margin),
+                "ff_last_residual": float(self.last_residual),
+                "ff_next_tol": math.nan if self.next_tol is None else float(self.next_tol),
+                "ff_source_size": int(self.source_size),
+                "ff_source_generation": int(self.source_list[0]),
+                "ff_source_builds": int(self.source_list[1]),
+                "nl_cutoff": float(self.list_cutoff), "nl_builds": int(self.list_builds),
+                "nl_generation": int(self.list_generation)}
+
+    @classmethod
+    def from_record(cls, record: dict) -> "ForceFieldState | None":
+        """The state :meth:`as_record` wrote; None when ``record`` lacks it (a file written
+        without the force field's state)."""
+        if record.get("ff_flags") is None or record.get("ff_keys") is None:
+            return None
+        flags = int(record["ff_flags"])
+
+        def opt(name, bit, dtype):
+            return np.asarray(record[name], dtype) if flags >> bit & 1 else None
+
+        origin = opt("nl_origin", 3, np.float64)
+        next_tol = float(record["ff_next_tol"])
+        return cls(float(record["ff_margin"]), opt("ff_reach", 1, np.float64),
+                   float(record["ff_last_residual"]),
+                   None if math.isnan(next_tol) else next_tol,
+                   np.asarray(record["ff_keys"], np.int64),
+                   np.asarray(record["ff_forces"], np.float64), opt("ff_gaps", 0, np.float64),
+                   opt("ff_source", 2, np.int64), int(record["ff_source_size"]),
+                   (int(record["ff_source_generation"]), int(record["ff_source_builds"])),
+                   float(record["nl_cutoff"]),
+                   None if origin is None else origin.reshape(-1, 3),
+                   int(record["nl_builds"]), int(record["nl_generation"]))
+
+
+def _flat(a, dtype):
+    return np.zeros(0, dtype) if a is None else np.asarray(a, dtype).ravel()
+
+
 class ForceField:
     """Contact forces and per-bubble residuals of one scene under one law.
 
@@ -147,6 +236,7 @@ class ForceField:
         self._reach = None                # per-bubble reach of the free surface
         self._last_source = None
         self._nl_generation = 0           # counts neighbour-list objects (a new cutoff)
+        self._state_before = None         # restart_state(): before the last evaluation
         self.n_evaluations = 0
         self.inner_iterations = 0
         self._wpts = np.ascontiguousarray(scene.walls.points, np.float64).reshape(-1, 3)
@@ -177,6 +267,49 @@ class ForceField:
         if margin is not None and margin > 0:
             self.margin = float(margin)
         self._next_tol = None if inner_tol is None or not inner_tol > 0 else float(inner_tol)
+
+    # -- exact restarts ------------------------------------------------------
+    def _state(self) -> ForceFieldState:
+        """The current state (references to the arrays, which evaluations replace rather
+        than change: holding it costs no copy)."""
+        src = self._prev_source
+        return ForceFieldState(
+            float(self.margin), self._reach, float(self._last_residual), self._next_tol,
+            self._prev_keys, self._prev_F, self._prev_gap,
+            None if src is None else np.asarray(src[1]), 0 if src is None else int(src[2]),
+            (0, 0) if src is None else tuple(int(v) for v in src[0]), float(self.nl.cutoff),
+            self.nl.origin, int(self.nl.n_builds), int(self._nl_generation))
+
+    def restart_state(self) -> ForceFieldState:
+        """The state before the last evaluation (the current one before any): restored by
+        :meth:`restore`, evaluating the last positions again reproduces that evaluation bit
+        for bit. What a trajectory frame stores with the positions it was evaluated at."""
+        return self._state_before if self._state_before is not None else self._state()
+
+    def restore(self, state: ForceFieldState) -> None:
+        """Put back a :meth:`restart_state` (of a force field of the same scene and law):
+        warm start, margins, inner tolerance and the neighbour list (rebuilt at its saved
+        origin, so that its candidates come in the saved order and its next rebuild comes
+        at the same step)."""
+        sc = self.scene
+        self.margin = float(state.margin)
+        self._reach = None if state.reach is None else np.array(state.reach, np.float64)
+        self._last_residual = float(state.last_residual)
+        self._next_tol = state.next_tol
+        self._prev_keys = np.array(state.keys, np.int64)
+        self._prev_F = np.array(state.forces, np.float64)
+        self._prev_gap = None if state.gaps is None else np.array(state.gaps, np.float64)
+        self._prev_k = None
+        self._prev_source = (None if state.source_index is None else
+                             (tuple(state.source_list), np.array(state.source_index),
+                              int(state.source_size)))
+        self.nl = NeighbourList(sc.box, cutoff=float(state.list_cutoff), skin=self.skin,
+                                method=self.neighbours)
+        if state.list_origin is not None:
+            self.nl.rebuild_at(np.asarray(state.list_origin, np.float64).reshape(-1, 3),
+                               sc.radii, state.list_builds)
+        self._nl_generation = int(state.list_generation)
+        self._state_before = None
 
     # -- contacts ------------------------------------------------------------
     def _find(self, positions, margin, reach=None):
@@ -284,6 +417,7 @@ class ForceField:
         tighter inner tolerance than the one it was solved to (FIRST_REFINE_FACTOR): a
         start at equilibrium is then recognised as one, instead of showing a residual of
         the order of the loose tolerance FIRE_INNER_TOL_MAX."""
+        self._state_before = self._state()
         first = (self.law.warm_start and self.adaptive_inner
                  and math.isinf(self._last_residual) and self._next_tol is None)
         ev = self._evaluate_once(positions)

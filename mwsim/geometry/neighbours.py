@@ -484,6 +484,20 @@ class NeighbourList:
         self._ref_radii = rad
         self.n_builds += 1
 
+    @property
+    def origin(self):
+        """The positions (N, 3) R0 of the last build, None before the first: with the
+        radii, ``cutoff``, ``skin`` and ``method`` they decide the candidates, their order
+        and when the next rebuild comes (a bubble more than skin/2 away from them)."""
+        return self._ref_positions
+
+    def rebuild_at(self, origin, radii, n_builds: int) -> None:
+        """Build at ``origin`` (the :attr:`origin` of a saved list) and take its build
+        count: the candidates, their order and the rebuild schedule are then those of the
+        saved list (an exact restart; the build itself is deterministic)."""
+        self.build(origin, radii)
+        self.n_builds = int(n_builds)
+
     def update(self, positions, radii) -> bool:
         """Rebuild if needed (see :meth:`needs_rebuild`); True if it rebuilt."""
         pos = np.asarray(positions, dtype=np.float64)
