@@ -19,10 +19,12 @@ cell area, h the plate gap, d_∥ the in-plane part of the centre distance); nul
 Every contact is listed under both of its bubbles (a self-image contact twice under its
 bubble, once per side). ``axial_length`` is null outside capillary scenes.
 
-Exactness of ``--resume``: each frame stores the FIRE state (positions, velocities, dt, α,
-steps since P < 0), the contact forces (the inner solve's warm start) and the contact
-margin and the inner tolerance, so a resumed FIRE run retraces the uninterrupted one (to
-round-off; tested to 1e-10 after kill -9).
+Exactness of ``--resume``: each frame stores the state of its stage (FIRE: velocities,
+dt, α, steps since P < 0; L-BFGS: its pairs (s, y), step cap and stall counters) and the
+force field's state before the frame's evaluation (warm start, margins, inner tolerance,
+the neighbour list's origin and build count), so that a resumed FIRE or L-BFGS run
+evaluates the frame again bit for bit and retraces the uninterrupted one
+(docs/trajectories.md, "--resume").
 """
 
 from __future__ import annotations
@@ -74,24 +76,67 @@ def frame_contacts(table) -> dict:
             "force": table.force, "x_a": table.x_a, "x_b": table.x_b, "gap": table.gap}
 
 
-def _frame_from(step, state, ev, residual, scene, ff):
-    """A trajectory frame (mwsim.io.h5md.Frame) of one evaluation, with its restart data."""
+def _frame_from(step, state, ev, residual, scene, ff, lbfgs_steps=0):
+    """A trajectory frame (mwsim.io.h5md.Frame) of one evaluation, with its restart data:
+    the stage's state (``state``: FireState, LbfgsState, or None at the end), the force
+    field's state before this evaluation and, in a FIRE frame of an L-BFGS run, the
+    ``lbfgs_steps`` taken before FIRE took over (docs/trajectories.md, "--resume")."""
     from mwsim.engine.relax import contact_table
     from mwsim.io.h5md import Frame
 
     t = contact_table(scene, ev)            # the loaded contacts, x on each side
     contacts = frame_contacts(t)
     maxf = float(max(t.f_a.max(initial=0.0), t.f_b.max(initial=0.0)))
-    restart = {"velocities": state.velocities if state is not None else None,
-               "dt": state.dt if state is not None else 0.0,
-               "alpha": state.alpha if state is not None else 0.0,
-               "n_since_negative": state.n_since_negative if state is not None else 0,
-               "step": step, "margin": ff.margin, "inner_tol": ff.last_inner_tol}
+    restart = {"step": step, "margin": ff.margin, "inner_tol": ff.last_inner_tol,
+               **ff.restart_state().as_record(), **_stage_record(state, lbfgs_steps)}
     return Frame(step=int(step), positions=ev.positions.copy(), contacts=contacts,
                  observables={"energy": float(ev.energy), "residual": float(residual),
                               "pressure": scene_pressure(scene, ev.contacts, ev.forces),
                               "max_force": maxf},
                  restart=restart)
+
+
+def _stage_record(state, lbfgs_steps) -> dict:
+    """The restart entries of the stage a frame was written in (mwsim.io.h5md
+    RESTART_KINDS): FIRE's state, L-BFGS's, or none (the final frame)."""
+    from mwsim.engine.lbfgs import LbfgsState
+    from mwsim.io.h5md import RESTART_KINDS
+
+    if state is None:
+        return {"kind": RESTART_KINDS["none"], "velocities": None, "dt": 0.0, "alpha": 0.0,
+                "n_since_negative": 0}
+    if isinstance(state, LbfgsState):
+        return {"kind": RESTART_KINDS["lbfgs"], "velocities": None, "dt": 0.0, "alpha": 0.0,
+                "n_since_negative": 0, **state.as_record()}
+    return {"kind": RESTART_KINDS["fire"], "velocities": state.velocities, "dt": state.dt,
+            "alpha": state.alpha, "n_since_negative": state.n_since_negative,
+            "lbfgs_steps": int(lbfgs_steps)}
+
+
+def _restart_options(frame, method, ff) -> dict:
+    """relax's restart options (fire_state, lbfgs_state, lbfgs_steps) from a trajectory
+    frame, with ``ff`` put back into the state the frame saved (or, from a file without
+    it, warm-started from the frame's forces)."""
+    from mwsim.engine.fire import FireState
+    from mwsim.engine.forcefield import ForceFieldState
+    from mwsim.engine.lbfgs import LbfgsState
+    from mwsim.io.h5md import RESTART_KINDS
+
+    r = frame.restart
+    saved = ForceFieldState.from_record(r)
+    if saved is not None:
+        ff.restore(saved)
+    else:
+        c = frame.contacts
+        ff.seed_warm_start(c["a"], c["b"], c["wall"], c["shift"], c["force"],
+                           margin=r.get("margin"), inner_tol=r.get("inner_tol"))
+    if method == "lbfgs" and r.get("kind") == RESTART_KINDS["lbfgs"]:
+        return {"lbfgs_state": LbfgsState.from_record(frame.positions, int(r["step"]), r)}
+    fire_state = FireState(np.array(frame.positions), np.array(r["velocities"]),
+                           float(r["dt"]), float(r["alpha"]), int(r["n_since_negative"]),
+                           int(r["step"]))
+    lbfgs_steps = r.get("lbfgs_steps") if method == "lbfgs" else None
+    return {"fire_state": fire_state, "lbfgs_steps": int(lbfgs_steps) if lbfgs_steps else None}
 
 
 def scene_pressure(scene, contacts, forces) -> float | None:
@@ -120,9 +165,10 @@ def run_scenario(scenario: Scenario, *, trajectory: str | None = None, every: in
     ``resume``: continue the trajectory from its last complete frame; ``model``: override
     ``[model] name`` (used by ``mwsim compare``).
     """
-    from mwsim.engine.fire import FireState
+    from mwsim.engine.lbfgs import LbfgsState
     from mwsim.engine.relax import ForceField, relax
-    from mwsim.io.h5md import TrajectoryWriter, read_frame, read_static, truncate_copy
+    from mwsim.io.h5md import (TrajectoryWriter, last_restart_frame, read_frame, read_static,
+                               truncate_copy)
     from mwsim.progress import Progress
     from mwsim.scenes.scenario import build_scene, scenario_law
 
@@ -135,7 +181,7 @@ def run_scenario(scenario: Scenario, *, trajectory: str | None = None, every: in
     law = scenario_law(scenario, model).for_scene(scene)
     model = law.name
     ff = ForceField(scene, law)
-    fire_state = None
+    restart = {}
     writer = None
     if resume:
         if not path or not os.path.exists(path):
@@ -146,15 +192,11 @@ def run_scenario(scenario: Scenario, *, trajectory: str | None = None, every: in
                              f"run it with the scenario stored in the file")
         if static["frames"] == 0:
             raise InputError(f"--resume: {path} holds no complete frame to resume from")
-        last = read_frame(path, -1)
-        ff.seed_warm_start(last.contacts["a"], last.contacts["b"], last.contacts["wall"],
-                           last.contacts["shift"], last.contacts["force"],
-                           margin=last.restart.get("margin"),
-                           inner_tol=last.restart.get("inner_tol"))
-        r = last.restart
-        fire_state = FireState(np.array(last.positions), np.array(r["velocities"]), float(r["dt"]),
-                               float(r["alpha"]), int(r["n_since_negative"]), int(r["step"]))
-        writer = truncate_copy(path, static["frames"] - 1)   # the last frame is re-written
+        index = last_restart_frame(path)
+        if index < 0:
+            raise InputError(f"--resume: {path} holds no frame with a restart state")
+        restart = _restart_options(read_frame(path, index), solver["method"], ff)
+        writer = truncate_copy(path, index)     # that frame and the ones after are re-written
     elif path:
         walls = scene.walls
         wtuple = ((), np.zeros((0, 3)), np.zeros((0, 3))) if walls is None or len(walls) == 0 \
@@ -165,11 +207,17 @@ def run_scenario(scenario: Scenario, *, trajectory: str | None = None, every: in
                                    "length_unit": scenario.unit_name,
                                    "R0_in_length_unit": scenario.R0})
     bar = Progress(progress, unit="step", leave=False, mininterval=0.5, dynamic_ncols=True)
+    stage = {"lbfgs_steps": restart.get("lbfgs_steps") or 0, "lbfgs": None}
 
     def frame_observer(step, state, ev, residual):
         bar.update_to(step, f"residual {residual:.2e} → {solver['force_tol']:.0e}")
+        if isinstance(state, LbfgsState):
+            stage["lbfgs"] = state          # live: its steps count on to the stage's end
+        elif stage["lbfgs"] is not None:
+            stage["lbfgs_steps"] = stage["lbfgs"].steps
         if writer is not None:
-            writer.append(_frame_from(step, state, ev, residual, scene, ff))
+            writer.append(_frame_from(step, state, ev, residual, scene, ff,
+                                      stage["lbfgs_steps"]))
 
     error = None
     result = None
@@ -179,9 +227,9 @@ def run_scenario(scenario: Scenario, *, trajectory: str | None = None, every: in
             warnings.simplefilter("always")
             result = relax(scene, law, method=solver["method"], force_tol=solver["force_tol"],
                            max_steps=int(max_steps or solver["max_steps"]), every=every,
-                           force_field=ff, fire_state=fire_state, frame_observer=frame_observer,
+                           force_field=ff, frame_observer=frame_observer, **restart,
                            # a resumed run continues its main stage: no second pre-stage
-                           prerelax=solver.get("prerelax") if fire_state is None else None)
+                           prerelax=solver.get("prerelax") if not restart else None)
         caught = [str(w.message) for w in wlist]
     except (ModelValidityError, ContactGeometryError, ConvergenceError) as exc:
         error = f"{type(exc).__name__}: {exc}"

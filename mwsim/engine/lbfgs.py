@@ -41,6 +41,7 @@ On Morse-Witten packings this is the fastest method, preconditioned the more so
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -233,88 +234,188 @@ def _capped(p, cap):
     return p * (cap / big) if big > cap else p
 
 
+@dataclass
+class LbfgsState:
+    """Everything L-BFGS carries from one step to the next (an exact restart).
+
+    ``positions`` (N, 3) R0: the current point; ``step``: its step number in the run;
+    ``steps``: accepted steps of this L-BFGS stage so far; ``memory``: the pairs (s, y)
+    with ρ = 1/(s·y) (ring buffer, float32); ``best``, ``best_step``: the best residual
+    (γR0) and the stage step it was reached at (the stall test); ``low_energy``,
+    ``low_step``: likewise for the energy (γR0², None without one); ``cap_scale``,
+    ``cap_until``: the step cap's reduction after a recovery and the stage step it lasts
+    to; ``resets``, ``recoveries``, ``evaluations``, ``precon_iterations``: counts. The
+    residual and energy at ``positions`` are not held: a restart evaluates them again
+    (the same bits, given the force field's :meth:`~mwsim.engine.forcefield.ForceField.
+    restart_state`). :func:`lbfgs_relax` keeps the state it is given up to date, in place.
+    """
+
+    positions: np.ndarray
+    step: int
+    memory: "_Memory"
+    steps: int = 0
+    best: float = math.inf
+    best_step: int = 0
+    low_energy: float | None = None
+    low_step: int = 0
+    cap_scale: float = 1.0
+    cap_until: int = -1
+    resets: int = 0
+    recoveries: int = 0
+    evaluations: int = 0
+    precon_iterations: int = 0
+
+    @classmethod
+    def start(cls, positions, params: LbfgsParams | None = None, step: int = 0) -> "LbfgsState":
+        """A fresh stage at ``positions`` (empty memory), numbered from ``step``."""
+        params = params or LbfgsParams()
+        x = np.array(positions, dtype=np.float64)
+        if x.ndim != 2 or x.shape[1] != 3:
+            raise InputError(f"positions must have shape (N, 3), got {x.shape}")
+        return cls(x, int(step), _Memory(int(params.memory), 3 * x.shape[0]))
+
+    def copy(self) -> "LbfgsState":
+        """An independent copy (the memory's arrays copied too)."""
+        m = self.memory
+        mem = _Memory(m.m, m.S.shape[1])
+        mem.S[...], mem.Y[...], mem.rho[...] = m.S, m.Y, m.rho
+        mem.count, mem.head = m.count, m.head
+        return dataclasses.replace(self, positions=self.positions.copy(), memory=mem)
+
+    #: ``as_record`` names: arrays (flattened) and scalars of a trajectory frame's restart
+    RECORD_ARRAYS = ("lbfgs_s", "lbfgs_y", "lbfgs_rho")
+    RECORD_SCALARS = ("lbfgs_count", "lbfgs_head", "lbfgs_steps", "lbfgs_best",
+                      "lbfgs_best_step", "lbfgs_low_energy", "lbfgs_low_step",
+                      "lbfgs_cap_scale", "lbfgs_cap_until", "lbfgs_resets",
+                      "lbfgs_recoveries", "lbfgs_evaluations", "lbfgs_precon_iterations")
+
+    def as_record(self) -> dict:
+        """Flat arrays and scalars (``RECORD_ARRAYS``, ``RECORD_SCALARS``; positions and
+        step are the frame's own) for a trajectory frame's restart group."""
+        m = self.memory
+        return {"lbfgs_s": m.S.ravel(), "lbfgs_y": m.Y.ravel(), "lbfgs_rho": m.rho,
+                "lbfgs_count": int(m.count), "lbfgs_head": int(m.head),
+                "lbfgs_steps": int(self.steps), "lbfgs_best": float(self.best),
+                "lbfgs_best_step": int(self.best_step),
+                "lbfgs_low_energy": math.nan if self.low_energy is None
+                else float(self.low_energy),
+                "lbfgs_low_step": int(self.low_step), "lbfgs_cap_scale": float(self.cap_scale),
+                "lbfgs_cap_until": int(self.cap_until), "lbfgs_resets": int(self.resets),
+                "lbfgs_recoveries": int(self.recoveries),
+                "lbfgs_evaluations": int(self.evaluations),
+                "lbfgs_precon_iterations": int(self.precon_iterations)}
+
+    @classmethod
+    def from_record(cls, positions, step: int, record: dict) -> "LbfgsState":
+        """The state :meth:`as_record` wrote, at the frame's ``positions`` and ``step``."""
+        x = np.array(positions, dtype=np.float64)
+        rho = np.array(record["lbfgs_rho"], np.float64)
+        m = rho.shape[0]
+        mem = _Memory(m, 3 * x.shape[0])
+        mem.S[...] = np.asarray(record["lbfgs_s"], np.float32).reshape(m, -1)
+        mem.Y[...] = np.asarray(record["lbfgs_y"], np.float32).reshape(m, -1)
+        mem.rho[...] = rho
+        mem.count, mem.head = int(record["lbfgs_count"]), int(record["lbfgs_head"])
+        low = float(record["lbfgs_low_energy"])
+        return cls(x, int(step), mem, int(record["lbfgs_steps"]), float(record["lbfgs_best"]),
+                   int(record["lbfgs_best_step"]), None if math.isnan(low) else low,
+                   int(record["lbfgs_low_step"]), float(record["lbfgs_cap_scale"]),
+                   int(record["lbfgs_cap_until"]), int(record["lbfgs_resets"]),
+                   int(record["lbfgs_recoveries"]), int(record["lbfgs_evaluations"]),
+                   int(record["lbfgs_precon_iterations"]))
+
+
 def lbfgs_relax(force_fn, positions, params: LbfgsParams | None = None, *,
                 force_tol: float = 1e-10, max_steps: int = 100_000, observer=None,
-                step0: int = 0, precondition=None) -> LbfgsResult:
+                step0: int = 0, precondition=None, state: LbfgsState | None = None
+                ) -> LbfgsResult:
     """Drive max_b |r_b| below ``force_tol`` (γR0) by L-BFGS (module docstring).
 
     ``force_fn(x) -> (r (N, 3), energy or None)``; ``observer(step, x, residual, energy)``
     after every accepted step and at the start; ``step0`` offsets the step numbers it sees
-    (a continued run). ModelValidityError propagates after MAX_RECOVERIES take-backs.
+    (a continued run). ``state``: an :class:`LbfgsState` to continue from (a restart:
+    ``positions`` and ``step0`` are then its own) and to keep up to date in place (what an
+    observer saves for a restart); ``max_steps`` counts the steps of this call, the stall
+    test and the ``reason`` the whole stage. ModelValidityError propagates after
+    MAX_RECOVERIES take-backs.
     """
     params = params or LbfgsParams()
-    x = np.array(positions, dtype=np.float64)
+    st = LbfgsState.start(positions, params, step0) if state is None else state
+    fresh = state is None or (st.steps == 0 and st.evaluations == 0)
+    step0 = st.step - st.steps           # the run's step number of the stage's first point
+    x = st.positions
     n = x.shape[0]
-    mem = _Memory(int(params.memory), 3 * n)
+    mem = st.memory
     r, E = force_fn(x)
     res = _largest_row_norm(r)
     history = [res]
-    evaluations = 1
-    best, best_step = res, 0
-    low_E, low_step = E, 0
-    resets = recoveries = precon_iterations = 0
-    cap_until = -1
-    cap_scale = 1.0
-    steps = 0
+    if fresh:                   # a restart re-evaluates the point its state was saved at
+        st.evaluations += 1
+        st.best, st.best_step, st.low_energy, st.low_step = res, 0, E, 0
+    taken = 0
     reason = ""
     converged = False
     if observer is not None:
-        observer(step0, x, res, E)
+        observer(st.step, x, res, E)
     while True:
         if res < force_tol:
             converged = True
-            reason = f"max |r| = {res:.3g} < force_tol = {force_tol:g} after {steps} L-BFGS steps"
+            reason = (f"max |r| = {res:.3g} < force_tol = {force_tol:g} after {st.steps} "
+                      f"L-BFGS steps")
             break
-        if steps >= max_steps:
+        if taken >= max_steps:
             reason = f"L-BFGS reached max_steps with max |r| = {res:.3g}"
             break
-        if steps - max(best_step, low_step) > params.patience:
+        if st.steps - max(st.best_step, st.low_step) > params.patience:
             reason = (f"L-BFGS stalled: max |r| did not halve in {params.patience} steps "
-                      f"(best {best:.3g}, now {res:.3g})"
+                      f"(best {st.best:.3g}, now {res:.3g})"
                       + (" nor did the energy fall" if E is not None else ""))
             break
-        if steps >= cap_until:
-            cap_scale = 1.0
-        cap = params.max_step * cap_scale
+        if st.steps >= st.cap_until:
+            st.cap_scale = 1.0
+        cap = params.max_step * st.cap_scale
         P = precondition() if precondition is not None else None
         p = mem.apply(r, P)
         if p is not None:
             p = p.reshape(n, 3)
             if not _dot(p.ravel(), np.ascontiguousarray(r).ravel()) > 0.0:
                 mem.reset()
-                resets += 1
+                st.resets += 1
                 p = None
         if p is None:
             d = r if P is None else P.apply(r)
             p = d * (min(params.first_step, cap) / max(_largest_row_norm(d), 1e-300))
         if P is not None:
-            precon_iterations += P.iterations
+            st.precon_iterations += P.iterations
             P = None                # released before the next evaluation (peak memory)
         p = _capped(p, cap)
         xn = x + p
         try:
             rn, En = force_fn(xn)
         except ModelValidityError:
-            recoveries += 1
-            if recoveries > MAX_RECOVERIES:
+            st.recoveries += 1
+            if st.recoveries > MAX_RECOVERIES:
                 raise
             mem.reset()
-            cap_scale *= 0.25
-            cap_until = steps + max(1, params.patience // 10)
+            st.cap_scale *= 0.25
+            st.cap_until = st.steps + max(1, params.patience // 10)
             force_fn(x)             # back to the last solvable configuration (warm start)
-            evaluations += 2
+            st.evaluations += 2
             continue
-        evaluations += 1
+        st.evaluations += 1
         resn = _largest_row_norm(rn)
         mem.push((xn - x).ravel(), (r - rn).ravel())
         x, r, E, res = xn, rn, En, resn
-        steps += 1
+        st.steps += 1
+        taken += 1
+        st.positions, st.step = x, step0 + st.steps
         history.append(res)
-        if res < 0.5 * best:
-            best, best_step = res, steps
-        if E is not None and low_E is not None and E < low_E - ENERGY_PROGRESS * abs(low_E):
-            low_E, low_step = E, steps
+        if res < 0.5 * st.best:
+            st.best, st.best_step = res, st.steps
+        if (E is not None and st.low_energy is not None
+                and E < st.low_energy - ENERGY_PROGRESS * abs(st.low_energy)):
+            st.low_energy, st.low_step = E, st.steps
         if observer is not None:
-            observer(step0 + steps, x, res, E)
-    return LbfgsResult(x, converged, res, steps, evaluations, np.asarray(history), reason,
-                       resets, recoveries, precon_iterations)
+            observer(st.step, x, res, E)
+    return LbfgsResult(x, converged, res, taken, st.evaluations, np.asarray(history), reason,
+                       st.resets, st.recoveries, st.precon_iterations)

@@ -33,6 +33,7 @@ import numpy as np
 from mwsim.engine.forcefield import (FIRE_INNER_FRACTION, FIRE_INNER_TOL_MAX,  # noqa: F401
                                      REACH_SAFETY, Evaluation, ForceField)
 from mwsim.engine.heap import retain_freed_memory
+from mwsim.engine.lbfgs import LbfgsState
 from mwsim.engine.precondition import preconditioner_for
 from mwsim.engine.results import (ContactTable, RelaxResult, axial_lengths,  # noqa: F401
                                   contact_table, in_scene_numbering, table_validity,
@@ -75,6 +76,8 @@ class RelaxOptions:
     prerelax: object = None
     reorder: bool | None = None
     retain_heap: bool = True
+    lbfgs_state: object = None
+    lbfgs_steps: int | None = None
 
     def __post_init__(self):
         _check_args(self.force_tol, self.max_steps, self.method, self.every, self.log_every)
@@ -139,10 +142,20 @@ def relax(scene: Scene, model="morse-witten", options: RelaxOptions | None = Non
     force_field : a :class:`ForceField` of this scene and model to use (e.g. one
         warm-started from a trajectory frame by ``seed_warm_start``); default a new one.
     fire_state : mwsim.engine.fire.FireState to continue from (a restart; its ``step``
-        counts against ``max_steps``); default at rest at ``scene.positions``.
-    frame_observer : callable(step, fire_state, evaluation, residual) every ``every``
-        FIRE steps (what a trajectory frame and an exact restart need), and once at the
-        end with ``fire_state`` None and the final evaluation.
+        counts against ``max_steps``); default at rest at ``scene.positions``. With
+        ``method="lbfgs"`` L-BFGS starts afresh there, unless ``lbfgs_steps`` is given.
+    lbfgs_state : mwsim.engine.lbfgs.LbfgsState to continue an L-BFGS stage from
+        (``method="lbfgs"``, not with ``fire_state``; its ``step`` counts against
+        ``max_steps``): with ``force_field`` restored to the state saved with it
+        (:meth:`ForceField.restore`), the run retraces the uninterrupted one.
+    lbfgs_steps : with ``method="lbfgs"`` and ``fire_state``: the L-BFGS steps taken
+        before FIRE took over at a stall (a restart of that FIRE stage: L-BFGS is not run
+        again, and ``reason`` and ``info`` count its steps).
+    frame_observer : callable(step, state, evaluation, residual) every ``every`` steps
+        (what a trajectory frame and an exact restart need): ``state`` is the FireState
+        during FIRE, the LbfgsState during L-BFGS (live objects: copy what you keep);
+        once at the end with ``state`` None and the final evaluation. A restart from a
+        frame needs ``force_field.restart_state()`` taken in the same call.
     prerelax : None (default) or a pairwise model ("two-body", "harmonic", "hertz") relaxed
         first, by L-BFGS to max |r| < PRERELAX_TOL = 1e-3 γR0, from whose positions
         ``model`` then relaxes to ``force_tol`` as usual: a continuation through a cheaper
@@ -186,8 +199,8 @@ def relax(scene: Scene, model="morse-witten", options: RelaxOptions | None = Non
     if opts.retain_heap:
         retain_freed_memory()
     observer, warn = opts.observer, opts.warn
-    if not _reorders(opts.reorder, scene, opts.force_field, opts.fire_state,
-                     opts.frame_observer):
+    restart = opts.fire_state if opts.fire_state is not None else opts.lbfgs_state
+    if not _reorders(opts.reorder, scene, opts.force_field, restart, opts.frame_observer):
         return _relax(scene, law, opts, observer, warn)
     order = spatial_order(scene.positions, scene.box)
     back = np.empty_like(order)                 # scene bubble j is bubble back[j] of the run
@@ -327,27 +340,38 @@ def _relax(scene: Scene, law, opts: "RelaxOptions", observer, warn: bool,
             if frame_observer is not None:
                 frame_observer(step, state, last["ev"], residual)
 
-    state = FireState.start(start, params) if fire_state is None else fire_state.copy()
+    lbfgs_state, lbfgs_done = _lbfgs_restart(method, fire_state, opts.lbfgs_state,
+                                             opts.lbfgs_steps)
+    if lbfgs_state is not None:
+        state = FireState.start(lbfgs_state.positions, params, lbfgs_state.step)
+        before = int(lbfgs_state.step) - int(lbfgs_state.steps)    # steps before the stage
+    else:
+        state = FireState.start(start, params) if fire_state is None else fire_state.copy()
+        before = int(state.step)
     history: list = []
     iterations = int(state.step)        # a restart continues the count (and the budget)
-    fire_steps = int(state.step)
+    fire_steps = before - (lbfgs_done or 0)
     n_newton = 0
     stage_tol = force_tol if method != "newton" else max(force_tol, newton_start)
     reason = ""
     converged = False
     recoveries = 0
-    lbfgs_steps = lbfgs_recoveries = lbfgs_precon = 0
-    if method == "lbfgs":
-        lr = _lbfgs_stage(force_fn, state, opts.lbfgs or law.lbfgs_params(), params,
-                          force_tol, max_steps, log_every, every, observer, frame_observer,
-                          last, ff)
+    lbfgs_steps = lbfgs_done or 0
+    lbfgs_recoveries = lbfgs_precon = 0
+    positions = state.positions.copy()
+    if method == "lbfgs" and lbfgs_done is None:
+        lparams = opts.lbfgs or law.lbfgs_params()
+        if lbfgs_state is None:
+            lbfgs_state = LbfgsState.start(state.positions, lparams, int(state.step))
+        lr = _lbfgs_stage(force_fn, lbfgs_state, lparams, force_tol, max_steps, log_every,
+                          every, observer, frame_observer, last, ff)
         history.extend(lr.history)
-        lbfgs_steps = lr.steps          # one budget (max_steps) for L-BFGS and FIRE
-        iterations += lr.steps
+        lbfgs_steps = lbfgs_state.steps     # one budget (max_steps) for L-BFGS and FIRE
+        iterations = int(lbfgs_state.step)
         lbfgs_recoveries = lr.recoveries
         lbfgs_precon = lr.precon_iterations
         positions = lr.positions
-        state = FireState.start(lr.positions, params, int(state.step) + lr.steps)
+        state = FireState.start(lr.positions, params, int(lbfgs_state.step))
         if lr.converged:
             converged = True
             reason = lr.reason
@@ -493,13 +517,33 @@ def _prerelax(scene, law, prerelax, max_steps, neighbours, fire_state):
     return positions, info
 
 
-def _lbfgs_stage(force_fn, state, lparams, fparams, force_tol, max_steps, log_every, every,
+def _lbfgs_restart(method, fire_state, lbfgs_state, lbfgs_steps):
+    """(the L-BFGS state to continue, the L-BFGS steps of a stage already over or None)
+    from relax's restart options; InputError for a combination that does not fit."""
+    if lbfgs_state is not None:
+        if not isinstance(lbfgs_state, LbfgsState):
+            raise InputError(f"lbfgs_state must be a mwsim.engine.lbfgs.LbfgsState, got "
+                             f"{type(lbfgs_state).__name__}")
+        if method != "lbfgs" or fire_state is not None or lbfgs_steps is not None:
+            raise InputError("lbfgs_state continues an L-BFGS stage: only with method="
+                             "'lbfgs', without fire_state and lbfgs_steps")
+        return lbfgs_state.copy(), None
+    if lbfgs_steps is None:
+        return None, None
+    if not (isinstance(lbfgs_steps, (int, np.integer)) and lbfgs_steps >= 0):
+        raise InputError(f"lbfgs_steps must be None or an integer ≥ 0, got {lbfgs_steps!r}")
+    if method != "lbfgs" or fire_state is None or lbfgs_steps > fire_state.step:
+        raise InputError("lbfgs_steps counts the L-BFGS steps before fire_state: only with "
+                         "method='lbfgs' and a fire_state of at least that many steps")
+    return None, int(lbfgs_steps)
+
+
+def _lbfgs_stage(force_fn, lstate, lparams, force_tol, max_steps, log_every, every,
                  observer, frame_observer, last, ff):
-    """relax's L-BFGS stage from ``state.positions``; observers see a FireState at rest at
-    the current positions (a trajectory restart from such a frame starts L-BFGS afresh
-    there: its memory is not saved). With ``lparams.precondition`` the contact-stiffness
+    """relax's L-BFGS stage from ``lstate`` (an :class:`LbfgsState`, fresh or restored),
+    kept up to date in place; the frame observer sees it (all a restart needs, with the
+    force field's restart state). With ``lparams.precondition`` the contact-stiffness
     preconditioner is built at every step from the last evaluation (``last["ev"]``)."""
-    from mwsim.engine.fire import FireState
     from mwsim.engine.lbfgs import lbfgs_relax
 
     precondition = None
@@ -517,9 +561,8 @@ def _lbfgs_stage(force_fn, state, lparams, fparams, force_tol, max_steps, log_ev
             if observer is not None:
                 observer(step, x, residual)
             if frame_observer is not None:
-                frame_observer(step, FireState.start(x, fparams, step), last["ev"], residual)
+                frame_observer(step, lstate, last["ev"], residual)
 
-    return lbfgs_relax(force_fn, state.positions, lparams, force_tol=force_tol,
-                       max_steps=max(0, max_steps - int(state.step)),
-                       observer=lbfgs_observer, step0=int(state.step),
-                       precondition=precondition)
+    return lbfgs_relax(force_fn, lstate.positions, lparams, force_tol=force_tol,
+                       max_steps=max(0, max_steps - int(lstate.step)),
+                       observer=lbfgs_observer, precondition=precondition, state=lstate)

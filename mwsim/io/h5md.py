@@ -48,7 +48,27 @@ CONTACT_FIELDS = {"a": ("i8", ()), "b": ("i8", ()), "wall": ("i8", ()), "shift":
                   "force": ("f8", ()), "x_a": ("f8", ()), "x_b": ("f8", ()), "gap": ("f8", ())}
 OBSERVABLES = ("energy", "residual", "pressure", "max_force")
 RESTART_SCALARS = {"dt": "f8", "alpha": "f8", "n_since_negative": "i8", "step": "i8",
-                   "margin": "f8", "inner_tol": "f8"}
+                   "margin": "f8", "inner_tol": "f8",
+                   # which stage the frame restarts (RESTART_KINDS), the force field's and
+                   # the L-BFGS state (mwsim.engine.forcefield.ForceFieldState,
+                   # mwsim.engine.lbfgs.LbfgsState: ``as_record``)
+                   "kind": "i8",
+                   "ff_flags": "i8", "ff_margin": "f8", "ff_last_residual": "f8",
+                   "ff_next_tol": "f8", "ff_source_size": "i8", "ff_source_generation": "i8",
+                   "ff_source_builds": "i8", "nl_cutoff": "f8", "nl_builds": "i8",
+                   "nl_generation": "i8",
+                   "lbfgs_count": "i8", "lbfgs_head": "i8", "lbfgs_steps": "i8",
+                   "lbfgs_best": "f8", "lbfgs_best_step": "i8", "lbfgs_low_energy": "f8",
+                   "lbfgs_low_step": "i8", "lbfgs_cap_scale": "f8", "lbfgs_cap_until": "i8",
+                   "lbfgs_resets": "i8", "lbfgs_recoveries": "i8", "lbfgs_evaluations": "i8",
+                   "lbfgs_precon_iterations": "i8"}
+#: restart arrays of varying length, one flat run per frame (lengths in restart/array_count)
+RESTART_ARRAYS = {"ff_keys": "i8", "ff_forces": "f8", "ff_gaps": "f8", "ff_source": "i8",
+                  "ff_reach": "f8", "nl_origin": "f8", "lbfgs_s": "f4", "lbfgs_y": "f4",
+                  "lbfgs_rho": "f8"}
+#: restart/kind: a FIRE state, an L-BFGS state, or none (the final frame: restart from an
+#: earlier one)
+RESTART_KINDS = {"fire": 0, "lbfgs": 1, "none": -1}
 
 
 @dataclass
@@ -57,7 +77,9 @@ class Frame:
 
     ``contacts``: dict of arrays with the keys of CONTACT_FIELDS (same length);
     ``observables``: energy, residual, pressure (None where undefined), max_force;
-    ``restart``: velocities (N,3) and dt, alpha, n_since_negative, step.
+    ``restart``: velocities (N,3), the RESTART_SCALARS and the RESTART_ARRAYS (flat;
+    a name missing or None is written as 0 or empty; read back as None from a file
+    without it).
     """
 
     step: int
@@ -142,6 +164,14 @@ class TrajectoryWriter:
                          chunks=(1, max(n, 1), 3))
         for name, dt in RESTART_SCALARS.items():
             r.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dt, chunks=(cf,))
+        arrays = r.create_group("arrays")
+        for name, dt in RESTART_ARRAYS.items():
+            arrays.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dt,
+                                  chunks=(65536,))
+        counts = r.create_dataset("array_count", shape=(0, len(RESTART_ARRAYS)),
+                                  maxshape=(None, len(RESTART_ARRAYS)), dtype="i8",
+                                  chunks=(cf, len(RESTART_ARRAYS)))
+        counts.attrs["names"] = np.array([k.encode() for k in RESTART_ARRAYS])
         par = f.create_group("parameters")
         par.attrs["scenario"] = scenario_text
         par.attrs["mwsim_version"] = __version__
@@ -192,12 +222,29 @@ class TrajectoryWriter:
         vel = frame.restart.get("velocities")
         self._append(r["velocities"], np.zeros((self.n, 3)) if vel is None else
                      np.asarray(vel, dtype=float).reshape(self.n, 3))
+        self._append_restart_arrays(r, frame.restart)
         for name, dt in RESTART_SCALARS.items():
-            default = frame.step if name == "step" else 0
-            self._append(r[name], np.asarray(frame.restart.get(name, default), dtype=dt))
+            value = frame.restart.get(name)
+            if value is None:
+                value = frame.step if name == "step" else 0
+            self._append(r[name], np.asarray(value, dtype=dt))
         self.frames += 1
         f["h5md"].attrs["frames"] = self.frames
         f.flush()
+
+    def _append_restart_arrays(self, r, restart: dict) -> None:
+        """The frame's RESTART_ARRAYS, each appended flat, then their lengths (one row)."""
+        counts = []
+        for name, dt in RESTART_ARRAYS.items():
+            value = restart.get(name)
+            vals = np.zeros(0, dt) if value is None else np.asarray(value, dtype=dt).ravel()
+            ds = r["arrays"][name]
+            k = ds.shape[0]
+            ds.resize((k + vals.shape[0],))
+            ds[k:] = vals
+            ds.flush()
+            counts.append(vals.shape[0])
+        self._append(r["array_count"], np.asarray(counts, np.int64))
 
     def close(self):
         """Close the file (the frames already appended stay complete); idempotent."""
@@ -244,8 +291,36 @@ def read_frame(path, index: int = -1) -> Frame:
         r = f["restart"]
         restart = {"velocities": r["velocities"][i]}
         restart.update({k: (r[k][i].item() if k in r else None) for k in RESTART_SCALARS})
+        restart.update(_restart_arrays(r, i))
         return Frame(step=step, positions=pos, contacts=contacts, observables=obs,
                      restart=restart, time=float(f["particles/bubbles/position/time"][i]))
+
+
+def _restart_arrays(r, i: int) -> dict:
+    """Frame ``i``'s RESTART_ARRAYS (flat; None for a name the file does not hold)."""
+    out = dict.fromkeys(RESTART_ARRAYS)
+    if "array_count" not in r:
+        return out
+    names = [n.decode() for n in r["array_count"].attrs["names"]]
+    counts = r["array_count"][:i + 1]
+    starts = counts[:i].sum(axis=0)
+    for k, name in enumerate(names):
+        if name in out:
+            s0 = int(starts[k])
+            out[name] = r["arrays"][name][s0:s0 + int(counts[i, k])]
+    return out
+
+
+def last_restart_frame(path) -> int:
+    """Index of the last complete frame that holds a restart state (RESTART_KINDS: not
+    "none"); -1 when there is none. Files without ``restart/kind``: the last frame."""
+    with _open_read(path) as f:
+        n = complete_frames(f)
+        if "kind" not in f["restart"]:
+            return n - 1
+        kinds = f["restart/kind"][:n]
+        ok = np.flatnonzero(kinds != RESTART_KINDS["none"])
+        return int(ok[-1]) if ok.size else -1
 
 
 def read_static(path) -> dict:
