@@ -23,9 +23,24 @@ Layout (H5MD 1.1 where it has a place for the data, documented extensions elsewh
       gap (M,)                 δ = d − R_a − R_b (wall: d − R_a), scene length unit
     /walls                     (mwsim extension) name (W,), point (W,3), normal (W,3)
     /restart                   (mwsim extension) what an exact restart needs, per frame:
-      velocities (T,N,3), dt (T,), alpha (T,), n_since_negative (T,), step (T,),
-      margin (T,)              contact-candidate margin of the force field (R0)
+      kind (T,)                0 FIRE, 1 L-BFGS, -1 none (the final frame)
+      velocities (T,N,3), dt (T,), alpha (T,), n_since_negative (T,), step (T,)   FIRE
+      margin (T,)              contact-candidate margin after the frame's evaluation (R0)
       inner_tol (T,)           tolerance of the inner solve that gave the frame's forces
+      ff_* (T,), nl_* (T,)     the force field's state before the frame's evaluation:
+                               ff_flags (which arrays are present: 1 gaps, 2 reach,
+                               4 source, 8 origin), ff_margin, ff_last_residual,
+                               ff_next_tol (NaN: none), ff_source_{size,generation,builds},
+                               nl_cutoff, nl_builds, nl_generation
+      lbfgs_* (T,)             the L-BFGS state: lbfgs_count, lbfgs_head, lbfgs_steps (in
+                               a FIRE frame: the L-BFGS steps before FIRE took over),
+                               lbfgs_best, lbfgs_best_step, lbfgs_low_energy (NaN: none),
+                               lbfgs_low_step, lbfgs_cap_scale, lbfgs_cap_until, counters
+      arrays/<name> (flat)     one run per frame, lengths in array_count (T, K) (attr
+                               names: the K names in order): ff_keys, ff_forces, ff_gaps,
+                               ff_source (previous contact table), ff_reach (N,),
+                               nl_origin (N·3, as position), lbfgs_s, lbfgs_y (m·3N float32),
+                               lbfgs_rho (m,)
     /parameters                attrs scenario (the TOML text), mwsim_version, model, ...
 
 Frames are appended to chunked, resizable datasets and flushed one by one with HDF5's
