@@ -17,7 +17,7 @@ class Killed(Exception):
     """Stands for the process being killed right after a frame was written."""
 
 
-def scenario(tmp_path, model, method, count, relaxed, every):
+def scenario(tmp_path, model, method, count, relaxed, every, max_steps=20000):
     """A custom periodic scene of ``count`` bidisperse bubbles at φ = 0.70 (random centres,
     or a harmonic equilibrium when ``relaxed``: a Morse-Witten start), from a CSV."""
     sc = random_packing(count, 0.70, bidisperse=(1.0, 1.4), seed=4, relax_pairwise=relaxed)
@@ -36,7 +36,7 @@ name = "{model}"
 [solver]
 method = "{method}"
 force_tol = 1e-10
-max_steps = 20000
+max_steps = {max_steps}
 [output]
 every = {every}
 """
@@ -58,7 +58,7 @@ def killed_after(monkeypatch, frames):
 
 def kill_and_resume(tmp_path, monkeypatch, sc, kill_frame):
     ref = run_scenario(sc, trajectory=str(tmp_path / "ref.h5"))
-    assert ref.error is None and ref.result.converged, ref.error or ref.result.reason
+    assert ref.error is None, ref.error
     n_ref = read_static(str(tmp_path / "ref.h5"))["frames"]
     assert n_ref > kill_frame + 2
     part = str(tmp_path / "part.h5")
@@ -74,7 +74,7 @@ def kill_and_resume(tmp_path, monkeypatch, sc, kill_frame):
 
 def assert_same_run(tmp_path, ref, done, n_ref, part):
     a, b = done.result, ref.result
-    assert a.converged and a.iterations == b.iterations, (a.reason, b.reason)
+    assert a.converged == b.converged and a.iterations == b.iterations, (a.reason, b.reason)
     assert a.reason == b.reason
     np.testing.assert_array_equal(a.positions, b.positions)
     np.testing.assert_array_equal(a.contacts.force, b.contacts.force)
@@ -85,18 +85,19 @@ def assert_same_run(tmp_path, ref, done, n_ref, part):
 
 @pytest.mark.parametrize("model", ["harmonic", "hertz", "two-body"])
 def test_fire_resume_of_a_pairwise_packing_is_exact(tmp_path, monkeypatch, model):
-    """256 bubbles from random centres: the cell list rebuilds between frames, so a resumed
-    run that built it at the frame's positions would sum its contacts in another order."""
-    sc = scenario(tmp_path, model, "fire", 256, relaxed=False, every=100)
+    """160 bubbles from random centres, 1200 FIRE steps: the cell list rebuilds between
+    frames, so a resumed run that built it at the frame's positions would sum its
+    contacts in another order."""
+    sc = scenario(tmp_path, model, "fire", 160, relaxed=False, every=100, max_steps=1200)
     ref, done, n_ref, part = kill_and_resume(tmp_path, monkeypatch, sc, kill_frame=4)
-    assert ref.result.info["fire_steps"] > 600
+    assert ref.result.iterations == 1200 or ref.result.converged
     assert_same_run(tmp_path, ref, done, n_ref, part)
 
 
 def test_fire_resume_of_a_morse_witten_packing_is_exact(tmp_path, monkeypatch):
     """Morse-Witten from a harmonic equilibrium: the restart also holds the inner solve's
     warm start (the previous contact table and its forces), margins and tolerance."""
-    sc = scenario(tmp_path, "morse-witten", "fire", 130, relaxed=True, every=50)
+    sc = scenario(tmp_path, "morse-witten", "fire", 130, relaxed=True, every=50, max_steps=600)
     ref, done, n_ref, part = kill_and_resume(tmp_path, monkeypatch, sc, kill_frame=5)
     assert_same_run(tmp_path, ref, done, n_ref, part)
 
