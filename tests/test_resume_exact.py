@@ -113,3 +113,65 @@ def test_lbfgs_resume_retraces_the_uninterrupted_run(tmp_path, monkeypatch, mode
     assert ref.result.info["lbfgs_steps"] > 20
     assert_same_run(tmp_path, ref, done, n_ref, part)
     assert done.result.info["lbfgs_steps"] == ref.result.info["lbfgs_steps"]
+
+
+def test_sigkill_of_an_lbfgs_run_then_resume_is_exact(tmp_path):
+    """A real kill -9 in the middle of an L-BFGS run (the CLI in a subprocess), resumed:
+    the same steps, reason and final positions as the uninterrupted run."""
+    import json
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from mwsim.runner import outcome_json
+
+    sc = scenario(tmp_path, "harmonic", "lbfgs", 130, relaxed=False, every=5)
+    ref = outcome_json(run_scenario(sc, trajectory=str(tmp_path / "ref.h5")))
+    n_ref = read_static(str(tmp_path / "ref.h5"))["frames"]
+    killed = tmp_path / "killed.h5"
+    cmd = [sys.executable, "-m", "mwsim.cli", "run", str(sc.source), "-o", str(killed)]
+    proc = subprocess.Popen([*cmd, "--quiet"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+
+    def frames():
+        try:
+            return read_static(str(killed))["frames"]
+        except Exception:
+            return 0
+    t0 = time.time()
+    while frames() < n_ref // 3 and time.time() - t0 < 300 and proc.poll() is None:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert 0 < frames() < n_ref, "the run must be killed mid-way"
+    res = subprocess.run([*cmd, "--resume", "--json", "--quiet"], capture_output=True,
+                         text=True)
+    assert res.returncode == 0, res.stderr
+    js = json.loads(res.stdout)
+    assert js["iterations"] == ref["iterations"] and js["reason"] == ref["reason"]
+    for a, b in zip(js["bubbles"], ref["bubbles"]):
+        np.testing.assert_allclose(a["position"], b["position"], rtol=0, atol=1e-12)
+    assert frames() == n_ref
+
+
+def test_a_file_without_the_new_restart_data_still_resumes(tmp_path, monkeypatch):
+    """A trajectory holding only the FIRE state and the frame's forces (the layout before
+    the force field's state was stored) resumes from its last frame, to round-off."""
+    import h5py
+
+    sc = scenario(tmp_path, "harmonic", "fire", 160, relaxed=False, every=100, max_steps=1200)
+    ref, _, _, _ = kill_and_resume(tmp_path, monkeypatch, sc, kill_frame=4)
+    old = str(tmp_path / "old.h5")
+    with monkeypatch.context() as m:
+        killed_after(m, 4)
+        with pytest.raises(Killed):
+            run_scenario(sc, trajectory=old)
+    with h5py.File(old, "r+") as f:
+        r = f["restart"]
+        for name in [k for k in r if k.startswith(("ff_", "nl_", "lbfgs_"))] + [
+                "kind", "arrays", "array_count"]:
+            del r[name]
+    done = run_scenario(sc, trajectory=old, resume=True)
+    assert done.error is None and done.result.iterations == ref.result.iterations
+    np.testing.assert_allclose(done.result.positions, ref.result.positions, rtol=0, atol=1e-8)
