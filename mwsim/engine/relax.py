@@ -140,7 +140,8 @@ def relax(scene: Scene, model="morse-witten", options: RelaxOptions | None = Non
     inner_tol : tolerance of an iterative law's solve (length; default 1e-13 · max R).
     warn : emit a ValidityWarning when contacts exceed the law's bound (f = 1).
     force_field : a :class:`ForceField` of this scene and model to use (e.g. one
-        warm-started from a trajectory frame by ``seed_warm_start``); default a new one.
+        put back into the state saved with a trajectory frame by ``restore``); default a
+        new one.
     fire_state : mwsim.engine.fire.FireState to continue from (a restart; its ``step``
         counts against ``max_steps``); default at rest at ``scene.positions``. With
         ``method="lbfgs"`` L-BFGS starts afresh there, unless ``lbfgs_steps`` is given.
