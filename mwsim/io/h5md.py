@@ -242,6 +242,8 @@ class TrajectoryWriter:
             value = frame.restart.get(name)
             if value is None:
                 value = frame.step if name == "step" else 0
+                if name == "kind":      # a frame without a stage's state is no restart
+                    value = RESTART_KINDS["fire" if vel is not None else "none"]
             self._append(r[name], np.asarray(value, dtype=dt))
         self.frames += 1
         f["h5md"].attrs["frames"] = self.frames
