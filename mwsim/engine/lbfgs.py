@@ -35,6 +35,10 @@ the two vectors of a step at once by ``P.apply_many(y, q)`` where it has one) an
 (Nocedal & Wright eq. 7.20 with H₀ = P); the first step (and the one after a memory reset)
 goes along P r.
 
+Everything a step depends on besides the force function is in an :class:`LbfgsState`
+(the pairs, the cap's state, the stall test's bests and steps): a run continued from a
+saved state, on a force field restored with it, retraces the uninterrupted one.
+
 On Morse-Witten packings this is the fastest method, preconditioned the more so
 (docs/engine.md "L-BFGS"; the figures are in docs/benchmarks.md).
 """
@@ -246,8 +250,8 @@ class LbfgsState:
     ``cap_until``: the step cap's reduction after a recovery and the stage step it lasts
     to; ``resets``, ``recoveries``, ``evaluations``, ``precon_iterations``: counts. The
     residual and energy at ``positions`` are not held: a restart evaluates them again
-    (the same bits, given the force field's :meth:`~mwsim.engine.forcefield.ForceField.
-    restart_state`). :func:`lbfgs_relax` keeps the state it is given up to date, in place.
+    (the same bits, given the force field restored to its ``restart_state`` of that
+    point). :func:`lbfgs_relax` keeps the state it is given up to date, in place.
     """
 
     positions: np.ndarray
