@@ -126,9 +126,10 @@ def test_capillary_below_the_isolated_bubble_limit_says_why_once(capsys):
     assert rc == 0 and "two-body" in out
 
 
-def test_run_below_the_isolated_bubble_limit_names_file_once(tmp_path, capsys):
+def test_run_below_the_isolated_bubble_limit_names_file_and_table_once(tmp_path, capsys):
     path = tmp_path / "narrow.toml"
     path.write_text(TRAIN.format(count=3, c=0.5, bond=0.02, model='name = "morse-witten"'))
     rc, _, err = _cli(["run", str(path), "--quiet"], capsys)
     assert rc == 2 and err.count(str(path)) == 1
-    assert err.count("= 0.5") == 1 and "1 − 2/e²" in err and "confinement" in err
+    assert err.count("= 0.5") == 1 and "1 − 2/e²" in err
+    assert err.count("[capillary] confinement = 0.5") == 1

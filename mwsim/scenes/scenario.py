@@ -43,9 +43,16 @@ def build_scene(scenario: Scenario):
     if kind == "capillary_train":
         _no_polydispersity(scenario)
         cap = cfg["capillary"]
-        scene = builders.capillary_train(
-            b["count"], cap["confinement"], tilt_deg=cap["tilt_deg"], bond=bond,
-            end_cap=cap["end_cap"], period=cap.get("period"))
+        try:
+            scene = builders.capillary_train(
+                b["count"], cap["confinement"], tilt_deg=cap["tilt_deg"], bond=bond,
+                end_cap=cap["end_cap"], period=cap.get("period"))
+        except InputError as exc:
+            prefix = f"confinement W_C/2R0 = {cap['confinement']}: "
+            if not str(exc).startswith(prefix):
+                raise
+            raise ScenarioError(f"{scenario.source}: [capillary] confinement = "
+                                f"{cap['confinement']!r}: {str(exc)[len(prefix):]}") from None
     elif kind == "periodic":
         lat = cfg.get("lattice", {})
         if "type" in lat:
