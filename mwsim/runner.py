@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -274,7 +275,11 @@ def _run_locked(scenario, path, lock, *, every, resume, progress, model, max_ste
     last_step = [None]
     stage = {"lbfgs_steps": restart.get("lbfgs_steps") or 0, "lbfgs": None}
 
+    interrupted = _catch_sigint()
+
     def frame_observer(step, state, ev, residual):
+        if interrupted.is_set():
+            raise KeyboardInterrupt     # a Ctrl-C that arrived inside a cleanup callback
         bar.update_to(step, f"residual {residual:.2e} → {solver['force_tol']:.0e}")
         if isinstance(state, LbfgsState):
             stage["lbfgs"] = state          # live: its steps count on to the stage's end
@@ -311,12 +316,62 @@ def _run_locked(scenario, path, lock, *, every, resume, progress, model, max_ste
             writer.close()
         raise RunInterrupted(last_step[0], frames, path) from None
     finally:
+        interrupted.restore()
         bar.close()
         frames = writer.frames if writer is not None else 0
         if writer is not None:
             writer.close()
     return RunOutcome(scenario, scene, model, result, time.perf_counter() - t0, error, path,
                       frames, notes + caught, law)
+
+
+class _SigintCatch:
+    """Ctrl-C during a run: the handler raises KeyboardInterrupt as Python's does and also
+    records it, so that one delivered while a cleanup callback runs (where Python reports
+    the exception as ignored and goes on) still stops the run at its next frame."""
+
+    def __init__(self):
+        import signal
+        import threading
+
+        self._flag = threading.Event()
+        self._old = None
+        self._old_hook = None
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, self._handler)
+            self._old_hook = sys.unraisablehook
+            sys.unraisablehook = self._unraisable
+
+    def _handler(self, signum, frame):
+        self._flag.set()
+        raise KeyboardInterrupt
+
+    def _unraisable(self, unraisable):
+        """A KeyboardInterrupt Python could not raise (inside a cleanup callback) is not
+        printed: the flag stops the run at its next frame instead."""
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            return
+        self._old_hook(unraisable)
+
+    def is_set(self) -> bool:
+        """True once Ctrl-C arrived during the run."""
+        return self._flag.is_set()
+
+    def restore(self) -> None:
+        """Put the previous SIGINT handler back."""
+        import signal
+
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+            self._old = None
+        if self._old_hook is not None:
+            sys.unraisablehook = self._old_hook
+            self._old_hook = None
+
+
+def _catch_sigint() -> _SigintCatch:
+    """A :class:`_SigintCatch` installed for the current run (main thread only)."""
+    return _SigintCatch()
 
 
 def _per_side(table, radii):
@@ -405,8 +460,7 @@ def summary_text(outcome: RunOutcome) -> str:
         lines.append(f"residual   {res.residual:.3e} γR0 after {res.iterations} iterations")
         v = res.validity
         lines.append(f"max force  f = {v.worst:.4g}"
-                     + (f"  ({v.n_above} contact(s) above f = 1: outside the "
-                        f"Morse-Witten validity range)" if v.n_above else ""))
+                     + ("" if v.ok else f"  ({v}: outside the {outcome.model} law's range)"))
         p = scene_pressure(outcome.scene, _ContactView(res.contacts), res.contacts.force)
         if p is not None:
             lines.append(f"pressure   {p:.6g} γ/R0")
