@@ -36,8 +36,19 @@ def test_lattice_law_roundtrip_and_turning_point(name):
         assert lat.gas_fraction(lat.x_from_gas_fraction(phi, name), name) == pytest.approx(phi, rel=1e-13)
 
 
-def test_fcc_turning_point_near_056():
-    assert lat.turning_force("fcc") == pytest.approx(0.5607, abs=1e-3)
+def test_fcc_turning_point_is_the_closed_form():
+    """With all twelve forces equal, each contact's x = s(f) − f Σ_j G(θ_ij) (eq.
+    interactionlaw), Σ over the other eleven fcc neighbours: 4 at 60°, 2 at 90°, 4 at
+    120°, 1 at 180°. x(f) turns where s'(f) = (ln(f/Λ) + 1)/4π equals Σ G, so
+    f* = Λ exp(4π Σ G − 1) (≈ 0.561)."""
+    import math
+
+    from mwsim.models import morse_witten as mw
+
+    G = lambda deg: float(mw.green(math.radians(deg)))
+    total = 4 * G(60) + 2 * G(90) + 4 * G(120) + G(180)
+    assert lat.turning_force("fcc") == pytest.approx(mw.LAMBDA * math.exp(4 * math.pi * total - 1),
+                                                     rel=1e-10)
 
 
 @pytest.mark.parametrize("name, phi", [("sc", 0.65), ("bcc", 0.75), ("fcc", 0.80)])

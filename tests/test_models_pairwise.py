@@ -58,6 +58,9 @@ def test_two_body_small_overlap_is_nearly_harmonic_for_z6():
 
 
 def test_table_values_and_bad_input():
+    """κ(z), α(z) as published: Lacasse, Grest, Levine, Mason and Weitz, Phys. Rev. E 54,
+    5436 (1996), Table 1 (κ = 12πC; z = 6 with κ = 0.78, the value the paper quotes for
+    its two-body curves after eq. masonlaw)."""
     assert LACASSE[6] == (0.78, 2.2) and LACASSE[8] == (1.01, 2.3) and LACASSE[12] == (2.07, 2.5)
     with pytest.raises(InputError, match="z = 7"):
         PairwiseLaw("two-body", z=7)

@@ -37,7 +37,7 @@ def err(text, source="s.toml", **kw):
     return str(e.value)
 
 
-def test_the_issue_example_validates_with_defaults_filled():
+def test_the_example_scenario_validates_with_defaults_filled():
     sc = loads(TRAIN, "train.toml")
     c = sc.config
     assert sc.kind == "capillary_train"

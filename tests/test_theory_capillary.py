@@ -189,10 +189,34 @@ def test_aspect_ratio_fit_agrees_with_eq_aspectratio():
 # validity: ∇²Φ of the six contacts, and the turning point of L_B(f_B)
 # ---------------------------------------------------------------------------
 
-@pytest.mark.parametrize("c,expected", [(0.91, 1.33149), (0.83, 0.66404), (0.93, 1.49893)])
-def test_validity_limit_where_the_issue_says(c, expected):
+def _turning_force(c):
+    """f_B where L_B(f_B) is smallest (eq. XBF4: the train turns back there), found by
+    scanning L_B on a grid and a bounded minimisation around the lowest grid point: an
+    independent computation of the validity limit (which validity_limit finds from the
+    determinant of ∇²Φ's symmetric block)."""
+    from scipy.optimize import minimize_scalar
+
+    def length(f):
+        try:
+            return cap.axial_length(f, c, warn=False)
+        except ModelValidityError:          # past the real wall force: no train at all
+            return np.nan
+
+    grid = np.linspace(0.05, 2.0, 196)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        L = np.array([length(f) for f in grid], dtype=float)
+    k = int(np.nanargmin(L))
+    res = minimize_scalar(lambda f: cap.axial_length(f, c, warn=False),
+                          bounds=(grid[k - 1], grid[k + 1]), method="bounded",
+                          options={"xatol": 1e-10})
+    return float(res.x)
+
+
+@pytest.mark.parametrize("c", [0.91, 0.83, 0.93])
+def test_validity_limit_is_the_turning_point_of_the_train(c):
     fstar = cap.validity_limit(c)
-    assert fstar == pytest.approx(expected, abs=1e-4)
+    assert fstar == pytest.approx(_turning_force(c), abs=1e-6)
     assert cap.validity(fstar * (1 - 1e-9), c) and not cap.validity(fstar * (1 + 1e-9), c)
     # the limit is where L_B(f_B) turns back: dL/df_B = 0 (symmetric block singular)
     assert cap._det_symmetric(fstar * (1 - 1e-6), c) > 0 > cap._det_symmetric(fstar * (1 + 1e-6), c)
