@@ -30,7 +30,9 @@ def test_run_yardstick_row_and_memory():
     rows = run_yardstick(sizes=(160,), threads=(1,), repeats=2, seed=3)
     (row,) = rows
     assert row["N"] == 160 and row["steps"] > 0 and row["residual"] < 1e-10
-    assert row["us_per_particle_step"] > 0 and row["bytes_per_bubble"] < 2048 * 4
+    # the 2 KB per bubble the engine claims holds already at N = 160 (fixed arrays weigh
+    # more per bubble at small N, so a larger N only lowers it)
+    assert row["us_per_particle_step"] > 0 and row["bytes_per_bubble"] < 2048
     assert "| 160 | 1 |" in format_table(rows)
 
 
