@@ -5,5 +5,5 @@
 and ``mwsim.bench.plots``.
 ``mwsim.bench.yardstick``: FIRE on the bidisperse harmonic packing (docs/performance.md).
 ``mwsim.bench.engine_mw``: its Morse-Witten re-relaxation (docs/performance.md,
-"Morse-Witten re-relaxation of the yardstick"; docs/engine.md "Performance").
+"The targets"; docs/engine.md "Performance").
 """

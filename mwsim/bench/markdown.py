@@ -148,8 +148,8 @@ def _md_mw_target(sec):
                      f"| {steps} | {r['ratio']:.2f} | {'yes' if r['met'] else 'no'} | "
                      f"{r['mw_converged']} ({_g(r['mw_residual'], '.1e')}) |")
     lines.append(
-        f"\nThe Morse-Witten benchmark of docs/performance.md (\"Morse-Witten re-relaxation "
-        f"of the yardstick\"): the relaxed yardstick (seed 0) relaxed again under "
+        f"\nThe Morse-Witten benchmark of docs/performance.md (\"The targets\", "
+        f"\"Reading the ratio MW / pairwise\"): the relaxed yardstick (seed 0) relaxed again under "
         f"Morse-Witten ({_mw_full_text()}; radii as bubble radii, numba's threads), target "
         f"at most {sec['target']:g}× the pairwise FIRE time on one thread. One start per size is one sample: the MW path "
         "(which rearrangements, which local minimum) and its steps change from start to "

@@ -19,8 +19,8 @@ average when it ended, since the machine may be shared.
   bubble, and the growth exponent b of t ∝ N^b (least squares on log t against log N).
 * :func:`yardstick`: :func:`mwsim.bench.yardstick.run_yardstick` rows, and LAMMPS's time on
   the same packing when the ``lammps`` module imports (else a note).
-* :func:`mw_target`: the Morse-Witten benchmark of docs/performance.md ("Morse-Witten
-  re-relaxation of the yardstick") at the yardstick sizes: the MW re-relaxation of each
+* :func:`mw_target`: the Morse-Witten benchmark of docs/performance.md ("The
+  targets") at the yardstick sizes: the MW re-relaxation of each
   relaxed yardstick (MW_FULL) against the pairwise yardstick's one-thread time, and the
   ratio against its target MW_TARGET_RATIO (one start per size).
 
