@@ -19,25 +19,8 @@ from mwsim.cli import main
 from mwsim.io.h5md import (TrajectoryLock, TrajectoryLockedError, TrajectoryWriter, read_frame,
                            read_static)
 
-SCENARIO = """
-[scene]
-kind = "capillary_train"
-[bubbles]
-count = 6
-[capillary]
-confinement = 0.93
-tilt_deg = 60.0
-end_cap = true
-[gravity]
-bond = 0.03
-[model]
-name = "morse-witten"
-[solver]
-method = "fire"
-force_tol = 1e-10
-[output]
-every = 5
-"""
+from cli_runs import SCENARIO, frames, mwsim, popen
+
 OTHER = SCENARIO.replace("count = 6", "count = 7")
 
 
@@ -46,23 +29,6 @@ def scen(tmp_path):
     path = tmp_path / "train.toml"
     path.write_text(SCENARIO)
     return path
-
-
-def mwsim(*args, **kw):
-    return subprocess.run([sys.executable, "-m", "mwsim.cli", *args], capture_output=True,
-                          text=True, **kw)
-
-
-def popen(*args, **kw):
-    return subprocess.Popen([sys.executable, "-m", "mwsim.cli", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, **kw)
-
-
-def frames(path):
-    try:
-        return read_static(path)["frames"]
-    except Exception:
-        return 0
 
 
 def wait_for_frames(proc, path, n=1, timeout=180):

@@ -1,49 +1,16 @@
 """`mwsim run --resume` after kill -9 ends in the state of an uninterrupted run (1e-10)."""
 
 import json
-import os
 import signal
 import subprocess
 import sys
 import time
 
 import numpy as np
-import pytest
 
-from mwsim.io.h5md import read_frame, read_static
+from mwsim.io.h5md import read_frame
 
-SCENARIO = """
-[scene]
-kind = "capillary_train"
-[bubbles]
-count = 6
-[capillary]
-confinement = 0.93
-tilt_deg = 60.0
-end_cap = true
-[gravity]
-bond = 0.03
-[model]
-name = "morse-witten"
-[solver]
-method = "fire"
-force_tol = 1e-10
-[output]
-every = 5
-"""
-
-
-def mwsim(*args, **kw):
-    return subprocess.run([sys.executable, "-m", "mwsim.cli", *args], capture_output=True,
-                          text=True, **kw)
-
-
-def frames(path):
-    try:
-        return read_static(path)["frames"]
-    except Exception:
-        return 0
-
+from cli_runs import SCENARIO, frames, mwsim
 
 def test_sigkill_then_resume_equals_uninterrupted(tmp_path):
     scen = tmp_path / "train.toml"

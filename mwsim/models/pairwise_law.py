@@ -31,7 +31,7 @@ from numba import njit
 
 from mwsim.models.law import ContactGraph, ContactLaw, LawSolution, Parameter
 from mwsim.models.morse_witten import F_VALID, LAMBDA
-from mwsim.models.pairwise import LACASSE, PairwiseLaw, pair_law
+from mwsim.models.pairwise import LACASSE, PairwiseLaw, pair_law, two_body_force
 
 #: ξ₁ = −s(1): the overlap 1 − d/σ of a lone Morse-Witten contact at f = F_VALID = 1
 #: (self term s(f) = (f/4π) ln(f/Λ) of eq. interactionlaw), ≈ 0.190; the overlap bound
@@ -184,17 +184,16 @@ class TwoBodyLaw(PairwiseContactLaw):
         return PairwiseLaw("two-body", z=6 if self.z is None else self.z)
 
     def overlap_of_force(self, forces, sigma, rbar) -> np.ndarray:
-        """ξ with f(−ξ) = F/R̄ (eq. masonlaw), by bisection on ξ ∈ [0, 1) (f rises
-        with ξ)."""
-        kappa, alpha = LACASSE[6 if self.z is None else self.z]
+        """ξ with f(−ξ) = F/R̄ (eq. masonlaw, :func:`mwsim.models.pairwise.two_body_force`),
+        by bisection on ξ ∈ [0, 1) (f rises with ξ), vectorised over the contacts (the
+        scalar inverse is mwsim.models.pairwise.two_body_overlap)."""
+        z = self.kernel_law().z
         f = np.asarray(forces, dtype=np.float64) / np.asarray(rbar, dtype=np.float64)
         lo = np.zeros_like(f)
         hi = np.full_like(f, 1.0 - 1e-9)
         for _ in range(60):
             mid = 0.5 * (lo + hi)
-            y = 1.0 - mid
-            fm = kappa * alpha * np.maximum(y ** -3 - 1.0, 0.0) ** (alpha - 1.0) / y ** 4
-            above = fm > f
+            above = two_body_force(-mid, z) > f
             hi = np.where(above, mid, hi)
             lo = np.where(above, lo, mid)
         return np.where(f > 0, 0.5 * (lo + hi), 0.0)
@@ -203,53 +202,43 @@ class TwoBodyLaw(PairwiseContactLaw):
 class HarmonicLaw(PairwiseContactLaw):
     """Harmonic repulsion U = (k/2)(1 − d/σ)², F = (k/σ)(1 − d/σ) for d < σ.
 
-    ``k`` not set: HARMONIC_K = 2/ξ₁ ≈ 10.51 γR0², f = 1 at the overlap ξ₁ of a lone
+    ``k`` defaults to HARMONIC_K = 2/ξ₁ ≈ 10.51 γR0², f = 1 at the overlap ξ₁ of a lone
     Morse-Witten contact at f = 1 for two bubbles of radius R0 (module docstring).
     """
 
     name = "harmonic"
     summary = "harmonic repulsion U = (k/2)(1 − d/σ)²"
-    default_k = HARMONIC_K
-    parameters = (Parameter("k", "float", f"stiffness (default {HARMONIC_K:.4g} = 2/ξ₁: f = 1 "
-                            f"at a lone Morse-Witten contact's overlap at f = 1, docs/models.md)",
-                            min=0.0, min_open=True, units="γR0²"),)
-
-    def for_scene(self, scene) -> "HarmonicLaw":
-        """The law with k filled in (HARMONIC_K where not set)."""
-        return self if self.k is not None else HarmonicLaw(k=self.default_k)
+    parameters = (Parameter("k", "float", "stiffness (default 2/ξ₁: f = 1 at a lone "
+                            "Morse-Witten contact's overlap at f = 1, docs/models.md)",
+                            default=HARMONIC_K, min=0.0, min_open=True, units="γR0²"),)
 
     def kernel_law(self) -> PairwiseLaw:
-        """PairwiseLaw("harmonic", k) (HARMONIC_K while unset)."""
-        return PairwiseLaw("harmonic", k=self.default_k if self.k is None else self.k)
+        """PairwiseLaw("harmonic", k)."""
+        return PairwiseLaw("harmonic", k=self.k)
 
     def overlap_of_force(self, forces, sigma, rbar) -> np.ndarray:
         """ξ = Fσ/k."""
-        return np.asarray(forces, dtype=np.float64) * sigma / self.kernel_law().k
+        return np.asarray(forces, dtype=np.float64) * sigma / self.k
 
 
 class HertzLaw(PairwiseContactLaw):
     """Hertzian repulsion U = (2k/5)(1 − d/σ)^(5/2), F = (k/σ)(1 − d/σ)^(3/2) for d < σ.
 
-    ``k`` not set: HERTZ_K = 2/ξ₁^(3/2) ≈ 24.10 γR0², f = 1 at the overlap ξ₁ of a lone
+    ``k`` defaults to HERTZ_K = 2/ξ₁^(3/2) ≈ 24.10 γR0², f = 1 at the overlap ξ₁ of a lone
     Morse-Witten contact at f = 1 for two bubbles of radius R0 (module docstring).
     """
 
     name = "hertz"
     aliases = ("hertzian",)
     summary = "Hertzian repulsion U = (2k/5)(1 − d/σ)^(5/2)"
-    default_k = HERTZ_K
-    parameters = (Parameter("k", "float", f"stiffness (default {HERTZ_K:.4g} = 2/ξ₁^(3/2): "
-                            f"f = 1 at a lone Morse-Witten contact's overlap at f = 1, docs/models.md)",
-                            min=0.0, min_open=True, units="γR0²"),)
-
-    def for_scene(self, scene) -> "HertzLaw":
-        """The law with k filled in (HERTZ_K where not set)."""
-        return self if self.k is not None else HertzLaw(k=self.default_k)
+    parameters = (Parameter("k", "float", "stiffness (default 2/ξ₁^(3/2): f = 1 at a lone "
+                            "Morse-Witten contact's overlap at f = 1, docs/models.md)",
+                            default=HERTZ_K, min=0.0, min_open=True, units="γR0²"),)
 
     def kernel_law(self) -> PairwiseLaw:
-        """PairwiseLaw("hertz", k) (HERTZ_K while unset)."""
-        return PairwiseLaw("hertz", k=self.default_k if self.k is None else self.k)
+        """PairwiseLaw("hertz", k)."""
+        return PairwiseLaw("hertz", k=self.k)
 
     def overlap_of_force(self, forces, sigma, rbar) -> np.ndarray:
         """ξ = (Fσ/k)^(2/3)."""
-        return (np.asarray(forces, dtype=np.float64) * sigma / self.kernel_law().k) ** (2.0 / 3.0)
+        return (np.asarray(forces, dtype=np.float64) * sigma / self.k) ** (2.0 / 3.0)

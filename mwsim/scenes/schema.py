@@ -131,7 +131,8 @@ def model_keys() -> dict[str, Key]:
         first = decls[0][1]
         laws = ", ".join(law for law, _ in decls)
         units = f" ({first.units})" if first.units else ""
-        default = "" if first.default is None else f"; default {first.default:g}"
+        defaults = [f"{p.default:.4g} ({law})" for law, p in decls if p.default is not None]
+        default = f"; default {', '.join(defaults)}" if defaults else ""
         keys[pname] = Key(first.type, f"{laws}: {first.doc}{units}{default}",
                           choices=first.choices, min=first.min, min_open=first.min_open)
     return keys
@@ -157,7 +158,7 @@ def model_docs() -> str:
             f"| interaction law (docs/models.md) |"]
     for name, cls in LAWS.items():
         for p in cls.parameters:
-            default = "law's choice" if p.default is None else f"`{p.default!r}`"
+            default = "law's choice" if p.default is None else f"`{p.default:.4g}`"
             units = f" ({p.units})" if p.units else ""
             rows.append(f"| `{p.name}` | {name} | {p.type} | {default} | {p.allowed()} | "
                         f"{p.doc}{units} |")
