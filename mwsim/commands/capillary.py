@@ -1,8 +1,19 @@
-"""``mwsim capillary``: the capillary-train theory (paper section 2.2, Appendix A).
+"""``mwsim capillary``: the capillary-train theory (paper section 2.2, Appendices A and B).
 
     mwsim capillary --confinement 1.0,0.93,0.91,0.83 [--fb LIST] [--model mw|two-body|all]
                     [--bond B --tilt-deg T [--method newton|iteration]] [--isolated]
                     [--plot FILE] [--json]
+    mwsim capillary --micelle-radius NM --micelle-fraction PHI --temperature K
+                    --gamma N/m --radius MM [--json]
+
+The second form prints the depletion estimate of Appendix B (mwsim.theory.depletion):
+the Derjaguin force F_D(0) between two bubbles of radius R at contact, in N and in γR0,
+and the smallest contact force against which it stays below 1 %. JSON::
+
+    {"depletion": {"micelle_radius_nm": .., "micelle_fraction": .., "temperature_K": ..,
+                   "gamma_N_per_m": .., "radius_mm": .., "force_N": ..,
+                   "force_over_gamma_R0": .., "micelle_pressure_Pa": ..,
+                   "surface_free_energy_N_per_m": .., "negligible_above_f": ..}}
 
 Bo → 0 (no --bond): the closed form, eqs. XCf3/XBF4. With --bond: Appendix A, f_B being
 the mean of the top and bottom neighbour forces; the points then also carry f_Ct, f_Cb,
@@ -49,8 +60,9 @@ def register(subparsers) -> None:
         description="Morse-Witten theory of a bubble train in a square capillary (Ginot et al., "
                     "section 2.2; Appendix A with --bond): f_B, f_C against L_B/2R0, with the "
                     "effective two-body law for comparison. Forces in γR0.")
-    p.add_argument("--confinement", required=True, metavar="C[,C2,...]",
-                   help="W_C/2R0, one value or a comma-separated list")
+    p.add_argument("--confinement", metavar="C[,C2,...]",
+                   help="W_C/2R0, one value or a comma-separated list (required unless the "
+                        "depletion estimate is asked for)")
     p.add_argument("--fb", metavar="LIST",
                    help="bubble-bubble forces f_B (γR0): comma list or START:STOP:NUM "
                         f"(default 0:{FB_MAX}:{FB_POINTS}; with gravity from the smallest "
@@ -72,7 +84,26 @@ def register(subparsers) -> None:
                    help="draw f_B and f_C against L_B/2R0 (MW and two-body, one panel per "
                         "confinement) to FILE")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    dep = p.add_argument_group(
+        "depletion (Appendix B)",
+        "the Derjaguin estimate of the micellar depletion force between two bubbles at "
+        "contact; all five options together, without --confinement")
+    dep.add_argument("--micelle-radius", type=float, metavar="NM",
+                     help="micelle size r in nm (the r of Appendix B)")
+    dep.add_argument("--micelle-fraction", type=float, metavar="PHI",
+                     help="micelle volume fraction φ, in [0, 1)")
+    dep.add_argument("--temperature", type=float, metavar="K", help="temperature T in K")
+    dep.add_argument("--gamma", type=float, metavar="N/m", help="surface tension γ in N/m")
+    dep.add_argument("--radius", type=float, metavar="MM", help="bubble radius R0 in mm")
     p.set_defaults(func=run)
+
+
+#: The depletion options: (attribute, flag, what it is).
+DEPLETION_OPTIONS = (("micelle_radius", "--micelle-radius", "micelle size r (nm)"),
+                     ("micelle_fraction", "--micelle-fraction", "micelle volume fraction φ"),
+                     ("temperature", "--temperature", "temperature T (K)"),
+                     ("gamma", "--gamma", "surface tension γ (N/m)"),
+                     ("radius", "--radius", "bubble radius R0 (mm)"))
 
 
 # ---------------------------------------------------------------------------
@@ -288,8 +319,91 @@ def check_mw_confinements(confinements, models) -> None:
                          f"law alone")
 
 
+# ---------------------------------------------------------------------------
+# the depletion estimate (Appendix B)
+# ---------------------------------------------------------------------------
+
+def depletion_requested(args) -> bool:
+    """True when any of the depletion options is given."""
+    return any(getattr(args, attr, None) is not None for attr, _, _ in DEPLETION_OPTIONS)
+
+
+def check_depletion_args(args) -> None:
+    """InputError unless all five depletion options are given, finite and in range, and
+    none of the capillary-train options is."""
+    missing = [flag for attr, flag, _ in DEPLETION_OPTIONS if getattr(args, attr) is None]
+    if missing:
+        raise InputError(f"the depletion estimate needs {', '.join(missing)} as well "
+                         f"(all of {', '.join(f for _, f, _ in DEPLETION_OPTIONS)})")
+    train = [flag for flag, given in (("--confinement", args.confinement is not None),
+                                      ("--fb", args.fb is not None),
+                                      ("--bond", args.bond is not None),
+                                      ("--isolated", args.isolated), ("--plot", args.plot))
+             if given]
+    if train:
+        raise InputError(f"{', '.join(train)} and the depletion options exclude each other: "
+                         f"the depletion estimate does not depend on the capillary train")
+    for attr, flag, what in DEPLETION_OPTIONS:
+        value = getattr(args, attr)
+        if attr == "micelle_fraction":
+            if not (math.isfinite(value) and 0.0 <= value < 1.0):
+                raise InputError(f"{flag}: the {what} must lie in [0, 1), got {value:g}")
+        elif not (math.isfinite(value) and value > 0.0):
+            raise InputError(f"{flag}: the {what} must be finite and > 0, got {value:g}")
+
+
+def depletion_payload(args) -> dict:
+    """The ``{"depletion": {...}}`` JSON object of the depletion estimate for ``args``."""
+    from mwsim.theory.depletion import depletion_at_contact, min_contact_force
+    est = depletion_at_contact(args.micelle_radius * 1e-9, args.micelle_fraction,
+                               args.temperature, args.gamma, args.radius * 1e-3)
+    return {"depletion": {
+        "micelle_radius_nm": float(args.micelle_radius),
+        "micelle_fraction": float(args.micelle_fraction),
+        "temperature_K": float(args.temperature),
+        "gamma_N_per_m": float(args.gamma),
+        "radius_mm": float(args.radius),
+        "force_N": est.force_N,
+        "force_over_gamma_R0": est.force_reduced,
+        "micelle_pressure_Pa": est.micelle_pressure_Pa,
+        "surface_free_energy_N_per_m": est.surface_free_energy_N_per_m,
+        "negligible_above_f": min_contact_force(est.force_reduced, 0.01)}}
+
+
+def format_depletion(payload: dict) -> str:
+    """The text form of the depletion estimate."""
+    d = payload["depletion"]
+    return "\n".join([
+        f"# depletion at contact (Appendix B, Derjaguin): r = {d['micelle_radius_nm']:g} nm, "
+        f"φ = {d['micelle_fraction']:g}, T = {d['temperature_K']:g} K, "
+        f"γ = {d['gamma_N_per_m']:g} N/m, R0 = {d['radius_mm']:g} mm",
+        f"F_D(0)          = {d['force_N']:.4e} N (negative: attraction)",
+        f"|F_D(0)|/(γR0)  = {d['force_over_gamma_R0']:.4e}",
+        f"P_mic           = {d['micelle_pressure_Pa']:.4e} Pa",
+        f"σ_∞             = {d['surface_free_energy_N_per_m']:.4e} N/m",
+        f"below 1 % of contact forces f > {d['negligible_above_f']:.4g} γR0"])
+
+
+def run_depletion(args) -> int:
+    """Print the depletion estimate (text or ``--json``); exit status 0 or 2."""
+    check_depletion_args(args)
+    payload = depletion_payload(args)
+    if args.json:
+        print(json.dumps(payload, indent=1, allow_nan=False))
+    else:
+        print(format_depletion(payload))
+    return 0
+
+
 def run(args) -> int:
-    """Compute, print and optionally plot the closed forms for ``args``; exit status 0 or 2."""
+    """Compute, print and optionally plot the closed forms for ``args`` (or the depletion
+    estimate); exit status 0 or 2."""
+    if depletion_requested(args):
+        return run_depletion(args)
+    if args.confinement is None:
+        raise InputError("--confinement is required (or the depletion options "
+                         "--micelle-radius, --micelle-fraction, --temperature, --gamma, "
+                         "--radius)")
     confinements = parse_confinements(args.confinement)
     models = parse_models(args.model)
     gravity = _check_gravity(args)
