@@ -64,6 +64,7 @@ nav:
       - The energy form and the packing problem: energy.md
       - "Capillary train: Bo → 0 closed forms": capillary.md
       - "Appendix A: a train bubble with gravity": appendix-a.md
+      - "Appendix B: depletion between bubbles": appendix-b.md
       - Misprints and disagreements: paper-errata.md
   - Developer guide:
       - Design and layering: design.md
