@@ -33,7 +33,8 @@ BUBBLE_VOLUME = 4.0 * math.pi / 3.0
 #: subdivisions per octant edge of the initial mesh (16 facets per octant: level 0)
 BASE_DIVISIONS = 4
 
-CELL_KINDS = ("capillary_unit_cell", "isolated_capillary", "plates", "cuboid")
+CELL_KINDS = ("capillary_unit_cell", "isolated_capillary", "plates", "cuboid", "cube", "fcc",
+              "bcc", "square_monolayer", "hexagonal_monolayer")
 
 
 @dataclass(frozen=True)

@@ -56,6 +56,9 @@ DV_REL = 1e-3
 CONTACT_GAP = 1e-7
 #: relative volume error beyond which a result is rejected
 VOLUME_RTOL = 1e-8
+#: factor by which the mesh error of the virtual-work force shrinks per refinement level
+#: (about 3 on the plates, the cube and the fcc cell, docs/evolver.md)
+MESH_ERROR_RATIO = 3.0
 
 
 class EvolverNotFound(MwsimError, FileNotFoundError):
@@ -299,6 +302,30 @@ class EvolverResult:
             for p, p_d in zip(lev.planes, lev_d["planes"]):
                 p_d["rel_diff_mw"] = p.rel_diff_mw
         return d
+
+
+def group_force(level: LevelResult, group: str) -> float:
+    """Virtual-work force (γR0) on each plane of *group* at *level*."""
+    for p in level.planes:
+        if p.group == group:
+            return p.force_vw
+    raise InputError(f"no plane group {group!r} at level {level.level}; groups: "
+                     f"{', '.join(sorted({p.group for p in level.planes}))}")
+
+
+def extrapolated_force(result: EvolverResult, group: str) -> tuple[float, float]:
+    """(F_∞, δF): the virtual-work force of *group* extrapolated to an infinitely fine mesh
+    from the last two levels, and the mesh error of the finest level (γR0).
+
+    With the mesh error shrinking by r = MESH_ERROR_RATIO per level (Richardson),
+    F_∞ = F_L + (F_L − F_{L−1})/(r − 1) and δF = |F_L − F_{L−1}|/(r − 1). Needs two levels.
+    """
+    if len(result.levels) < 2:
+        raise InputError("extrapolated_force needs at least two refinement levels")
+    fine = group_force(result.levels[-1], group)
+    coarse = group_force(result.levels[-2], group)
+    step = (fine - coarse) / (MESH_ERROR_RATIO - 1.0)
+    return fine + step, abs(step)
 
 
 # --------------------------------------------------------------------------- MW prediction

@@ -1,0 +1,127 @@
+r"""Symmetric one-bubble cells beyond the scenario forms: the cube, the fcc and bcc
+Wigner-Seitz cells, and square and hexagonal monolayer cells between plates.
+
+Each cell is one bubble (R0 = 1, volume 4π/3) confined by planes ``n·r ≤ d``: solid walls,
+or the flat mid-planes of the films with the bubble's periodic images (zero contact angle,
+docs/evolver.md). Every cell is mirror-symmetric about x = 0, y = 0 and z = 0, so the octant
+mesh of mwsim.evolver.datafile applies unchanged.
+
+Plane groups (moved together by the virtual work, so one force per group) are the planes
+that the three mirrors map onto each other. Planes equivalent by a symmetry the octant mesh
+does not enforce (the cube's three axes, fcc's three face orientations, the 60° rotation of a
+hexagonal cell) are put in different groups: their forces are computed separately, and
+their agreement is a check of the mesh.
+
+Contact displacement x = d − 1 of each plane (R0), as in eq. interactionlaw. Lattice
+geometry (nearest-neighbour distance D = 2(1 + x)):
+
+* cube: six walls at 1 + x (a simple-cubic cell, z = 6);
+* fcc: the rhombic dodecahedron, 12 faces with normals (±1, ±1, 0)/√2 and permutations, at
+  D/2 = 1 + x; cubic cell edge a = √2 D;
+* bcc: the truncated octahedron, 8 hexagonal faces (±1, ±1, ±1)/√3 at D/2 = 1 + x (the
+  nearest neighbours) and 6 square faces (±1, 0, 0), … at a/2 = (2/√3)(1 + x) (the second
+  neighbours); cubic cell edge a = 2D/√3;
+* square monolayer: plates at ±gap/2 and films at ±spacing/2 along x and y;
+* hexagonal monolayer: plates at ±gap/2 and six films at spacing/2 with normals at 0°, 60°,
+  …, 300° in the plane of the plates.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+from mwsim.errors import InputError
+from mwsim.evolver.datafile import EvolverCell, Plane
+
+SQRT2 = math.sqrt(2.0)
+SQRT3 = math.sqrt(3.0)
+
+
+def _displacement(x: float) -> float:
+    x = float(x)
+    if not (math.isfinite(x) and -0.5 < x < 0.5):
+        raise InputError(f"x = {x!r}: allowed a contact displacement −0.5 < x < 0.5 (R0)")
+    return x
+
+
+def _length(name: str, value: float) -> float:
+    value = float(value)
+    if not (math.isfinite(value) and value > 0.0):
+        raise InputError(f"{name} = {value!r}: allowed a finite length > 0 (R0)")
+    return value
+
+
+def _axis_planes(distance: float, prefix: str, kind: str, axes=(0, 1, 2)) -> list[Plane]:
+    planes = []
+    for a in axes:
+        for sign, tag in ((1.0, "+"), (-1.0, "-")):
+            n = [0.0, 0.0, 0.0]
+            n[a] = sign
+            planes.append(Plane(f"{prefix}{tag}{'xyz'[a]}", tuple(n), distance,
+                                f"{prefix} {'xyz'[a]}", kind))
+    return planes
+
+
+def cube_cell(x: float) -> EvolverCell:
+    """One bubble in a cube of half-side 1 + x: six walls, one group per axis."""
+    d = 1.0 + _displacement(x)
+    return EvolverCell("cube", tuple(_axis_planes(d, "walls", "wall")),
+                       label=f"cube, x = {x:g}")
+
+
+def fcc_cell(x: float) -> EvolverCell:
+    """One bubble of an fcc crystal in its Wigner-Seitz cell (rhombic dodecahedron): 12 film
+    planes at 1 + x, in three groups by the axis their normal is perpendicular to."""
+    d = 1.0 + _displacement(x)
+    planes = []
+    for zero_axis in (2, 1, 0):            # groups xy, xz, yz
+        a, b = (k for k in range(3) if k != zero_axis)
+        group = f"films {'xyz'[a]}{'xyz'[b]}"
+        for sa, sb in itertools.product((1.0, -1.0), repeat=2):
+            n = [0.0, 0.0, 0.0]
+            n[a], n[b] = sa / SQRT2, sb / SQRT2
+            name = f"{'+' if sa > 0 else '-'}{'xyz'[a]}{'+' if sb > 0 else '-'}{'xyz'[b]}"
+            planes.append(Plane(name, tuple(n), d, group, "film"))
+    return EvolverCell("fcc", tuple(planes), label=f"fcc Wigner-Seitz cell, x = {x:g}")
+
+
+def bcc_cell(x: float) -> EvolverCell:
+    """One bubble of a bcc crystal in its Wigner-Seitz cell (truncated octahedron): 8
+    hexagonal film planes at 1 + x (nearest neighbours, one group) and 6 square ones at
+    (2/√3)(1 + x) (second neighbours, one group per axis)."""
+    d = 1.0 + _displacement(x)
+    planes = []
+    for sx, sy, sz in itertools.product((1.0, -1.0), repeat=3):
+        name = "hex" + "".join("+" if s > 0 else "-" for s in (sx, sy, sz))
+        planes.append(Plane(name, (sx / SQRT3, sy / SQRT3, sz / SQRT3), d, "films 111", "film"))
+    planes += _axis_planes(2.0 * d / SQRT3, "films 100", "film")
+    return EvolverCell("bcc", tuple(planes), label=f"bcc Wigner-Seitz cell, x = {x:g}")
+
+
+def square_monolayer_cell(gap: float, spacing: float) -> EvolverCell:
+    """One bubble of a square monolayer between plates *gap* apart, lattice *spacing* (R0):
+    plates at ±gap/2 (one group), films at ±spacing/2 along x and along y (a group each)."""
+    gap, spacing = _length("gap", gap), _length("spacing", spacing)
+    planes = [Plane("top", (0.0, 0.0, 1.0), gap / 2.0, "plates"),
+              Plane("bottom", (0.0, 0.0, -1.0), gap / 2.0, "plates")]
+    planes += _axis_planes(spacing / 2.0, "films", "film", axes=(0, 1))
+    return EvolverCell("square_monolayer", tuple(planes),
+                       label=f"square monolayer, gap = {gap:g}, spacing = {spacing:g}")
+
+
+def hexagonal_monolayer_cell(gap: float, spacing: float) -> EvolverCell:
+    """One bubble of a hexagonal monolayer between plates *gap* apart, nearest-neighbour
+    *spacing* (R0): plates at ±gap/2, six films at spacing/2 with in-plane normals at
+    0°, 60°, …, 300°; groups: the plates, the films at 0° and 180°, the four others."""
+    gap, spacing = _length("gap", gap), _length("spacing", spacing)
+    planes = [Plane("top", (0.0, 0.0, 1.0), gap / 2.0, "plates"),
+              Plane("bottom", (0.0, 0.0, -1.0), gap / 2.0, "plates")]
+    for k in range(6):
+        angle = math.radians(60.0 * k)
+        c, s = math.cos(angle), math.sin(angle)
+        c, s = (0.0 if abs(c) < 1e-15 else c), (0.0 if abs(s) < 1e-15 else s)
+        group = "films 0" if k in (0, 3) else "films 60"
+        planes.append(Plane(f"film{60 * k}", (c, s, 0.0), spacing / 2.0, group, "film"))
+    return EvolverCell("hexagonal_monolayer", tuple(planes),
+                       label=f"hexagonal monolayer, gap = {gap:g}, spacing = {spacing:g}")
