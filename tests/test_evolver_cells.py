@@ -108,12 +108,18 @@ def fcc(evolver):
 
 @pytest.fixture(scope="module")
 def bcc(evolver):
-    return run_cell(bcc_cell(-0.03), levels=2)
+    # level-0 divisions 8: levels 0 and 1 have the facets of levels 1 and 2 of the others
+    return run_cell(bcc_cell(-0.03), levels=1)
 
 
 @pytest.fixture(scope="module")
 def hexagonal(evolver):
     return run_cell(hexagonal_monolayer_cell(1.9, 2.0), levels=2)
+
+
+@pytest.fixture(scope="module")
+def square(evolver):
+    return run_cell(square_monolayer_cell(1.9, 2.0), levels=2)
 
 
 def _cube_closed_form(x):
@@ -129,12 +135,16 @@ def _assert_equal_within_mesh_error(result, groups):
     assert max(forces) - min(forces) <= max(errors)
 
 
-def _assert_agrees_with_mw(result, group, f_mw):
+def _assert_agrees_with_mw(result, group, f_mw, f_max=None):
+    """F_∞ within the model error, 0.3 f_max relative (f_max: the bubble's largest force),
+    plus twice the finest level's mesh error (the extrapolation is uncertain by about as
+    much again)."""
     f_inf, err = extrapolated_force(result, group)
-    assert abs(f_inf - f_mw) <= 0.3 * f_mw * f_mw + err
+    f_max = f_mw if f_max is None else f_max
+    assert abs(f_inf - f_mw) <= 0.3 * f_max * f_mw + 2.0 * err
 
 
-@pytest.mark.parametrize("name", ["cube", "fcc", "bcc", "hexagonal"])
+@pytest.mark.parametrize("name", ["cube", "fcc", "bcc", "hexagonal", "square"])
 def test_volume_is_kept_at_every_level(request, name):
     for lev in request.getfixturevalue(name).levels:
         assert lev.volume == pytest.approx(BUBBLE_VOLUME, rel=1e-8)
@@ -159,13 +169,21 @@ def test_fcc_faces_carry_equal_forces_and_match_the_lattice_law(fcc):
 
 
 def test_bcc_hexagons_match_the_lattice_law_and_squares_stay_free(bcc):
+    assert bcc.final.facets_full == 2048                  # level 1 with 8 divisions
     _assert_agrees_with_mw(bcc, "films 111", lattices.force(-0.03, "bcc"))
     for axis in "xyz":
         assert group_force(bcc.final, f"films 100 {axis}") == 0.0
 
 
-def test_hexagonal_monolayer_films_carry_equal_forces_and_match_morse_witten(hexagonal):
-    _assert_equal_within_mesh_error(hexagonal, ["films 0", "films 60"])
-    byname = {p.name: p for p in hexagonal.final.planes}
-    for name, group in (("top", "plates"), ("film0", "films 0"), ("film60", "films 60")):
-        _assert_agrees_with_mw(hexagonal, group, byname[name].force_mw)
+@pytest.mark.parametrize("name,films", [("hexagonal", ["films 0", "films 60"]),
+                                        ("square", ["films x", "films y"])])
+def test_monolayer_films_carry_equal_forces_and_match_morse_witten(request, name, films):
+    """Plates at x = −0.05, films with the images at x = 0: the films carry a force only
+    through the coupling of the contacts (a pairwise law gives none at zero overlap)."""
+    result = request.getfixturevalue(name)
+    _assert_equal_within_mesh_error(result, films)
+    byname = {p.group: p for p in result.final.planes}
+    f_max = byname["plates"].force_mw
+    for group in ["plates", *films]:
+        _assert_agrees_with_mw(result, group, byname[group].force_mw, f_max)
+        assert byname[group].force_mw > 0.0

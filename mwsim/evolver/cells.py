@@ -36,6 +36,11 @@ from mwsim.evolver.datafile import EvolverCell, Plane
 
 SQRT2 = math.sqrt(2.0)
 SQRT3 = math.sqrt(3.0)
+#: level-0 subdivisions per octant edge of the bcc cell (64 facets per octant: the facet
+#: count of level 1 of the other cells). With 4, a level-0 facet lies across the centre of
+#: the octant's hexagonal face, and once it is pressed flat onto the face Evolver's
+#: constraint projection no longer reaches the target volume.
+BCC_DIVISIONS = 8
 
 
 def _displacement(x: float) -> float:
@@ -96,7 +101,8 @@ def bcc_cell(x: float) -> EvolverCell:
         name = "hex" + "".join("+" if s > 0 else "-" for s in (sx, sy, sz))
         planes.append(Plane(name, (sx / SQRT3, sy / SQRT3, sz / SQRT3), d, "films 111", "film"))
     planes += _axis_planes(2.0 * d / SQRT3, "films 100", "film")
-    return EvolverCell("bcc", tuple(planes), label=f"bcc Wigner-Seitz cell, x = {x:g}")
+    return EvolverCell("bcc", tuple(planes), label=f"bcc Wigner-Seitz cell, x = {x:g}",
+                       divisions=BCC_DIVISIONS)
 
 
 def square_monolayer_cell(gap: float, spacing: float) -> EvolverCell:

@@ -67,6 +67,8 @@ class EvolverCell:
     """A single bubble (R0 = 1, volume 4π/3, tension 1) confined by planes.
 
     The cell is mirror-symmetric about x = 0, y = 0 and z = 0 (checked on construction).
+    ``divisions``: subdivisions per octant edge of the level-0 mesh (BASE_DIVISIONS = 4:
+    16 facets per octant; level L has divisions²·4^L facets per octant).
     """
 
     kind: str
@@ -75,6 +77,7 @@ class EvolverCell:
     source: str = ""
     volume: float = BUBBLE_VOLUME
     tension: float = 1.0
+    divisions: int = BASE_DIVISIONS
 
     def __post_init__(self):
         if self.kind not in CELL_KINDS:
@@ -328,12 +331,14 @@ class Mesh:
 
 
 def initial_mesh(cell: EvolverCell, octant: bool = True,
-                 divisions: int = BASE_DIVISIONS) -> Mesh:
+                 divisions: int | None = None) -> Mesh:
     """Unit sphere (R0 = 1) as a subdivided octahedron, pushed inside the planes: a :class:`Mesh`.
 
-    ``divisions`` subdivisions per octant edge; the octant mesh holds the face x, y, z ≥ 0
-    only.
+    ``divisions`` subdivisions per octant edge (default: the cell's); the octant mesh holds
+    the face x, y, z ≥ 0 only.
     """
+    if divisions is None:
+        divisions = cell.divisions
     if int(divisions) < 1:
         raise InputError(f"divisions = {divisions}: allowed an integer ≥ 1")
     n = int(divisions)
@@ -397,19 +402,29 @@ def _push_inside(v, planes, mirrors, sweeps=200):
 
 # --------------------------------------------------------------------------- datafile
 
+def _reaches_octant(plane: Plane) -> bool:
+    """Whether *plane* can bound the octant x, y, z ≥ 0: a plane whose normal has a negative
+    component is implied there by its mirror image with that component positive
+    (n·r ≤ n'·r ≤ d), and attaching both would make the constraints degenerate on the
+    mirror planes, where the two coincide."""
+    return all(c >= 0.0 for c in plane.normal)
+
+
 def group_parameter(index: int) -> str:
     """Evolver parameter name of plane group ``index`` (its distance from the centre)."""
     return f"mw_d{index + 1}"
 
 
 def write_datafile(cell: EvolverCell, path=None, *, octant: bool = True,
-                   divisions: int = BASE_DIVISIONS, **schedule) -> str:
+                   divisions: int | None = None, **schedule) -> str:
     """Text of the Evolver datafile for ``cell`` (lengths in R0; written to ``path`` if given).
 
     Constraints 1..P are the planes (one-sided, NONPOSITIVE: ``n·r − d ≤ 0``, with d the
     parameter of the plane's group), P+1..P+3 the mirror planes x = 0, y = 0, z = 0 (octant
-    only). All vertices, edges and facets carry every plane constraint, so that vertices
-    created by refinement stay inside the cell. The ``read`` section defines the refinement
+    only). All vertices, edges and facets carry every plane constraint that can bound the
+    mesh (in the octant, the planes whose normal has no negative component; the others are
+    implied there by their mirror images), so that vertices created by refinement stay
+    inside the cell. The ``read`` section defines the refinement
     schedule as Evolver procedures (see mwsim.evolver.run): ``mw_run(levels)`` runs it;
     ``schedule`` holds its options (tol, max_chunks, eps, polish; see
     mwsim.evolver.run.schedule_procedures).
@@ -420,7 +435,8 @@ def write_datafile(cell: EvolverCell, path=None, *, octant: bool = True,
     scale = 8 if octant else 1
     groups = list(cell.groups)
     nplanes = len(cell.planes)
-    plane_ids = ",".join(str(k + 1) for k in range(nplanes))
+    attached = [k for k, p in enumerate(cell.planes) if not octant or _reaches_octant(p)]
+    plane_ids = ",".join(str(k + 1) for k in attached)
     mirror_id = {a: nplanes + 1 + a for a in range(3)}
 
     out = [f"// mwsim Surface Evolver datafile: {cell.kind}"
@@ -449,7 +465,7 @@ def write_datafile(cell: EvolverCell, path=None, *, octant: bool = True,
     out.append("")
 
     def cons(mirror_axes):
-        ids = plane_ids.split(",") if nplanes else []
+        ids = plane_ids.split(",") if attached else []
         ids += [str(mirror_id[a]) for a in sorted(mirror_axes)]
         return f" constraints {','.join(ids)}" if ids else ""
 
@@ -476,7 +492,7 @@ def write_datafile(cell: EvolverCell, path=None, *, octant: bool = True,
     out.append("")
     out.append("faces")
     for k, f in enumerate(faces):
-        extra = f" constraints {plane_ids}" if nplanes else ""
+        extra = f" constraints {plane_ids}" if attached else ""
         out.append(f"{k + 1} {f[0]} {f[1]} {f[2]} tension {cell.tension!r}{extra}")
     out.append("")
     out.append("bodies")

@@ -360,7 +360,8 @@ def run_cell(cell, levels: int = 2, *, octant: bool = True, eps: float = DEFAULT
 
     Parameters
     ----------
-    levels : last refinement level (level L has 16·4^L facets per octant; default 2).
+    levels : last refinement level (level L has 16·4^L facets per octant, or
+        divisions²·4^L for a cell with other level-0 divisions; default 2).
     octant : mesh the octant with mirror planes (default) or the whole bubble.
     eps : virtual-work displacement of each plane, in R0 (default 1e-3).
     tol : relative energy change per chunk of 20 gradient steps that ends a relaxation
