@@ -187,3 +187,20 @@ def test_monolayer_films_carry_equal_forces_and_match_morse_witten(request, name
     for group in ["plates", *films]:
         _assert_agrees_with_mw(result, group, byname[group].force_mw, f_max)
         assert byname[group].force_mw > 0.0
+
+
+@pytest.mark.parametrize("make", [lambda: fcc_cell(-0.05), lambda: bcc_cell(-0.05),
+                                  lambda: hexagonal_monolayer_cell(1.9, 2.0)])
+def test_octant_datafile_attaches_only_the_planes_that_bound_the_octant(make):
+    """In x, y, z ≥ 0 a plane with a negative normal component is implied by its mirror
+    image; every plane stays declared (its group's parameter moves it)."""
+    from mwsim.evolver import write_datafile
+
+    cell = make()
+    text = write_datafile(cell)
+    assert text.count("nonpositive") == len(cell.planes)
+    bounding = {str(k + 1) for k, p in enumerate(cell.planes) if min(p.normal) >= 0.0}
+    vertices = text.split("\nvertices\n")[1].split("\n\n")[0].splitlines()
+    for line in vertices:
+        ids = set(line.split("constraints ")[1].split(","))
+        assert bounding <= ids and ids - bounding <= {str(len(cell.planes) + a) for a in (1, 2, 3)}

@@ -56,10 +56,13 @@ CLI_MODELS = ("morse-witten", "two-body")
 def register(subparsers) -> None:
     """Add ``mwsim capillary`` (the capillary closed forms, Bo → 0 and Appendix A) to the CLI."""
     p = subparsers.add_parser(
-        "capillary", help="bubble train in a square capillary: forces vs length (MW, two-body)",
+        "capillary", help="bubble train in a square capillary: forces vs length (MW, two-body); "
+                          "the depletion estimate",
         description="Morse-Witten theory of a bubble train in a square capillary (Ginot et al., "
                     "section 2.2; Appendix A with --bond): f_B, f_C against L_B/2R0, with the "
-                    "effective two-body law for comparison. Forces in γR0.")
+                    "effective two-body law for comparison. Forces in γR0. With the depletion "
+                    "options instead of --confinement: the Appendix B estimate of the "
+                    "depletion force between two bubbles in a micellar solution.")
     p.add_argument("--confinement", metavar="C[,C2,...]",
                    help="W_C/2R0, one value or a comma-separated list (required unless the "
                         "depletion estimate is asked for)")
