@@ -1,12 +1,16 @@
 """Synthetic capillary trains and images: physics of the drawn shapes (docs/analysis.md)."""
 
+import warnings
+
 import numpy as np
 import pytest
 
 from mwsim.analysis.synthetic import (Camera, FilmOptics, render_image, train_from_engine,
                                       train_from_theory)
 from mwsim.errors import InputError, ValidityWarning
-from mwsim.theory.capillary import axial_length, experiment_forces, isolated_length
+from mwsim.theory import appendix_a
+from mwsim.theory.capillary import (G_STANDARD, axial_length, bond_number,
+                                    experiment_forces, isolated_length)
 
 
 def test_zero_tilt_train_is_a_row_of_isolated_bubbles():
@@ -94,42 +98,59 @@ def test_validity_warning_passes_through():
         train_from_theory(4, 0.91, 90.0, 0.08, ends="films")
 
 
-def _engine_like_result(c, tilt, bo):
-    """Two bubbles as the engine would report them (RelaxResult fields used by
-    train_from_engine): the lower one with a free bottom pole, the upper with a free top
-    pole, one loaded film between them, MW-law displacements on every contact."""
-    from types import SimpleNamespace
-    from mwsim.analysis.synthetic import _wall_force_five
-    from mwsim.models.morse_witten import displacements
-    F = float(experiment_forces(1, tilt, bo).f_top)          # film force, γR0
-    walls = [(1.0, 0, 0), (-1.0, 0, 0), (0, 1.0, 0), (0, -1.0, 0)]
-    rows, x_in = [], []
-    for bubble, inner in ((0, (0, 0, 1.0)), (1, (0, 0, -1.0))):
-        fc = _wall_force_five(F, "top" if bubble == 0 else "bottom", c)
-        x = displacements(np.array([inner] + walls), np.array([F, fc, fc, fc, fc]))
-        x_in.append(x[0])
-        rows += [(bubble, -1, w, fc, x[1 + k], 0.0) for k, w in enumerate(walls)]
-    rows.insert(0, (0, 1, (0, 0, 1.0), F, x_in[0], x_in[1]))
-    a, b, n, force, xa, xb = (np.array(v) for v in zip(*rows))
-    ct = SimpleNamespace(a=a, b=b, normal=n.astype(float), force=force, x_a=xa, x_b=xb,
-                         of_bubble=lambda k: np.flatnonzero((a == k) | (b == k)))
-    pos = np.array([[0, 0, 0.0], [0, 0, 2.0 + x_in[0] + x_in[1]]])
-    scene = SimpleNamespace(axis=2, r0=1.0, meta={"confinement": c, "tilt_deg": tilt},
-                            bond=bo, gravity=[-np.sin(np.radians(90 - tilt)), 0.0,
-                                              -np.sin(np.radians(tilt))])
-    return SimpleNamespace(scene=scene, positions=pos, radii=np.ones(2), contacts=ct,
-                           converged=True, model="morse-witten", method="fire", residual=0.0)
+GAMMA, RHO = 0.034, 1000.0          # N/m, kg/m³ (SDS solution of the paper)
 
 
-def test_engine_result_conversion_matches_the_theory_train():
-    """train_from_engine on engine-format data equals train_from_theory for the same
-    two-bubble train: pole-to-film lengths, film position, outlines, f(1)."""
-    c, tilt, bo = 0.91, 30.0, 0.07
-    te = train_from_engine(_engine_like_result(c, tilt, bo), R0_mm=0.5)
-    tt = train_from_theory(2, c, tilt, bo, R0_mm=0.5)
-    np.testing.assert_allclose(te.lengths_mm, tt.lengths_mm, rtol=1e-10)
-    np.testing.assert_allclose(te.films_mm, tt.films_mm, rtol=1e-10)
-    assert te.lower_kind == ["pole", "film"] and te.upper_kind == ["film", "pole"]
-    assert te.f[0] == pytest.approx(experiment_forces(1, tilt, bo).f, rel=1e-12)
-    np.testing.assert_allclose(te.outline_mm, tt.outline_mm, atol=1e-9)
-    assert te.width_mm == pytest.approx(tt.width_mm)
+@pytest.fixture(scope="module")
+def engine_train():
+    """A real engine run: five bubbles at W_C/2R0 = 0.91, β = 30°, R0 = 0.5 mm (so Bo from
+    γ, ρ, g), relaxed under Morse-Witten against the end cap, to force_tol 1e-10."""
+    from mwsim.engine.relax import relax
+    from mwsim.scenes.builders import capillary_train
+    c, tilt, R0 = 0.91, 30.0, 0.5
+    bo = bond_number(R0 * 1e-3, RHO, GAMMA, G_STANDARD)
+    res = relax(capillary_train(5, c, tilt, bo, end_cap=True), "morse-witten",
+                method="newton", force_tol=1e-10)
+    assert res.converged, res.reason
+    return res, c, tilt, bo, R0
+
+
+def test_engine_train_follows_the_force_calculation_and_appendix_a(engine_train):
+    """train_from_engine on a relaxed engine train: the bottom bubble has a free pole, the
+    top one the cap; f(n) is the paper's force calculation (axial force balance: the film
+    above bubble n carries the buoyancy of n bubbles) and every L_B/2R0 is Appendix A's."""
+    res, c, tilt, bo, R0 = engine_train
+    tr = train_from_engine(res, R0_mm=R0)
+    assert tr.lower_kind == ["pole"] + ["film"] * 4
+    assert tr.upper_kind == ["film"] * 4 + ["wall"]
+    assert tr.width_mm == pytest.approx(2 * c * R0, rel=1e-12)
+    # the films tilt by ~1e-3 rad (the bubbles shift across the axis by different
+    # amounts), so a film force exceeds its axial component by ~θ²/2 ≈ 5e-7
+    np.testing.assert_allclose(tr.f, experiment_forces(np.arange(1, 6), tilt, bo).f, rtol=2e-6)
+    sols = [appendix_a.solve_train_bubble(n, c, bo, tilt, warn=False) for n in range(1, 6)]
+    # Appendix A linearises gravity across a bubble: measured agreement ≤ 5e-6
+    np.testing.assert_allclose(tr.lengths_mm / (2 * R0), [s.L_B_over_2R0 for s in sols],
+                               rtol=1.5e-5)
+    # consecutive bubbles meet at their film: each end is read on the axis through its own
+    # centroid, and the centroids are 2e-3 R0 apart across it, times the films' tilt
+    np.testing.assert_allclose(tr.lower_mm[1:], tr.upper_mm[:-1], rtol=0, atol=2e-6 * R0)
+
+
+def test_photograph_of_an_engine_train_is_measured_back(engine_train):
+    """The analysis pipeline, given only the picture, W_C, the pixel size, β, γ and ρ,
+    recovers the engine's lengths to a fraction of a pixel (sub-pixel edges, measured
+    ≤ 0.13 px) and numbers the bubbles so that its f(n) are the engine's contact forces."""
+    from mwsim.analysis.pipeline import analyze
+    res, c, tilt, bo, R0 = engine_train
+    tr = train_from_engine(res, R0_mm=R0)
+    p = 0.008
+    img = render_image(tr, FilmOptics(), Camera(pixel_size=p, noise=0.02, seed=5))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a = analyze(img.pixels, tr.width_mm, p, tilt, GAMMA, RHO, radius_mm=R0)
+    assert len(a.measurement.detection.films) == 4
+    assert [b.n for b in a.bubbles] == [1, 2, 3, 4, 5]
+    assert [b.kind for b in a.bubbles] == ["end_of_train"] + ["interior"] * 3 + ["end_of_train"]
+    for b in a.bubbles:
+        assert abs(b.L_B_mm - tr.lengths_mm[b.n - 1]) < 0.5 * p, f"bubble {b.n}"
+        assert b.f == pytest.approx(tr.f[b.n - 1], rel=2e-6)
