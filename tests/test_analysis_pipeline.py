@@ -14,8 +14,8 @@ from mwsim.analysis.pipeline import AnalysisWarning, analyze, measure_train
 from mwsim.analysis.profile import profile_from_arrays
 from mwsim.analysis.synthetic import Camera, random_optics, render_image, train_from_theory
 from mwsim.errors import InputError
-from mwsim.theory.capillary import (G_STANDARD, bond_number, experiment_forces,
-                                    radius_from_zero_tilt_length)
+from mwsim.theory.capillary import (G_STANDARD, axial_length, bond_number,
+                                    experiment_forces, radius_from_zero_tilt_length)
 
 GAMMA, RHO = 0.034, 1000.0
 
@@ -86,6 +86,16 @@ def test_noisy_unevenly_lit_images_give_the_right_borders():
         assert err.max() < 1.0, (seed, err)
 
 
+def px_in_force(f, confinement, R0, pixel_size):
+    """|df| per pixel of L_B: the pixel (in units of 2R0) over the slope d(L_B/2R0)/df of
+    the Bo → 0 length (eq. XBF4) at f, by central difference."""
+    h = 1e-4 * f
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        slope = (axial_length(f + h, confinement) - axial_length(f - h, confinement)) / (2 * h)
+    return pixel_size / (2 * R0) / abs(slope)
+
+
 def test_zero_tilt_gives_R0_by_both_routes_and_forces_follow():
     seed = 31
     z, R0, _, bo = scene(seed, tilt=0.0)
@@ -106,8 +116,10 @@ def test_zero_tilt_gives_R0_by_both_routes_and_forces_follow():
         assert b.R0_exact_mm == pytest.approx(R0, rel=5e-3)
         truth_f = experiment_forces(b.n, 25.0, bo).f
         assert b.f == pytest.approx(truth_f, rel=1e-2)
-        # the MW law read at the measured length gives back the force it was drawn with
-        assert b.f_mw_from_length == pytest.approx(truth_f, abs=0.05)
+        # the MW law read at the measured length gives back the force it was drawn with, to
+        # what 0.2 px in L_B/2R0 moves f along eq. XBF4 (measured: ≤ 0.07 px, seeds 31-34)
+        assert abs(b.f_mw_from_length - truth_f) < 0.2 * px_in_force(truth_f, W / (2 * R0),
+                                                                     R0, t.camera.pixel_size)
 
 
 def test_film_without_spots_is_flagged_not_merged():
