@@ -113,8 +113,9 @@ def packing():
 
 @pytest.mark.parametrize("model", ["morse-witten", "harmonic"])
 def test_packing_converges_like_fire(packing, model):
-    """Same tolerance as FIRE, an equilibrium of the same quality (a glassy packing has many
-    minima, so the final state need not be the FIRE one), in far fewer steps."""
+    """Same tolerance as FIRE, an equilibrium of the same quality, in far fewer steps. A
+    glassy packing has many minima; from this start both methods reach the same one (a
+    rattler, without contacts, may sit elsewhere), so energy and pressure agree."""
     r = relax(packing, model, method="lbfgs")
     assert r.converged and r.residual < 1e-10, r.reason
     assert r.info["lbfgs_steps"] == r.iterations and r.info["fire_steps"] == 0
@@ -122,8 +123,10 @@ def test_packing_converges_like_fire(packing, model):
     assert_each_bubble_balanced(r, packing)
     fire = relax(packing, model, method="fire")
     assert r.iterations < fire.iterations / 2
-    assert r.energy == pytest.approx(fire.energy, rel=0.05)
-    assert r.pressure == pytest.approx(fire.pressure, rel=0.05)
+    # from this start both reach the same minimum: at max|F| < 1e-10 energies differ by
+    # O(|F|²/k) and pressures by O(|F|) (measured 1e-11 and 2e-10 relative)
+    assert r.energy == pytest.approx(fire.energy, rel=1e-9)
+    assert r.pressure == pytest.approx(fire.pressure, rel=1e-9)
     if model == "morse-witten":
         assert r.validity.ok
 

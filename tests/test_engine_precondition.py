@@ -14,8 +14,8 @@ from mwsim.engine.state import Scene
 from mwsim.errors import InputError
 from mwsim.geometry import Box
 from mwsim.models.morse_witten import s
-from mwsim.scenes.builders import capillary_train, random_packing
-from balance import require_two_threads
+from mwsim.scenes.builders import capillary_train, periodic_lattice, random_packing
+from balance import assert_each_bubble_balanced, require_two_threads
 
 
 def regulariser(P):
@@ -199,15 +199,41 @@ def test_lbfgs_with_the_exact_inverse_hessian_as_preconditioner():
 
 def test_relax_uses_it_for_morse_witten_and_converges():
     """relax's default for MW L-BFGS: a random packing re-relaxed under MW to 1e-10, each
-    step preconditioned; the same packing without it converges too, in more steps."""
+    step preconditioned; the same packing without it converges too. The two-body start
+    rearranges under MW, and the two paths end in different minima of the glassy packing
+    (energies 2 % apart): each is checked as an equilibrium bubble by bubble, not against
+    the other."""
     sc = random_packing(200, 0.74, 0.1, seed=11)
     r = relax(sc, "mw", method="lbfgs")
     assert r.converged and r.residual < 1e-10, r.reason
     assert r.info["lbfgs_precon_iterations"] >= r.iterations
     assert r.validity.ok and np.all(np.isfinite(r.contacts.force))
+    assert_each_bubble_balanced(r, sc)
     plain = relax(sc, "mw", method="lbfgs", lbfgs=LbfgsParams(max_step=0.02))
     assert plain.converged and plain.info["lbfgs_precon_iterations"] == 0
-    assert r.energy == pytest.approx(plain.energy, rel=0.05)
+    assert_each_bubble_balanced(plain, sc)
+
+
+def test_with_and_without_it_a_shaken_crystal_returns_to_the_lattice():
+    """A crystal has one minimum near it: an fcc cell (32 bubbles, φ = 0.8) shaken by
+    0.03 R0 returns to the lattice (up to a common translation) with and without the
+    preconditioner, and both have the lattice's energy and pressure."""
+    lattice = periodic_lattice("fcc", (2, 2, 2), 0.8)
+    rng = np.random.default_rng(3)
+    shaken = Scene(lattice.positions + rng.normal(0.0, 0.03, lattice.positions.shape),
+                   lattice.radii, box=lattice.box, r0=lattice.r0)
+    at_lattice = relax(lattice, "mw", method="lbfgs")
+    assert at_lattice.iterations == 0          # an equilibrium by symmetry
+    for params, preconditioned in ((None, True), (LbfgsParams(max_step=0.02), False)):
+        r = relax(shaken, "mw", method="lbfgs", lbfgs=params)
+        assert r.converged, r.reason
+        assert (r.info["lbfgs_precon_iterations"] > 0) == preconditioned
+        d = r.positions - lattice.positions
+        # max|F| < 1e-10 over a stiffness of order 0.1 γ: positions to ~1e-9 R0
+        # (measured 2e-11); energy O(|F|²), pressure O(|F|) (measured 2e-12 relative)
+        np.testing.assert_allclose(d - d.mean(axis=0), 0.0, atol=1e-9)
+        assert r.energy == pytest.approx(at_lattice.energy, rel=1e-9)
+        assert r.pressure == pytest.approx(at_lattice.pressure, rel=1e-9)
 
 
 def test_precondition_flag_is_checked():
