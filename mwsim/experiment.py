@@ -185,9 +185,33 @@ def results_json(results: list[TrainResult]) -> list[dict]:
 
 def figure_force_length(results: list[TrainResult], path: str) -> str:
     """Fig. 6 in spirit: f (γR0) against L_B/2R0 per confinement, written to *path*; returns it."""
+    return _save(draw_force_length(results), path)
+
+
+def figure_gravity(results: list[TrainResult], path: str) -> str:
+    """Fig. 7 in spirit: the two examples per tilt, Bo → 0 and Appendix A lines; returns *path*."""
+    return _save(draw_gravity(results), path)
+
+
+def _save(fig, path: str) -> str:
+    import matplotlib.pyplot as plt
+
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _pyplot():
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    return plt
+
+
+def draw_force_length(results: list[TrainResult]):
+    """The open matplotlib Figure of :func:`figure_force_length` (its lines hold the plotted
+    data: theory curves and, per train, the simulated points (L_B/2R0, f(n)))."""
+    plt = _pyplot()
 
     from mwsim.theory.capillary import (axial_length, two_body_prediction, validity_limit,
                                         wall_force)
@@ -237,16 +261,13 @@ def figure_force_length(results: list[TrainResult], path: str) -> str:
     fig.suptitle("Simulated bubble trains (Morse-Witten engine, gravity included): f(n) from the "
                  "paper's force calculation\nagainst the simulated L_B/2R0; lines: theory (Bo → 0)",
                  fontsize=10)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return fig
 
 
-def figure_gravity(results: list[TrainResult], path: str) -> str:
-    """Fig. 7 in spirit: the two examples per tilt, Bo → 0 and Appendix A lines; returns *path*."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def draw_gravity(results: list[TrainResult]):
+    """The open matplotlib Figure of :func:`figure_gravity` (per example and tilt, the
+    simulated points and the Appendix A line share one colour)."""
+    plt = _pyplot()
 
     from mwsim.theory import appendix_a
     from mwsim.theory.capillary import axial_length, validity_limit
@@ -285,6 +306,4 @@ def figure_gravity(results: list[TrainResult], path: str) -> str:
         ax.set_ylabel("f = F/γR0")
         ax.legend(fontsize=7, title="dashed: theory, Appendix A", title_fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return fig
