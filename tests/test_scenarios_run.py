@@ -293,17 +293,37 @@ def test_random_monolayer_form_builds_and_relaxes():
 
 
 def test_engine_trajectory_renders(tmp_path):
-    """A trajectory written by `mwsim run` opens in the views (render and export)."""
-    pytest.importorskip("pyvista")
+    """A trajectory written by `mwsim run` opens in the views: the PNG is the rendered
+    frame, with the bubble and its force network drawn; the exported last frame holds the
+    relaxed bubble and the unit cell's contact forces of eq. XBF4 (films) and eq. XCf3
+    (walls) at L_B/2R0 = 0.95, W_C/2R0 = 0.91."""
+    pv = pytest.importorskip("pyvista")
+    import imageio.v3 as iio
+    from mwsim.theory.capillary import force_from_length, wall_force
     from mwsim.views.export import export_frames
     from mwsim.views.render import render_frame
 
     out, js = run("capillary_unit_cell.toml", tmp_path)
     png = tmp_path / "cell.png"
-    render_frame(str(tmp_path / "t.h5"), str(png))
-    assert png.stat().st_size > 5_000
+    img = render_frame(str(tmp_path / "t.h5"), str(png), window_size=(400, 300))
+    np.testing.assert_array_equal(iio.imread(png), img)
+    assert img.shape[:2] == (300, 400)
+    rgb = img[..., :3].astype(int)
+    assert (rgb.sum(axis=-1) < 3 * 245).mean() > 0.02, "the bubble is drawn"
+    assert ((rgb[..., 0] - np.maximum(rgb[..., 1], rgb[..., 2])) > 40).any(), \
+        "the force network (crimson tubes) is drawn"
     files = export_frames(str(tmp_path / "t.h5"), str(tmp_path / "vtk"))
-    assert files
+    bubbles = pv.read(files["bubbles"][-1])
+    np.testing.assert_allclose(bubbles.points, out.result.positions, atol=1e-6)  # float32
+    np.testing.assert_allclose(bubbles.point_data["radius"], [1.0])
+    contacts = pv.read(files["contacts"][-1])
+    force = np.asarray(contacts.cell_data["force"])
+    is_wall = np.asarray(contacts.cell_data["wall"]) >= 0
+    # four walls, and one row for the film with its own periodic image (the pair once)
+    assert is_wall.sum() == 4 and (~is_wall).sum() == 1
+    fB = force_from_length(0.95, 0.91)
+    np.testing.assert_allclose(force[~is_wall], fB, rtol=1e-8)
+    np.testing.assert_allclose(force[is_wall], wall_force(fB, 0.91), rtol=1e-8)
 
 
 def test_solver_prerelax_runs_a_two_body_stage_first(tmp_path):
