@@ -58,8 +58,12 @@ def test_datafile_of_each_scene_runs_and_keeps_the_volume(evolver, name):
     assert lev.volume == pytest.approx(BUBBLE_VOLUME, rel=1e-8)
     # a truncated sphere has more area than the sphere of the same volume
     assert lev.energy > 4 * math.pi
-    # Laplace pressure near 2γ/R0, raised by confinement
-    assert 2.0 < lev.pressure < 2.3
+    # Laplace pressure: Euler's relation 3pV = 2E + Σ F d to first order in f gives
+    # p = 2 + Σ f/4π (γ/R0); the level-0 mesh's energy excess raises p by up to 0.026
+    p_mw = 2.0 + sum(f for f in res.mw_forces.values() if f) / (4 * math.pi)
+    assert lev.pressure == pytest.approx(p_mw, abs=0.06)
+    # the relation itself on the mesh: dE/dV against (2E + Σ F_vw d)/3V (measured ≤ 2e-6)
+    assert lev.pressure_vw == pytest.approx(lev.pressure_scaling, rel=5e-6)
 
 
 def test_exported_datafile_is_read_by_evolver(evolver, tmp_path):
@@ -106,13 +110,14 @@ def test_virtual_work_against_p_times_area(plates_05):
 
 
 def test_plates_agree_with_morse_witten_and_better_as_f_goes_to_zero(plates_05, plates_02):
-    """MW is asymptotic: its relative error grows like f (measured ≈ −0.21 f on converged
-    meshes, docs/evolver.md). Tolerance at level 2: 0.3 f (model) + 1.5 % (mesh)."""
+    """MW is asymptotic: its relative error grows like f, ≈ −0.21 f against the finest
+    meshes (level 4, docs/evolver.md). At level 2 F_vw is low by 0.4–0.7 % against level 4,
+    which raises (F_MW − F_vw)/F_vw by as much (measured 0.4 % and 0.65 % here)."""
     for res in (plates_05, plates_02):
         p = res.final.planes[0]
         f_closed = _plates_closed_form(p.x)
         assert p.force_mw == pytest.approx(f_closed, rel=1e-9)
-        assert abs(p.rel_diff_mw) < 0.3 * p.force_vw + 0.015
+        assert p.rel_diff_mw == pytest.approx(-0.21 * p.force_vw, abs=0.013)
     assert abs(plates_02.final.planes[0].rel_diff_mw) < abs(plates_05.final.planes[0].rel_diff_mw)
 
 
