@@ -138,8 +138,9 @@ def test_engine_train_follows_the_force_calculation_and_appendix_a(engine_train)
 
 def test_photograph_of_an_engine_train_is_measured_back(engine_train):
     """The analysis pipeline, given only the picture, W_C, the pixel size, β, γ and ρ,
-    recovers the engine's lengths to a fraction of a pixel (sub-pixel edges, measured
-    ≤ 0.13 px) and numbers the bubbles so that its f(n) are the engine's contact forces."""
+    recovers the engine's lengths to half a pixel (sub-pixel edges, measured ≤ 0.25 px, the
+    largest at the top bubble's flat face on the cap) and numbers the bubbles so that its
+    f(n) are the engine's contact forces."""
     from mwsim.analysis.pipeline import analyze
     res, c, tilt, bo, R0 = engine_train
     tr = train_from_engine(res, R0_mm=R0)
