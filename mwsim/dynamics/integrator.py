@@ -1,0 +1,151 @@
+r"""Time integration of the overdamped equations of motion with an error-controlled step.
+
+dr_b/dt = v_b(r), v from :func:`mwsim.dynamics.motion.velocities` (units R0/τ), is
+integrated by the embedded Heun–Euler pair: with k1 = v(r), k2 = v(r + h k1),
+
+    r ← r + h (k1 + k2)/2              (Heun, second order)
+    e = max_b |h (k2 − k1)_b| / 2      (Heun − Euler: the local error, R0)
+
+A step is accepted when e ≤ ``tolerance`` (R0), and the next step is
+h · min(GROW_MAX, max(SHRINK_MIN, SAFETY (tolerance/e)^(1/2))) (the error of the Euler
+member is O(h²)); after a rejection h does not grow. Each accepted step costs two force
+evaluations, a rejected one one more. Steps end exactly at the release times of held
+bubbles and at ``duration``, so a bubble's release never falls inside a step. A step
+into a configuration where the law has no solution (a ModelValidityError, e.g. a
+Morse-Witten contact loaded past F_TURN) is rejected and retried with a quarter of it.
+
+For the stiff late stage of a relaxation, where the fastest contact mode decays in
+drag/stiffness, the controller keeps h near Heun's stability bound h λ_max ≤ 2 by itself
+(an unstable step shows a growing error and is cut).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mwsim.dynamics.motion import Drag, velocities
+from mwsim.errors import ConvergenceError, InputError, ModelValidityError
+
+#: factor on the optimal step of the error controller
+SAFETY = 0.9
+#: bounds of the step ratio between two steps
+GROW_MAX = 5.0
+SHRINK_MIN = 0.2
+#: step factor after a step the law could not solve
+FAILED_STEP_FACTOR = 0.25
+#: a step below this fraction of max(1, t) (τ) ends the run (ConvergenceError)
+MIN_STEP_FRACTION = 1e-14
+
+
+@dataclass
+class StepStats:
+    """Counters of an integration: accepted ``steps``, ``rejected_steps`` (error too large
+    or no solution of the law), force ``evaluations``, the last step size ``h`` (τ) and
+    ``history``, the residual max_b |F_b| (γR0) after each accepted step."""
+
+    steps: int = 0
+    rejected_steps: int = 0
+    evaluations: int = 0
+    h: float = 0.0
+    history: list = field(default_factory=list)
+
+
+def check_integration(duration, tolerance) -> None:
+    """InputError for a duration (τ) or tolerance (R0) that is not a finite number > 0."""
+    for name, value, unit in (("duration", duration, "τ"), ("tolerance", tolerance, "R0")):
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) \
+                or not math.isfinite(value) or not value > 0:
+            raise InputError(f"dynamics: {name} = {value!r}: must be a finite number > 0 "
+                             f"({unit})")
+
+
+def next_stop(t: float, duration: float, release: np.ndarray) -> float:
+    """The next time a step must end at: the first release time after ``t``, else
+    ``duration``."""
+    later = release[release > t]
+    return float(min(duration, later.min())) if later.size else float(duration)
+
+
+def step_factor(err: float, tolerance: float) -> float:
+    """h_next/h from the local error of the step just taken (module docstring)."""
+    if err <= 0.0:
+        return GROW_MAX
+    return min(GROW_MAX, max(SHRINK_MIN, SAFETY * math.sqrt(tolerance / err)))
+
+
+def first_step(v: np.ndarray, tolerance: float, span: float) -> float:
+    """A first step (τ): the time the fastest bubble needs to move ``tolerance``, at most
+    ``span``."""
+    vmax = float(np.max(np.linalg.norm(v, axis=1))) if v.size else 0.0
+    return span if vmax <= 0.0 else min(span, tolerance / vmax)
+
+
+def integrate_heun(force_field, x0: np.ndarray, coeffs: Drag, duration: float,
+                   tolerance: float, *, release: np.ndarray | None = None, flow=None,
+                   on_step=None) -> tuple[np.ndarray, object, StepStats]:
+    """Integrate from positions ``x0`` (N, 3; R0) over [0, ``duration``] (τ).
+
+    ``force_field``: the scene's :class:`mwsim.engine.forcefield.ForceField` (its warm
+    starts carry from one evaluation to the next); ``release`` (N,) τ: bubble b moves from
+    release[b] on (default 0: all free); ``on_step(step, t, ev)`` after each accepted step
+    with the evaluation at its end. Returns (final positions, final evaluation, stats).
+    """
+    n = x0.shape[0]
+    release = np.zeros(n) if release is None else np.asarray(release, np.float64)
+    stats = StepStats()
+    x = np.array(x0, dtype=np.float64)
+    t = 0.0
+
+    def rate(ev, free):
+        stats.evaluations += 1
+        return velocities(ev, coeffs, free, flow)
+
+    ev = force_field.evaluate(x)
+    free = release <= t
+    k1 = rate(ev, free)
+    h = first_step(k1, tolerance, next_stop(t, duration, release))
+    grow = True
+    while t < duration:
+        stop = next_stop(t, duration, release)
+        h = min(h, stop - t)
+        if h < MIN_STEP_FRACTION * max(1.0, t):
+            raise ConvergenceError(f"dynamics: the step fell to {h:.3g} τ at t = {t:.6g} τ "
+                                   f"(tolerance {tolerance:g} R0)")
+        try:
+            ev2 = force_field.evaluate(x + h * k1)
+            k2 = rate(ev2, free)
+        except ModelValidityError:
+            stats.rejected_steps += 1
+            h *= FAILED_STEP_FACTOR
+            grow = False
+            continue
+        err = 0.5 * h * float(np.max(np.linalg.norm(k2 - k1, axis=1), initial=0.0))
+        if err > tolerance:
+            stats.rejected_steps += 1
+            h *= step_factor(err, tolerance)
+            grow = False
+            continue
+        x_new = x + 0.5 * h * (k1 + k2)
+        try:
+            ev_new = force_field.evaluate(x_new)
+        except ModelValidityError:
+            stats.rejected_steps += 1
+            h *= FAILED_STEP_FACTOR
+            grow = False
+            continue
+        t = stop if stop - (t + h) <= 1e-12 * max(1.0, stop) else t + h
+        x, ev = x_new, ev_new
+        free = release <= t
+        k1 = rate(ev, free)
+        stats.steps += 1
+        stats.h = h
+        stats.history.append(float(ev.residual))
+        factor = step_factor(err, tolerance)
+        h *= factor if grow else min(1.0, factor)
+        grow = True
+        if on_step is not None:
+            on_step(stats.steps, t, ev)
+    return x, ev, stats
