@@ -66,6 +66,7 @@ class RunOutcome:
     frames: int = 0
     warnings: list = field(default_factory=list)
     law: object | None = None
+    dynamics: dict | None = None     # a [dynamics] run: time (τ), steps, rejected_steps
 
     @property
     def ok(self) -> bool:
@@ -236,6 +237,7 @@ def _run_locked(scenario, path, lock, *, every, resume, progress, model, max_ste
 
     cfg = scenario.config
     solver = cfg["solver"]
+    every_given = every
     every = int(every or cfg.get("output", {}).get("every", 10))
     t0 = time.perf_counter()
     try:
@@ -247,6 +249,10 @@ def _run_locked(scenario, path, lock, *, every, resume, progress, model, max_ste
     law = scenario_law(scenario, model).for_scene(scene)
     model = law.name
     ff = ForceField(scene, law)
+    if "dynamics" in cfg and "protocol" not in cfg:     # integrate in time, not relax
+        from mwsim.dynamics.run import run_dynamics
+        return run_dynamics(scenario, scene, law, ff, path, lock, every=every_given,
+                            resume=resume, progress=progress, t0=t0)
     restart = {}
     writer = None
     notes = [lock.note] if lock is not None and lock.note else []
@@ -420,6 +426,9 @@ def outcome_json(outcome: RunOutcome) -> dict:
                     "pressure": "gamma/R0"}
     if outcome.trajectory:
         out["trajectory"] = outcome.trajectory
+    if outcome.dynamics is not None:
+        out.update(outcome.dynamics)
+        out["units"]["time"] = "tau = eta*R0/gamma"
     return out
 
 
@@ -458,6 +467,10 @@ def summary_text(outcome: RunOutcome) -> str:
     else:
         lines.append(f"converged  {'yes' if res.converged else 'NO'} — {res.reason}")
         lines.append(f"residual   {res.residual:.3e} γR0 after {res.iterations} iterations")
+        if outcome.dynamics is not None:
+            lines.append(f"time       {outcome.dynamics['time']:.6g} τ in "
+                         f"{outcome.dynamics['steps']} steps "
+                         f"({outcome.dynamics['rejected_steps']} rejected)")
         v = res.validity
         lines.append(f"max force  f = {v.worst:.4g}"
                      + ("" if v.ok else f"  ({v}: outside the {outcome.model} law's range)"))

@@ -110,6 +110,19 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "point": Key("vec3", "a point of the plane", length=True),
         "normal": Key("vec3", "normal pointing to the side the bubbles are on"),
     },
+    "dynamics": {   # overdamped dynamics instead of a relaxation (docs/dynamics.md)
+        "drag": Key("float", "mean-field drag against the imposed flow (γτ, τ = ηR0/γ)",
+                    default=1.0, min=0.0, min_open=True),
+        "pair_drag": Key("float", "drag on the velocity relative to each contacting bubble (γτ)",
+                         default=0.0, min=0.0),
+        "wall_drag": Key("float", "drag per loaded wall contact (γτ)", default=0.0, min=0.0),
+        "duration": Key("float", "time to integrate (τ); required", min=0.0, min_open=True),
+        "every": Key("int", "accepted steps between trajectory frames", default=10, min=1),
+        "tolerance": Key("float", "local error allowed per step (R0)", default=1e-6, min=0.0,
+                         min_open=True),
+        "release_interval": Key("float", "bubbles released in turn, the highest first, one "
+                                "every this many τ; 0: all at once", default=0.0, min=0.0),
+    },
     "units": {
         "length": Key("str", "unit of every length in the file", choices=tuple(LENGTH_UNITS)),
         "surface_tension": Key("float", "γ in N/m", min=0.0, min_open=True),
@@ -183,7 +196,8 @@ def write_model_docs(path) -> bool:
 
 
 #: tables each kind may use (besides scene, bubbles, model, solver, output, gravity, units)
-COMMON_TABLES = ("scene", "bubbles", "model", "solver", "output", "gravity", "units")
+COMMON_TABLES = ("scene", "bubbles", "model", "solver", "output", "gravity", "units",
+                 "dynamics")
 KIND_TABLES = {
     "capillary_train": ("capillary",),
     "monolayer": ("lattice", "packing", "plates"),
@@ -334,8 +348,11 @@ def validate(data: dict, source: str = "<scenario>", base_dir: str = ".") -> dic
             raise _err(source, table, None, _MISSING,
                        f"is not used by kind = {kind!r}; tables allowed there: {', '.join(allowed)}")
     for table in SCHEMA:           # fill defaults of absent tables that have defaults
-        if table not in cfg and table in allowed and table not in ("walls", "units"):
+        if table not in cfg and table in allowed and table not in ("walls", "units",
+                                                                    "dynamics"):
             cfg[table] = _validate_table(source, table, {}, SCHEMA[table])
+    if "dynamics" in cfg:
+        _require(source, cfg, "dynamics", "duration", "(the time to integrate, in τ = ηR0/γ)")
     _check_kind(source, kind, cfg, data)
     if kind == "custom":
         table = read_bubble_csv(source, base_dir, cfg["bubbles"]["file"])
