@@ -52,6 +52,7 @@ nav:
   - User guide:
       - Scenario files: scenarios.md
       - Runs and trajectories: trajectories.md
+      - Bubble dynamics: dynamics.md
       - Models and their parameters: models.md
       - Views and figures: views.md
       - Parameter sweeps: sweeps.md
@@ -76,6 +77,7 @@ nav:
   - API reference:
       - Overview: api/index.md
       - mwsim.engine: api/engine.md
+      - mwsim.dynamics: api/dynamics.md
       - mwsim.models: api/models.md
       - mwsim.geometry: api/geometry.md
       - mwsim.theory: api/theory.md

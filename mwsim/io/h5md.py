@@ -57,7 +57,9 @@ Units: lengths are in R0 and forces in γR0, which no H5MD unit string names; th
 carry no ``unit`` attributes (a reader such as MDAnalysis's, which rejects a length unit
 it does not know, opens them with ``convert_units=False``). ``/parameters`` attrs
 ``length_unit`` and ``R0_in_length_unit`` give R0 in the scenario's ``[units] length``.
-Time is the relaxation step (``time`` = ``step``).
+Time is the relaxation step (``time`` = ``step``); in a ``[dynamics]`` run (mwsim.dynamics)
+it is t in τ = ηR0/γ (``/parameters`` attrs ``time_unit``, ``time_unit_definition``) and
+``step`` the accepted integration step.
 
 Files written with a time-independent box (``box/edges`` a (3,) dataset of periodic
 lengths) still read: their box is that diagonal in every frame.
