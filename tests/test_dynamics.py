@@ -161,3 +161,16 @@ def test_bad_arguments_name_the_key_and_what_is_allowed(kw, words):
     args = {"duration": 1.0, **kw}
     with pytest.raises(InputError, match="dynamics: " + words.replace("(", r"\(")):
         integrate(scene, "harmonic", **args)
+
+
+def test_bubbles_without_contacts_follow_an_imposed_shear_flow_affinely():
+    """drag (v − u) = 0 without forces: each bubble moves with u = (γ̇ y, 0, 0), so
+    x(t) = x0 + γ̇ y0 t (affine) whatever the drag."""
+    rate = 0.3
+    start = np.array([[0.0, -4.0, 0.0], [0.0, 0.0, 0.0], [5.0, 4.0, 1.0]])
+    scene = Scene(start, 1.0)
+    res = integrate(scene, "harmonic", drag=2.5, pair_drag=1.0, duration=3.0, every=1,
+                    flow=lambda p: np.column_stack([rate * p[:, 1], 0 * p[:, 0], 0 * p[:, 0]]))
+    expect = start[None] + res.times[:, None, None] * rate * np.array(
+        [[[y, 0.0, 0.0] for y in start[:, 1]]])
+    np.testing.assert_allclose(res.positions, expect, atol=1e-12)

@@ -10,7 +10,8 @@ A step is accepted when e ≤ ``tolerance`` (R0), and the next step is
 h · min(GROW_MAX, max(SHRINK_MIN, SAFETY (tolerance/e)^(1/2))) (the error of the Euler
 member is O(h²)); after a rejection h does not grow. Each accepted step costs two force
 evaluations, a rejected one one more. Steps end exactly at the release times of held
-bubbles and at ``duration``, so a bubble's release never falls inside a step. A step
+bubbles and at ``duration``, so a bubble's release never falls inside a step; a step cut
+short to land there does not shrink the next one. A step
 into a configuration where the law has no solution (a ModelValidityError, e.g. a
 Morse-Witten contact loaded past F_TURN) is rejected and retried with a quarter of it.
 
@@ -110,6 +111,7 @@ def integrate_heun(force_field, x0: np.ndarray, coeffs: Drag, duration: float,
     grow = True
     while t < duration:
         stop = next_stop(t, duration, release)
+        planned = h                       # a step cut to land on ``stop`` is not a guide
         h = min(h, stop - t)
         if h < MIN_STEP_FRACTION * max(1.0, t):
             raise ConvergenceError(f"dynamics: the step fell to {h:.3g} τ at t = {t:.6g} τ "
@@ -144,7 +146,8 @@ def integrate_heun(force_field, x0: np.ndarray, coeffs: Drag, duration: float,
         stats.h = h
         stats.history.append(float(ev.residual))
         factor = step_factor(err, tolerance)
-        h *= factor if grow else min(1.0, factor)
+        proposed = h * (factor if grow else min(1.0, factor))
+        h = max(planned, proposed) if h < planned else proposed
         grow = True
         if on_step is not None:
             on_step(stats.steps, t, ev)
