@@ -52,6 +52,22 @@ def test_two_harmonic_bubbles_relax_exponentially(pair_drag):
     assert res.time == pytest.approx(3.0 * tau_c) and res.times[-1] == pytest.approx(3.0 * tau_c)
 
 
+def test_harmonic_bubble_pressed_into_a_wall_relaxes_with_the_wall_drag():
+    """A harmonic bubble at a wall: F = (k/R)(1 − d/R) (σ = R for a wall contact), the
+    only drags drag and one wall contact's wall_drag, so (drag + wall_drag) ḋ =
+    (k/R²)(R − d): the overlap decays with τ_c = (drag + wall_drag) R²/k."""
+    from mwsim.geometry import Wall
+
+    k, drag, wall_drag, R, xi0 = 3.0, 1.0, 2.0, 1.2, 0.08
+    scene = Scene(np.array([[0.0, 0.0, R - xi0]]), R,
+                  walls=[Wall("floor", [0.0, 0.0, 0.0], [0.0, 0.0, 1.0])])
+    tau_c = (drag + wall_drag) * R ** 2 / k
+    res = integrate(scene, get_law("harmonic", k=k), drag=drag, wall_drag=wall_drag,
+                    duration=2.0 * tau_c, tolerance=1e-7, every=5)
+    np.testing.assert_allclose(R - res.positions[:, 0, 2], xi0 * np.exp(-res.times / tau_c),
+                               atol=2e-7)
+
+
 def test_two_morse_witten_bubbles_follow_the_two_bubble_equation():
     """Two equal MW bubbles with one contact each: x = s(f) on each side (eq.
     interactionlaw with one contact), the contact plane midway, so d = 2R(1 + s(f)) and
