@@ -93,3 +93,15 @@ def test_dynamics_run_cannot_be_resumed(tmp_path, capsys):
     rc = main(["run", scenario, "--json", "--quiet", "-o", traj, "--resume"])
     assert rc == 2
     assert "cannot be resumed" in json.loads(capsys.readouterr().out)["error"]
+
+
+def test_interrupted_dynamics_run_says_to_start_again():
+    from argparse import Namespace
+
+    from mwsim.commands.run import interrupted_line
+    from mwsim.runner import RunInterrupted
+
+    stop = RunInterrupted(12, 3, "rise.h5")
+    stop.resumable = False
+    line = interrupted_line(Namespace(file="rise.toml", output=None), stop)
+    assert "cannot be resumed" in line and line.endswith("--force")

@@ -10,7 +10,8 @@ import sys
 def register(sub):
     """Add ``mwsim run`` (a scenario file: relax, write the trajectory, report) to the CLI."""
     p = sub.add_parser("run", help="run a scenario file (TOML)",
-                       description="Build the scene of a scenario file, relax it, write its "
+                       description="Build the scene of a scenario file, relax it (or, with "
+                                   "a [dynamics] table, integrate it in time), write its "
                                    "trajectory and report. Exit status 0 when converged (also "
                                    "with forces past f = 1, reported under validity), 1 when "
                                    "the run did not converge or the model has no solution, 2 "
@@ -44,6 +45,9 @@ def interrupted_line(args, stop) -> str:
     if not stop.trajectory:
         return f"mwsim run: interrupted {where} (no trajectory written: nothing to resume)"
     again = ["mwsim", "run", args.file] + (["-o", args.output] if args.output else [])
+    if not getattr(stop, "resumable", True):       # a [dynamics] run
+        return (f"mwsim run: interrupted {where}; a [dynamics] run cannot be resumed: start "
+                f"again with {shlex.join(again + ['--force'])}")
     if not stop.frames:
         return (f"mwsim run: interrupted {where}; {stop.trajectory} holds no complete "
                 f"frame: start again with {shlex.join(again + ['--force'])}")

@@ -103,7 +103,9 @@ def run_dynamics(scenario, scene, law, force_field, path, lock, *, every=None,
         frames = writer.frames if writer is not None else None
         if writer is not None:
             writer.close()
-        raise RunInterrupted(last["step"], frames, path) from None
+        stop = RunInterrupted(last["step"], frames, path)
+        stop.resumable = False
+        raise stop from None
     finally:
         bar.close()
         frames = writer.frames if writer is not None else 0
