@@ -26,6 +26,7 @@ _LAZY = {
     "views": "mwsim.views",
     "sweep": "mwsim.sweeps", "sweeps": "mwsim.sweeps",
     "run_bench": "mwsim.bench.report",
+    "dynamics": "mwsim.dynamics", "integrate": "mwsim.dynamics",
 }
 
 __all__ = sorted(_LAZY)
