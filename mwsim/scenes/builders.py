@@ -184,14 +184,34 @@ def periodic_lattice(lattice: str = "fcc", cells=(1, 1, 1), gas_fraction: float 
                        "gas_fraction": phi, "cell_edge": a})
 
 
+def mixture_radii(count: int, radii, fractions=None) -> np.ndarray:
+    """(count,) radii of a discrete mixture: species k (radius ``radii[k]``, R0) takes
+    round(fractions[k] · count) bubbles (largest remainders first, so that the counts add
+    up to ``count``), in blocks of equal radius; ``fractions`` default equal, normalised."""
+    n = _count(count)
+    r = np.array([_positive(v, "mixture radius") for v in radii], float)
+    fr = np.ones(r.size) if fractions is None else np.array(
+        [_positive(v, "mixture fraction") for v in fractions], float)
+    if r.size == 0 or fr.size != r.size:
+        raise InputError(f"a mixture needs one fraction per radius, got radii {list(radii)} "
+                         f"and fractions {None if fractions is None else list(fractions)}")
+    want = fr / fr.sum() * n
+    counts = np.floor(want).astype(int)
+    for k in np.argsort(-(want - counts), kind="stable")[: n - counts.sum()]:
+        counts[k] += 1
+    return np.repeat(r, counts)
+
+
 def random_packing(count: int, gas_fraction: float = 0.70, polydispersity: float = 0.1, *,
                    seed: int = 0, bidisperse: tuple | None = None, relax_pairwise: bool = True,
-                   force_tol: float = 1e-9, max_steps: int = 200_000) -> Scene:
+                   force_tol: float = 1e-9, max_steps: int = 200_000,
+                   mixture: tuple | None = None) -> Scene:
     """A random packing of ``count`` bubbles in a periodic cube at gas fraction φ.
 
     Protocol (documented, deterministic for a seed):
 
-    1. radii: ``bidisperse=(r1, r2)`` gives a 50:50 mixture; otherwise R = 1 + p·ξ with
+    1. radii: ``bidisperse=(r1, r2)`` gives a 50:50 mixture, ``mixture=(radii,
+       fractions)`` any discrete one (:func:`mixture_radii`; fractions None: equal); otherwise R = 1 + p·ξ with
        ξ standard normal (numpy default_rng(seed)), clipped to [1 − 2p, 1 + 2p], then all
        radii divided by their mean (so R0 = mean radius = 1);
     2. box edge L from φ = Σ (4π/3) R³ / L³; centres uniform in [0, L)³ (same generator);
@@ -205,7 +225,9 @@ def random_packing(count: int, gas_fraction: float = 0.70, polydispersity: float
     if not 0 < phi < 1:
         raise InputError(f"gas_fraction must lie in (0, 1), got {gas_fraction!r}")
     rng = np.random.default_rng(seed)
-    if bidisperse is not None:
+    if mixture is not None:
+        R = mixture_radii(n, *mixture)
+    elif bidisperse is not None:
         r1, r2 = (_positive(v, "bidisperse radius") for v in bidisperse)
         R = np.where(np.arange(n) < n // 2, r1, r2).astype(float)
     else:
@@ -219,7 +241,9 @@ def random_packing(count: int, gas_fraction: float = 0.70, polydispersity: float
     box = Box.periodic_cube(L)
     meta = {"builder": "random_packing", "count": n, "gas_fraction": phi,
             "polydispersity": polydispersity, "seed": seed, "bidisperse": bidisperse,
-            "pairwise_stage": None}
+            "pairwise_stage": None,
+            **({"mixture": [list(map(float, v)) if v is not None else None for v in mixture]}
+               if mixture is not None else {})}
     if relax_pairwise:
         from mwsim.engine.fused_pairwise import fire_relax_pairwise
         from mwsim.models.pairwise import PairwiseLaw

@@ -57,28 +57,56 @@ def build_scene(scenario: Scenario):
         lat = cfg.get("lattice", {})
         if "type" in lat:
             _no_polydispersity(scenario)
-            scene = builders.periodic_lattice(lat["type"], tuple(lat["cells"]), lat["gas_fraction"])
+            scene = builders.periodic_lattice(lat["type"], tuple(lat["cells"]),
+                                              _start_fraction(cfg, lat))
         else:
             pk = cfg["packing"]
-            scene = builders.random_packing(b["count"], pk["gas_fraction"], b["polydispersity"],
-                                            seed=pk["seed"])
+            scene = builders.random_packing(b["count"], _start_fraction(cfg, pk),
+                                            b["polydispersity"], seed=pk["seed"],
+                                            mixture=_mixture(b))
         scene = _with_gravity(scene, bond, cfg)
     elif kind == "monolayer":
         lat = cfg.get("lattice", {})
         gap = cfg["plates"]["gap"]
         if "type" in lat:
             _no_polydispersity(scenario)
-            scene = builders.plates_lattice(tuple(lat["cells"]), lat["spacing"], gap, lat["type"])
+            scene = builders.plates_lattice(tuple(lat["cells"]), lat.get("spacing", 2.0), gap,
+                                            lat["type"])
+            scene = _at_protocol_start(scene, cfg)
         else:
             pk = cfg["packing"]
-            scene = random_monolayer(b["count"], pk["gas_fraction"], b["polydispersity"], gap,
-                                     seed=pk["seed"])
+            scene = random_monolayer(b["count"], _start_fraction(cfg, pk), b["polydispersity"],
+                                     gap, seed=pk["seed"], mixture=_mixture(b))
         scene = _with_gravity(scene, bond, cfg)
     elif kind == "custom":
-        scene = _custom_scene(scenario, bond)
+        scene = _at_protocol_start(_custom_scene(scenario, bond), cfg)
     else:  # pragma: no cover - the schema rejects other kinds
         raise ScenarioError(f"{scenario.source}: [scene] kind = {kind!r}: not buildable")
     return scene
+
+
+def _start_fraction(cfg, table):
+    """The gas fraction a scene is built at: ``[protocol] gas_fraction[0]`` when the
+    scenario has a protocol, else the table's own ``gas_fraction``."""
+    if "protocol" in cfg:
+        return cfg["protocol"]["gas_fraction"][0]
+    return table["gas_fraction"]
+
+
+def _at_protocol_start(scene, cfg):
+    """``scene`` mapped affinely to ``[protocol] gas_fraction[0]`` (unchanged without a
+    protocol; :func:`mwsim.protocols.packing.rescaled`)."""
+    if "protocol" not in cfg:
+        return scene
+    from mwsim.protocols.packing import check_protocol_scene, rescaled
+
+    check_protocol_scene(scene)
+    return rescaled(scene, cfg["protocol"]["gas_fraction"][0])
+
+
+def _mixture(bubbles):
+    """``(radii, fractions)`` of ``[bubbles] radii`` (R0), or None."""
+    return (bubbles["radii"], bubbles["fractions"]) if "radii" in bubbles else None
 
 
 def _no_polydispersity(scenario):
@@ -114,11 +142,13 @@ def _custom_scene(scenario, bond):
 
 
 def random_monolayer(count: int, gas_fraction: float, polydispersity: float, gap: float, *,
-                     seed: int = 0, force_tol: float = 1e-9, max_steps: int = 200_000):
+                     seed: int = 0, force_tol: float = 1e-9, max_steps: int = 200_000,
+                     mixture: tuple | None = None):
     """A random monolayer of ``count`` bubbles between plates ``gap`` apart, periodic in x, y.
 
     Protocol: radii as in :func:`mwsim.scenes.builders.random_packing` (normal, clipped at
-    ±2p, mean 1); the square cell side L from the in-plane area fraction
+    ±2p, mean 1), or the discrete ``mixture=(radii, fractions)``
+    (:func:`mwsim.scenes.builders.mixture_radii`); the square cell side L from the in-plane area fraction
     φ₂ = Σ πR²/L² = ``gas_fraction``; centres uniform in the plane at mid-gap (z = gap/2);
     then harmonic discs (pairwise, in-plane) relaxed by FIRE so that the MW stage starts
     from a state without deep overlaps. The plates ("bottom" z = 0, "top" z = gap) squeeze
@@ -135,8 +165,12 @@ def random_monolayer(count: int, gas_fraction: float, polydispersity: float, gap
         raise InputError(f"gas_fraction must lie in (0, 1), got {gas_fraction!r}")
     p = float(polydispersity)
     rng = np.random.default_rng(seed)
-    R = np.clip(1.0 + p * rng.standard_normal(count), 1 - 2 * p, 1 + 2 * p)
-    R = R / R.mean()
+    if mixture is not None:
+        from mwsim.scenes.builders import mixture_radii
+        R = mixture_radii(count, *mixture)
+    else:
+        R = np.clip(1.0 + p * rng.standard_normal(count), 1 - 2 * p, 1 + 2 * p)
+        R = R / R.mean()
     L = math.sqrt(np.sum(math.pi * R ** 2) / gas_fraction)
     pos = np.column_stack([rng.uniform(0, L, (count, 2)), np.full(count, 0.5 * gap)])
     box = Box(np.array([L, L, 0.0]), np.array([True, True, False]))

@@ -19,6 +19,7 @@ from typing import Any
 from mwsim.errors import InputError
 
 KINDS = ("capillary_train", "monolayer", "periodic", "custom")
+PROTOCOL_KINDS = ("compress", "decompress", "pressure", "jamming")
 LENGTH_UNITS = {"mm": 1e-3, "m": 1.0}
 
 
@@ -30,7 +31,7 @@ class ScenarioError(InputError):
 class Key:
     """One key of a table: type, default, constraint and its documentation."""
 
-    type: str                       # "int" | "float" | "bool" | "str" | "vec3" | "ints" | "floats3"
+    type: str                       # "int" | "float" | "bool" | "str" | "vec3" | "ints" | "floats3" | "floats"
     doc: str
     default: Any = None
     choices: tuple | None = None
@@ -58,6 +59,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                               min=0.0, max=0.5),
         "seed": Key("int", "seed of the radius draw (numpy default_rng)", default=0),
         "file": Key("str", "custom scenes: CSV with header x,y,z,radius, relative to the scenario file"),
+        "radii": Key("floats", "random packings: the radii of a discrete mixture (a length)",
+                     length=True, min=0.0, min_open=True),
+        "fractions": Key("floats", "number fraction of each of radii (default equal)", min=0.0,
+                         min_open=True),
     },
     "capillary": {
         "confinement": Key("float", "W_C / 2R0", min=0.0, min_open=True),
@@ -109,6 +114,17 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "name": Key("str", "wall name, used in outputs as wall:<name>"),
         "point": Key("vec3", "a point of the plane", length=True),
         "normal": Key("vec3", "normal pointing to the side the bubbles are on"),
+    },
+    "protocol": {
+        "kind": Key("str", "protocol across gas fraction (docs/compression.md)",
+                    choices=PROTOCOL_KINDS),
+        "gas_fraction": Key("floats", "[start, stop]: the scene is built at start (in-plane "
+                            "φ₂ for monolayers)", size=(2,), min=0.0, max=1.0, min_open=True,
+                            max_open=True),
+        "step": Key("float", "gas-fraction step; its direction comes from kind", default=0.005,
+                    min=0.0, min_open=True),
+        "pressure": Key("floats", "kind = 'pressure': target osmotic pressures Π (γ/R0)",
+                        min=0.0, min_open=True),
     },
     "units": {
         "length": Key("str", "unit of every length in the file", choices=tuple(LENGTH_UNITS)),
@@ -185,10 +201,10 @@ def write_model_docs(path) -> bool:
 #: tables each kind may use (besides scene, bubbles, model, solver, output, gravity, units)
 COMMON_TABLES = ("scene", "bubbles", "model", "solver", "output", "gravity", "units")
 KIND_TABLES = {
-    "capillary_train": ("capillary",),
-    "monolayer": ("lattice", "packing", "plates"),
-    "periodic": ("lattice", "packing"),
-    "custom": ("box", "walls"),
+    "capillary_train": ("capillary", "protocol"),
+    "monolayer": ("lattice", "packing", "plates", "protocol"),
+    "periodic": ("lattice", "packing", "protocol"),
+    "custom": ("box", "walls", "protocol"),
 }
 
 
@@ -257,6 +273,8 @@ def _coerce(source, table, name, key: Key, value):
     elif t == "str":
         if not isinstance(value, str):
             raise _err(source, table, name, value, "must be a string")
+    elif t == "floats":
+        return _coerce_floats(source, table, name, key, value)
     elif t in ("vec3", "ints", "floats3"):
         size = key.size or (3,)
         if not isinstance(value, list) or len(value) not in size:
@@ -281,6 +299,23 @@ def _coerce(source, table, name, key: Key, value):
     if t in ("int", "float"):
         _check_number(source, table, name, key, value)
     return value
+
+
+def _coerce_floats(source, table, name, key: Key, value):
+    """A non-empty list of finite numbers (of a length in ``key.size`` when given), each
+    within the key's bounds."""
+    if not isinstance(value, list) or not value or (key.size and len(value) not in key.size):
+        n = " or ".join(str(s) for s in key.size) if key.size else "one or more"
+        raise _err(source, table, name, value, f"must be a list of {n} numbers")
+    for v in value:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise _err(source, table, name, value, "must be a list of finite numbers")
+        try:
+            _check_number(source, table, name, key, float(v))
+        except ScenarioError as exc:
+            raise _err(source, table, name, value, "every entry " + str(exc).split(": ")[-1]
+                       ) from None
+    return [float(v) for v in value]
 
 
 def _validate_table(source, table, body, keys):
@@ -334,7 +369,7 @@ def validate(data: dict, source: str = "<scenario>", base_dir: str = ".") -> dic
             raise _err(source, table, None, _MISSING,
                        f"is not used by kind = {kind!r}; tables allowed there: {', '.join(allowed)}")
     for table in SCHEMA:           # fill defaults of absent tables that have defaults
-        if table not in cfg and table in allowed and table not in ("walls", "units"):
+        if table not in cfg and table in allowed and table not in ("walls", "units", "protocol"):
             cfg[table] = _validate_table(source, table, {}, SCHEMA[table])
     _check_kind(source, kind, cfg, data)
     if kind == "custom":
@@ -411,9 +446,11 @@ def _check_kind(source, kind, cfg, raw):
             if len(lat["cells"]) != dims:
                 raise _err(source, "lattice", "cells", lat["cells"], f"must list {dims} integers")
             need = "gas_fraction" if kind == "periodic" else "spacing"
-            _require(source, cfg, "lattice", need, f"for kind = {kind!r} lattices")
+            if "protocol" not in cfg:
+                _require(source, cfg, "lattice", need, f"for kind = {kind!r} lattices")
         else:
-            _require(source, cfg, "packing", "gas_fraction", "for a random packing")
+            if "protocol" not in cfg:
+                _require(source, cfg, "packing", "gas_fraction", "for a random packing")
             _require(source, cfg, "bubbles", "count", "for a random packing")
         if kind == "monolayer":
             _require(source, cfg, "plates", "gap", "for kind = 'monolayer'")
@@ -427,7 +464,76 @@ def _check_kind(source, kind, cfg, raw):
         dup = {n for n in names if names.count(n) > 1}
         if dup:
             raise _err(source, "walls", "name", sorted(dup)[0], "wall names must be unique")
+    _check_mixture(source, kind, cfg)
+    if "protocol" in cfg:
+        _check_protocol(source, kind, cfg)
     _check_model_parameters(source, cfg.get("model", {}))
+
+
+def _check_mixture(source, kind, cfg):
+    """``[bubbles] radii`` (with ``fractions``) only for random packings, not with
+    polydispersity; ``fractions`` one per radius, normalised to sum 1 (default equal)."""
+    b = cfg["bubbles"]
+    if "radii" not in b:
+        if "fractions" in b:
+            raise _err(source, "bubbles", "fractions", b["fractions"],
+                       "needs radii = [r1, r2, ...] (one fraction per radius)")
+        return
+    if kind not in ("periodic", "monolayer") or "type" in cfg.get("lattice", {}):
+        raise _err(source, "bubbles", "radii", b["radii"],
+                   "only random packings ([packing], kind = 'periodic' or 'monolayer') take "
+                   "a mixture of radii")
+    if b.get("polydispersity", 0.0) > 0:
+        raise _err(source, "bubbles", "radii", b["radii"],
+                   "give either radii (a discrete mixture) or polydispersity, not both")
+    fr = b.get("fractions", [1.0] * len(b["radii"]))
+    if len(fr) != len(b["radii"]):
+        raise _err(source, "bubbles", "fractions", fr,
+                   f"must give one fraction per radius ({len(b['radii'])})")
+    b["fractions"] = [v / sum(fr) for v in fr]
+
+
+def _check_protocol(source, kind, cfg):
+    """A ``[protocol]`` needs a periodic scene, builds it at gas_fraction[0] (so ``[lattice]``
+    and ``[packing]`` give no gas fraction, a monolayer lattice no spacing), and a stop on
+    the side of the start that its kind goes to."""
+    pr = cfg["protocol"]
+    where = ("[lattice]" if "type" in cfg.get("lattice", {}) else "[packing]")
+    if kind == "capillary_train":
+        raise _err(source, "protocol", "kind", pr.get("kind", _MISSING),
+                   "needs a periodic box; allowed with [scene] kind = 'periodic', "
+                   "'monolayer' or 'custom' with [box] periodic along x, y and z")
+    if kind == "custom":
+        L = cfg.get("box", {}).get("periodic", [0.0, 0.0, 0.0])
+        if not all(v > 0 for v in L):
+            raise _err(source, "protocol", "kind", pr.get("kind", _MISSING),
+                       f"needs a periodic box: [box] periodic = {L!r} must be > 0 along x, y "
+                       f"and z (or use kind = 'periodic' or 'monolayer')")
+    for table, key in (("lattice", "gas_fraction"), ("packing", "gas_fraction"),
+                       ("lattice", "spacing")):
+        if key in cfg.get(table, {}):
+            raise _err(source, table, key, cfg[table][key],
+                       f"must be absent with [protocol]: the scene is built at [protocol] "
+                       f"gas_fraction[0]")
+    if "kind" not in pr:
+        raise _err(source, "protocol", "kind", _MISSING,
+                   f"is required; allowed: {', '.join(PROTOCOL_KINDS)}")
+    if "gas_fraction" not in pr:
+        raise _err(source, "protocol", "gas_fraction", _MISSING,
+                   f"is required: [start, stop] (the scene is built at start; "
+                   f"{where} gives no gas_fraction then)")
+    start, stop = pr["gas_fraction"]
+    direction = {"compress": 1, "decompress": -1, "jamming": -1}.get(pr["kind"])
+    if direction is not None and direction * (stop - start) <= 0:
+        side = "above" if direction > 0 else "below"
+        raise _err(source, "protocol", "gas_fraction", pr["gas_fraction"],
+                   f"kind = {pr['kind']!r} needs stop {side} start")
+    if pr["kind"] == "pressure" and "pressure" not in pr:
+        raise _err(source, "protocol", "pressure", _MISSING,
+                   "is required for kind = 'pressure': a list of target pressures (γ/R0)")
+    if pr["kind"] != "pressure" and "pressure" in pr:
+        raise _err(source, "protocol", "pressure", pr["pressure"],
+                   "is only used by kind = 'pressure'")
 
 
 def _check_model_parameters(source, model):
