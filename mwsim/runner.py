@@ -66,9 +66,13 @@ class RunOutcome:
     frames: int = 0
     warnings: list = field(default_factory=list)
     law: object | None = None
+    protocol: object | None = None      # a scenario's [protocol]: mwsim.protocols.ProtocolResult
 
     @property
     def ok(self) -> bool:
+        if self.protocol is not None:
+            from mwsim.protocols.run import ended_cleanly
+            return self.error is None and ended_cleanly(self.protocol)
         return self.error is None and self.result is not None and self.result.converged
 
 
@@ -227,6 +231,10 @@ def run_scenario(scenario: Scenario, *, trajectory: str | None = None, every: in
 
 def _run_locked(scenario, path, lock, *, every, resume, progress, model, max_steps):
     """:func:`run_scenario` once ``path`` is checked and ``lock`` (its TrajectoryLock) held."""
+    if "protocol" in scenario.config:           # a walk across gas fraction: mwsim.protocols
+        from mwsim.protocols.run import run_protocol
+        return run_protocol(scenario, path, lock, every=every, resume=resume,
+                            progress=progress, model=model, max_steps=max_steps)
     from mwsim.engine.lbfgs import LbfgsState
     from mwsim.engine.relax import ForceField, relax
     from mwsim.io.h5md import (TrajectoryWriteError, TrajectoryWriter, last_restart_frame,
@@ -388,7 +396,17 @@ def _per_side(table, radii):
 
 
 def outcome_json(outcome: RunOutcome) -> dict:
-    """The ``mwsim run --json`` object (see the module docstring); never holds NaN."""
+    """The ``mwsim run --json`` object (see the module docstring); never holds NaN. A
+    protocol adds its states and where it stopped (mwsim.protocols.run.protocol_json)."""
+    out = _result_json(outcome)
+    if outcome.protocol is not None:
+        from mwsim.protocols.run import protocol_json
+        out.update(protocol_json(outcome.protocol))
+    return out
+
+
+def _result_json(outcome: RunOutcome) -> dict:
+    """outcome_json without a protocol's keys."""
     res = outcome.result
     sc = outcome.scenario
     scale = sc.R0
@@ -464,6 +482,9 @@ def summary_text(outcome: RunOutcome) -> str:
         p = scene_pressure(outcome.scene, _ContactView(res.contacts), res.contacts.force)
         if p is not None:
             lines.append(f"pressure   {p:.6g} γ/R0")
+    if outcome.protocol is not None:
+        lines.append(f"protocol   {len(outcome.protocol.states)} states; "
+                     f"{outcome.protocol.stopped.message}")
     for w in outcome.warnings:
         lines.append(f"warning    {w}")
     if outcome.trajectory:

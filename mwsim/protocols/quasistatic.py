@@ -103,10 +103,12 @@ def _not_converged(res, phi, last) -> Stopped:
 
 
 def walk(scene, law, targets, options: RelaxOptions, *, kind: str, previous=None,
-         observer=None, result: ProtocolResult | None = None) -> ProtocolResult:
+         observer=None, result: ProtocolResult | None = None,
+         stop: float | None = None) -> ProtocolResult:
     """Relax ``scene`` mapped to each gas fraction of ``targets`` in turn (module
     docstring), warm-started from ``previous`` (a RelaxResult) for the first one.
-    ``observer(state)`` is called after each state; ``result`` is extended if given."""
+    ``observer(state)`` is called after each state; ``result`` is extended if given;
+    ``stop``: the protocol's stop value (default the last of ``targets``)."""
     out = result if result is not None else ProtocolResult(kind, law.name)
     current = scene
     for phi in targets:
@@ -125,9 +127,10 @@ def walk(scene, law, targets, options: RelaxOptions, *, kind: str, previous=None
             observer(state)
         previous, current = res, res.scene
     last = out.last
-    out.stopped = Stopped("end", float(targets[-1]), None, (),
+    stop = float(targets[-1] if stop is None else stop)
+    out.stopped = Stopped("end", stop, None, (),
                           None if last is None else last.validity["margin"],
-                          f"reached the stop value gas fraction {float(targets[-1]):.6g}")
+                          f"reached the stop value gas fraction {stop:.6g}")
     return out
 
 

@@ -1,0 +1,177 @@
+r"""``mwsim run`` of a scenario with a ``[protocol]`` table (called from mwsim.runner).
+
+One H5MD frame per state (``[output] every`` counts states, default 1 here; ``--every``
+overrides it): the state's relaxed positions, its box (a time-dependent box, one (3,3)
+matrix per frame), its loaded contacts and the observables energy, residual, pressure and
+max_force; ``step`` is the state's index in the protocol. ``--resume`` continues after the
+last complete frame: its positions, box and contact forces (the warm start) are those of
+that state; the states of the frames before are evaluated again from their frames (at
+equilibrium already: ``iterations`` counts that evaluation), so that ``states`` lists the
+whole protocol. The ``--json`` object gains ``"states"`` (each with
+:data:`mwsim.protocols.state.STATE_KEYS`), ``"stopped"`` and, for the jamming kind,
+``"jamming"``; ``bubbles`` hold the last state. The run is ``ok`` (exit 0) when it has
+states and ended at its stop value or where the law has no solution.
+"""
+
+from __future__ import annotations
+
+import time
+import tomllib
+from dataclasses import replace
+from types import SimpleNamespace
+
+import numpy as np
+
+from mwsim.errors import InputError
+from mwsim.geometry import Box
+from mwsim.protocols.quasistatic import gas_fraction_steps, protocol_options, relax_warm, walk
+from mwsim.protocols.result import ProtocolResult
+from mwsim.protocols.state import observe
+from mwsim.scenes.schema import ScenarioError
+
+#: ``stopped.reason`` values of a protocol that ended as it should (exit status 0)
+CLEAN_ENDS = ("end", "no_solution", "pressure_reached", "jammed")
+
+
+def ended_cleanly(protocol: ProtocolResult) -> bool:
+    """Whether a protocol reached states and ended at its stop or at the law's limit."""
+    return bool(protocol.states) and protocol.stopped is not None \
+        and protocol.stopped.reason in CLEAN_ENDS
+
+
+def protocol_json(protocol: ProtocolResult) -> dict:
+    """The keys a protocol adds to ``mwsim run --json``: states, stopped (and jamming)."""
+    out = protocol.to_dict()
+    return {k: out[k] for k in ("states", "stopped", "jamming") if k in out}
+
+
+def _state_every(scenario, every) -> int:
+    """States per frame: ``--every``, else ``[output] every`` as written, else 1."""
+    if every:
+        return int(every)
+    written = tomllib.loads(scenario.text).get("output", {}) if scenario.text else {}
+    return int(written.get("every", 1))
+
+
+def _frame(index, state, law):
+    """The H5MD frame of state ``index``: positions, box matrix, contacts, observables."""
+    from mwsim.io.h5md import Frame
+    from mwsim.runner import frame_contacts
+
+    res, scene = state.result, state.scene
+    return Frame(step=int(index), positions=res.positions.copy(),
+                 contacts=frame_contacts(res.contacts),
+                 observables={"energy": float(res.energy), "residual": float(res.residual),
+                              "pressure": state.pressure, "max_force": state.max_force},
+                 box=np.diag(np.where(scene.box.periodic, scene.box.lengths, 0.0)))
+
+
+def _frame_scene(scene, frame):
+    """``scene`` with the positions and box of a trajectory frame, and the frame's
+    contacts in the form :func:`relax_warm` warm-starts from."""
+    lengths = np.diag(np.asarray(frame.box, float))
+    at = replace(scene, positions=np.array(frame.positions),
+                 box=Box(np.where(scene.box.periodic, lengths, 0.0), scene.box.periodic))
+    c = frame.contacts
+    previous = SimpleNamespace(contacts=SimpleNamespace(a=c["a"], b=c["b"], wall=c["wall"],
+                                                        shift=c["shift"], force=c["force"]))
+    return at, previous
+
+
+def _resumed(path, scenario, scene, law, options, lock, kind):
+    """(writer after the complete frames, ProtocolResult of their states, the next state
+    index, the last scene, its warm start) of ``--resume``."""
+    from mwsim.io.h5md import read_frame, read_static, truncate_copy
+
+    static = read_static(path)
+    if static["scenario"].strip() != scenario.text.strip():
+        raise InputError(f"--resume: {path} was written by a different scenario; "
+                         f"run it with the scenario stored in the file")
+    if static["frames"] == 0:
+        raise InputError(f"--resume: {path} holds no complete state to resume from")
+    out = ProtocolResult(kind, law.name)
+    at, previous, index = scene, None, -1
+    for i in range(static["frames"]):
+        frame = read_frame(path, i)
+        at, previous = _frame_scene(scene, frame)
+        res = relax_warm(at, law, options, previous)
+        out.states.append(observe(res, res.scene, options.force_tol))
+        index = int(frame.step)
+    writer = truncate_copy(path, static["frames"], lock=lock)
+    return writer, out, index + 1, at, previous
+
+
+def run_protocol(scenario, path, lock, *, every=None, resume=False, progress=False,
+                 model=None, max_steps=None):
+    """Run the scenario's ``[protocol]`` (module docstring); returns a
+    :class:`mwsim.runner.RunOutcome` with ``protocol`` set."""
+    from mwsim.io.h5md import TrajectoryWriter
+    from mwsim.progress import Progress
+    from mwsim.scenes.scenario import build_scene, scenario_law
+
+    cfg = scenario.config
+    pr, solver = cfg["protocol"], cfg["solver"]
+    t0 = time.perf_counter()
+    try:
+        scene = build_scene(scenario)
+    except InputError as exc:
+        if isinstance(exc, ScenarioError):
+            raise
+        raise ScenarioError(f"{scenario.source}: {exc}") from None
+    law = scenario_law(scenario, model).for_scene(scene)
+    if pr["kind"] not in ("compress", "decompress"):
+        from mwsim.protocols.targets import run_target_protocol
+        return run_target_protocol(scenario, scene, law, path, lock, t0=t0,
+                                   every=_state_every(scenario, every), progress=progress,
+                                   max_steps=max_steps)
+    targets = gas_fraction_steps(pr["kind"], pr["gas_fraction"], pr["step"])
+    options = protocol_options(method=solver["method"], force_tol=solver["force_tol"],
+                               max_steps=int(max_steps or solver["max_steps"]))
+    per_frame = _state_every(scenario, every)
+    notes = [lock.note] if lock is not None and lock.note else []
+    writer, start, previous, first = None, scene, None, 0
+    result = ProtocolResult(pr["kind"], law.name)
+    if resume:
+        writer, result, first, start, previous = _resumed(path, scenario, scene, law,
+                                                          options, lock, pr["kind"])
+    elif path:
+        walls = scene.walls
+        wtuple = ((), np.zeros((0, 3)), np.zeros((0, 3))) if walls is None or not len(walls) \
+            else (list(walls.names), walls.points, walls.normals)
+        writer = TrajectoryWriter(path, scene.radii,
+                                  np.where(scene.box.periodic, scene.box.lengths, 0.0), wtuple,
+                                  scenario.text, {"model": law.name, "kind": scenario.kind,
+                                                  "protocol": pr["kind"],
+                                                  "length_unit": scenario.unit_name,
+                                                  "R0_in_length_unit": scenario.R0}, lock=lock)
+    bar = Progress(progress, total=len(targets), unit="state", leave=False)
+    count = [first]
+
+    def observer(state):
+        i = count[0]
+        if writer is not None and (i % per_frame == 0):
+            writer.append(_frame(i, state, law))
+        bar.update_to(i + 1, f"φ {state.gas_fraction:.4f}  Π {state.pressure:.4g}")
+        count[0] += 1
+
+    try:
+        walk(start, law, targets[first:], options, kind=pr["kind"], previous=previous,
+             observer=observer, result=result, stop=targets[-1])
+    finally:
+        bar.close()
+        frames = writer.frames if writer is not None else 0
+        if writer is not None:
+            writer.close()
+    return protocol_outcome(scenario, scene, law, result, t0, path, frames, notes)
+
+
+def protocol_outcome(scenario, scene, law, result, t0, path, frames, notes):
+    """The RunOutcome of a protocol: the last state's result and scene (or the start scene
+    and the stop message as the error when no state was reached)."""
+    from mwsim.runner import RunOutcome
+
+    last = result.last
+    return RunOutcome(scenario, scene if last is None else last.scene, law.name,
+                      None if last is None else last.result, time.perf_counter() - t0,
+                      None if last is not None else result.stopped.message, path, frames,
+                      notes, law, protocol=result)
