@@ -2,7 +2,9 @@
 
 ``compress(scene, model, gas_fraction=(start, stop), step=...)`` and ``decompress`` walk
 a periodic packing (3D, or a monolayer between plates) across gas fraction, one relaxed
-:class:`State` per step (:mod:`mwsim.protocols.quasistatic`); the result's ``states``
+:class:`State` per step (:mod:`mwsim.protocols.quasistatic`); ``at_pressure`` finds the
+packing at target osmotic pressures and ``jamming`` its jamming point
+(:mod:`mwsim.protocols.targets`); the result's ``states``
 hold the observables of each (:mod:`mwsim.protocols.state`) and ``stopped`` says where
 and why the protocol ended (:mod:`mwsim.protocols.result`). docs/compression.md.
 """
@@ -11,6 +13,7 @@ from mwsim.protocols.packing import gas_fraction, gas_fraction_3d, rescaled
 from mwsim.protocols.quasistatic import compress, decompress
 from mwsim.protocols.result import ProtocolResult, Stopped
 from mwsim.protocols.state import STATE_KEYS, State, observe
+from mwsim.protocols.targets import at_pressure, jamming
 
-__all__ = ["compress", "decompress", "gas_fraction", "gas_fraction_3d", "rescaled",
+__all__ = ["compress", "decompress", "at_pressure", "jamming", "gas_fraction", "gas_fraction_3d", "rescaled",
            "ProtocolResult", "Stopped", "State", "STATE_KEYS", "observe"]

@@ -10,7 +10,8 @@ equilibrium already: ``iterations`` counts that evaluation), so that ``states`` 
 whole protocol. The ``--json`` object gains ``"states"`` (each with
 :data:`mwsim.protocols.state.STATE_KEYS`), ``"stopped"`` and, for the jamming kind,
 ``"jamming"``; ``bubbles`` hold the last state. The run is ``ok`` (exit 0) when it has
-states and ended at its stop value or where the law has no solution.
+states and ended at its stop value or where the law has no solution (the jamming kind:
+when it found φ_J). The "pressure" and "jamming" kinds do not resume (they start again).
 """
 
 from __future__ import annotations
@@ -35,6 +36,8 @@ CLEAN_ENDS = ("end", "no_solution", "pressure_reached", "jammed")
 
 def ended_cleanly(protocol: ProtocolResult) -> bool:
     """Whether a protocol reached states and ended at its stop or at the law's limit."""
+    if protocol.kind == "jamming" and (protocol.jamming or {}).get("gas_fraction") is None:
+        return False
     return bool(protocol.states) and protocol.stopped is not None \
         and protocol.stopped.reason in CLEAN_ENDS
 
@@ -119,12 +122,12 @@ def run_protocol(scenario, path, lock, *, every=None, resume=False, progress=Fal
             raise
         raise ScenarioError(f"{scenario.source}: {exc}") from None
     law = scenario_law(scenario, model).for_scene(scene)
-    if pr["kind"] not in ("compress", "decompress"):
-        from mwsim.protocols.targets import run_target_protocol
-        return run_target_protocol(scenario, scene, law, path, lock, t0=t0,
-                                   every=_state_every(scenario, every), progress=progress,
-                                   max_steps=max_steps)
-    targets = gas_fraction_steps(pr["kind"], pr["gas_fraction"], pr["step"])
+    targeted = pr["kind"] not in ("compress", "decompress")
+    if resume and targeted:
+        raise InputError(f"--resume: a [protocol] kind = {pr['kind']!r} run starts again "
+                         f"(only compress and decompress resume): run it without --resume")
+    targets = (gas_fraction_steps(pr["kind"], pr["gas_fraction"], pr["step"])
+               if not targeted else None)
     options = protocol_options(method=solver["method"], force_tol=solver["force_tol"],
                                max_steps=int(max_steps or solver["max_steps"]))
     per_frame = _state_every(scenario, every)
@@ -144,7 +147,8 @@ def run_protocol(scenario, path, lock, *, every=None, resume=False, progress=Fal
                                                   "protocol": pr["kind"],
                                                   "length_unit": scenario.unit_name,
                                                   "R0_in_length_unit": scenario.R0}, lock=lock)
-    bar = Progress(progress, total=len(targets), unit="state", leave=False)
+    bar = Progress(progress, total=None if targeted else len(targets), unit="state",
+                   leave=False)
     count = [first]
 
     def observer(state):
@@ -155,14 +159,28 @@ def run_protocol(scenario, path, lock, *, every=None, resume=False, progress=Fal
         count[0] += 1
 
     try:
-        walk(start, law, targets[first:], options, kind=pr["kind"], previous=previous,
-             observer=observer, result=result, stop=targets[-1])
+        if targeted:
+            result = _targeted(pr, scene, law, options, observer)
+        else:
+            walk(start, law, targets[first:], options, kind=pr["kind"], previous=previous,
+                 observer=observer, result=result, stop=targets[-1])
     finally:
         bar.close()
         frames = writer.frames if writer is not None else 0
         if writer is not None:
             writer.close()
     return protocol_outcome(scenario, scene, law, result, t0, path, frames, notes)
+
+
+def _targeted(pr, scene, law, options, observer):
+    """The ProtocolResult of a "pressure" or "jamming" [protocol] (mwsim.protocols.targets)."""
+    from mwsim.protocols.targets import at_pressure, jamming
+
+    if pr["kind"] == "pressure":
+        return at_pressure(scene, law, pr["pressure"], pr["gas_fraction"], pr["step"],
+                           options=options, observer=observer)
+    return jamming(scene, law, pr["gas_fraction"], pr["step"], options=options,
+                   observer=observer)
 
 
 def protocol_outcome(scenario, scene, law, result, t0, path, frames, notes):

@@ -145,7 +145,7 @@ def observe(result, scene, force_tol: float) -> State:
     threshold = RATTLER_FORCE_FACTOR * force_tol
     rattler = rattlers(table, n, threshold, d if scene.bond > 0 else d + 1)
     pressure = (-0.5 * (sigma[0, 0] + sigma[1, 1]) if mono
-                else -float(np.trace(sigma)) / 3.0)
+                else -float(np.trace(sigma)) / 3.0) + 0.0          # no −0.0 without contacts
     energy = float(result.energy)
     return State(
         gas_fraction=gas_fraction(scene), pressure=float(pressure),

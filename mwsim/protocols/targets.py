@@ -1,0 +1,245 @@
+r"""Protocols toward a target: a packing at a given osmotic pressure, the jamming point.
+
+* ``at_pressure`` (kind "pressure"): for each target Π* in turn the box adjusts, as
+  LAMMPS's ``fix box/relax`` does: from the last state the gas fraction steps toward Π*
+  (compressing while Π < Π*, decompressing while Π > Π*) until Π brackets Π*, then
+  Brent's method on φ ↦ Π(φ) − Π* (each evaluation an affine map of the last relaxed
+  state and its relaxation, warm-started) to |Π − Π*| ≤ PRESSURE_RTOL Π*. One state per
+  target, the relaxed packing at the φ found.
+* ``jamming`` (kind "jamming"): decompression by ``step`` from the start until the
+  pressure vanishes (Π ≤ JAMMED_PRESSURE), then bisection between the last jammed and
+  the first unjammed gas fraction down to a width JAMMING_WIDTH, each trial relaxed from
+  the last jammed state: φ_J is the middle of the final bracket and its uncertainty half
+  its width (the protocol of O'Hern, Silbert, Liu and Nagel, PRE 68, 011306 (2003),
+  whose φ_J depends on how the packing was made: a random start quenched by energy
+  minimisation, as :func:`mwsim.scenes.builders.random_packing` does). Every relaxed
+  state, of the steps and of the bisection, is kept.
+
+Pressures γ/R0; gas fractions as in :mod:`mwsim.protocols.packing` (φ₂ for monolayers).
+"""
+
+from __future__ import annotations
+
+import math
+
+from scipy.optimize import brentq
+
+from mwsim.errors import ContactGeometryError, InputError, ModelValidityError
+from mwsim.models import get_law
+from mwsim.protocols.packing import check_protocol_scene, rescaled
+from mwsim.protocols.packing import gas_fraction as packing_fraction
+from mwsim.protocols.quasistatic import (_no_solution, _not_converged, protocol_options,
+                                         relax_warm)
+from mwsim.protocols.result import ProtocolResult, Stopped
+from mwsim.protocols.state import observe
+
+#: relative tolerance on the pressure of a "pressure" state
+PRESSURE_RTOL = 1e-6
+#: a packing is jammed while its pressure exceeds this (γ/R0)
+JAMMED_PRESSURE = 1e-7
+#: the jamming bisection stops at this bracket width in gas fraction
+JAMMING_WIDTH = 2e-4
+
+
+class _Stop(Exception):
+    """A protocol ends (carries its Stopped)."""
+
+    def __init__(self, stopped: Stopped):
+        super().__init__(stopped.message)
+        self.stopped = stopped
+
+
+class _Walker:
+    """Relaxes the last accepted state mapped to a gas fraction; raises _Stop where the
+    law has no solution or the relaxation does not converge."""
+
+    def __init__(self, scene, law, options, out: ProtocolResult, observer=None):
+        self.law, self.options, self.out, self.observer = law, options, out, observer
+        self.scene, self.previous = scene, None
+
+    def trial(self, phi):
+        """The State at gas fraction ``phi`` from the last accepted state (not accepted)."""
+        try:
+            res = relax_warm(rescaled(self.scene, phi), self.law, self.options, self.previous)
+        except (ModelValidityError, ContactGeometryError) as exc:
+            raise _Stop(_no_solution(exc, float(phi), self.out.last, self.law)) from None
+        if not res.converged:
+            raise _Stop(_not_converged(res, float(phi), self.out.last))
+        return observe(res, res.scene, self.options.force_tol)
+
+    def accept(self, state, keep: bool = True):
+        """Continue from ``state``; record it among the protocol's states when ``keep``."""
+        self.scene, self.previous = state.scene, state.result
+        if keep:
+            self.out.states.append(state)
+            if self.observer is not None:
+                self.observer(state)
+
+
+def _check_interval(kind, gas_fraction, step):
+    try:
+        lo, hi = sorted(float(v) for v in gas_fraction)
+    except (TypeError, ValueError):
+        raise InputError(f"{kind}: gas_fraction must be [start, stop], got "
+                         f"{gas_fraction!r}") from None
+    if not (0 < lo and hi < 1):
+        raise InputError(f"{kind}: gas_fraction = {list(gas_fraction)} must lie in (0, 1)")
+    step = float(step)
+    if not (math.isfinite(step) and step > 0):
+        raise InputError(f"{kind}: step = {step!r} must be > 0")
+    return lo, hi, step
+
+
+def _toward(walker, state, target, lo, hi, step):
+    """Step from ``state`` toward pressure ``target`` until Π brackets it: returns the two
+    bracketing states (None when the interval [lo, hi] ends first)."""
+    sign = 1.0 if state.pressure < target else -1.0
+    while True:
+        phi = min(hi, max(lo, state.gas_fraction + sign * step))
+        if phi == state.gas_fraction:
+            return None
+        nxt = walker.trial(phi)
+        walker.accept(nxt, keep=False)
+        if (nxt.pressure - target) * sign >= 0:
+            return state, nxt
+        state = nxt
+
+
+def at_pressure(scene, model="morse-witten", pressure=(0.1,), gas_fraction=(0.7, 0.9),
+                step=0.01, *, options=None, observer=None) -> ProtocolResult:
+    """The packing at each target osmotic pressure of ``pressure`` (γ/R0, > 0) in turn
+    (module docstring), searched within ``gas_fraction`` = [start, stop] from the state
+    at start; ``step`` the stride of the bracketing. Returns a ProtocolResult (kind
+    "pressure"), one state per target reached; ``stopped.reason`` "pressure_reached" when
+    every target was reached."""
+    check_protocol_scene(scene)
+    lo, hi, step = _check_interval("pressure", gas_fraction, step)
+    targets = [float(p) for p in pressure]
+    if not targets or any(not (math.isfinite(p) and p > 0) for p in targets):
+        raise InputError(f"pressure: targets = {targets} must be > 0 (γ/R0)")
+    law = get_law(model).for_scene(scene)
+    opts = protocol_options(options)
+    out = ProtocolResult("pressure", law.name)
+    walker = _Walker(scene, law, opts, out, observer)
+    try:
+        state = walker.trial(float(gas_fraction[0]))
+        walker.accept(state, keep=False)
+        for target in targets:
+            state = _reach_pressure(walker, state, target, lo, hi, step)
+            if state is None:
+                out.stopped = Stopped("end", packing_fraction(walker.scene), None,
+                                      (), out.last and out.last.validity["margin"],
+                                      f"pressure {target:g} γ/R0 lies outside the gas "
+                                      f"fractions [{lo:g}, {hi:g}]")
+                return out
+            walker.accept(state)
+    except _Stop as stop:
+        out.stopped = stop.stopped
+        return out
+    out.stopped = Stopped("pressure_reached", out.last.gas_fraction, None, (),
+                          out.last.validity["margin"],
+                          f"reached every target pressure ({len(targets)})")
+    return out
+
+
+def _reach_pressure(walker, state, target, lo, hi, step):
+    """The State at pressure ``target`` from ``state`` (None: outside [lo, hi])."""
+    if abs(state.pressure - target) <= PRESSURE_RTOL * target:
+        return state
+    bracket = _toward(walker, state, target, lo, hi, step)
+    if bracket is None:
+        return None
+    a, b = bracket
+    if abs(b.pressure - target) <= PRESSURE_RTOL * target:
+        return b
+    seen = []
+
+    def excess(phi):
+        s = walker.trial(phi)
+        seen.append(s)
+        if abs(s.pressure - target) <= PRESSURE_RTOL * target:
+            raise _Found
+        return s.pressure - target
+
+    try:
+        brentq(excess, a.gas_fraction, b.gas_fraction, xtol=1e-14, rtol=1e-13)
+    except _Found:
+        pass
+    return min(seen, key=lambda s: abs(s.pressure - target))
+
+
+class _Found(Exception):
+    """Brent's method reached a pressure within PRESSURE_RTOL: stop there."""
+
+
+def jamming(scene, model="harmonic", gas_fraction=(0.70, 0.55), step=0.01, *,
+            options=None, observer=None, width=JAMMING_WIDTH) -> ProtocolResult:
+    """The jamming point of ``scene`` by decompression from ``gas_fraction[0]`` toward
+    ``gas_fraction[1]`` (module docstring). ``result.jamming`` = {"gas_fraction": φ_J,
+    "uncertainty": half the final bracket}; both None when the packing is still jammed
+    at the stop value (``stopped.reason`` "end") or was not jammed at the start."""
+    check_protocol_scene(scene)
+    start, stop = (float(v) for v in gas_fraction)
+    _check_interval("jamming", gas_fraction, step)
+    if not stop < start:
+        raise InputError(f"jamming: gas_fraction = [{start}, {stop}]: the stop must be "
+                         f"below the start (a decompression)")
+    law = get_law(model).for_scene(scene)
+    opts = protocol_options(options)
+    out = ProtocolResult("jamming", law.name)
+    out.jamming = {"gas_fraction": None, "uncertainty": None}
+    walker = _Walker(scene, law, opts, out, observer)
+    try:
+        hi = _decompress_to_unjamming(walker, start, stop, step)
+        if hi is None:
+            return out
+        jammed, lo = hi
+        while jammed.gas_fraction - lo > width:
+            mid = 0.5 * (jammed.gas_fraction + lo)
+            s = walker.trial(mid)
+            if s.pressure > JAMMED_PRESSURE:
+                walker.accept(s)
+                jammed = s
+            else:
+                out.states.append(s)
+                if observer is not None:
+                    observer(s)
+                lo = mid
+    except _Stop as stopped:
+        out.stopped = stopped.stopped
+        return out
+    phi_j = 0.5 * (jammed.gas_fraction + lo)
+    out.jamming = {"gas_fraction": phi_j, "uncertainty": 0.5 * (jammed.gas_fraction - lo)}
+    out.stopped = Stopped("jammed", phi_j, None, (), jammed.validity["margin"],
+                          f"jamming point φ_J = {phi_j:.5f} ± "
+                          f"{out.jamming['uncertainty']:.1e} (Π ≤ {JAMMED_PRESSURE:g} γ/R0 "
+                          f"below it)")
+    return out
+
+
+def _decompress_to_unjamming(walker, start, stop, step):
+    """Decompress from ``start`` by ``step``: (the last jammed state, the first unjammed
+    gas fraction), or None with ``stopped`` set (not jammed at start, or still at stop)."""
+    out = walker.out
+    state = walker.trial(start)
+    walker.accept(state)
+    if state.pressure <= JAMMED_PRESSURE:
+        out.stopped = Stopped("end", start, None, (), state.validity["margin"],
+                              f"not jammed at the start gas fraction {start:g} (Π = "
+                              f"{state.pressure:.3g} γ/R0): start from a denser packing")
+        return None
+    phi = start
+    while phi > stop:
+        phi = max(stop, phi - step)
+        s = walker.trial(phi)
+        if s.pressure <= JAMMED_PRESSURE:
+            out.states.append(s)
+            if walker.observer is not None:
+                walker.observer(s)
+            return state, phi
+        walker.accept(s)
+        state = s
+    out.stopped = Stopped("end", stop, None, (), state.validity["margin"],
+                          f"still jammed at the stop gas fraction {stop:g} (Π = "
+                          f"{state.pressure:.3g} γ/R0)")
+    return None
