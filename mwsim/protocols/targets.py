@@ -3,8 +3,8 @@ r"""Protocols toward a target: a packing at a given osmotic pressure, the jammin
 * ``at_pressure`` (kind "pressure"): for each target Π* in turn the box adjusts, as
   LAMMPS's ``fix box/relax`` does: from the last state the gas fraction steps toward Π*
   (compressing while Π < Π*, decompressing while Π > Π*) until Π brackets Π*, then
-  Brent's method on φ ↦ Π(φ) − Π* (each evaluation an affine map of the last relaxed
-  state and its relaxation, warm-started) to |Π − Π*| ≤ PRESSURE_RTOL Π*. One state per
+  regula falsi (Illinois) on φ ↦ Π(φ) − Π* (each trial an affine map of the last
+  relaxed state and its relaxation, warm-started) to |Π − Π*| ≤ PRESSURE_RTOL Π*. One state per
   target, the relaxed packing at the φ found.
 * ``jamming`` (kind "jamming"): decompression by ``step`` from the start until the
   pressure vanishes (Π ≤ JAMMED_PRESSURE), then bisection between the last jammed and
@@ -21,8 +21,6 @@ Pressures γ/R0; gas fractions as in :mod:`mwsim.protocols.packing` (φ₂ for m
 from __future__ import annotations
 
 import math
-
-from scipy.optimize import brentq
 
 from mwsim.errors import ContactGeometryError, InputError, ModelValidityError
 from mwsim.models import get_law
@@ -150,26 +148,37 @@ def _reach_pressure(walker, state, target, lo, hi, step):
     if bracket is None:
         return None
     a, b = bracket
-    if abs(b.pressure - target) <= PRESSURE_RTOL * target:
-        return b
-    seen = []
+    return _illinois(walker, a, b, target)
 
-    def excess(phi):
+
+#: most trials of the pressure search between two bracketing states
+MAX_PRESSURE_TRIALS = 60
+
+
+def _illinois(walker, a, b, target):
+    """The State with |Π − target| ≤ PRESSURE_RTOL target between the bracketing states
+    ``a`` and ``b`` (regula falsi with the Illinois modification, bisection where the
+    secant leaves the bracket; the last state found when the trials run out)."""
+    fa, fb = a.pressure - target, b.pressure - target
+    best = min((a, b), key=lambda st: abs(st.pressure - target))
+    for _ in range(MAX_PRESSURE_TRIALS):
+        if abs(best.pressure - target) <= PRESSURE_RTOL * target:
+            break
+        pa, pb = a.gas_fraction, b.gas_fraction
+        phi = pb - fb * (pb - pa) / (fb - fa) if fb != fa else 0.5 * (pa + pb)
+        if not min(pa, pb) < phi < max(pa, pb):
+            phi = 0.5 * (pa + pb)
         s = walker.trial(phi)
-        seen.append(s)
-        if abs(s.pressure - target) <= PRESSURE_RTOL * target:
-            raise _Found
-        return s.pressure - target
-
-    try:
-        brentq(excess, a.gas_fraction, b.gas_fraction, xtol=1e-14, rtol=1e-13)
-    except _Found:
-        pass
-    return min(seen, key=lambda s: abs(s.pressure - target))
-
-
-class _Found(Exception):
-    """Brent's method reached a pressure within PRESSURE_RTOL: stop there."""
+        fs = s.pressure - target
+        if abs(fs) < abs(best.pressure - target):
+            best = s
+        if (fs > 0) == (fb > 0):
+            b, fb = s, fs
+            fa *= 0.5
+        else:
+            a, fa = b, fb
+            b, fb = s, fs
+    return best
 
 
 def jamming(scene, model="harmonic", gas_fraction=(0.70, 0.55), step=0.01, *,
