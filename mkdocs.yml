@@ -51,6 +51,7 @@ nav:
   - Getting started: getting-started.md
   - User guide:
       - Scenario files: scenarios.md
+      - "Compression: foams across gas fraction": compression.md
       - Runs and trajectories: trajectories.md
       - Models and their parameters: models.md
       - Views and figures: views.md
@@ -79,6 +80,7 @@ nav:
       - mwsim.geometry: api/geometry.md
       - mwsim.theory: api/theory.md
       - mwsim.scenes: api/scenes.md
+      - mwsim.protocols: api/protocols.md
       - mwsim.io: api/io.md
       - mwsim.views: api/views.md
       - mwsim.analysis: api/analysis.md
