@@ -90,7 +90,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "output": {
         "trajectory": Key("str", "H5MD trajectory file; a relative path resolves against the current directory"),
-        "every": Key("int", "frame interval (outer iterations)", default=10, min=1),
+        "every": Key("int", "frame interval (outer iterations; with [protocol]: states, 1 "
+                     "unless given)", default=10, min=1),
     },
     "lattice": {
         "type": Key("str", "lattice", choices=("sc", "bcc", "fcc", "square", "hexagonal")),
