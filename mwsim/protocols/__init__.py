@@ -15,5 +15,6 @@ from mwsim.protocols.result import ProtocolResult, Stopped
 from mwsim.protocols.state import STATE_KEYS, State, observe
 from mwsim.protocols.targets import at_pressure, jamming
 
-__all__ = ["compress", "decompress", "at_pressure", "jamming", "gas_fraction", "gas_fraction_3d", "rescaled",
-           "ProtocolResult", "Stopped", "State", "STATE_KEYS", "observe"]
+__all__ = ["compress", "decompress", "at_pressure", "jamming", "gas_fraction",
+           "gas_fraction_3d", "rescaled", "ProtocolResult", "Stopped", "State", "STATE_KEYS",
+           "observe"]

@@ -5,7 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 #: ``Stopped.reason`` values
-STOP_REASONS = ("end", "no_solution", "not_converged", "pressure_reached", "jammed")
+STOP_REASONS = ("end", "no_solution", "not_converged", "pressure_reached", "jammed",
+                "outside_interval")
 
 
 @dataclass
@@ -15,7 +16,8 @@ class Stopped:
     ``reason``: "end" (the stop value was reached), "no_solution" (the law has no
     solution at the next gas fraction: ModelValidityError or ContactGeometryError),
     "not_converged" (the relaxation ran out of steps), "pressure_reached" / "jammed"
-    (the pressure and jamming protocols' own ends); ``gas_fraction``: the gas fraction
+    (the pressure and jamming protocols' own ends), "outside_interval" (a target pressure
+    beyond the protocol's gas fractions); ``gas_fraction``: the gas fraction
     it stopped at (the one it could not reach, or the stop value); ``bubble`` and
     ``contacts``: where the law failed (None / empty otherwise); ``margin``: the validity
     margin of the last state reached (None without one); ``message``: the same in words.

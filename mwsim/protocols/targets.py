@@ -109,7 +109,7 @@ def at_pressure(scene, model="morse-witten", pressure=(0.1,), gas_fraction=(0.7,
     (module docstring), searched within ``gas_fraction`` = [start, stop] from the state
     at start; ``step`` the stride of the bracketing. Returns a ProtocolResult (kind
     "pressure"), one state per target reached; ``stopped.reason`` "pressure_reached" when
-    every target was reached."""
+    every target was reached, "outside_interval" when a target lies beyond ``gas_fraction``."""
     check_protocol_scene(scene)
     lo, hi, step = _check_interval("pressure", gas_fraction, step)
     targets = [float(p) for p in pressure]
@@ -125,10 +125,11 @@ def at_pressure(scene, model="morse-witten", pressure=(0.1,), gas_fraction=(0.7,
         for target in targets:
             state = _reach_pressure(walker, state, target, lo, hi, step)
             if state is None:
-                out.stopped = Stopped("end", packing_fraction(walker.scene), None,
-                                      (), out.last and out.last.validity["margin"],
-                                      f"pressure {target:g} γ/R0 lies outside the gas "
-                                      f"fractions [{lo:g}, {hi:g}]")
+                out.stopped = Stopped(
+                    "outside_interval", packing_fraction(walker.scene), None, (),
+                    out.last and out.last.validity["margin"],
+                    f"pressure {target:g} γ/R0 lies outside the gas fractions "
+                    f"[{lo:g}, {hi:g}]")
                 return out
             walker.accept(state)
     except _Stop as stop:

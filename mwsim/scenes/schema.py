@@ -514,8 +514,8 @@ def _check_protocol(source, kind, cfg):
                        ("lattice", "spacing")):
         if key in cfg.get(table, {}):
             raise _err(source, table, key, cfg[table][key],
-                       f"must be absent with [protocol]: the scene is built at [protocol] "
-                       f"gas_fraction[0]")
+                       "must be absent with [protocol]: the scene is built at [protocol] "
+                       "gas_fraction[0]")
     if "kind" not in pr:
         raise _err(source, "protocol", "kind", _MISSING,
                    f"is required; allowed: {', '.join(PROTOCOL_KINDS)}")
