@@ -120,3 +120,33 @@ def test_protocol_on_a_capillary_is_refused(tmp_path, capsys):
     code, out = run(tmp_path, capsys, text=text)
     assert code == 2 and "[protocol] kind = 'compress': needs a periodic box" in out["error"]
     assert not (tmp_path / "t.h5").exists()
+
+
+def test_scene_is_built_at_the_protocol_start():
+    from mwsim.protocols import gas_fraction, gas_fraction_3d
+    from mwsim.scenes.scenario import build_scene
+    from mwsim.scenes.schema import loads
+
+    mono = loads('[scene]\nkind = "monolayer"\n[lattice]\ntype = "square"\ncells = [2, 2]\n'
+                 '[plates]\ngap = 1.8\n[protocol]\nkind = "compress"\n'
+                 'gas_fraction = [0.82, 0.9]\n')
+    scene = build_scene(mono)
+    assert gas_fraction(scene) == pytest.approx(0.82, rel=1e-12)       # φ₂ = 4π/(L_x L_y)
+    L = math.sqrt(4 * math.pi / 0.82)
+    np.testing.assert_allclose(scene.box.lengths[:2], [L, L], rtol=1e-12)
+    assert gas_fraction_3d(scene) == pytest.approx(4 * 4 * math.pi / 3 / (L * L * 1.8))
+
+
+def test_bubbles_radii_make_a_discrete_mixture():
+    from mwsim.scenes.builders import mixture_radii
+    from mwsim.scenes.scenario import build_scene
+    from mwsim.scenes.schema import loads
+
+    # 10 × (1/3, 2/3) = 3.33, 6.67: the larger remainder takes the tenth bubble
+    np.testing.assert_array_equal(mixture_radii(10, [1.0, 1.4], [1, 2]), [1.0] * 3 + [1.4] * 7)
+    text = ('[scene]\nkind = "periodic"\n[bubbles]\ncount = 8\nradii = [1.0, 1.4]\n'
+            '[packing]\nseed = 1\n[protocol]\nkind = "decompress"\ngas_fraction = [0.7, 0.6]\n')
+    scene = build_scene(loads(text))
+    assert sorted(scene.radii) == [1.0] * 4 + [1.4] * 4                # 50:50 by default
+    volume = 4 * math.pi / 3 * (4 + 4 * 1.4 ** 3)
+    assert volume / scene.box.volume == pytest.approx(0.7, rel=1e-12)
