@@ -19,7 +19,8 @@ from mwsim.errors import InputError
 TINY = dict(tols=(1e-3, 1e-9), repeats=2, pair_sizes=(64, 128), mw_sizes=(32, 64),
             pair_full_max=128, mw_full_max=32, pair_steps=30, mw_steps=3,
             yardstick_sizes=(64,), evolver_lengths=(1.9,), evolver_level=0,
-            packing_count=16, train_count=2)
+            packing_count=16, train_count=2, starts=2, peer_sizes=(64,), peer_threads=(1,),
+            mw_target_sizes=(64,))
 
 
 @pytest.fixture(scope="module")
@@ -152,21 +153,6 @@ def test_evolver_absent_is_a_note(monkeypatch):
     assert "Skipped" in report._md_evolver(sec)
 
 
-def test_lammps_absent_is_a_note(monkeypatch):
-    import sys
-
-    monkeypatch.setitem(sys.modules, "lammps", None)
-    ok, why = report.lammps_available()
-    assert not ok and "lammps" in why
-
-
-def test_lammps_relaxes_the_same_packing():
-    if not report.lammps_available()[0]:
-        pytest.skip("lammps is not importable (not installed in CI by design)")
-    out = report.lammps_yardstick(64)
-    assert out["fmax"] < 1e-10 and out["steps"] > 0 and out["energy"] > 0
-
-
 def test_growth_exponent_recovers_a_power_law():
     N = np.array([100, 300, 1000, 3000, 10000])
     rng = np.random.default_rng(0)
@@ -198,7 +184,10 @@ def test_bad_options_raise_input_error(bad):
 @pytest.mark.parametrize("argv, word", [(["--repeats", "0"], "--repeats"),
                                         (["--sections", "speed,oops"], "--sections"),
                                         (["--tols", "abc"], "--tols"),
-                                        (["--tols", "5"], "tols")])
+                                        (["--tols", "5"], "tols"),
+                                        (["--starts", "0"], "--starts"),
+                                        (["--peer-threads", "0"], "--peer-threads"),
+                                        (["--peer-sizes", "a"], "--peer-sizes")])
 def test_cli_bad_options_exit_2_with_message(argv, word, capsys, tmp_path):
     from mwsim.cli import main
 
@@ -326,39 +315,24 @@ def test_engine_mw_paired_comparison_of_methods():
     assert compare_methods(rows[:1]) == ""
 
 
-def test_mw_target_is_the_mw_time_over_the_one_thread_pairwise_time(tiny):
-    """The MW / pairwise benchmark of the report: one row per yardstick size, the MW full
-    relaxation (here run in the section: the tiny scaling grid relaxes fully only up to 32)
-    over the yardstick table's one-thread mean, and whether it meets the target."""
+def test_mw_target_over_several_starts_in_both_conventions(tiny):
+    """The MW / pairwise benchmark: every start of every size relaxed under MW to 1e-10 from
+    its own relaxed yardstick (different starts: different pairwise paths), the ratio taken
+    against the one-thread pairwise time and thread for thread, the per-start data kept."""
     data, _, _ = tiny
     sec = data["mw_target"]
-    pair = {r["N"]: r for r in data["yardstick"]["rows"] if r["threads"] == 1}
-    assert [r["N"] for r in sec["rows"]] == list(TINY["yardstick_sizes"])
     assert sec["target"] == report.MW_TARGET_RATIO == 5.0
+    assert [(r["N"], r["seed"]) for r in sec["rows"]] == [(64, 0), (64, 1)]
     for r in sec["rows"]:
-        assert r["mw_source"] == "here" and r["mw_converged"] and r["mw_residual"] < 1e-10
-        assert r["pairwise_seconds"] == pair[r["N"]]["seconds"] > 0
-        assert r["pairwise_repeats"] == TINY["repeats"]
-        assert r["ratio"] == pytest.approx(r["mw_seconds"] / r["pairwise_seconds"])
-        assert r["met"] == (r["ratio"] <= 5.0)
+        assert r["mw_converged"] and r["mw_residual"] < 1e-10
         assert r["mw_prerelax_steps"] > 0 and r["mw_steps"] > 0      # MW_FULL's two stages
-
-
-def test_mw_target_takes_the_scaling_rows_full_relaxation_where_there_is_one():
-    """The scaling section's full MW relaxation of the same start (the relaxed yardstick) is
-    not run again; without a yardstick section the pairwise time is that relaxation's own."""
-    from mwsim.bench.yardstick import relaxed_yardstick
-
-    full = {"N": 64, "start": "relaxed yardstick", "full_seconds": 2.5,
-            "full_prerelax_steps": 7, "full_lbfgs_steps": 11, "full_fire_steps": 0,
-            "full_converged": True, "full_residual": 5e-11}
-    sec = report.mw_target((64,), None, {"morse-witten": {"rows": [full]}})
-    (r,) = sec["rows"]
-    assert r["mw_source"] == "scaling" and r["mw_seconds"] == 2.5 and r["mw_steps"] == 11
-    assert r["pairwise_seconds"] == relaxed_yardstick(64, 0).seconds and r["pairwise_repeats"] == 1
-    assert r["ratio"] == pytest.approx(2.5 / r["pairwise_seconds"])
-    tiled = dict(full, start="2³ copies of the relaxed yardstick N = 8")   # another start
-    assert report.mw_target((64,), None, {"morse-witten": {"rows": [tiled]}})["rows"][0][
-        "mw_source"] == "here"
-    text = report._md_mw_target(sec)
-    assert "7 two-body + 11 MW" in text and "(the scaling row)" in text
+        if r["threads"] == 1:
+            assert r["pairwise_steps_threads"] == r["pairwise_steps"]
+    assert sec["rows"][0]["pairwise_steps"] != sec["rows"][1]["pairwise_steps"]
+    (s,) = sec["summary"]
+    assert s["starts"] == 2 and s["converged"] == 2
+    assert s["convention"]["n"] == s["thread_for_thread"]["n"] == 2
+    assert s["convention"]["se"] is not None
+    assert report.bench_config(True, starts=8)["starts"] == 8
+    with pytest.raises(InputError):
+        report.bench_config(True, starts=0)

@@ -109,52 +109,128 @@ def _md_scaling(sec):
 def _md_yardstick(sec):
     from mwsim.bench.yardstick import format_table
 
-    text = format_table(sec["rows"])
-    if sec["lammps"]:
-        ours = {r["N"]: r for r in sec["rows"] if r["threads"] == 1}
-        text += ("\n\nLAMMPS in the same run (same start; pair_style harmonic/cut with "
-                 "k = 1/(2σ²), r_c = σ per type pair; min_style fire with mwsim's FIRE "
-                 "parameters: timestep 0.1, tmax 5, delaystep 5, alpha0 0.1, dmax 0.1; "
-                 "min_modify norm max; minimize 0 1e-10; one MPI rank; time of `minimize` "
-                 "only):\n\n| N | LAMMPS s (mean ± sd) | steps | µs / particle-step | "
-                 "final max \\|F\\| | energy | mwsim energy | mwsim s (1 thread) |\n"
-                 "|---|---|---|---|---|---|---|---|\n")
-        text += "\n".join(
-            f"| {r['N']} | {_pm(r['seconds'], r['seconds_std'])} | {r['steps']} | "
-            f"{_pm(r['us_per_particle_step'], r['us_std'])} | {r['fmax']:.1e} | "
-            f"{r['energy']:.6f} | "
-            f"{_g(ours.get(r['N'], {}).get('energy'), '.6f')} | "
-            f"{_pm(ours[r['N']]['seconds'], ours[r['N']]['seconds_std']) if r['N'] in ours else '—'} |"
-            for r in sec["lammps"])
-        text += ("\n\nBoth stop at max |F_i| < 1e-10 in different local minima of the same "
-                 "energy landscape (FIRE paths from a random start diverge), so the energies "
-                 "agree only roughly.")
+    return (format_table(sec["rows"]) + "\n\nThe fused pairwise FIRE "
+            "(`mwsim.engine.fused_pairwise.fire_relax_pairwise`) called directly, numba "
+            "compilation excluded. LAMMPS on the same starts, through `mwsim run` and with "
+            "process start included, is the first section of this report.")
+
+
+def _stat(st, fmt=".3g", se=True):
+    """"median" or "mean ± se" of a _stats dict ("—" when empty)."""
+    if not st or st.get("n", 0) == 0:
+        return "—"
+    if not se:
+        return f"{st['median']:{fmt}}"
+    err = "—" if st["se"] is None else f"{st['se']:{fmt}}"
+    return f"{st['mean']:{fmt}} ± {err}"
+
+
+def _md_peers(sec):
+    """The headline: mwsim run on scenario files against LAMMPS (mwsim.bench.peers)."""
+    starts = len(sec["seeds"])
+    parts = [
+        "The yardstick start (radii 0.5 / 0.7 half and half, uniform random positions, "
+        "periodic cube at φ = 0.70) in the units of a scenario file (R0 = the mean radius), "
+        f"N = {', '.join(str(n) for n in sec['sizes'])}, {starts} start(s) (seeds "
+        f"{', '.join(str(x) for x in sec['seeds'])}), relaxed to max_i |F_i| < 1e-10 γR0 by "
+        "`mwsim run FILE --json` on a custom scenario file (a fresh interpreter, numba's cache "
+        "warm) and by LAMMPS's `lmp` on the same scene (`pair_style harmonic/cut` with "
+        "K = k/(2σ²), r_c = σ, k = 1; `min_style fire` with mwsim's FIRE parameters, "
+        "`min_modify norm max`, `minimize 0.0 1e-10`), taking turns start by start, thread "
+        "for thread: LAMMPS serial against one numba thread, LAMMPS on T OpenMP threads "
+        "(`-sf omp`) against T numba threads. Methods: harmonic FIRE, harmonic L-BFGS, "
+        "Morse-Witten (the two-body stage, then L-BFGS). **Time to solution**: the whole "
+        "process, start included, seconds. **Per step**: the relaxation's own time / "
+        "(steps · N) (LAMMPS's loop time; mwsim's `wall_s`), µs.\n"]
+    if sec.get("lammps_skipped"):
+        parts.append(f"LAMMPS: skipped: {sec['lammps_skipped']}.\n")
     else:
-        text += f"\n\nLAMMPS: skipped — {sec['lammps_note']}."
-    return text
+        lam = sec["lammps"]
+        parts.append(f"LAMMPS: {lam['version']}, OPENMP package "
+                     f"{'present' if lam['openmp'] else 'absent'}"
+                     + (f"; threaded runs skipped: {sec['lammps_threads_skipped']}"
+                        if sec.get("lammps_threads_skipped") else "") + ".\n")
+    parts.append("**The speed targets** (docs/performance.md, \"The targets\"), judged from "
+                 "this section's numbers:\n")
+    lines = ["| target | value | limit | status |", "|---|---|---|---|"]
+    for t in sec["targets"]:
+        val = "—" if t["value"] is None else f"{t['value']:.3g}"
+        lines.append(f"| {t['what']} | {val} | {t['limit']:g} | **{t['status']}** |")
+    parts.append("\n".join(lines) + "\n")
+    lines = ["| N | threads | code | starts (converged) | time to solution s, median | "
+             "mean ± se | µs / particle-step, median | steps, median | time to solution / "
+             "LAMMPS, median | mean ± se | per step / LAMMPS, median |", "|" + "---|" * 11]
+    for e in sec["summary"].values():
+        lines.append(f"| {e['N']} | {e['threads']} | {e['code']} | {e['seconds']['n']} "
+                     f"({e['converged']}) | {_stat(e['seconds'], se=False)} | "
+                     f"{_stat(e['seconds'])} | {_stat(e['us_per_particle_step'], se=False)} | "
+                     f"{_stat(e['steps'], '.0f', se=False)} | "
+                     f"{_stat(e.get('ratio_seconds'), '.3g', se=False)} | "
+                     f"{_stat(e.get('ratio_seconds'))} | "
+                     f"{_stat(e.get('ratio_per_step'), '.3g', se=False)} |")
+    parts.append("\n".join(lines) + "\n")
+    if sec["energy_checks"]:
+        lines = ["| N | seed | LAMMPS energy of mwsim's relaxed packing (`run 0`) | "
+                 "Σ (k/2)(1 − d/σ)² of it | relative difference |", "|---|---|---|---|---|"]
+        lines += [f"| {c['N']} | {c['seed']} | {c['lammps']:.12g} | {c['reference']:.12g} | "
+                  f"{c['rel_diff']:.1e} |" for c in sec["energy_checks"]]
+        parts.append("The law's conversion, checked: the energy LAMMPS computes for the "
+                     "packing mwsim's harmonic FIRE relaxed, against the sum over contacts "
+                     "computed from its positions (γR0²):\n\n" + "\n".join(lines) + "\n")
+    if sec["memory"]:
+        lines = ["| N | traced bytes / bubble | ru_maxrss growth bytes / bubble | converged | "
+                 "steps |", "|---|---|---|---|---|"]
+        lines += [f"| {m['N']} | {m['traced_bytes_per_bubble']:.0f} | "
+                  f"{m['rss_growth_bytes_per_bubble']:.0f} | {m['converged']} | {m['steps']} |"
+                  for m in sec["memory"]]
+        parts.append("Memory of the Morse-Witten relaxation timed above (two-body stage, "
+                     "preconditioned L-BFGS; `mwsim.bench.peers.memory_peak`: a subprocess, "
+                     "after a warm-up run, seed 0):\n\n" + "\n".join(lines) + "\n")
+    lines = ["| N | seed | threads | code | time to solution s | steps | µs / particle-step "
+             "| final max \\|F_i\\| | harmonic energy γR0² | converged |", "|" + "---|" * 10]
+    for r in sec["rows"]:
+        lines.append(f"| {r['N']} | {r['seed']} | {r['threads']} | {r['code']} | "
+                     f"{r['seconds']:.3g} | {r['steps']} | {r['us_per_particle_step']:.3g} | "
+                     f"{_g(r.get('fmax'), '.1e')} | {_g(r.get('energy'), '.6f')} | "
+                     f"{r['converged']} |")
+    parts.append("Every run (the JSON holds the same rows). The two codes' FIRE paths from "
+                 "one start end in nearby local minima, not the same one, so their final "
+                 "energies agree only roughly:\n\n" + "\n".join(lines))
+    return "\n".join(parts)
 
 
 def _md_mw_target(sec):
-    lines = ["| N | pairwise FIRE s (one thread) | pairwise steps | MW s | MW steps | "
-             f"MW / pairwise | ≤ {sec['target']:g} | converged (residual) |", "|" + "---|" * 8]
-    for r in sec["rows"]:
-        pair = (f"{r['pairwise_seconds']:.3g}" + (f" (mean of {r['pairwise_repeats']}, the "
-                                                   "yardstick table)"
-                                                   if r["pairwise_repeats"] > 1 else " (one run)"))
-        steps = (f"{r['mw_prerelax_steps']} two-body + {r['mw_steps']} MW"
-                 if r["mw_prerelax_steps"] else str(r["mw_steps"]))
-        src = " (the scaling row)" if r["mw_source"] == "scaling" else " (one run)"
-        lines.append(f"| {r['N']} | {pair} | {r['pairwise_steps']} | {r['mw_seconds']:.3g}{src} "
-                     f"| {steps} | {r['ratio']:.2f} | {'yes' if r['met'] else 'no'} | "
-                     f"{r['mw_converged']} ({_g(r['mw_residual'], '.1e')}) |")
+    T = sec["threads"]
+    lines = ["| N | starts (converged) | MW steps, mean | MW / pairwise (one thread): median "
+             "| mean ± se | Σ MW / Σ pairwise | starts ≤ target | thread for thread "
+             f"({T} and {T}): median | mean ± se | Σ MW / Σ pairwise | median ≤ "
+             f"{sec['target']:g} (one thread) |", "|" + "---|" * 11]
+    for s in sec["summary"]:
+        one, tft = s["convention"], s["thread_for_thread"]
+        lines.append(f"| {s['N']} | {s['starts']} ({s['converged']}) | {s['mw_steps_mean']:.0f} "
+                     f"| {one['median']:.2f} | {_stat(one, '.2f')} | {one['total_ratio']:.2f} | "
+                     f"{one['under_target']} of {one['n']} | {tft['median']:.2f} | "
+                     f"{_stat(tft, '.2f')} | {tft['total_ratio']:.2f} | "
+                     f"{'yes' if s['met'] else 'no'} |")
     lines.append(
         f"\nThe Morse-Witten benchmark of docs/performance.md (\"The targets\", "
-        f"\"Reading the ratio MW / pairwise\"): the relaxed yardstick (seed 0) relaxed again under "
-        f"Morse-Witten ({_mw_full_text()}; radii as bubble radii, numba's threads), target "
-        f"at most {sec['target']:g}× the pairwise FIRE time on one thread. One start per size is one sample: the MW path "
-        "(which rearrangements, which local minimum) and its steps change from start to "
-        "start. Means over many starts, with their standard errors and the ratio of total "
-        "times: `python -m mwsim.bench.engine_mw --seeds …`, docs/engine.md \"Performance\".")
+        f"\"Reading the ratio MW / pairwise\"): each start's yardstick relaxed by the fused "
+        f"pairwise FIRE, then relaxed again under Morse-Witten with `mwsim.relax` "
+        f"({_mw_full_text()}; radii as bubble radii, {T} numba thread(s)). The target, at most "
+        f"{sec['target']:g}× the pairwise FIRE time on one thread, is judged on the median over "
+        "the starts; thread for thread divides by the pairwise FIRE on the same threads. Every "
+        "start:\n")
+    lines += ["| N | seed | pairwise s (1 thread) | pairwise steps | pairwise s "
+              f"({T} threads) | MW s | MW steps | MW / pairwise | thread for thread | "
+              "converged (residual) |", "|" + "---|" * 10]
+    for r in sec["rows"]:
+        steps = (f"{r['mw_prerelax_steps']} two-body + {r['mw_steps']} MW"
+                 if r["mw_prerelax_steps"] else str(r["mw_steps"]))
+        lines.append(f"| {r['N']} | {r['seed']} | {r['pairwise_seconds']:.3g} | "
+                     f"{r['pairwise_steps']} | {r['pairwise_seconds_threads']:.3g} | "
+                     f"{r['mw_seconds']:.3g} | {steps} | {r['ratio']:.2f} | "
+                     f"{r['ratio_thread_for_thread']:.2f} | "
+                     f"{r['mw_converged']} ({_g(r['mw_residual'], '.1e')}) |")
     return "\n".join(lines)
 
 
@@ -203,7 +279,8 @@ def _md_evolver(sec):
             "resolved here.\n\n" + "\n".join(lines))
 
 
-_MARKDOWN = {"speed_error": ("Speed against error: the capillary scene", _md_speed),
+_MARKDOWN = {"peers": ("Against LAMMPS, through `mwsim run`: the speed targets", _md_peers),
+             "speed_error": ("Speed against error: the capillary scene", _md_speed),
              "scaling": ("Scaling with N", _md_scaling),
              "yardstick": ("The pairwise yardstick (and LAMMPS)", _md_yardstick),
              "mw_target": ("Morse-Witten against the pairwise yardstick (target ≤ "
@@ -222,8 +299,10 @@ NOTES = """## How to read these figures
   is the average over a whole one, with the L-BFGS method). Full relaxations (force_tol
   1e-10) only up to the sizes shown; above that the time to converge is not measured, not
   extrapolated.
-* **Memory**: tracemalloc peak of one fixed-step run divided by N (tracemalloc sees every
-  numpy array the kernels use; it slows numpy, so it is a separate run from the timings).
+* **Memory**: in the first section, the tracemalloc peak (and the ru_maxrss growth) of the
+  Morse-Witten relaxation the section times, in a subprocess of its own, divided by N; in
+  the scaling tables, the tracemalloc peak of one fixed-step run divided by N (tracemalloc
+  sees every numpy array the kernels use; it slows numpy, so it is never a timed run).
 * **Growth exponent**: least squares of log t on log N over the rows shown, ± the standard
   error of the slope (0 with two points: no error estimate).
 * **Model error**: the harmonic law uses the engine's default stiffness k = 1 γR0² (not fitted
@@ -233,8 +312,9 @@ NOTES = """## How to read these figures
   of the two-body law is the closed-form one (first table).
 * **Surface Evolver**: a low refinement level (octant mesh); its own mesh error is a few %
   (docs/evolver.md measures it), so only differences larger than that are resolved.
-* Not covered: LAMMPS whenever the ``lammps`` module is absent (noted in its section); timings
-  with two threads outside the yardstick table.
+* Not covered: LAMMPS when the ``[peers]`` extra is not installed (the first section says
+  "skipped" and why); timings with two threads outside the first section, the yardstick
+  table and the thread-for-thread MW ratio.
 """
 
 
@@ -251,10 +331,11 @@ def render_markdown(data: dict, figures: dict) -> str:
         f"numba {m['numba']}; run at {m['utc']} UTC; load average (1, 5, 15 min) {load} at the "
         f"start, {load_end} at the end; total {data['total_seconds']:.0f} s. Timings: wall "
         f"clock, mean ± sample sd over {data['config']['repeats']} repeats, numba compilation "
-        f"excluded; pairwise on one thread unless stated, the Morse-Witten inner solve on "
-        f"numba's {m.get('numba_threads', '?')} threads. The machine is shared, so a figure "
-        f"is no better "
-        f"than the load allows (see docs/performance.md: ±30 % between runs).\n",
+        f"excluded (the first section: whole processes, start included, thread for "
+        f"thread); elsewhere pairwise on one thread unless stated, the Morse-Witten inner "
+        f"solve on numba's {m.get('numba_threads', '?')} threads. The machine may be "
+        f"shared, so a figure is no better than the load allows: each section gives the "
+        f"load average at its end.\n",
     ]
     for name in SECTIONS:
         if name not in data:

@@ -17,13 +17,13 @@ average when it ended, since the machine may be shared.
   (harmonic) FIRE and, from its relaxed state, under Morse-Witten: time per step over a
   fixed number of steps, total relaxation time where run to convergence, peak memory per
   bubble, and the growth exponent b of t ∝ N^b (least squares on log t against log N).
-* :func:`yardstick`: :func:`mwsim.bench.yardstick.run_yardstick` rows, and LAMMPS's time on
-  the same packing when the ``lammps`` module imports (else a note).
+* :func:`yardstick`: :func:`mwsim.bench.yardstick.run_yardstick` rows (the fused kernel).
 * :func:`mw_target`: the Morse-Witten benchmark of docs/performance.md ("The
-  targets") at the yardstick sizes: the MW re-relaxation of each
-  relaxed yardstick (MW_FULL) against the pairwise yardstick's one-thread time, and the
-  ratio against its target MW_TARGET_RATIO (one start per size).
+  targets") at the yardstick sizes over several starts: the MW re-relaxation of each
+  relaxed yardstick (MW_FULL) against the pairwise yardstick's time, on one thread (the
+  target's convention, MW_TARGET_RATIO) and thread for thread.
 
+The headline, ``mwsim run`` on scenario files against LAMMPS, is :mod:`mwsim.bench.peers`.
 The accuracy sections (model error, Surface Evolver) are in :mod:`mwsim.bench.accuracy`.
 """
 
@@ -41,7 +41,8 @@ import numpy as np
 from mwsim.errors import InputError
 
 #: every section of the report, in the order the report presents them
-SECTIONS = ("speed_error", "scaling", "yardstick", "mw_target", "model_error", "evolver")
+SECTIONS = ("peers", "speed_error", "scaling", "yardstick", "mw_target", "model_error",
+            "evolver")
 #: force_tol values of the speed-against-error section (γR0).
 DEFAULT_TOLS = (1e-2, 1e-4, 1e-6, 1e-8, 1e-10, 1e-12)
 #: The capillary scene of the speed/error and model-error sections: W_C/2R0 and the
@@ -339,139 +340,86 @@ def scaling(pair_sizes, mw_sizes, *, pair_steps=200, mw_steps=10, pair_full_max=
 
 # --------------------------------------------------------------------------- yardstick
 
-def lammps_available() -> tuple[bool, str]:
-    """(True, "") when the ``lammps`` Python module imports, else (False, why)."""
-    try:
-        import lammps  # noqa: F401
-    except Exception as exc:   # ImportError, or OSError for a missing MPI library
-        return False, f"lammps not importable ({type(exc).__name__}: {exc})"
-    return True, ""
-
-
-def lammps_yardstick(N: int, seed: int = 0, force_tol: float = 1e-10) -> dict:
-    """Relax the same yardstick start in LAMMPS: pair_style harmonic/cut (E = k(r_c − r)²,
-    so k = 1/(2σ²), r_c = σ per type pair), min_style fire, min_modify norm max (stop on the
-    largest per-particle force). Returns seconds (wall, LAMMPS's minimize only) and steps."""
-    from lammps import lammps
-
-    from mwsim.bench.yardstick import LARGE, SMALL, yardstick_packing
-
-    pos, rad, box = yardstick_packing(N, seed)
-    L = float(box.lengths[0])
-    N = int(N)
-    lmp = lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
-    try:
-        for cmd in ("units lj", "atom_style atomic", "boundary p p p",
-                    f"region box block 0 {L!r} 0 {L!r} 0 {L!r}", "create_box 2 box",
-                    "mass * 1.0", "pair_style harmonic/cut"):
-            lmp.command(cmd)
-        radii = {1: SMALL, 2: LARGE}
-        for i in (1, 2):
-            for j in (i, 2):
-                sigma = radii[i] + radii[j]
-                lmp.command(f"pair_coeff {i} {j} {1.0 / (2.0 * sigma**2)!r} {sigma!r}")
-        types = [1 if r == SMALL else 2 for r in rad]
-        lmp.create_atoms(N, list(range(1, N + 1)), types,
-                         [float(v) for v in np.asarray(pos, dtype=float).ravel()])
-        lmp.command("neighbor 0.3 bin")
-        lmp.command("neigh_modify every 1 delay 0 check yes")
-        # FIRE parameters as mwsim's defaults (FireParams): dt 0.1 growing to 0.5
-        # (tmax = 5), n_min 5, α_start 0.1, f_inc 1.1, f_dec 0.5, f_α 0.99, max step 0.1
-        lmp.command("timestep 0.1")
-        lmp.command("min_style fire")
-        lmp.command("min_modify norm max dmax 0.1 tmax 5.0 delaystep 5 alpha0 0.1 "
-                    "dtgrow 1.1 dtshrink 0.5 alphashrink 0.99")
-        t0 = time.perf_counter()
-        lmp.command(f"minimize 0.0 {force_tol!r} 10000000 10000000")
-        seconds = time.perf_counter() - t0
-        steps = int(lmp.get_thermo("step"))
-        lmp.command("variable fm equal fmax")
-        fmax = float(lmp.extract_variable("fm"))
-        energy = float(lmp.get_thermo("pe")) * N      # thermo pe is per atom in units lj
-    finally:
-        lmp.close()
-    return {"N": N, "seconds": seconds, "steps": steps, "fmax": fmax, "energy": energy}
-
-
 def yardstick(sizes=(1000,), threads=(1,), repeats: int = 3, progress=None) -> dict:
-    """The yardstick rows (mwsim.bench.yardstick.run_yardstick) and LAMMPS's time on the
-    same packings in the same run when LAMMPS is importable (s, mean ± sd over
-    ``repeats``; µs per particle-step)."""
+    """The yardstick rows (mwsim.bench.yardstick.run_yardstick): the fused pairwise FIRE on
+    the yardstick packing (s, mean ± sd over ``repeats``; µs per particle-step). LAMMPS on
+    the same starts, through the user's entry point, is the peers section
+    (mwsim.bench.peers)."""
     from mwsim.bench.yardstick import run_yardstick
 
     sizes = _check_sizes(sizes, "yardstick sizes")
-    rows = run_yardstick(sizes, threads, repeats)
-    ok, why = lammps_available()
-    out = {"rows": rows, "lammps": None, "lammps_note": why}
-    if ok:
-        lam = []
-        for N in sizes:
-            runs = [lammps_yardstick(N) for _ in range(repeats)]
-            m, s = mean_std([r["seconds"] for r in runs])
-            us, us_s = mean_std([r["seconds"] / (r["steps"] * N) * 1e6 for r in runs])
-            lam.append({"N": N, "seconds": m, "seconds_std": s, "steps": runs[-1]["steps"],
-                        "us_per_particle_step": us, "us_std": us_s, "repeats": repeats,
-                        "fmax": runs[-1]["fmax"], "energy": runs[-1]["energy"]})
-        out["lammps"] = lam
+    out = {"rows": run_yardstick(sizes, threads, repeats)}
     if progress:
         progress("yardstick")
     out["load_average"] = load_average()
     return out
 
 
-def mw_target(sizes=(1000,), yardstick_sec=None, scaling_sec=None, progress=None) -> dict:
-    """The MW benchmark of docs/performance.md at the yardstick sizes: the relaxed yardstick
-    (``relaxed_yardstick(N, 0)``, one thread) relaxed again under Morse-Witten (MW_FULL,
-    force_tol 1e-10, the two-body stage in the time), against the pairwise time, with
-    MW / pairwise and its target MW_TARGET_RATIO.
+def _ratio_stats(mw, pair) -> dict:
+    """Per-start ratios mw / pair: median, mean and its standard error, and the ratio of the
+    total times Σ mw / Σ pair (the estimator of E[T_MW] / E[T_pair])."""
+    q = np.asarray(mw, dtype=float) / np.asarray(pair, dtype=float)
+    se = float(q.std(ddof=1) / np.sqrt(q.size)) if q.size > 1 else None
+    return {"n": int(q.size), "median": float(np.median(q)), "mean": float(q.mean()),
+            "se": se, "total_ratio": float(np.sum(mw) / np.sum(pair)),
+            "under_target": int((q <= MW_TARGET_RATIO).sum())}
 
-    The pairwise time is the yardstick section's one-thread mean where it ran at that size
-    (``yardstick_sec``), else that relaxation's own time; the MW time is the scaling
-    section's full relaxation where it relaxed that size from the same start
-    (``scaling_sec``), else one run here. One start per size: the MW path (which
-    rearrangements, which minimum) changes from start to start, so this is one sample of
-    the ratio; :mod:`mwsim.bench.engine_mw` takes many (docs/engine.md, "Performance")."""
-    from mwsim.bench.yardstick import relaxed_yardstick
+
+def mw_target(sizes=(1000,), starts: int = 8, progress=None) -> dict:
+    """The MW benchmark of docs/performance.md at the yardstick sizes, over ``starts``
+    starts (seeds 0 … starts − 1): each start's yardstick relaxed by the fused pairwise
+    FIRE on one thread and on numba's T threads (s), then its one-thread relaxed packing
+    relaxed again under Morse-Witten with ``mwsim.relax`` on T threads (MW_FULL, force_tol
+    1e-10, the two-body stage in the time). Per size the ratio MW / pairwise in both
+    conventions: against the one-thread pairwise time (the target's, MW_TARGET_RATIO) and
+    thread for thread (both on T threads), each as median, mean ± standard error over the
+    starts and Σ MW / Σ pairwise; the per-start data in ``rows``."""
+    import numba
+
+    from mwsim.bench.yardstick import relax_yardstick
     from mwsim.engine.relax import relax
     from mwsim.engine.state import Scene
 
     sizes = _check_sizes(sizes, "mw_target sizes")
-    pair = {}
-    if yardstick_sec and "rows" in yardstick_sec:
-        pair = {r["N"]: r for r in yardstick_sec["rows"] if r["threads"] == 1}
-    full = {}
-    if scaling_sec and "morse-witten" in scaling_sec:
-        full = {r["N"]: r for r in scaling_sec["morse-witten"]["rows"]
-                if "full_seconds" in r and r.get("start") == "relaxed yardstick"}
+    if not (isinstance(starts, (int, np.integer)) and starts >= 1):
+        raise InputError(f"mw_target starts must be an integer ≥ 1, got {starts!r}")
+    T = int(numba.get_num_threads())
     relax(_mw_start(32)[0], "morse-witten", max_steps=20, warn=False)      # compiled first
-    rows = []
+    for th in sorted({1, T}):
+        relax_yardstick(256, seed=12345, threads=th)
+    rows, summary = [], []
     for N in sizes:
-        pw = relaxed_yardstick(N, 0)
-        row = {"N": N, "pairwise_steps": int(pw.result.steps)}
-        if N in pair:
-            row.update(pairwise_seconds=pair[N]["seconds"], pairwise_repeats=pair[N]["repeats"])
-        else:
-            row.update(pairwise_seconds=float(pw.seconds), pairwise_repeats=1)
-        if N in full:
-            f = full[N]
-            row.update(mw_seconds=f["full_seconds"], mw_prerelax_steps=f["full_prerelax_steps"],
-                       mw_steps=f["full_lbfgs_steps"] + f["full_fire_steps"],
-                       mw_converged=f["full_converged"], mw_residual=f["full_residual"],
-                       mw_source="scaling")
-        else:
+        per = []
+        for seed in range(int(starts)):
+            pw = relax_yardstick(N, seed, 1)
+            pw_T = relax_yardstick(N, seed, T) if T > 1 else pw
             sc = Scene(pw.positions, pw.radii, box=pw.box, r0=1.0)
             t0 = time.perf_counter()
             res = relax(sc, "morse-witten", force_tol=1e-10, max_steps=200_000, warn=False,
                         **MW_FULL)
-            row.update(mw_seconds=time.perf_counter() - t0,
-                       mw_prerelax_steps=int(res.info.get("prerelax", {}).get("steps", 0)),
-                       mw_steps=int(res.info["lbfgs_steps"] + res.info["fire_steps"]),
-                       mw_converged=bool(res.converged), mw_residual=float(res.residual),
-                       mw_source="here")
-        row["ratio"] = row["mw_seconds"] / row["pairwise_seconds"]
-        row["met"] = bool(row["mw_converged"] and row["ratio"] <= MW_TARGET_RATIO)
-        rows.append(row)
-        if progress:
-            progress(f"mw_target N={N}")
-    return {"rows": rows, "target": MW_TARGET_RATIO, "load_average": load_average()}
-
+            mw_s = time.perf_counter() - t0
+            row = {"N": N, "seed": seed, "threads": T,
+                   "pairwise_steps": int(pw.result.steps), "pairwise_seconds": float(pw.seconds),
+                   "pairwise_steps_threads": int(pw_T.result.steps),
+                   "pairwise_seconds_threads": float(pw_T.seconds),
+                   "mw_seconds": mw_s,
+                   "mw_prerelax_steps": int(res.info.get("prerelax", {}).get("steps", 0)),
+                   "mw_steps": int(res.info["lbfgs_steps"] + res.info["fire_steps"]),
+                   "mw_converged": bool(res.converged), "mw_residual": float(res.residual)}
+            row["ratio"] = row["mw_seconds"] / row["pairwise_seconds"]
+            row["ratio_thread_for_thread"] = row["mw_seconds"] / row["pairwise_seconds_threads"]
+            per.append(row)
+            if progress:
+                progress(f"mw_target N={N} seed={seed}")
+        rows += per
+        mw = [r["mw_seconds"] for r in per]
+        one = _ratio_stats(mw, [r["pairwise_seconds"] for r in per])
+        tft = _ratio_stats(mw, [r["pairwise_seconds_threads"] for r in per])
+        summary.append({"N": N, "starts": len(per), "threads": T,
+                        "converged": sum(r["mw_converged"] for r in per),
+                        "mw_steps_mean": float(np.mean([r["mw_steps"] for r in per])),
+                        "convention": one, "thread_for_thread": tft,
+                        "met": bool(all(r["mw_converged"] for r in per)
+                                    and one["median"] <= MW_TARGET_RATIO)})
+    return {"rows": rows, "summary": summary, "target": MW_TARGET_RATIO, "threads": T,
+            "load_average": load_average()}

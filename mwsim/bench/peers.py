@@ -353,9 +353,20 @@ def peers_section(sizes=(1024,), seeds=(0, 1), threads=(1,), workdir=None, metho
     """Run the protocol of the module docstring; a JSON-ready dict: ``rows`` (one per start,
     threads and code, raw), ``summary`` (:func:`summarize`), ``energy_checks``,
     ``memory``, ``targets`` (:func:`targets`), ``lammps`` (version, OPENMP) or
-    ``lammps_skipped`` (the reason), and the folder the scenario files were written to."""
+    ``lammps_skipped`` (the reason). The scenario files, data files and LAMMPS inputs go to
+    ``workdir`` (kept, and named in the result as ``workdir``), or to a temporary folder
+    removed at the end."""
     import tempfile
 
+    if workdir is not None:
+        return _peers(sizes, seeds, threads, Path(workdir), methods, progress)
+    with tempfile.TemporaryDirectory(prefix="mwsim-bench-peers-") as tmp:
+        out = _peers(sizes, seeds, threads, Path(tmp), methods, progress)
+    del out["workdir"]
+    return out
+
+
+def _peers(sizes, seeds, threads, work, methods, progress) -> dict:
     from mwsim.bench.lammps import LammpsUnavailable, find_lammps
 
     sizes = [int(n) for n in sizes]
@@ -364,7 +375,6 @@ def peers_section(sizes=(1024,), seeds=(0, 1), threads=(1,), workdir=None, metho
     if not sizes or not seeds or not threads or min(threads) < 1 or min(sizes) < 2:
         raise ValueError(f"peers: sizes ≥ 2, seeds and threads ≥ 1 are needed, got "
                          f"{sizes}, {seeds}, {threads}")
-    work = Path(workdir) if workdir else Path(tempfile.mkdtemp(prefix="mwsim-bench-peers-"))
     try:
         install, skipped = find_lammps(), None
     except LammpsUnavailable as exc:

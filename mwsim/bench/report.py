@@ -6,7 +6,9 @@
 ``benchmarks-quick.json``, ``benchmarks-quick/*.png``, beside the full one). The work is
 split by responsibility:
 
-* :mod:`mwsim.bench.measure`: the timed sections (speed_error, scaling, yardstick,
+* :mod:`mwsim.bench.peers`: the headline section (peers): ``mwsim run`` on scenario files
+  against LAMMPS (:mod:`mwsim.bench.lammps`) on the same starts, and the speed targets;
+* :mod:`mwsim.bench.measure`: the other timed sections (speed_error, scaling, yardstick,
   mw_target) and the timing helpers;
 * :mod:`mwsim.bench.accuracy`: the accuracy sections (model_error, evolver);
 * :mod:`mwsim.bench.markdown`: the report's text and tables;
@@ -54,8 +56,6 @@ from mwsim.bench.measure import (  # noqa: F401  (re-exported)
     _mw_start,
     capillary_errors,
     growth_exponent,
-    lammps_available,
-    lammps_yardstick,
     load_average,
     machine_info,
     mean_std,
@@ -67,26 +67,35 @@ from mwsim.bench.measure import (  # noqa: F401  (re-exported)
     timed_repeats,
     yardstick,
 )
+from mwsim.bench.lammps import lammps_available  # noqa: F401  (re-exported)
+from mwsim.bench.peers import peers_section
 from mwsim.bench.plots import FIGURES, plot_figures
 from mwsim.errors import InputError, MwsimError
 from mwsim.progress import Progress
 
 #: Scaling sizes and the other sizes of the quick and the full report. The full report
 #: relaxes MW fully up to the yardstick's largest size (16 384) and leaves 10 000 out of
-#: its MW grid, so that it stays within thirty minutes on a loaded two-core machine.
+#: its MW grid. ``starts``: the starts (seeds 0 … starts − 1) of the peers and the
+#: mw_target sections; ``peer_sizes``, ``peer_threads``: the sizes and thread counts of
+#: the peers section (mwsim.bench.peers), whose targets are set at N = 16 384 over ≥ 8
+#: starts on 1 and 2 threads; ``mw_target_sizes``: the sizes of the mw_target section.
 QUICK = dict(pair_sizes=(128, 512, 1024, 4096), mw_sizes=(64, 128, 512, 1024, 4096),
              pair_full_max=4096, mw_full_max=128, pair_steps=200, mw_steps=10,
              yardstick_sizes=(1000,), yardstick_threads=(1,), evolver_level=2,
-             evolver_lengths=(1.9, 1.85, 1.8), packing_count=32, train_count=4)
+             evolver_lengths=(1.9, 1.85, 1.8), packing_count=32, train_count=4,
+             starts=2, peer_sizes=(1024,), peer_threads=(1,), mw_target_sizes=(1000,))
 FULL = dict(pair_sizes=(100, 316, 1000, 3162, 10_000, 31_623, 100_000),
             mw_sizes=(100, 316, 1000, 3162, 16_384, 131_072),
             pair_full_max=16_384, mw_full_max=16_384, pair_steps=100, mw_steps=10,
             yardstick_sizes=(1000, 4096, 16_384), yardstick_threads=(1, 2), evolver_level=3,
-            evolver_lengths=(1.9, 1.85, 1.8, 1.75), packing_count=64, train_count=8)
-#: the order the sections run in: the yardstick's one-thread relaxations are kept
-#: (mwsim.bench.yardstick.relaxed_yardstick) and are the MW scaling rows' starts;
-#: mw_target uses both sections' times where they ran
-RUN_ORDER = ("speed_error", "yardstick", "scaling", "mw_target", "model_error", "evolver")
+            evolver_lengths=(1.9, 1.85, 1.8, 1.75), packing_count=64, train_count=8,
+            starts=8, peer_sizes=(16_384,), peer_threads=(1, 2),
+            mw_target_sizes=(1000, 4096))
+#: the order the sections run in: the peers section first (subprocesses only, on a machine
+#: no other section has warmed); the yardstick's one-thread relaxations are kept
+#: (mwsim.bench.yardstick.relaxed_yardstick) and are the MW scaling rows' starts
+RUN_ORDER = ("peers", "speed_error", "yardstick", "scaling", "mw_target", "model_error",
+             "evolver")
 
 
 def bench_config(quick: bool = True, **overrides) -> dict:
@@ -104,6 +113,10 @@ def bench_config(quick: bool = True, **overrides) -> dict:
         raise InputError(f"sections {bad} unknown; allowed: {', '.join(SECTIONS)}")
     if int(cfg["repeats"]) < 1:
         raise InputError(f"repeats must be ≥ 1, got {cfg['repeats']}")
+    if not (isinstance(cfg["starts"], (int, np.integer)) and cfg["starts"] >= 1):
+        raise InputError(f"starts must be an integer ≥ 1, got {cfg['starts']!r}")
+    if not cfg["peer_threads"] or min(cfg["peer_threads"]) < 1:
+        raise InputError(f"peer_threads must be integers ≥ 1, got {cfg['peer_threads']!r}")
     _check_tols(cfg["tols"])
     return cfg
 
@@ -119,7 +132,9 @@ def run_bench(quick: bool = True, progress: bool = True, **overrides) -> dict:
     n_tasks = ((len(cfg["tols"]) * 2 * len(SPEED_METHODS) if "speed_error" in secs else 0)
                + (len(cfg["pair_sizes"]) + len(cfg["mw_sizes"]) if "scaling" in secs else 0)
                + ("yardstick" in secs) + ("model_error" in secs)
-               + (len(cfg["yardstick_sizes"]) if "mw_target" in secs else 0)
+               + (len(cfg["mw_target_sizes"]) * cfg["starts"] if "mw_target" in secs else 0)
+               + (len(cfg["peer_sizes"]) * cfg["starts"] * len(cfg["peer_threads"])
+                  if "peers" in secs else 0)
                + (len(cfg["evolver_lengths"]) if "evolver" in secs else 0))
     bar = Progress(progress, n_tasks, unit="task", leave=True)
     rep = int(cfg["repeats"])
@@ -136,8 +151,10 @@ def run_bench(quick: bool = True, progress: bool = True, **overrides) -> dict:
                                    progress=bar.step),
         "yardstick": lambda: yardstick(cfg["yardstick_sizes"], cfg["yardstick_threads"], rep,
                                        progress=bar.step),
-        "mw_target": lambda: mw_target(cfg["yardstick_sizes"], data.get("yardstick"),
-                                       data.get("scaling"), progress=bar.step),
+        "mw_target": lambda: mw_target(cfg["mw_target_sizes"], cfg["starts"],
+                                       progress=bar.step),
+        "peers": lambda: peers_section(cfg["peer_sizes"], tuple(range(cfg["starts"])),
+                                       cfg["peer_threads"], progress=bar.step),
         "model_error": lambda: model_error(train_count=cfg["train_count"],
                                            packing_count=cfg["packing_count"],
                                            progress=bar.step),

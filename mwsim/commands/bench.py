@@ -1,4 +1,9 @@
-"""``mwsim bench [--quick] [-o docs/]``: speed against error, scaling, model error.
+"""``mwsim bench [--quick] [-o docs/]``: against LAMMPS, speed against error, scaling, model error.
+
+The sizes, thread counts and number of starts of every section are flags (``--starts``,
+``--peer-sizes``, ``--peer-threads``, ``--mw-target-sizes``, ``--yardstick-sizes``,
+``--pair-sizes``, ``--mw-sizes``), so that the full protocol can be validated on small N
+first.
 
 Writes ``benchmarks.md``, ``benchmarks.json`` and ``benchmarks/*.png`` into the output folder;
 with ``--quick`` ``benchmarks-quick.md``, ``benchmarks-quick.json`` and
@@ -32,10 +37,10 @@ def register(sub):
     p = sub.add_parser("bench", help="benchmarks: speed against error, scaling, model error",
                        description="Run the benchmarks and write benchmarks.md, "
                                    "benchmarks.json and the PNG plots (benchmarks/) into the "
-                                   "output folder: the full report (N up to 10^5, under "
-                                   "thirty minutes). --quick: small sizes and mesh levels "
-                                   "(N up to 4096), about 3 minutes of CPU time, up to 10 "
-                                   "minutes on a loaded 2-core machine; it writes "
+                                   "output folder: the full report (N up to 10^5; hours, "
+                                   "most of them the section against LAMMPS at N = 16384 "
+                                   "over 8 starts on 1 and 2 threads). --quick: small sizes "
+                                   "and mesh levels (N up to 4096), minutes; it writes "
                                    "benchmarks-quick.md, benchmarks-quick.json and "
                                    "benchmarks-quick/, beside the full report, never over it.")
     p.add_argument("--quick", action="store_true",
@@ -51,6 +56,20 @@ def register(sub):
                    help="comma-separated force_tol values of the speed/error section")
     p.add_argument("--pair-sizes", default=None, help="comma-separated N, pairwise scaling")
     p.add_argument("--mw-sizes", default=None, help="comma-separated N, Morse-Witten scaling")
+    p.add_argument("--yardstick-sizes", default=None,
+                   help="comma-separated N, the fused pairwise yardstick table")
+    p.add_argument("--starts", type=int, default=None,
+                   help="starts (seeds 0 … S−1) of the LAMMPS and the MW-against-pairwise "
+                        "sections (default 2 quick, 8 full: the targets' medians need ≥ 8)")
+    p.add_argument("--peer-sizes", default=None,
+                   help="comma-separated N of the section against LAMMPS (default 1024 "
+                        "quick, 16384 full)")
+    p.add_argument("--peer-threads", default=None,
+                   help="comma-separated thread counts of the section against LAMMPS, "
+                        "thread for thread (default 1 quick, 1,2 full)")
+    p.add_argument("--mw-target-sizes", default=None,
+                   help="comma-separated N of the MW-against-pairwise section (default 1000 "
+                        "quick, 1000,4096 full)")
     p.add_argument("--quiet", "--no-progress", dest="no_progress", action="store_true",
                    help="no progress bar on stderr")
     p.set_defaults(func=main)
@@ -84,6 +103,18 @@ def main(args) -> int:
         over["pair_sizes"] = _ints(args.pair_sizes, "--pair-sizes")
     if args.mw_sizes is not None:
         over["mw_sizes"] = _ints(args.mw_sizes, "--mw-sizes")
+    for flag in ("yardstick_sizes", "peer_sizes", "peer_threads", "mw_target_sizes"):
+        text = getattr(args, flag)
+        if text is not None:
+            values = _ints(text, "--" + flag.replace("_", "-"))
+            if not values or min(values) < 1:
+                raise InputError(f"--{flag.replace('_', '-')} must be integers ≥ 1, got "
+                                 f"{text!r}")
+            over[flag] = values
+    if args.starts is not None:
+        if args.starts < 1:
+            raise InputError(f"--starts must be ≥ 1, got {args.starts}")
+        over["starts"] = args.starts
     data = run_bench(quick=args.quick, progress=not args.no_progress, **over)
     paths = write_report(data, args.output)
     print(f"wrote {paths['markdown']}, {paths['json']}")
