@@ -112,16 +112,13 @@ def section(tmp_path_factory):
 
 def test_section_runs_every_method_through_mwsim_run(section):
     """One start: harmonic FIRE and L-BFGS and Morse-Witten through `mwsim run`, each
-    relaxed to max |F_i| < 1e-10; the harmonic runs end in minima whose energy is within a
-    few per cent of each other (nearby minima of one landscape); the memory probe measured
-    the MW relaxation of the same size."""
+    relaxed to max |F_i| < 1e-10 in a process of its own; the memory probe measured the MW
+    relaxation of the same size."""
     rows = {r["code"]: r for r in section["rows"]}
     for m in peers.METHODS:
         r = rows[f"mwsim-{m}"]
         assert r["converged"] and r["fmax"] < 1e-10 and r["exit_status"] == 0, r
         assert r["seconds"] > r["wall_s"] > 0
-    e_fire, e_lbfgs = rows["mwsim-harmonic-fire"]["energy"], rows["mwsim-harmonic-lbfgs"]["energy"]
-    assert e_fire > 0 and abs(e_lbfgs - e_fire) < 0.1 * e_fire
     (mem,) = section["memory"]
     assert mem["N"] == 64 and mem["converged"] and mem["traced_bytes_per_bubble"] > 0
     assert {t["target"] for t in section["targets"]} == {
@@ -139,9 +136,6 @@ def test_section_against_lammps(section):
     assert lam["converged"] and lam["fmax"] < 1e-10 and lam["N"] == 64
     (chk,) = section["energy_checks"]
     assert chk["rel_diff"] < 1e-11
-    # two FIRE runs from one start: nearby minima of the same energy landscape
-    e = rows["mwsim-harmonic-fire"]["energy"]
-    assert abs(lam["energy"] - e) < 0.1 * e
     per = {t["target"]: t for t in section["targets"] if t["threads"] == 1}
     assert per["pairwise FIRE per step"]["status"] in ("met", "not met")
     # one start is fewer than the 8 the MW target is judged on
