@@ -23,22 +23,25 @@ def _need_lammps():
         return lmp.find_lammps()
     except lmp.LammpsUnavailable as exc:
         if os.environ.get("CI") and importlib.util.find_spec("lammps") is not None:
-            pytest.fail(f"the [peers] extra is installed in CI but LAMMPS does not run: {exc}")
+            pytest.fail(f"the [peers] extra is installed in CI but LAMMPS does not run: "
+                        f"{exc}")
         pytest.skip(f"LAMMPS not available: {exc}")
 
 
 def test_harmonic_cut_coefficients_reproduce_the_law_and_its_force():
     """K (σ − d)² = (k/2)(1 − d/σ)² for d < σ, and −dE/dd = 2K(σ − d) = (k/σ)(1 − d/σ)
-    (the harmonic law of docs/models.md, F = k(1 − d/σ)/σ), for several k and σ."""
+    (the harmonic law of docs/models.md, F = k(1 − d/σ)/σ), for several k and σ: the
+    closed forms of both laws, not a call of the code on either side."""
     rng = np.random.default_rng(3)
     for k, sigma in ((1.0, 1.0), (1.0, 2.0), (10.51, 1.4), (0.3, 2.3333333333333335)):
         K, rc = lmp.harmonic_cut_coefficients(k, sigma)
         assert rc == sigma
-        d = rng.uniform(0.5 * sigma, sigma, 50)
+        # overlaps 1 − d/σ ≥ 1e-3: the two forms differ by round-off ≈ ε / (1 − d/σ)
+        d = rng.uniform(0.5 * sigma, 0.999 * sigma, 50)
         np.testing.assert_allclose(K * (rc - d) ** 2, 0.5 * k * (1 - d / sigma) ** 2,
-                                   rtol=1e-14, atol=0)
+                                   rtol=1e-12, atol=0)
         np.testing.assert_allclose(2 * K * (rc - d), k / sigma * (1 - d / sigma),
-                                   rtol=1e-14, atol=0)
+                                   rtol=1e-12, atol=0)
     with pytest.raises(ValueError):
         lmp.harmonic_cut_coefficients(0.0, 1.0)
 
