@@ -183,7 +183,9 @@ def run_mwsim(toml_path, threads: int = 1, timeout: float | None = None) -> dict
         js = json.loads(out.stdout)
     except ValueError:
         tail = " | ".join((out.stdout + out.stderr).strip().splitlines()[-5:])
-        raise RuntimeError(f"mwsim run {toml_path} exited {out.returncode}: {tail}") from None
+        how = (f"was killed by signal {-out.returncode}" if out.returncode < 0
+               else f"exited {out.returncode}")
+        raise RuntimeError(f"mwsim run {toml_path} {how}: {tail or 'no output'}") from None
     if "error" in js:
         raise RuntimeError(f"mwsim run {toml_path}: {js['error']}")
     pos = np.array([b["position"] for b in js["bubbles"]], dtype=float)
