@@ -122,6 +122,7 @@ def test_section_runs_every_method_through_mwsim_run(section):
         r = rows[f"mwsim-{m}"]
         assert r["converged"] and r["fmax"] < 1e-10 and r["exit_status"] == 0, r
         assert r["seconds"] > r["wall_s"] > 0
+    assert len(section["load_average"]) in (0, 3)
     (mem,) = section["memory"]
     assert mem["N"] == 64 and mem["converged"] and mem["traced_bytes_per_bubble"] > 0
     assert {t["target"] for t in section["targets"]} == {

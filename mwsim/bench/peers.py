@@ -426,6 +426,7 @@ def _peers(sizes, seeds, threads, work, methods, progress) -> dict:
             out["memory"].append(memory_peak(warm["morse-witten"], files["morse-witten"]))
     out["summary"] = summarize(out["rows"])
     out["targets"] = targets(out["summary"], out["memory"], sizes, threads)
+    out["load_average"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else []
     return out
 
 
