@@ -312,7 +312,10 @@ class _PairBuilder:
             self.qi = np.empty(cap, np.int64)
             self.qj = np.empty(cap, np.int64)
         svec = self.svec[:m]
-        np.multiply(sh, self.box.lengths, out=svec)
+        if self.box.is_triclinic:
+            np.matmul(sh, self.box.edges, out=svec)     # image s at s·edges (tilted box)
+        else:
+            np.multiply(sh, self.box.lengths, out=svec)
         qi, qj = self.qi[:m], self.qj[:m]
         _relabel_pairs(pi, pj, self.inv, self.perm, qi, qj)
         self.n_builds += 1

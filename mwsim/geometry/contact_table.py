@@ -19,6 +19,7 @@ import math
 
 import numpy as np
 from numba import njit, prange
+from numba.extending import overload
 
 #: the smallest candidate threshold of an open gap where a reach is given (units R0;
 #: the Morse-Witten law's contact margin, mwsim.models.mw_law.MIN_MARGIN)
@@ -194,12 +195,39 @@ def _reach_covers(pos, radii, pi, pj, shifts, lengths, wpts, wnrm, margin, reach
     return True
 
 
+def _image_offset(shifts, c, lengths):
+    """The image vector of candidate c: shifts[c] * lengths for the (3,) edge lengths of
+    an orthorhombic box, shifts[c] · edges for the (3,3) edge matrix of a tilted one
+    (Box.image_matrix); numba picks the form from the array's dimension."""
+    L = np.asarray(lengths)
+    s = np.asarray(shifts[c], dtype=np.float64)
+    return tuple(s * L) if L.ndim == 1 else tuple(s @ L)
+
+
+@overload(_image_offset)
+def _image_offset_numba(shifts, c, lengths):
+    if lengths.ndim == 1:
+        def orthorhombic(shifts, c, lengths):
+            return (shifts[c, 0] * lengths[0], shifts[c, 1] * lengths[1],
+                    shifts[c, 2] * lengths[2])
+        return orthorhombic
+
+    def tilted(shifts, c, lengths):
+        return (shifts[c, 0] * lengths[0, 0] + shifts[c, 1] * lengths[1, 0]
+                + shifts[c, 2] * lengths[2, 0],
+                shifts[c, 1] * lengths[1, 1] + shifts[c, 2] * lengths[2, 1],
+                shifts[c, 2] * lengths[2, 2])
+    return tilted
+
+
 @njit(cache=True)
 def _pair_vector(pos, i, j, shifts, lengths, c):
-    """Vector from i to the image of j of candidate c, and its length."""
-    d0 = pos[j, 0] + shifts[c, 0] * lengths[0] - pos[i, 0]
-    d1 = pos[j, 1] + shifts[c, 1] * lengths[1] - pos[i, 1]
-    d2 = pos[j, 2] + shifts[c, 2] * lengths[2] - pos[i, 2]
+    """Vector from i to the image of j of candidate c, and its length; ``lengths`` is
+    Box.image_matrix ((3,) lengths, or the (3,3) edge matrix of a tilted box)."""
+    o0, o1, o2 = _image_offset(shifts, c, lengths)
+    d0 = pos[j, 0] + o0 - pos[i, 0]
+    d1 = pos[j, 1] + o1 - pos[i, 1]
+    d2 = pos[j, 2] + o2 - pos[i, 2]
     return d0, d1, d2, math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
 
 
@@ -283,6 +311,31 @@ def _keys_kernel(a, b, wall, shift, n_bubbles, n_walls):
         s2 = min(6, max(0, np.int64(shift[c, 2]) + 3))
         out[c] = key * 343 + s0 * 49 + s1 * 7 + s2
     return out
+
+
+def remap_contacts(cs, M):
+    """The ContactSet ``cs`` with its image shifts in the basis new edges = M · old edges
+    of a tilt re-wrap (:meth:`mwsim.geometry.box.Box.rewrapped`): every contact the same
+    (the image vectors, normals, distances and gaps are unchanged), its shift s' = s · M⁻¹;
+    a contact of a bubble with its own image keeps the first non-zero shift component > 0
+    (its normal reversed with it). The keys (:func:`_contact_keys`) of the remapped set are
+    those the next table, built in the re-wrapped box, gives the same contacts, so a warm
+    start matched by keys survives the re-wrap."""
+    from mwsim.geometry.neighbours import remap_candidate_shifts
+    sh = np.asarray(cs.shift)
+    a, b = np.asarray(cs.a), np.asarray(cs.b)
+    _, _, new = remap_candidate_shifts(a, np.where(b >= 0, b, -2), sh, M)
+    new[np.asarray(cs.wall) >= 0] = 0
+    flip = (a == b) & np.any(new != _plain_remap(sh, M), axis=1)
+    normal = np.array(cs.normal, dtype=np.float64)
+    normal[flip] *= -1.0
+    return type(cs)(cs.a, cs.b, cs.wall, new.astype(sh.dtype), normal, cs.distance, cs.gap)
+
+
+def _plain_remap(shifts, M):
+    """s · M⁻¹ without the self-image orientation (see :func:`remap_contacts`)."""
+    from mwsim.geometry.box import remap_shifts
+    return remap_shifts(np.asarray(shifts, np.int64).reshape(-1, 3), M)
 
 
 def key_stride(n_bubbles: int, n_walls: int) -> int:

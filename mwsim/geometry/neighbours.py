@@ -8,7 +8,7 @@ API
     rebuild), or N or the radii changed; returns True if it rebuilt.
     ``candidates`` → ``(pi, pj, shifts)``: int32 (m,), int32 (m,), int8 (m,3) (int64 where a
     value would not fit: :func:`compact_candidates`); every
-    pair/image with |pos[pj] + shifts·L − pos[pi]| < R_i + R_j + cutoff + skin at build time,
+    pair/image with |pos[pj] + shifts·edges − pos[pi]| < R_i + R_j + cutoff + skin at build time,
     each unordered (i, j, shift) once (pi < pj, or pi == pj with the shift's first non-zero
     component > 0: a bubble and its own periodic image). Pass it to
     ``find_contacts(..., pairs=nl.candidates)``.
@@ -33,6 +33,14 @@ need at least 3 cells (L ≥ 3 r_c), else (and for N < BRUTE_BELOW with method="
 brute-force path is used, which also handles a pair touching through several images and a
 bubble touching its own image. With L ≥ 3 r_c > 2 r_c no pair can be within range through
 two images, so the cell list's single image per pair is complete.
+
+Tilted (triclinic) boxes (docs/box.md): the cell list bins the fractional coordinates, with
+n_k = floor(h_k / r_c) cells across each periodic axis, h_k the distance between the two
+faces of the cell across axis k (Box.heights): centres closer than r_c differ by less than
+one cell in every fractional coordinate, so the 27-cell stencil stays exact at any tilt
+without widening the cutoff, and "L ≥ 3 r_c" reads h_k ≥ 3 r_c (every non-zero lattice
+vector is at least min h_k long). Brute force bounds each shift by |u_k + s_k| ≤ reach/h_k.
+``set_box(box, M)`` remaps the candidates' shifts at a tilt re-wrap (the same images).
 """
 
 from __future__ import annotations
@@ -276,6 +284,200 @@ def _cell_kernel(pos, radii, lengths, periodic, extra, rc_cell, max_cells,
     return m
 
 
+# -- triclinic boxes (a tilt factor ≠ 0): the same sets, in fractional coordinates --------
+@njit(cache=True)
+def _brute_kernel_tri(pos, radii, edges, finv, periodic, extra, fill, pi, pj, sh):
+    """:func:`_brute_kernel` in a tilted box: the image s of j sits at d + s·edges, and
+    |d + s·edges| < reach needs |u_k(d) + s_k| ≤ reach / height_k (u = d·finv, the
+    fractional coordinates; 1/height_k = |column k of finv|)."""
+    n = pos.shape[0]
+    ginv = np.zeros(3)
+    for k in range(3):
+        ginv[k] = math.sqrt(finv[0, k] ** 2 + finv[1, k] ** 2 + finv[2, k] ** 2)
+    m = 0
+    lo = np.zeros(3, np.int64)
+    hi = np.zeros(3, np.int64)
+    for i in range(n):
+        for j in range(i, n):
+            reach = radii[i] + radii[j] + extra
+            reach2 = reach * reach
+            d0 = pos[j, 0] - pos[i, 0]
+            d1 = pos[j, 1] - pos[i, 1]
+            d2 = pos[j, 2] - pos[i, 2]
+            for k in range(3):
+                if periodic[k]:
+                    u = d0 * finv[0, k] + d1 * finv[1, k] + d2 * finv[2, k]
+                    lo[k] = math.ceil(-reach * ginv[k] - u)
+                    hi[k] = math.floor(reach * ginv[k] - u)
+                else:
+                    lo[k] = 0
+                    hi[k] = 0
+            for s0 in range(lo[0], hi[0] + 1):
+                for s1 in range(lo[1], hi[1] + 1):
+                    for s2 in range(lo[2], hi[2] + 1):
+                        if i == j:
+                            if s0 < 0 or (s0 == 0 and (s1 < 0 or (s1 == 0 and s2 <= 0))):
+                                continue
+                        x0 = d0 + s0 * edges[0, 0] + s1 * edges[1, 0] + s2 * edges[2, 0]
+                        x1 = d1 + s1 * edges[1, 1] + s2 * edges[2, 1]
+                        x2 = d2 + s2 * edges[2, 2]
+                        if x0 * x0 + x1 * x1 + x2 * x2 < reach2:
+                            if fill:
+                                pi[m] = i
+                                pj[m] = j
+                                sh[m, 0] = s0
+                                sh[m, 1] = s1
+                                sh[m, 2] = s2
+                            m += 1
+    return m
+
+
+@njit(cache=True)
+def _cell_kernel_tri(pos, radii, edges, finv, periodic, extra, rc_cell, max_cells,
+                     cell_of, order, head, fillp, img, wpos, pi, pj, sh):
+    """:func:`_cell_kernel` in a tilted box. The cells are the parallelepipeds of a grid
+    in fractional coordinates, n_k = floor(height_k / r_c) along each periodic axis: two
+    centres closer than r_c differ by less than r_c / height_k ≤ 1/n_k in u_k, so they
+    sit in the same or adjacent cells (open axes: binned in x, y or z as there)."""
+    n = pos.shape[0]
+    cap = pi.shape[0]
+    ncell = np.ones(3, np.int64)
+    origin = np.zeros(3)
+    csize = np.ones(3)
+    q = np.zeros((n, 3))                      # the binned coordinate: u (periodic) or x
+    for k in range(3):
+        if periodic[k]:
+            g = math.sqrt(finv[0, k] ** 2 + finv[1, k] ** 2 + finv[2, k] ** 2)
+            for i in range(n):
+                u = pos[i, 0] * finv[0, k] + pos[i, 1] * finv[1, k] + pos[i, 2] * finv[2, k]
+                f = math.floor(u)
+                w = u - f
+                if w >= 1.0:
+                    w -= 1.0
+                    f += 1
+                if w < 0.0:
+                    w = 0.0
+                img[i, k] = f
+                q[i, k] = w
+            ncell[k] = max(1, int(math.floor(1.0 / (g * rc_cell))))
+            csize[k] = 1.0 / ncell[k]
+        else:
+            lo = pos[0, k]
+            hi = pos[0, k]
+            for i in range(n):
+                q[i, k] = pos[i, k]
+                img[i, k] = 0
+                if pos[i, k] < lo:
+                    lo = pos[i, k]
+                if pos[i, k] > hi:
+                    hi = pos[i, k]
+            origin[k] = lo
+            ext = hi - lo
+            ncell[k] = max(1, int(math.floor(ext / rc_cell)))
+            csize[k] = max(ext / ncell[k], rc_cell)
+    for i in range(n):
+        for k in range(3):
+            wpos[i, k] = (pos[i, k] - img[i, 0] * edges[0, k] - img[i, 1] * edges[1, k]
+                          - img[i, 2] * edges[2, k])
+    while ncell[0] * ncell[1] * ncell[2] > max_cells:
+        kbig = 0
+        for k in range(3):
+            if ncell[k] > ncell[kbig]:
+                kbig = k
+        ncell[kbig] = max(1, ncell[kbig] // 2)
+        if periodic[kbig]:
+            if ncell[kbig] < 3:
+                ncell[kbig] = 3
+            csize[kbig] = 1.0 / ncell[kbig]
+        else:
+            csize[kbig] = csize[kbig] * 2.0
+        if ncell[0] * ncell[1] * ncell[2] <= 27:
+            break
+    total = ncell[0] * ncell[1] * ncell[2]
+    for c in range(total + 1):
+        head[c] = 0
+    for i in range(n):
+        c = 0
+        for k in range(3):
+            b = int((q[i, k] - origin[k]) / csize[k])
+            if b < 0:
+                b = 0
+            if b >= ncell[k]:
+                b = ncell[k] - 1
+            c = c * ncell[k] + b
+        cell_of[i] = c
+        head[c + 1] += 1
+    for c in range(total):
+        head[c + 1] += head[c]
+    for c in range(total):
+        fillp[c] = head[c]
+    for i in range(n):
+        c = cell_of[i]
+        order[fillp[c]] = i
+        fillp[c] += 1
+    m = 0
+    cc = np.zeros(3, np.int64)
+    nb = np.zeros(3, np.int64)
+    cs = np.zeros(3, np.int64)
+    for c in range(total):
+        rem = c
+        for k in range(2, -1, -1):
+            cc[k] = rem % ncell[k]
+            rem //= ncell[k]
+        for o in range(13, 27):
+            offs = (o // 9 - 1, (o // 3) % 3 - 1, o % 3 - 1)
+            ok = True
+            for k in range(3):
+                b = cc[k] + offs[k]
+                cs[k] = 0
+                if b < 0 or b >= ncell[k]:
+                    if periodic[k]:
+                        if b < 0:
+                            b += ncell[k]
+                            cs[k] = -1
+                        else:
+                            b -= ncell[k]
+                            cs[k] = 1
+                    else:
+                        ok = False
+                nb[k] = b
+            if not ok:
+                continue
+            c2 = (nb[0] * ncell[1] + nb[1]) * ncell[2] + nb[2]
+            same = o == 13
+            # the image cs of the neighbour cell: wpos[j] + cs·edges
+            e0 = cs[0] * edges[0, 0] + cs[1] * edges[1, 0] + cs[2] * edges[2, 0]
+            e1 = cs[1] * edges[1, 1] + cs[2] * edges[2, 1]
+            e2 = cs[2] * edges[2, 2]
+            for a in range(head[c], head[c + 1]):
+                i = order[a]
+                xi0 = wpos[i, 0] - e0
+                xi1 = wpos[i, 1] - e1
+                xi2 = wpos[i, 2] - e2
+                ri = radii[i] + extra
+                b0 = a + 1 if same else head[c2]
+                for b in range(b0, head[c2 + 1]):
+                    j = order[b]
+                    x0 = wpos[j, 0] - xi0
+                    x1 = wpos[j, 1] - xi1
+                    x2 = wpos[j, 2] - xi2
+                    reach = ri + radii[j]
+                    if x0 * x0 + x1 * x1 + x2 * x2 < reach * reach:
+                        if m < cap:
+                            if i < j:
+                                pi[m] = i
+                                pj[m] = j
+                                for k in range(3):
+                                    sh[m, k] = cs[k] - img[j, k] + img[i, k]
+                            else:
+                                pi[m] = j
+                                pj[m] = i
+                                for k in range(3):
+                                    sh[m, k] = img[j, k] - img[i, k] - cs[k]
+                        m += 1
+    return m
+
+
 # ---------------------------------------------------------------------------
 # Python API
 # ---------------------------------------------------------------------------
@@ -297,6 +499,13 @@ def _box_arrays(box):
             np.ascontiguousarray(box.periodic, dtype=np.bool_))
 
 
+def _tilted_arrays(box):
+    """(edges, finv): the edge matrix (rows a, b, c) and the inverse of the invertible
+    frame (unit rows on the open axes), u = r · finv."""
+    return (np.ascontiguousarray(box.edges, dtype=np.float64),
+            np.ascontiguousarray(box.h_inv.T, dtype=np.float64))
+
+
 def brute_candidates(positions, radii, box, extra):
     """All pairs/images with centre distance < R_i + R_j + extra (O(N²), any box)."""
     pos = np.ascontiguousarray(positions, dtype=np.float64)
@@ -304,11 +513,20 @@ def brute_candidates(positions, radii, box, extra):
     lengths, periodic = _box_arrays(box)
     dummy_i = np.empty(0, np.int64)
     dummy_s = np.empty((0, 3), np.int64)
-    m = _brute_kernel(pos, rad, lengths, periodic, float(extra), False, dummy_i, dummy_i, dummy_s)
+    if box.is_triclinic:
+        edges, finv = _tilted_arrays(box)
+        m = _brute_kernel_tri(pos, rad, edges, finv, periodic, float(extra), False, dummy_i,
+                              dummy_i, dummy_s)
+    else:
+        m = _brute_kernel(pos, rad, lengths, periodic, float(extra), False, dummy_i, dummy_i,
+                          dummy_s)
     pi = np.empty(m, np.int64)
     pj = np.empty(m, np.int64)
     sh = np.empty((m, 3), np.int64)
-    _brute_kernel(pos, rad, lengths, periodic, float(extra), True, pi, pj, sh)
+    if box.is_triclinic:
+        _brute_kernel_tri(pos, rad, edges, finv, periodic, float(extra), True, pi, pj, sh)
+    else:
+        _brute_kernel(pos, rad, lengths, periodic, float(extra), True, pi, pj, sh)
     return pi, pj, sh
 
 
@@ -320,7 +538,8 @@ def cell_range(radii, extra) -> float:
 def cells_possible(box, radii, extra) -> bool:
     """True when every periodic axis holds at least 3 cells of edge r_c."""
     rc = cell_range(radii, extra)
-    return all(box.lengths[k] >= 3.0 * rc for k in range(3) if box.periodic[k])
+    widths = box.heights if box.is_triclinic else box.lengths
+    return all(widths[k] >= 3.0 * rc for k in range(3) if box.periodic[k])
 
 
 class CellWork:
@@ -362,9 +581,15 @@ def cell_candidates_into(pos, rad, box, extra, work: CellWork):
     rc = cell_range(rad, extra)
     work.ensure(n, max(work.cap, 8 * n + 64))
     while True:
-        m = _cell_kernel(pos, rad, lengths, periodic, float(extra), rc, work.max_cells,
-                         work.cell_of, work.order, work.head, work.fillp, work.img, work.wpos,
-                         work.pi, work.pj, work.sh)
+        if box.is_triclinic:
+            edges, finv = _tilted_arrays(box)
+            m = _cell_kernel_tri(pos, rad, edges, finv, periodic, float(extra), rc,
+                                 work.max_cells, work.cell_of, work.order, work.head,
+                                 work.fillp, work.img, work.wpos, work.pi, work.pj, work.sh)
+        else:
+            m = _cell_kernel(pos, rad, lengths, periodic, float(extra), rc, work.max_cells,
+                             work.cell_of, work.order, work.head, work.fillp, work.img,
+                             work.wpos, work.pi, work.pj, work.sh)
         if m <= work.cap:
             return m
         work.ensure(n, int(1.25 * m) + 16)
@@ -381,7 +606,7 @@ def cell_candidates(positions, radii, box, extra, work: CellWork | None = None,
     if n == 0:
         return np.empty(0, np.int64), np.empty(0, np.int64), np.empty((0, 3), np.int64)
     if not cells_possible(box, rad, extra):
-        raise InputError("cell list needs every periodic box length ≥ 3 (2 max R + cutoff + skin); "
+        raise InputError("cell list needs every periodic box height ≥ 3 (2 max R + cutoff + skin); "
                          "use method='brute' (or 'auto') for this box")
     work = work or CellWork()
     m = cell_candidates_into(pos, rad, box, extra, work)
@@ -403,6 +628,25 @@ def bulge_cutoff(radii, force_sums) -> float:
     if rad.size == 0:
         return 0.0
     return float(2.0 * abs(G_MIN) * np.max(rad * fs))
+
+
+def remap_candidate_shifts(pi, pj, shifts, M):
+    """Candidates (pi, pj, shifts) with their shifts in the basis new edges = M · old
+    edges (a tilt re-wrap, :meth:`mwsim.geometry.box.Box.rewrapped`): the same images,
+    s' = s · M⁻¹; a bubble's pair with its own image keeps the first non-zero component of
+    its shift > 0 (−s' names the same pair). Returns int64 arrays."""
+    from mwsim.geometry.box import remap_shifts
+    sh = remap_shifts(np.asarray(shifts, np.int64).reshape(-1, 3), M)
+    flip = (np.asarray(pi) == np.asarray(pj)) & (_first_nonzero(sh) < 0)
+    sh[flip] *= -1
+    return np.asarray(pi, np.int64), np.asarray(pj, np.int64), sh
+
+
+def _first_nonzero(sh):
+    """The first non-zero component of each row (0 for a zero row)."""
+    nz = sh != 0
+    first = np.argmax(nz, axis=1)
+    return np.where(nz.any(axis=1), sh[np.arange(sh.shape[0]), first], 0)
 
 
 def compact_candidates(pi, pj, shifts):
@@ -513,6 +757,18 @@ class NeighbourList:
         saved list (an exact restart; the build itself is deterministic)."""
         self.build(origin, radii)
         self.n_builds = int(n_builds)
+
+    def set_box(self, box, M=None) -> None:
+        """Take a new box. ``M`` (from :meth:`Box.rewrapped`, new edges = M · old edges):
+        the same lattice in a re-wrapped basis, so the candidates stay, their shifts mapped
+        (:func:`remap_candidate_shifts`); without it the next :meth:`update` rebuilds
+        (the images of a deformed box have moved)."""
+        self.box = box
+        if M is None:
+            self._ref_positions = None
+            return
+        pi, pj, sh = self.candidates
+        self.candidates = compact_candidates(*remap_candidate_shifts(pi, pj, sh, M))
 
     def update(self, positions, radii) -> bool:
         """Rebuild if needed (see :meth:`needs_rebuild`); True if it rebuilt."""
