@@ -326,7 +326,7 @@ class ForceField:
         cap = pi.shape[0] + positions.shape[0] * self._wpts.shape[0]
         out = _contacts_kernel(positions, sc.radii, np.ascontiguousarray(pi),
                                np.ascontiguousarray(pj), np.ascontiguousarray(sh),
-                               np.ascontiguousarray(sc.box.lengths, np.float64),
+                               np.ascontiguousarray(sc.box.image_matrix, np.float64),
                                self._wpts, self._wnrm, float(margin),
                                _EMPTY if reach is None else reach,
                                _SRC32 if cap < 2**31 - 1 else _SRC64)
@@ -343,7 +343,7 @@ class ForceField:
         pi, pj, sh = self.nl.candidates
         return _reach_covers(pos, sc.radii, np.ascontiguousarray(pi),
                              np.ascontiguousarray(pj), np.ascontiguousarray(sh),
-                             np.ascontiguousarray(sc.box.lengths, np.float64), self._wpts,
+                             np.ascontiguousarray(sc.box.image_matrix, np.float64), self._wpts,
                              self._wnrm, float(margin), reach, bulge)
 
     def _graph(self, cs) -> ContactGraph:

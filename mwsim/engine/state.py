@@ -226,5 +226,7 @@ def check_buoyancy(scene: Scene) -> None:
 
 def check_possible(scene: Scene) -> None:
     """The checks of a scene that cannot exist, whatever the law (module docstring)."""
+    if scene.walls is not None and len(scene.walls):
+        scene.box.check_walls(scene.walls.normals)      # walls in a tilted box
     check_volume(scene)
     check_buoyancy(scene)

@@ -5,7 +5,7 @@ API
 ``ContactSet`` (dataclass), m contacts, bubble–bubble and bubble–wall in one table:
     ``a`` (m,) int64 first bubble; ``b`` (m,) int64 second bubble or −1 (wall contact);
     ``wall`` (m,) int64 wall index or −1; ``shift`` (m,3) int64 periodic image of b (the partner
-    sits at pos[b] + shift·box.lengths; 0 for walls); ``normal`` (m,3) unit vector from a's
+    sits at pos[b] + shift·box.edges; 0 for walls); ``normal`` (m,3) unit vector from a's
     centre toward the contact (toward b's image; for a wall −wall.normal); ``distance`` (m,)
     centre–centre distance (wall: centre–plane distance); ``gap`` (m,) δ = distance − R_a − R_b
     (wall: distance − R_a). Lengths in units of R0. ``len(cs)``, ``cs.is_wall``, ``cs.n_pairs``,
@@ -127,8 +127,8 @@ def canonical_pairs(pi, pj, shifts):
 
 
 def pair_geometry(positions, box, a, b, shift):
-    """(dr, distance) for partner pos[b] + shift·L seen from pos[a]: dr = partner − pos[a]."""
-    dr = positions[b] + shift * box.lengths - positions[a]
+    """(dr, distance) for partner pos[b] + shift·edges seen from pos[a]: dr = partner − pos[a]."""
+    dr = positions[b] + box.image_vectors(shift) - positions[a]
     dist = np.sqrt(np.einsum("ij,ij->i", dr, dr))
     return dr, dist
 
@@ -180,7 +180,7 @@ def _table_of(pos, rad, box, walls, margin, a, b, s) -> ContactSet:
     out = _contacts_kernel(np.ascontiguousarray(pos, np.float64),
                            np.ascontiguousarray(rad, np.float64), a, b,
                            np.ascontiguousarray(s, np.int64),
-                           np.ascontiguousarray(box.lengths, np.float64), wpts, wnrm,
+                           np.ascontiguousarray(box.image_matrix, np.float64), wpts, wnrm,
                            margin, np.zeros(0), np.empty(0, np.int64))
     ca, cb, cw, csh, nrm, dist, gap, coincident = out[:8]
     if coincident >= 0:
