@@ -48,15 +48,14 @@ def _brute_min_image(dr, edges):
 def _brute_pairs(pos, radii, edges, extra, K=3):
     """Every (i, j, shift) within R_i + R_j + extra, each unordered pair/image once."""
     out = set()
-    n = len(pos)
-    for i in range(n):
-        for j in range(i, n):
-            for s in itertools.product(range(-K, K + 1), repeat=3):
-                if i == j and (s == (0, 0, 0) or next(v for v in s if v) < 0):
-                    continue
-                d = pos[j] + np.array(s) @ edges - pos[i]
-                if d @ d < (radii[i] + radii[j] + extra) ** 2:
-                    out.add((i, j) + tuple(s))
+    reach2 = (radii[:, None] + radii[None, :] + extra) ** 2
+    upper = np.triu(np.ones((len(pos), len(pos)), bool))
+    for s in itertools.product(range(-K, K + 1), repeat=3):
+        d = pos[None, :, :] + np.array(s) @ edges - pos[:, None, :]
+        close = ((d * d).sum(axis=2) < reach2) & upper
+        if s == (0, 0, 0) or next(v for v in s if v) < 0:
+            np.fill_diagonal(close, False)       # own image: s ≠ 0, one of ±s
+        out.update((int(i), int(j)) + s for i, j in zip(*np.nonzero(close)))
     return out
 
 
@@ -303,3 +302,45 @@ def test_tilt_flip_keeps_contacts_forces_and_the_mw_warm_start():
     assert not nl.update(pos, sc_flip.radii)
     ref = _as_set(*brute_candidates(pos, sc_flip.radii, flipped, nl.extra))
     assert _as_set(*nl.candidates) == ref
+
+
+@pytest.mark.parametrize("method", ["brute", "cells"])
+def test_fused_pairwise_forces_in_a_tilted_box(method):
+    """The fused pairwise path's image vectors s·edges: the sheared fcc's energy is the
+    closed form, and on a random packing the forces are those of the pairwise sum written
+    out here over every image within reach (tilt 1.8 L, re-wrapped to −0.2 L for cells)."""
+    from mwsim.engine.fused_pairwise import FusedPairwiseForces
+    from mwsim.models import get_law
+
+    a, k, gamma, cells = 2.7, 10.0, 0.04, (3, 7, 3)
+    Ls = np.array(cells) * a
+    F = np.eye(3)
+    F[0, 1] = gamma
+    box = Box(Ls, np.ones(3, bool)).deformed(F)
+    pos = deform(_fcc(cells, a), F)
+    law = get_law("harmonic", k=k).kernel_law()
+    forces = FusedPairwiseForces(np.ones(len(pos)), box, law, method=method)
+    Fx, U = forces(pos)
+    assert U / len(pos) == pytest.approx(_fcc_closed_form(gamma, a, k, 2.0)[0], rel=1e-10)
+    assert np.max(np.abs(Fx)) < 1e-10
+    # a random packing in a strongly tilted (not re-wrapped) box
+    rng = np.random.default_rng(5)
+    box = Box(np.full(3, 9.0), np.ones(3, bool)).sheared(1.8, rewrap=method == "cells")
+    n = 200
+    pos = rng.uniform(0, 1, (n, 3)) @ box.edges
+    radii = rng.uniform(0.9, 1.1, n)
+    forces = FusedPairwiseForces(radii, box, law, method=method)
+    Fx, U = forces(pos)
+    E = _edges(box)
+    F_ref = np.zeros((n, 3))
+    U_ref = 0.0
+    for (i, j, *s) in _brute_pairs(pos, radii, E, 0.0, K=4):
+        d = pos[j] + np.array(s) @ E - pos[i]
+        r = np.linalg.norm(d)
+        sigma = radii[i] + radii[j]
+        U_ref += 0.5 * k * (1 - r / sigma) ** 2
+        f = k / sigma * (1 - r / sigma) * d / r          # repulsive, on j along d
+        F_ref[j] += f
+        F_ref[i] -= f
+    assert U == pytest.approx(U_ref, rel=1e-12)
+    assert np.allclose(Fx, F_ref, atol=1e-11)
