@@ -344,3 +344,27 @@ def test_fused_pairwise_forces_in_a_tilted_box(method):
         F_ref[i] -= f
     assert U == pytest.approx(U_ref, rel=1e-12)
     assert np.allclose(Fx, F_ref, atol=1e-11)
+
+
+# -- the box as part of the state ------------------------------------------------------------
+def test_h5md_round_trip_of_a_tilted_box_per_frame(tmp_path):
+    import h5py
+
+    from mwsim.io.h5md import Frame, TrajectoryWriter, frame_box, read_frame
+
+    box0 = Box(np.array([5.0, 4.0, 6.0]), np.ones(3, bool), (0.5, -1.0, 0.25))
+    boxes = [box0, box0.sheared(0.3), box0.sheared(0.3).sheared(0.4)]
+    path = tmp_path / "tilted.h5"
+    pos = RNG.uniform(0, 4, (3, 3))
+    empty = {k: np.zeros(0) for k in ("a", "b", "wall", "force", "x_a", "x_b", "gap")}
+    empty["shift"] = np.zeros((0, 3))
+    with TrajectoryWriter(path, np.ones(3), box0) as w:
+        w.append(Frame(0, pos, empty, {"energy": 0.0}))                # the writer's box
+        for t, b in enumerate(boxes[1:], start=1):
+            w.append(Frame(t, pos, empty, {"energy": 0.0}, box=b.edges))
+    with h5py.File(path, "r") as f:
+        stored = f["particles/bubbles/box/edges/value"][()]
+    for t, b in enumerate(boxes):
+        # the H5MD box matrix: rows a = (Lx,0,0), b = (xy,Ly,0), c = (xz,yz,Lz)
+        assert np.array_equal(stored[t], _edges(b))
+        assert frame_box(read_frame(path, t)) == b

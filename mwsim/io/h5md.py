@@ -10,7 +10,8 @@ Layout (H5MD 1.1 where it has a place for the data, documented extensions elsewh
       radius                   (N,) time-independent, R0
       box                      attrs dimension = 3, boundary = ["periodic"|"none"] * 3
         edges/{value (T,3,3), step (T,), time (T,)}   box matrix per frame, R0: row i is
-                               the edge vector of axis i; a zero row on an axis that is
+                               the edge vector of axis i (a tilted box: rows (Lx,0,0),
+                               (xy,Ly,0), (xz,yz,Lz)); a zero row on an axis that is
                                not periodic
     /observables/<name>/{value (T,), step, time}   energy (γR0²), residual (γR0),
                                pressure (γ/R0; 0 with attr valid = 0 where undefined),
@@ -124,8 +125,9 @@ class Frame:
     ``restart``: velocities (N,3), the RESTART_SCALARS and the RESTART_ARRAYS (flat;
     a name missing or None is written as 0 or empty; read back as None from a file
     without it).
-    ``box``: (3,3) box matrix in R0, rows the edge vectors (zero row: axis not periodic);
-    None writes the writer's box.
+    ``box``: (3,3) box matrix in R0, rows the edge vectors (zero row: axis not periodic),
+    tilt included (:attr:`mwsim.geometry.Box.edges`; :func:`frame_box` reads it back as a
+    Box); None writes the writer's box.
     """
 
     step: int
@@ -135,6 +137,22 @@ class Frame:
     restart: dict = field(default_factory=dict)
     time: float | None = None
     box: np.ndarray | None = None
+
+
+def _box_matrix(box) -> np.ndarray:
+    """The (3,3) box matrix (R0, rows the edge vectors a, b, c, tilt included) of a
+    :class:`mwsim.geometry.Box`, a (3,3) matrix or (3,) periodic lengths (0: open axis)."""
+    if hasattr(box, "edges"):
+        return np.array(box.edges, dtype=float)
+    arr = np.asarray(box, dtype=float)
+    return arr.reshape(3, 3).copy() if arr.size == 9 else np.diag(arr.reshape(3))
+
+
+def frame_box(frame: "Frame"):
+    """The :class:`mwsim.geometry.Box` of a frame read back (tilt included): its (3,3) box
+    matrix, rows a = (Lx,0,0), b = (xy,Ly,0), c = (xz,yz,Lz), a zero row on an open axis."""
+    from mwsim.geometry.box import Box
+    return Box.from_edges(frame.box)
 
 
 def _create_box(particles, edges, chunk_frames: int) -> None:
@@ -348,7 +366,8 @@ def _open_read(path):
 class TrajectoryWriter:
     """Create an H5MD file and append frames to it (crash-safe, see module doc).
 
-    Parameters: ``radii`` (N,), ``box_edges`` (3,) with 0 for non-periodic axes, ``walls``
+    Parameters: ``radii`` (N,), ``box_edges`` (3,) with 0 for non-periodic axes, or the
+    (3,3) box matrix or a Box (a tilted box: its edge matrix, every frame's default), ``walls``
     as (names, points (W,3), normals (W,3)), ``scenario_text`` stored under /parameters,
     ``parameters`` extra attributes (str, numbers). ``lock``: True takes ``<path>.lock``
     (:class:`TrajectoryLock`) before the file is opened, a held TrajectoryLock is taken
@@ -404,8 +423,8 @@ class TrajectoryWriter:
         pos.create_dataset("step", shape=(0,), maxshape=(None,), dtype="i8", chunks=(cf,))
         pos.create_dataset("time", shape=(0,), maxshape=(None,), dtype="f8", chunks=(cf,))
         p.create_dataset("radius", data=radii)
-        edges = np.asarray(box_edges, dtype=float).reshape(3)
-        self.box_matrix = np.diag(edges)
+        self.box_matrix = _box_matrix(box_edges)
+        edges = np.diag(self.box_matrix).copy()
         _create_box(p, edges, cf)
         obs = f.create_group("observables")
         for name in OBSERVABLES:
