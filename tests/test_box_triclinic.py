@@ -368,3 +368,21 @@ def test_h5md_round_trip_of_a_tilted_box_per_frame(tmp_path):
         # the H5MD box matrix: rows a = (Lx,0,0), b = (xy,Ly,0), c = (xz,yz,Lz)
         assert np.array_equal(stored[t], _edges(b))
         assert frame_box(read_frame(path, t)) == b
+
+
+def test_views_draw_a_tilted_box_and_its_contacts_through_the_images():
+    from mwsim.views.render import parallelepiped_corners
+    from mwsim.views.scene import frame_view
+
+    box = Box(np.array([5.0, 4.0, 6.0]), np.ones(3, bool), (1.5, -1.0, 0.5))
+    E = _edges(box)
+    pos = np.array([[0.2, 0.3, 0.4], [4.6, 3.5, 5.7]])
+    shift = np.array([[0, -1, -1]])
+    contacts = {"a": [0], "b": [1], "wall": [-1], "shift": shift, "force": [0.1]}
+    view = frame_view(pos, np.ones(2), contacts, box.edges)
+    assert np.allclose(view.box_matrix, E) and view.is_triclinic
+    d = pos[1] + shift[0] @ E - pos[0]
+    assert np.allclose(view.direction[0], d / np.linalg.norm(d))
+    corners = parallelepiped_corners(view, np.zeros(3), np.zeros(3))
+    ref = [i * E[0] + j * E[1] + k * E[2] for i in (0, 1) for j in (0, 1) for k in (0, 1)]
+    assert sorted(map(tuple, np.round(corners, 12))) == sorted(map(tuple, np.round(ref, 12)))

@@ -115,9 +115,15 @@ def _xyz_frame(v) -> list[str]:
     e = v.box_edges
     head = [f'Properties=pos:R:3:Radius:R:1:pressure:R:1:max_force:R:1 step={v.step}']
     if np.any(e > 0):
-        L = np.where(e > 0, e, 1.0)
-        head.insert(0, 'Lattice="{} 0 0 0 {} 0 0 0 {}" pbc="{} {} {}"'.format(
-            *L, *("T" if k > 0 else "F" for k in e)))
+        if v.is_triclinic:
+            # extended XYZ: the cell vectors a, b, c in a row (unit vectors on open axes)
+            M = v.box_matrix + np.diag(np.where(e > 0, 0.0, 1.0))
+            head.insert(0, 'Lattice="{}" pbc="{} {} {}"'.format(
+                " ".join(f"{x:.17g}" for x in M.ravel()), *("T" if k > 0 else "F" for k in e)))
+        else:
+            L = np.where(e > 0, e, 1.0)
+            head.insert(0, 'Lattice="{} 0 0 0 {} 0 0 0 {}" pbc="{} {} {}"'.format(
+                *L, *("T" if k > 0 else "F" for k in e)))
     lines = [str(v.n_bubbles), " ".join(head)]
     for p, r, pr, f in zip(v.positions, v.radii, v.pressure, v.max_force):
         lines.append(f"{p[0]:.10g} {p[1]:.10g} {p[2]:.10g} {r:.10g} {pr:.10g} {f:.10g}")

@@ -172,6 +172,10 @@ def _extent(view, pad: float = 0.15):
     edges = view.box_edges
     lo = np.where(edges > 0, np.minimum(lo, 0.0), lo)
     hi = np.where(edges > 0, np.maximum(hi, edges), hi)
+    if view.is_triclinic:                       # grown to the parallelepiped's corners
+        corners = parallelepiped_corners(view, lo, hi)
+        lo = np.where(edges > 0, np.minimum(lo, corners.min(axis=0)), lo)
+        hi = np.where(edges > 0, np.maximum(hi, corners.max(axis=0)), hi)
     return lo, hi
 
 
@@ -269,12 +273,38 @@ def wall_meshes(view):
     return out
 
 
+def parallelepiped_corners(view, lo, hi):
+    """(8,3) corners of the cell: origin 0 on the periodic axes (lo on open ones), edges the
+    periodic rows of the box matrix and the bubble extent hi − lo along each open axis;
+    corner q = Σ_k bit_k(q) edge_k."""
+    periodic = view.box_edges > 0
+    E = view.box_matrix.copy()
+    for k in range(3):
+        if not periodic[k]:
+            E[k] = 0.0
+            E[k, k] = hi[k] - lo[k]
+    origin = np.where(periodic, 0.0, lo)
+    bits = np.array([[(q >> k) & 1 for k in range(3)] for q in range(8)], dtype=np.float64)
+    return origin + bits @ E
+
+
+def _parallelepiped(pv, view, lo, hi):
+    pts = parallelepiped_corners(view, lo, hi)
+    # the 12 edges join corners that differ in one bit
+    pairs = [(q, q | (1 << k)) for q in range(8) for k in range(3) if not q & (1 << k)]
+    lines = np.array([[2, p, r] for p, r in pairs]).ravel()
+    return pv.PolyData(pts, lines=lines)
+
+
 def box_outline(view):
-    """Outline of the periodic box ([0, L) on periodic axes, bubble extent elsewhere), or None."""
+    """Outline of the periodic box ([0, L) on periodic axes, bubble extent elsewhere), or None;
+    a tilted box as its parallelepiped (the twelve edges of the cell spanned by a, b, c)."""
     if not np.any(view.box_edges > 0):
         return None
     pv = import_pyvista()
     lo, hi = _extent(view, pad=0.0)
+    if view.is_triclinic:
+        return _parallelepiped(pv, view, lo, hi)
     lo = np.where(view.box_edges > 0, 0.0, lo)
     hi = np.where(view.box_edges > 0, view.box_edges, hi)
     return pv.Box(bounds=(lo[0], hi[0], lo[1], hi[1], lo[2], hi[2])).outline()

@@ -18,7 +18,7 @@ the trajectory):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -38,8 +38,11 @@ class FrameView:
     the wall point), ``x_a``, ``x_b``, ``gap``.
     Per bubble side of a contact (CSR): ``offsets`` (N+1,), ``entry_dir`` (m,3) from the
     bubble, ``entry_f`` (m,) dimensionless f = F/R_bubble, ``entry_contact`` (m,) row index.
-    Scene: ``box_edges`` (3,), ``walls`` (names, points, normals), ``step``, ``observables``,
-    ``gravity`` the unit vector ĝ and ``bond`` Bo = Δρ g R0²/γ (None and 0 without gravity).
+    Scene: ``box_edges`` (3,) the periodic lengths (0: open axis), ``box_tilt`` (3,) the
+    tilt factors (xy, xz, yz) of a triclinic box (zeros: orthorhombic; ``box_matrix`` the
+    (3,3) edge matrix, rows a = (Lx,0,0), b = (xy,Ly,0), c = (xz,yz,Lz)), ``walls`` (names,
+    points, normals), ``step``, ``observables``, ``gravity`` the unit vector ĝ and ``bond``
+    Bo = Δρ g R0²/γ (None and 0 without gravity).
     """
 
     positions: np.ndarray
@@ -66,6 +69,19 @@ class FrameView:
     observables: dict | None = None
     gravity: np.ndarray | None = None
     bond: float = 0.0
+    box_tilt: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    @property
+    def box_matrix(self) -> np.ndarray:
+        """(3,3) edge matrix of the box, rows a, b, c (zero rows on open axes)."""
+        m = np.diag(np.asarray(self.box_edges, dtype=np.float64))
+        m[1, 0], m[2, 0], m[2, 1] = self.box_tilt
+        return m
+
+    @property
+    def is_triclinic(self) -> bool:
+        """Whether the box has a non-zero tilt factor."""
+        return bool(np.any(np.asarray(self.box_tilt) != 0))
 
     @property
     def has_gravity(self) -> bool:
@@ -122,7 +138,9 @@ def frame_view(positions, radii, contacts: dict, box_edges=(0.0, 0.0, 0.0),
     x_a = get("x_a", (), np.float64)
     x_b = get("x_b", (), np.float64)
     gap = get("gap", (), np.float64)
-    edges = np.asarray(box_edges, dtype=np.float64).reshape(3)
+    matrix = _box_matrix(box_edges)
+    edges = np.diag(matrix).copy()
+    tilt = np.array([matrix[1, 0], matrix[2, 0], matrix[2, 1]])
     names, wpts, wnrm = walls
     wpts = np.asarray(wpts, dtype=np.float64).reshape(-1, 3)
     wnrm = np.asarray(wnrm, dtype=np.float64).reshape(-1, 3)
@@ -134,7 +152,8 @@ def frame_view(positions, radii, contacts: dict, box_edges=(0.0, 0.0, 0.0),
         if not np.all(np.isfinite(force)) or force.min() < 0:
             raise InputError("contacts: force must be finite and ≥ 0")
     is_wall = b < 0
-    partner = pos[np.maximum(b, 0)] + shift * edges
+    images = shift @ matrix if np.any(tilt != 0) else shift * edges
+    partner = pos[np.maximum(b, 0)] + images
     d = np.where(is_wall[:, None], -wnrm[np.maximum(wall, 0)] if len(wnrm) else 0.0, partner - pos[a])
     norm = np.linalg.norm(d, axis=1)
     if m and np.any(norm == 0):
@@ -172,7 +191,16 @@ def frame_view(positions, radii, contacts: dict, box_edges=(0.0, 0.0, 0.0),
         g = g / np.linalg.norm(g)
     return FrameView(pos, radii, a, b, wall, force, u, point_a, point_b, x_a, x_b, gap,
                      offsets, np.ascontiguousarray(e_dir), e_f, e_c, pressure, max_force,
-                     edges, (list(names), wpts, wnrm), int(step), observables, g, float(bond))
+                     edges, (list(names), wpts, wnrm), int(step), observables, g, float(bond),
+                     tilt)
+
+
+def _box_matrix(box_edges) -> np.ndarray:
+    """(3,3) edge matrix from (3,) periodic lengths or a (3,3) matrix (rows a, b, c)."""
+    arr = np.asarray(box_edges, dtype=np.float64)
+    if arr.size == 9:
+        return arr.reshape(3, 3).copy()
+    return np.diag(arr.reshape(3))
 
 
 def _read(path, what, *args):
@@ -199,7 +227,8 @@ def load_frame(path, index: int = -1) -> FrameView:
     static = _read(path, read_static)
     fr = _read(path, read_frame, index)
     gravity, bond = scene_gravity(static)
-    return frame_view(fr.positions, static["radii"], fr.contacts, static["box_edges"],
+    box = static["box_edges"] if fr.box is None else fr.box      # the frame's own box
+    return frame_view(fr.positions, static["radii"], fr.contacts, box,
                       static["walls"], fr.step, fr.observables, gravity, bond)
 
 
