@@ -69,6 +69,7 @@ nav:
   - Developer guide:
       - Design and layering: design.md
       - The engine's algorithms: engine.md
+      - The periodic box (shear, tilt): box.md
       - Contact laws (adding one): laws.md
       - The numba cache: numba-cache.md
       - Performance and targets: performance.md
