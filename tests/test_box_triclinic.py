@@ -279,6 +279,7 @@ def test_tilt_flip_keeps_contacts_forces_and_the_mw_warm_start():
     k_old = _contact_keys(remapped, 8, 0)
     k_new = _contact_keys(c_flip, 8, 0)
     assert len(c_raw) > 0 and sorted(k_old) == sorted(k_new)
+    assert np.any(remapped.shift != c_raw.shift)        # the flip renames images
     o1, o2 = np.argsort(k_old), np.argsort(k_new)
     assert np.allclose(remapped.distance[o1], c_flip.distance[o2], atol=1e-13)
     assert np.allclose(remapped.normal[o1], c_flip.normal[o2], atol=1e-13)
@@ -292,7 +293,7 @@ def test_tilt_flip_keeps_contacts_forces_and_the_mw_warm_start():
                             inner_tol=ff_raw.last_inner_tol)
     before = ff_flip.inner_iterations
     ev_flip = ff_flip.evaluate(pos)
-    assert ff_flip.inner_iterations - before <= 1
+    assert ff_flip.inner_iterations - before == 0      # a cold start takes ~10 here
     assert np.allclose(ev_flip.net, ev_raw.net, atol=1e-10)
     assert ev_flip.energy == pytest.approx(ev_raw.energy, rel=1e-10)
     # the neighbour list takes the flip without rebuilding
