@@ -52,7 +52,7 @@ from mwsim.geometry.neighbours import PAIRWISE_SKIN
 from mwsim.geometry.walls import as_walls, check_positions_radii
 from mwsim.models.pairwise import PairwiseLaw, pair_law
 
-__all__ = ["FusedPairwiseForces", "PAIR_CHUNKS", "PAIRWISE_SKIN", "fire_relax_pairwise",
+__all__ = ["FusedFire", "FusedPairwiseForces", "PAIR_CHUNKS", "PAIRWISE_SKIN", "fire_relax_pairwise",
            "pairwise_force_fn"]
 
 #: status codes of the fused loop (:func:`_fire_pairwise_loop`)
@@ -395,36 +395,43 @@ class FusedPairwiseForces:
 @njit(cache=True)
 def _fire_pairwise_loop(x, v, ref, half_skin, radii, pi, pj, svec, law, p0, p1, wpts, wnrm,
                         body, bounds, Fbuf, Ubuf, dt, alpha, npos, dt_max, max_step, n_min,
-                        f_inc, f_dec, alpha_start, f_alpha, tol, max_steps, hist, ehist):
+                        f_inc, f_dec, alpha_start, f_alpha, tol, max_steps, hist, ehist,
+                        fresh, U):
     """Fused FIRE: up to max_steps updates; stops at convergence or when the list needs a rebuild.
 
     Forces by :func:`_pair_forces` (chunks ``bounds``, result in Fbuf[0]); hist/ehist receive
-    the residual (γR0) / energy (γR0²) of each force evaluation. Returns
-    (status, steps taken, evaluations, dt, α, n₊).
+    the residual (γR0) / energy (γR0²) of each force evaluation. ``fresh``: Fbuf[0] already
+    holds the forces at x on this list, with energy ``U`` (a pause that ended with an
+    evaluation): they are used as they are, not evaluated again. Returns (status, steps
+    taken, evaluations, dt, α, n₊, U of the last evaluation); after _CONVERGED and
+    _MAXSTEPS, Fbuf[0] holds the forces at the final x.
     """
     steps = 0
     evals = 0
     F = Fbuf[0]
     while True:
-        U = _pair_forces(x, radii, pi, pj, svec, law, p0, p1, wpts, wnrm, body, bounds, Fbuf,
-                         Ubuf)
+        if not fresh:
+            U = _pair_forces(x, radii, pi, pj, svec, law, p0, p1, wpts, wnrm, body, bounds,
+                             Fbuf, Ubuf)
         P, vv, ff, fmax2 = _fire_scalars(F, v)
         res = math.sqrt(fmax2)
-        hist[evals] = res
-        ehist[evals] = U
-        evals += 1
+        if not fresh:
+            hist[evals] = res
+            ehist[evals] = U
+            evals += 1
+        fresh = False
         if not math.isfinite(ff):
-            return _NONFINITE, steps, evals, dt, alpha, npos
+            return _NONFINITE, steps, evals, dt, alpha, npos, U
         if res < tol:
-            return _CONVERGED, steps, evals, dt, alpha, npos
+            return _CONVERGED, steps, evals, dt, alpha, npos, U
         if steps >= max_steps:
-            return _MAXSTEPS, steps, evals, dt, alpha, npos
+            return _MAXSTEPS, steps, evals, dt, alpha, npos, U
         dt, alpha, npos, moved = _fire_step(x, v, F, P, vv, ff, dt, alpha, npos, dt_max,
                                             max_step, n_min, f_inc, f_dec, alpha_start, f_alpha,
                                             ref, half_skin)
         steps += 1
         if moved:
-            return _REBUILD, steps, evals, dt, alpha, npos
+            return _REBUILD, steps, evals, dt, alpha, npos, U
 
 
 def _check_skin_and_threads(skin, threads):
@@ -449,6 +456,156 @@ def _resumed_origin(state_origin, x, skin):
     return origin
 
 
+class FusedFire:
+    """Fused pairwise FIRE from a FireState, advanced a given number of steps at a time.
+
+    The loop of :func:`fire_relax_pairwise` (the same kernels, list and rebuild rule; ``skin``
+    R0, ``force_tol`` γR0) for a driver that stops every so many steps to look at the state:
+    :meth:`advance` takes up to ``steps`` updates and returns with the forces evaluated at
+    the positions it stops at, so ``residual`` (γR0) and ``energy`` (γR0²) are theirs; the
+    next call goes on from those forces without evaluating them again. ``state`` (a
+    FireState, ``list_origin`` included) is up to date after every call: a run resumed from
+    a copy of it is bit-identical to one that went on. ``history`` / ``energies``: residual
+    and energy of each evaluation.
+
+    ``chunks``: 1 (the serial loop), or ≥ 2 fixed chunks of pairs on the numba threads
+    (``fixed_body_chunk`` puts the body forces in a chunk of their own before them, as
+    :class:`FusedPairwiseForces` does). The sums depend on the chunks only, never on the
+    thread count.
+    """
+
+    def __init__(self, state, radii, box, law, walls=None, body_forces=None,
+                 force_tol: float = 1e-10, params: FireParams | None = None,
+                 skin: float = PAIRWISE_SKIN, chunks: int = 1, method: str = "auto",
+                 fixed_body_chunk: bool = False, max_steps: int = 100_000):
+        params = params or FireParams()
+        law = _as_law(law)
+        self.skin = _check_skin_and_threads(skin, chunks)
+        st = state.copy()
+        x, rad = check_positions_radii(st.positions, radii)
+        st.positions = np.ascontiguousarray(x)
+        st.velocities = np.ascontiguousarray(st.velocities, dtype=np.float64)
+        self.state = st
+        n = st.positions.shape[0]
+        self._rad = rad
+        walls = as_walls(walls)
+        self._wpts = np.ascontiguousarray(walls.points)
+        self._wnrm = np.ascontiguousarray(walls.normals)
+        self._body = _body_array(body_forces, n)
+        self._law = (law.law_id, *law.params)
+        self._pars = params.as_tuple()
+        self.force_tol = float(force_tol)
+        self._chunks = int(chunks)
+        self._body_chunk = bool(fixed_body_chunk) and self._chunks >= 2
+        nbuf = self._chunks + self._body_chunk
+        self._Fbuf = np.zeros((nbuf, n, 3))
+        self._Ubuf = np.zeros(nbuf)
+        self.builder = _PairBuilder(box, rad, self.skin, method)
+        self._hist = np.empty(min(max_steps + 1, 4096))       # grown on demand
+        self._ehist = np.empty_like(self._hist)
+        self._evals = 0
+        self._status = _REBUILD
+        self._fresh = False
+        self._U = 0.0
+        # renumbered working copies (slot order of the current list)
+        self._xs, self._vs, self._bs, self._refs = (np.empty((n, 3)) for _ in range(4))
+        self._rs = np.empty(n)
+        self._origin = _resumed_origin(st.list_origin, st.positions, self.skin)
+        self._list = None
+
+    @property
+    def converged(self) -> bool:
+        """max_i |F_i| < force_tol at the current positions."""
+        return self._status == _CONVERGED
+
+    @property
+    def residual(self) -> float:
+        """max_i |F_i| (γR0) at the current positions."""
+        return float(self._hist[self._evals - 1])
+
+    @property
+    def energy(self) -> float:
+        """The energy (γR0²) at the current positions."""
+        return float(self._ehist[self._evals - 1])
+
+    @property
+    def history(self) -> np.ndarray:
+        """max_i |F_i| (γR0) at each force evaluation so far (a copy)."""
+        return self._hist[:self._evals].copy()
+
+    @property
+    def energies(self) -> np.ndarray:
+        """The energy (γR0²) at each force evaluation so far (a copy)."""
+        return self._ehist[:self._evals].copy()
+
+    def _rebuild(self):
+        """A new list at the state's positions (or at a resumed run's saved origin)."""
+        st = self.state
+        base = np.ascontiguousarray(self._origin) if self._origin is not None \
+            else st.positions.copy()
+        self._origin = None
+        perm, pi, pj, svec = self.builder.build(base, st.step)
+        if self._body_chunk:
+            self._bounds = np.concatenate(([0], _chunk_bounds(pi.shape[0], self._chunks)))
+        else:
+            self._bounds = _chunk_bounds(pi.shape[0], self._chunks)
+        st.list_origin = base
+        _gather_rows(st.positions, perm, self._xs)
+        _gather_rows(st.velocities, perm, self._vs)
+        _gather_rows(self._body, perm, self._bs)
+        _gather_rows(base, perm, self._refs)
+        self._rs[:] = self._rad[perm]
+        self._list = (perm, pi, pj, svec)
+        self._fresh = False
+
+    def _room(self):
+        """At least two free history entries."""
+        if self._hist.shape[0] - self._evals < 2:
+            grow = max(2, self._hist.shape[0])
+            self._hist = np.concatenate([self._hist, np.empty(grow)])
+            self._ehist = np.concatenate([self._ehist, np.empty(grow)])
+
+    def advance(self, steps: int) -> int:
+        """Up to ``steps`` FIRE updates (fewer at convergence); returns those taken. The
+        forces are evaluated at the positions it returns at (``residual``, ``energy``).
+        Raises ConvergenceError on non-finite forces."""
+        st = self.state
+        taken = 0
+        dt_max, max_step, n_min, f_inc, f_dec, alpha_start, f_alpha = self._pars
+        law, p0, p1 = self._law
+        while True:
+            if self._status == _REBUILD:
+                self._rebuild()
+            self._room()
+            budget = min(steps - taken, self._hist.shape[0] - self._evals - 1)
+            perm, pi, pj, svec = self._list
+            status, k, e, dt, alpha, npos, U = _fire_pairwise_loop(
+                self._xs, self._vs, self._refs, 0.5 * self.skin, self._rs, pi, pj, svec, law,
+                p0, p1, self._wpts, self._wnrm, self._bs, self._bounds, self._Fbuf,
+                self._Ubuf, float(st.dt), float(st.alpha), int(st.n_since_negative), dt_max,
+                max_step, n_min, f_inc, f_dec, alpha_start, f_alpha, self.force_tol, budget,
+                self._hist[self._evals:], self._ehist[self._evals:], self._fresh, self._U)
+            _scatter_rows(self._xs, perm, st.positions)
+            _scatter_rows(self._vs, perm, st.velocities)
+            taken += k
+            st.step += k
+            st.dt, st.alpha, st.n_since_negative = dt, alpha, npos
+            self._evals += e
+            self._status, self._U = status, U
+            self._fresh = status in (_CONVERGED, _MAXSTEPS)
+            if status == _NONFINITE:
+                raise ConvergenceError(f"FIRE step {st.step}: non-finite forces in the pairwise "
+                                       f"fast path")
+            if status == _CONVERGED or (status == _MAXSTEPS and taken >= steps):
+                return taken
+
+    def forces(self) -> np.ndarray:
+        """The forces (N, 3) γR0 at the current positions (after :meth:`advance`)."""
+        F = np.empty_like(self.state.positions)
+        _scatter_rows(self._Fbuf[0], self._list[0], F)
+        return F
+
+
 def fire_relax_pairwise(positions, radii, box, law, walls=None, body_forces=None,
                         force_tol: float = 1e-10, params: FireParams | None = None,
                         state: FireState | None = None, max_steps: int = 100_000,
@@ -470,85 +627,30 @@ def fire_relax_pairwise(positions, radii, box, law, walls=None, body_forces=None
     """
     params = params or FireParams()
     _check_run_args(force_tol, max_steps, every)
-    law = _as_law(law)
-    skin = _check_skin_and_threads(skin, threads)
-    st = (state.copy() if state is not None else FireState.start(positions, params))
-    x, rad = check_positions_radii(st.positions, radii)
-    x = np.ascontiguousarray(x)
-    st.positions = x
-    v = np.ascontiguousarray(st.velocities, dtype=np.float64)
-    st.velocities = v
-    n = x.shape[0]
-    walls = as_walls(walls)
-    wpts = np.ascontiguousarray(walls.points)
-    wnrm = np.ascontiguousarray(walls.normals)
-    body = _body_array(body_forces, n)
-    law_id = law.law_id
-    p0, p1 = law.params
-    dt_max, max_step, n_min, f_inc, f_dec, alpha_start, f_alpha = params.as_tuple()
-    Fbuf = np.zeros((threads, n, 3))
-    Ubuf = np.zeros(threads)
-    builder = _PairBuilder(box, rad, skin, method)
-    hist = np.empty(min(max_steps + 1, 4096))      # grown on demand
-    ehist = np.empty_like(hist)
-    dt, alpha, npos = float(st.dt), float(st.alpha), int(st.n_since_negative)
-    steps = 0
-    evals = 0
-    status = _REBUILD
-    # renumbered working copies (slot order of the current list)
-    xs, vs, bs, refs = (np.empty((n, 3)) for _ in range(4))
-    rs = np.empty(n)
-    origin = _resumed_origin(st.list_origin, x, skin)
+    st = state if state is not None else FireState.start(positions, params)
+    run = FusedFire(st, radii, box, law, walls, body_forces, force_tol, params, skin, threads,
+                    method, max_steps=max_steps)
     old_threads = get_num_threads()
     if threads >= 2:
         set_num_threads(min(threads, old_threads) if old_threads else threads)
     try:
+        steps = 0
         while True:
-            if status == _REBUILD:
-                base = np.ascontiguousarray(origin) if origin is not None else x.copy()
-                origin = None
-                perm, pi, pj, svec = builder.build(base, st.step)
-                bounds = _chunk_bounds(pi.shape[0], threads)
-                st.list_origin = base
-                _gather_rows(x, perm, xs)
-                _gather_rows(v, perm, vs)
-                _gather_rows(body, perm, bs)
-                _gather_rows(base, perm, refs)
-                rs[:] = rad[perm]
-            if hist.shape[0] - evals < 2:
-                grow = max(2, min(hist.shape[0], max_steps + 2 - hist.shape[0]))
-                hist = np.concatenate([hist, np.empty(grow)])
-                ehist = np.concatenate([ehist, np.empty(grow)])
-            budget = min(max_steps - steps, hist.shape[0] - evals - 1)
+            budget = max_steps - steps
             if observer is not None:
-                budget = min(budget, every - st.step % every)
-            status, k, e, dt, alpha, npos = _fire_pairwise_loop(
-                xs, vs, refs, 0.5 * skin, rs, pi, pj, svec, law_id, p0, p1, wpts, wnrm, bs,
-                bounds, Fbuf, Ubuf, dt, alpha, npos, dt_max, max_step, n_min, f_inc, f_dec,
-                alpha_start, f_alpha, float(force_tol), budget, hist[evals:], ehist[evals:])
-            _scatter_rows(xs, perm, x)
-            _scatter_rows(vs, perm, v)
-            steps += k
-            st.step += k
-            st.dt, st.alpha, st.n_since_negative = dt, alpha, npos
-            if status == _NONFINITE:
-                raise ConvergenceError(f"FIRE step {st.step}: non-finite forces in the pairwise "
-                                       f"fast path")
-            evals += e
-            finished = status == _CONVERGED or (status == _MAXSTEPS and steps >= max_steps)
-            if observer is not None and (finished or st.step % every == 0):
-                observer(st.step, st, float(hist[evals - 1]))
+                budget = min(budget, every - run.state.step % every)
+            steps += run.advance(budget)
+            finished = run.converged or steps >= max_steps
+            if observer is not None and (finished or run.state.step % every == 0):
+                observer(run.state.step, run.state, run.residual)
             if finished:
                 break
-            if status == _MAXSTEPS:       # a pause (observer, history buffer): re-entry
-                evals -= 1                # evaluates these positions again
     finally:
         if threads >= 2:
             set_num_threads(old_threads)
     # history: one entry per force evaluation at distinct positions
-    res = float(hist[evals - 1])
-    return FireResult(state=st, converged=status == _CONVERGED, residual=res, steps=steps,
-                      history=hist[:evals].copy(), energies=ehist[:evals].copy(),
-                      info={"n_builds": builder.n_builds, "build_steps": builder.build_steps,
-                            "energy": float(ehist[evals - 1]), "threads": threads,
-                            "method": builder.method_used})
+    return FireResult(state=run.state, converged=run.converged, residual=run.residual,
+                      steps=steps, history=run.history, energies=run.energies,
+                      info={"n_builds": run.builder.n_builds,
+                            "build_steps": run.builder.build_steps, "energy": run.energy,
+                            "threads": threads, "method": run.builder.method_used})
