@@ -311,6 +311,22 @@ class ForceField:
         self._nl_generation = int(state.list_generation)
         self._state_before = None
 
+    def follow_list(self, origin, skin: float) -> None:
+        """Take the next evaluations' candidates from a neighbour list built at ``origin``
+        (N, 3) R0 with Verlet skin ``skin`` (R0): the list of relax's fused pairwise FIRE
+        stage, whose origin a trajectory frame then stores as this force field's
+        (:attr:`ForceFieldState.list_origin`), so that a run resumed from the frame builds
+        its fused list where the uninterrupted run had it. Nothing is rebuilt when the
+        list already is that one; the build count carries on."""
+        nl = self.nl
+        if (nl.origin is not None and nl.skin == float(skin) and nl.origin.shape == origin.shape
+                and np.array_equal(nl.origin, origin)):
+            return
+        builds = nl.n_builds
+        self.nl = NeighbourList(self.scene.box, cutoff=nl.cutoff, skin=float(skin),
+                                method=self.neighbours)
+        self.nl.rebuild_at(np.asarray(origin, np.float64), self.scene.radii, builds)
+
     # -- contacts ------------------------------------------------------------
     def _find(self, positions, margin, reach=None):
         """ContactSet of gaps below the threshold (numba kernel over the neighbour-list

@@ -384,12 +384,18 @@ def _relax(scene: Scene, law, opts: "RelaxOptions", observer, warn: bool,
         else:
             log.info("%s; FIRE goes on from there", lr.reason)
     skip_fire = converged or (method == "lbfgs" and fire_steps + lbfgs_steps >= max_steps)
+    fused = (_FusedFireStage(scene, law, ff, params, every, log_every, observer,
+                             frame_observer) if _runs_fused(law, method) else None)
     while not skip_fire:
         good["state"], good["history"] = None, []
         try:
-            fr = fire_relax(force_fn, state, params, force_tol=stage_tol,
-                            max_steps=max_steps - fire_steps - lbfgs_steps,
-                            observer=fire_observer, every=1)
+            if fused is not None:
+                fr = fused.run(state, stage_tol, max_steps - fire_steps - lbfgs_steps,
+                               resumed=opts.fire_state is not None)
+            else:
+                fr = fire_relax(force_fn, state, params, force_tol=stage_tol,
+                                max_steps=max_steps - fire_steps - lbfgs_steps,
+                                observer=fire_observer, every=1)
         except ModelValidityError:
             # FIRE's momentum can carry bubbles past the point where the MW inner problem
             # has a solution although the relaxed state has one (soft contacts at onset):
@@ -445,6 +451,8 @@ def _relax(scene: Scene, law, opts: "RelaxOptions", observer, warn: bool,
     ff.adaptive_inner = False
     last.clear()
     good.clear()
+    if fused is not None and fused.origin is not None:
+        ff.follow_list(fused.origin, fused.skin)
     ev = ff.evaluate(positions)
     if not converged:
         reason += _residual_note(scene, ev, bubble_ids)
@@ -472,6 +480,113 @@ def _relax(scene: Scene, law, opts: "RelaxOptions", observer, warn: bool,
               "lbfgs_precon_iterations": lbfgs_precon,
               **({"prerelax": pre_info} if pre_info is not None else {})},
         law=law)
+
+
+def _runs_fused(law, method) -> bool:
+    """Whether relax's FIRE stage runs on the fused pairwise kernels: a pairwise law (one
+    whose contact force is the kernels' ``pair_law``, ``kernel_law``) under "fire" or
+    "lbfgs" (whose FIRE takes over at a stall); Newton's stages keep the general path."""
+    return hasattr(law, "kernel_law") and method in ("fire", "lbfgs")
+
+
+def fused_chunks() -> int:
+    """Pair chunks of relax's fused FIRE stage: FUSED_CHUNKS (see there)."""
+    return FUSED_CHUNKS
+
+
+#: pair chunks of relax's fused FIRE stage (:class:`mwsim.engine.fused_pairwise.FusedFire`
+#: with a chunk of its own for the body forces): a fixed number, not the thread count, so
+#: that a run gives the same bits on any number of numba threads (a resumed run too)
+FUSED_CHUNKS = 8
+
+
+class _FrameEvaluation:
+    """The force field's Evaluation at a fused-FIRE frame, made on first use: a frame
+    observer that writes no trajectory (a progress bar) costs no evaluation."""
+
+    def __init__(self, make):
+        self._make = make
+        self._ev = None
+
+    def __getattr__(self, name):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        if self._ev is None:
+            self._ev = self._make()
+        return getattr(self._ev, name)
+
+
+class _FusedFireStage:
+    """relax's FIRE stage for a pairwise law on the fused kernels
+    (:class:`mwsim.engine.fused_pairwise.FusedFire`: neighbour list, pair forces of
+    ``pair_law`` and the FIRE update in one numba loop), stopping only where relax has
+    something to do: every ``every`` steps for the observers, every ``log_every`` for the
+    log line. A frame's Evaluation comes from the force field on the fused list
+    (:meth:`ForceField.follow_list`), so a trajectory frame stores that list's origin and
+    a run resumed from it (``resumed``) builds its list there: it retraces the
+    uninterrupted run bit for bit."""
+
+    def __init__(self, scene, law, ff, params, every, log_every, observer, frame_observer):
+        from mwsim.engine.fused_pairwise import PAIRWISE_SKIN
+        self.scene, self.ff, self.params = scene, ff, params
+        self.kernel = law.kernel_law()
+        self.skin = PAIRWISE_SKIN
+        self.every, self.log_every = every, log_every
+        self.observer, self.frame_observer = observer, frame_observer
+        self.origin = None
+
+    def _frame_evaluation(self, positions, origin):
+        positions = positions.copy()
+
+        def make():
+            self.ff.follow_list(origin, self.skin)
+            return self.ff.evaluate(positions)
+        return _FrameEvaluation(make)
+
+    def _observe(self, run):
+        st = run.state
+        step = int(st.step)
+        if step % self.log_every == 0:
+            log.info("fire step %d  energy %.12g  residual %.3e", step, run.energy,
+                     run.residual)
+        if step % self.every:
+            return
+        if self.observer is not None:
+            self.observer(step, st.positions, run.residual)
+        if self.frame_observer is not None:
+            self.frame_observer(step, st, self._frame_evaluation(st.positions, st.list_origin),
+                                run.residual)
+
+    def run(self, state, force_tol, max_steps, resumed):
+        """FIRE from ``state`` to max|r| < ``force_tol`` (γR0) or ``max_steps`` steps; a
+        FireResult. ``resumed``: ``state`` is a trajectory frame's, whose list origin the
+        force field was restored with."""
+        from mwsim.engine.fire import FireResult
+        from mwsim.engine.fused_pairwise import FusedFire
+
+        sc = self.scene
+        if resumed and state.list_origin is None and self.ff.nl.origin is not None:
+            state = state.copy()
+            state.list_origin = self.ff.nl.origin
+        run = FusedFire(state, sc.radii, sc.box, self.kernel, sc.walls, sc.body_forces(),
+                        force_tol, self.params, self.skin, fused_chunks(), self.ff.neighbours,
+                        fixed_body_chunk=True, max_steps=max_steps)
+        pause = self.observer is not None or self.frame_observer is not None
+        steps = 0
+        run.advance(0)                          # the forces at the start
+        while True:
+            self._observe(run)
+            if run.converged or steps >= max_steps:
+                break
+            step = int(run.state.step)
+            budget = min(max_steps - steps, self.log_every - step % self.log_every)
+            if pause:
+                budget = min(budget, self.every - step % self.every)
+            steps += run.advance(budget)
+        self.origin = run.state.list_origin
+        return FireResult(state=run.state, converged=run.converged, residual=run.residual,
+                          steps=steps, history=run.history, energies=run.energies,
+                          info={"n_builds": run.builder.n_builds})
 
 
 #: residual (γR0) to which relax's ``prerelax`` stage takes its pairwise model: near a
