@@ -490,13 +490,18 @@ def _runs_fused(law, method) -> bool:
 
 
 def fused_chunks() -> int:
-    """Pair chunks of relax's fused FIRE stage: FUSED_CHUNKS (see there)."""
-    return FUSED_CHUNKS
+    """Pair chunks of relax's fused FIRE stage: 1 (the serial loop of the one-thread
+    yardstick, :func:`mwsim.engine.fused_pairwise.fire_relax_pairwise` bit for bit) when numba
+    runs one thread, else FUSED_CHUNKS fixed chunks (with a chunk of their own for the body
+    forces): the bits are the same on any number of threads from two on. Fixed chunks on
+    one thread would cost a third more per step (the chunks' buffers are summed at every
+    step)."""
+    from numba import get_num_threads
+    return 1 if get_num_threads() == 1 else FUSED_CHUNKS
 
 
-#: pair chunks of relax's fused FIRE stage (:class:`mwsim.engine.fused_pairwise.FusedFire`
-#: with a chunk of its own for the body forces): a fixed number, not the thread count, so
-#: that a run gives the same bits on any number of numba threads (a resumed run too)
+#: pair chunks of relax's fused FIRE stage on two or more numba threads (a fixed number,
+#: not the thread count: the same bits on any number of them)
 FUSED_CHUNKS = 8
 
 

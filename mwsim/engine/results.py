@@ -106,7 +106,8 @@ def contact_table(scene: Scene, ev: Evaluation) -> ContactTable:
     a = cs.a[keep].astype(np.int64)
     b = cs.b[keep].astype(np.int64)
     wall = cs.wall[keep].astype(np.int64)
-    names = [scene.walls.names[w] if w >= 0 else "" for w in wall]
+    # each contact's wall name ("" for a bubble pair: index −1 is the "" appended last)
+    names = np.array([*scene.walls.names, ""], dtype=object)[wall].tolist()
     F = ev.forces[keep]
     ra = scene.radii[a]
     rb = np.where(b >= 0, scene.radii[np.maximum(b, 0)], np.inf)
