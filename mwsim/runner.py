@@ -5,6 +5,8 @@
 (keys are kept; new keys are added)::
 
     {"converged": bool, "residual": float, "iterations": int, "pressure": float | null,
+     "method": the method that ran ("fire", "lbfgs", "newton"),
+     "method_requested": [solver] method as written (default "auto"),
      "validity": {"max_force": float, "contacts_above_1": int, "bound": float,
                   "margin": float},
      "bubbles": [{"id": int, "position": [x, y, z], "radius": float, "axial_length": float,
@@ -228,7 +230,7 @@ def run_scenario(scenario: Scenario, *, trajectory: str | None = None, every: in
 def _run_locked(scenario, path, lock, *, every, resume, progress, model, max_steps):
     """:func:`run_scenario` once ``path`` is checked and ``lock`` (its TrajectoryLock) held."""
     from mwsim.engine.lbfgs import LbfgsState
-    from mwsim.engine.relax import ForceField, relax
+    from mwsim.engine.relax import ForceField, relax, resolve_method
     from mwsim.io.h5md import (TrajectoryWriteError, TrajectoryWriter, last_restart_frame,
                                read_frame, read_static, truncate_copy)
     from mwsim.progress import Progress
@@ -247,6 +249,8 @@ def _run_locked(scenario, path, lock, *, every, resume, progress, model, max_ste
     law = scenario_law(scenario, model).for_scene(scene)
     model = law.name
     ff = ForceField(scene, law)
+    # the method a fresh run of this scenario resolves to, for its restarts too
+    method = resolve_method(solver["method"], law, scene)
     restart = {}
     writer = None
     notes = [lock.note] if lock is not None and lock.note else []
@@ -260,7 +264,7 @@ def _run_locked(scenario, path, lock, *, every, resume, progress, model, max_ste
         index = last_restart_frame(path)
         if index < 0:
             raise InputError(f"--resume: {path} holds no frame with a restart state")
-        restart = _restart_options(read_frame(path, index), solver["method"], ff)
+        restart = _restart_options(read_frame(path, index), method, ff)
         writer = truncate_copy(path, index, lock=lock)     # that frame and the ones after are re-written
     elif path:
         walls = scene.walls
@@ -296,7 +300,7 @@ def _run_locked(scenario, path, lock, *, every, resume, progress, model, max_ste
     try:
         with warnings.catch_warnings(record=True) as wlist:
             warnings.simplefilter("always")
-            result = relax(scene, law, method=solver["method"], force_tol=solver["force_tol"],
+            result = relax(scene, law, method=method, force_tol=solver["force_tol"],
                            max_steps=int(max_steps or solver["max_steps"]), every=every,
                            force_field=ff, frame_observer=frame_observer, **restart,
                            # a resumed run continues its main stage: no second pre-stage
@@ -412,6 +416,8 @@ def outcome_json(outcome: RunOutcome) -> dict:
            "validity": res.validity.to_dict(),
            "bubbles": bubbles}
     out["model"] = outcome.model
+    out["method"] = res.method
+    out["method_requested"] = outcome.scenario.config["solver"]["method"]
     if res.law is not None:
         out["law"] = res.law.describe()
     out["reason"] = res.reason

@@ -45,7 +45,7 @@ from mwsim.models import get_law, pairwise_model_names
 
 log = logging.getLogger("mwsim.engine")
 
-METHODS = ("fire", "newton", "lbfgs")
+METHODS = ("auto", "fire", "newton", "lbfgs")
 
 
 @dataclass
@@ -57,7 +57,7 @@ class RelaxOptions:
     made (InputError naming the field, its value and what is allowed).
     """
 
-    method: str = "fire"
+    method: str = "auto"
     force_tol: float = 1e-10
     max_steps: int = 100_000
     fire: object = None
@@ -200,12 +200,14 @@ def relax(scene: Scene, model="morse-witten", options: RelaxOptions | None = Non
         raise InputError(f"scene must be a mwsim.Scene, got {type(scene).__name__}")
     opts = _options(options, kwargs)
     law = get_law(model).for_scene(scene)   # an unknown model fails here, not in a rerun
+    requested = opts.method
+    opts = opts.replace(method=resolve_method(requested, law, scene, opts))
     if opts.retain_heap:
         retain_freed_memory()
     observer, warn = opts.observer, opts.warn
     restart = opts.fire_state if opts.fire_state is not None else opts.lbfgs_state
     if not _reorders(opts.reorder, scene, opts.force_field, restart, opts.frame_observer):
-        return _relax(scene, law, opts, observer, warn)
+        return _requested(_relax(scene, law, opts, observer, warn), requested)
     order = spatial_order(scene.positions, scene.box)
     back = np.empty_like(order)                 # scene bubble j is bubble back[j] of the run
     back[order] = np.arange(order.shape[0])
@@ -217,8 +219,49 @@ def relax(scene: Scene, model="morse-witten", options: RelaxOptions | None = Non
         res = _relax(scene.permuted(order), law, opts, inner_observer, False, bubble_ids=order)
     except MwsimError:
         log.info("relax: the reordered run raised; running again in the scene's numbering")
-        return _relax(scene, law, opts, observer, warn)
-    return in_scene_numbering(res, scene, order, back, law, warn)
+        return _requested(_relax(scene, law, opts, observer, warn), requested)
+    return _requested(in_scene_numbering(res, scene, order, back, law, warn), requested)
+
+
+def _requested(res: RelaxResult, method: str) -> RelaxResult:
+    """``res`` with the method asked for in ``info["method_requested"]`` (``res.method``
+    is the one that ran)."""
+    res.info["method_requested"] = method
+    return res
+
+
+#: bubbles from which "auto" relaxes a periodic pairwise packing by L-BFGS (below it FIRE)
+AUTO_LBFGS_MIN = 0
+
+
+def resolve_method(method: str, law, scene: Scene, options: "RelaxOptions | None" = None) -> str:
+    """The method relax runs when asked for ``method``: itself, or for "auto" the rule of
+    docs/engine.md ("Which method: auto").
+
+    A restart continues the stage its state belongs to: an ``lbfgs_state``, or a
+    ``fire_state`` with ``lbfgs_steps`` (the FIRE that took over from L-BFGS), is "lbfgs";
+    a ``fire_state`` alone is "fire". Otherwise: Morse-Witten and every law that is not
+    pairwise ("auto" for a law without ``kernel_law``) → "lbfgs", preconditioned, the
+    fastest to 1e-10 on packings and on capillary trains; a pairwise law → "lbfgs" too,
+    which reaches 1e-10 in fewer steps and less time than FIRE both on periodic packings
+    from a random start and in confined scenes."""
+    if method != "auto":
+        return method
+    opts = options or RelaxOptions()
+    if opts.lbfgs_state is not None or (opts.fire_state is not None
+                                        and opts.lbfgs_steps is not None):
+        return "lbfgs"
+    if opts.fire_state is not None:
+        return "fire"
+    return AUTO_RULE(law, scene)
+
+
+def _auto_rule(law, scene: Scene) -> str:
+    """"auto"'s choice for a fresh run of ``law`` on ``scene`` (see resolve_method)."""
+    return "lbfgs"
+
+
+AUTO_RULE = _auto_rule
 
 
 def _check_args(force_tol, max_steps, method, every, log_every):

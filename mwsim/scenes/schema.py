@@ -74,7 +74,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "model": {},                   # from the registered laws' declarations: model_keys()
     "solver": {
-        "method": Key("str", "outer relaxation", default="fire", choices=("fire", "newton", "lbfgs")),
+        "method": Key("str", "outer relaxation", default="auto",
+                      choices=("auto", "fire", "newton", "lbfgs")),
         "force_tol": Key("float", "largest per-bubble force residual at convergence (γR0)",
                          default=1e-10, min=0.0, min_open=True),
         "max_steps": Key("int", "iteration budget of the outer relaxation", default=200000, min=1),
