@@ -165,7 +165,7 @@ def _packing_problem(n=150, seed=4):
     from mwsim.scenes.builders import random_packing
 
     sc = random_packing(n, 0.74, 0.1, seed=seed)
-    r = relax(sc, "mw", force_tol=1e-3)
+    r = relax(sc, "mw", method="fire", force_tol=1e-3)
     ev = ForceField(sc, "mw").evaluate(r.positions)
     return sc, r.positions, ev
 

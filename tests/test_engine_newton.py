@@ -82,7 +82,7 @@ def test_newton_and_fire_agree():
 def medium_packing():
     """A 3D packing near its MW equilibrium (FIRE to 1e-5, where relax hands over)."""
     sc = random_packing(120, 0.74, 0.1, seed=3)
-    r = relax(sc, "mw", force_tol=1e-5)
+    r = relax(sc, "mw", method="fire", force_tol=1e-5)
     return sc, r.positions
 
 

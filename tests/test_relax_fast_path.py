@@ -99,16 +99,30 @@ def test_fused_fire_holds_walls_and_buoyancy(model):
 
 
 def test_auto_resolves_by_the_documented_rule():
-    pack = yardstick_scene(200, 1)
-    train = capillary_train(4, 0.9, 90.0, 0.1)
-    for sc in (pack, train):
-        for model in ("harmonic", "hertz", "two-body", "morse-witten"):
-            law = get_law(model).for_scene(sc)
-            assert resolve_method("auto", law, sc) == "lbfgs"
-            assert resolve_method("newton", law, sc) == "newton"
-    res = mwsim.relax(pack, "harmonic")
+    """"auto": L-BFGS for packings (periodic in x, y, z, no walls, ≥ AUTO_PACKING_MIN
+    bubbles), FIRE for trains, plates and small cells; a restart keeps its stage; the
+    result names the method that ran, and it ends in every bubble's balance."""
+    from mwsim.engine.fire import FireState
+    from mwsim.engine.relax import AUTO_PACKING_MIN, RelaxOptions
+    from mwsim.scenes.builders import periodic_lattice, plates_lattice
+
+    pack = yardstick_scene(AUTO_PACKING_MIN, 1)
+    small = yardstick_scene(AUTO_PACKING_MIN - 1, 1)
+    others = (capillary_train(4, 0.9, 90.0, 0.1), plates_lattice((8, 8)), small,
+              periodic_lattice("fcc", (1, 1, 1), 0.8))
+    for model in ("harmonic", "hertz", "two-body", "morse-witten"):
+        assert resolve_method("auto", get_law(model).for_scene(pack), pack) == "lbfgs"
+        for sc in others:
+            assert resolve_method("auto", get_law(model).for_scene(sc), sc) == "fire"
+        assert resolve_method("newton", get_law(model), pack) == "newton"
+    law = get_law("harmonic")
+    restart = FireState.start(pack.positions)
+    assert resolve_method("auto", law, pack, RelaxOptions(fire_state=restart)) == "fire"
+    assert resolve_method("auto", law, pack, RelaxOptions(fire_state=restart,
+                                                          lbfgs_steps=0)) == "lbfgs"
+    res = mwsim.relax(pack, "harmonic", warn=False)
     assert res.method == "lbfgs" and res.info["method_requested"] == "auto"
-    assert res.converged
+    assert res.converged and res.info["fire_steps"] == 0
     assert_each_bubble_balanced(res, pack)
 
 

@@ -54,7 +54,7 @@ def test_the_example_scenario_validates_with_defaults_filled():
     ("count = 12", "count = 0", "[bubbles] count = 0: must be ≥ 1"),
     ("confinement = 0.91", "confinement = -1", "[capillary] confinement = -1.0: must be > 0"),
     ("tilt_deg = 10.0", "tilt_deg = 100.0", "[capillary] tilt_deg = 100.0: must be ≤ 90"),
-    ('method = "fire"', 'method = "fir"', "[solver] method = 'fir': allowed: fire, newton, lbfgs (did you mean 'fire'?)"),
+    ('method = "fire"', 'method = "fir"', "[solver] method = 'fir': allowed: auto, fire, newton, lbfgs (did you mean 'fire'?)"),
     ('name = "morse-witten"', 'name = "morse"', "[model] name = 'morse': allowed:"),
     ("end_cap = true", 'end_cap = "yes"', "[capillary] end_cap = 'yes': must be true or false"),
     ("end_cap = true", "end_cap = true\nperiod = 1.9", "[capillary] end_cap = True: a periodic train"),

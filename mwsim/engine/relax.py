@@ -10,7 +10,9 @@ b away from its contacts; docs/theory.md "An energy for the engine") below ``for
 The law (a name or a :class:`mwsim.models.law.ContactLaw`) gives the forces through one
 :class:`mwsim.engine.forcefield.ForceField`; the driver never asks which law it is.
 
-Methods: ``"fire"`` (:func:`mwsim.engine.fire.fire_relax` with a per-bubble step cap),
+Methods: ``"auto"`` (the default: L-BFGS for packings, FIRE elsewhere, :func:`resolve_method`),
+``"fire"`` (:func:`mwsim.engine.fire.fire_relax` with a per-bubble step cap; for a pairwise
+law the fused kernels of :mod:`mwsim.engine.fused_pairwise`),
 ``"newton"`` (FIRE down to ``newton_start`` then Newton on the residual with the law's
 linearisation, :mod:`mwsim.engine.newton`) and ``"lbfgs"`` (L-BFGS on the radial residual
 with a per-bubble step cap, :mod:`mwsim.engine.lbfgs`; FIRE takes over if it stalls).
@@ -129,7 +131,14 @@ def relax(scene: Scene, model="morse-witten", options: RelaxOptions | None = Non
 
     Other Parameters
     ----------------
-    method : "fire" (default), "newton" or "lbfgs". "newton": FIRE to ``newton_start``
+    method : "auto" (default), "fire", "newton" or "lbfgs". "auto": "lbfgs" for packings
+        (periodic in x, y and z, no walls, at least AUTO_PACKING_MIN = 64 bubbles), "fire"
+        for every other scene (:func:`resolve_method`); ``RelaxResult.method`` is the one
+        that ran, ``info["method_requested"]`` the one asked for. "fire" on a pairwise law
+        runs the fused kernels (:class:`mwsim.engine.fused_pairwise.FusedFire`, the
+        benchmark's loop), stopping only for the observers and log lines; on one numba
+        thread it takes the steps of ``fire_relax_pairwise`` bit for bit
+        (:func:`fused_chunks`). "newton": FIRE to ``newton_start``
         (γR0, default 1e-3), then Newton; when Newton does not converge quadratically, FIRE
         resumes to a 100× tighter stage and Newton is tried again (at most ``max_newton``
         iterations in all). "lbfgs": L-BFGS on the radial residual
@@ -230,21 +239,22 @@ def _requested(res: RelaxResult, method: str) -> RelaxResult:
     return res
 
 
-#: bubbles from which "auto" relaxes a periodic pairwise packing by L-BFGS (below it FIRE)
-AUTO_LBFGS_MIN = 0
+#: bubbles from which "auto" relaxes a packing (periodic in x, y and z, no walls) by L-BFGS
+AUTO_PACKING_MIN = 64
 
 
 def resolve_method(method: str, law, scene: Scene, options: "RelaxOptions | None" = None) -> str:
     """The method relax runs when asked for ``method``: itself, or for "auto" the rule of
     docs/engine.md ("Which method: auto").
 
-    A restart continues the stage its state belongs to: an ``lbfgs_state``, or a
-    ``fire_state`` with ``lbfgs_steps`` (the FIRE that took over from L-BFGS), is "lbfgs";
-    a ``fire_state`` alone is "fire". Otherwise: Morse-Witten and every law that is not
-    pairwise ("auto" for a law without ``kernel_law``) → "lbfgs", preconditioned, the
-    fastest to 1e-10 on packings and on capillary trains; a pairwise law → "lbfgs" too,
-    which reaches 1e-10 in fewer steps and less time than FIRE both on periodic packings
-    from a random start and in confined scenes."""
+    "auto": "lbfgs" for a packing (a box periodic in x, y and z, no walls, at least
+    AUTO_PACKING_MIN bubbles), whatever the law: L-BFGS reaches 1e-10 in a fraction of
+    FIRE's steps and in less time (preconditioned for Morse-Witten); "fire" for every
+    other scene (trains, plates, single bubbles, small cells: confined or small scenes,
+    where FIRE is as fast and recovers from a step into a configuration without a
+    Morse-Witten solution). A restart continues the stage its state belongs to: an
+    ``lbfgs_state``, or a ``fire_state`` with ``lbfgs_steps`` (the FIRE that took over from
+    L-BFGS), is "lbfgs"; a ``fire_state`` alone is "fire"."""
     if method != "auto":
         return method
     opts = options or RelaxOptions()
@@ -253,15 +263,14 @@ def resolve_method(method: str, law, scene: Scene, options: "RelaxOptions | None
         return "lbfgs"
     if opts.fire_state is not None:
         return "fire"
-    return AUTO_RULE(law, scene)
+    return "lbfgs" if is_packing(scene) else "fire"
 
 
-def _auto_rule(law, scene: Scene) -> str:
-    """"auto"'s choice for a fresh run of ``law`` on ``scene`` (see resolve_method)."""
-    return "lbfgs"
-
-
-AUTO_RULE = _auto_rule
+def is_packing(scene: Scene) -> bool:
+    """A scene "auto" relaxes by L-BFGS: periodic in x, y and z, no walls, at least
+    AUTO_PACKING_MIN bubbles."""
+    return (bool(np.all(scene.box.periodic)) and len(scene.walls) == 0
+            and scene.n_bubbles >= AUTO_PACKING_MIN)
 
 
 def _check_args(force_tol, max_steps, method, every, log_every):
