@@ -16,9 +16,12 @@ the same kernels as :func:`mwsim.engine.fire.fire_relax`) with neighbour list, p
 and update fused in one numba loop that returns to Python only to rebuild the neighbour list
 (or to call the observer every ``every`` steps). ``info``: n_builds, build_steps, energy
 (γR0²), threads, method.
+``FusedFire(state, radii, box, law, ...)``: that loop advanced ``advance(steps)`` at a
+time (relax's FIRE stage under a pairwise law).
 ``FusedPairwiseForces(radii, box, law, walls=None, body_forces=None, skin=PAIRWISE_SKIN,
-method="auto")``: the same list and pair kernel as a force function
-``forces(positions) -> (F, U)`` (for L-BFGS: relax's ``prerelax`` stage).
+method="auto", chunks=None)``: the same list and pair kernel as a force function
+``forces(positions) -> (F, U)`` (for L-BFGS: relax's ``prerelax`` stage and its L-BFGS
+stage under a pairwise law).
 ``pairwise_force_fn(radii, box, law, walls=None, body_forces=None, skin=PAIRWISE_SKIN,
 method="auto")``: the obvious reference force function (find_contacts + PairwiseLaw), for
 ``fire_relax``.
@@ -332,15 +335,21 @@ class FusedPairwiseForces:
     pair kernel :func:`_pair_forces`: a first chunk with the body forces alone, then the
     pairs in PAIR_CHUNKS fixed chunks, so the forces are the same bit for bit on any number of
     threads. The same forces as :func:`pairwise_force_fn` up to round-off without its contact
-    table: the force function of a pairwise L-BFGS (relax's ``prerelax`` stage).
+    table: the force function of a pairwise L-BFGS (relax's ``prerelax`` stage, and its
+    L-BFGS stage under a pairwise law). ``chunks=1``: the serial loop instead (its own
+    bits, a third cheaper on one thread).
     ``n_builds``: neighbour-list builds so far. Memory: the chunk buffers are
     (PAIR_CHUNKS + 1) × 24 = 216 B per bubble (the first also returns the forces), plus the
     renumbered copies (56 B) and the list. Raises ConvergenceError on non-finite forces.
     """
 
     def __init__(self, radii, box, law, walls=None, body_forces=None, skin=PAIRWISE_SKIN,
-                 method="auto"):
+                 method="auto", chunks=None):
         law = _as_law(law)
+        # None: PAIR_CHUNKS after the body forces' own chunk; 1: the serial loop
+        self._chunks = PAIR_CHUNKS if chunks is None else int(chunks)
+        if self._chunks < 1:
+            raise InputError(f"chunks must be None or an integer ≥ 1, got {chunks!r}")
         self.radii = np.ascontiguousarray(radii, dtype=np.float64)
         n = self.radii.shape[0]
         walls = as_walls(walls)
@@ -356,13 +365,24 @@ class FusedPairwiseForces:
         self._xs = np.empty((n, 3))
         self._rs = np.empty(n)
         self._bs = np.empty((n, 3))
-        self._Fbuf = np.empty((PAIR_CHUNKS + 1, n, 3))
-        self._Ubuf = np.empty(PAIR_CHUNKS + 1)
+        nbuf = 1 if self._chunks == 1 else self._chunks + 1
+        self._Fbuf = np.empty((nbuf, n, 3))
+        self._Ubuf = np.empty(nbuf)
 
     @property
     def n_builds(self) -> int:
         """Neighbour-list builds so far."""
         return self._builder.n_builds
+
+    @property
+    def origin(self):
+        """The positions (N, 3) R0 at which the list was last built (None before)."""
+        return self._ref
+
+    def start_at(self, origin) -> None:
+        """Build the list at ``origin`` (the :attr:`origin` of a run being resumed): the
+        next calls sum their pairs in the order that run did."""
+        self._rebuild(np.ascontiguousarray(origin, dtype=np.float64))
 
     def _rebuild(self, x):
         """A new list at x, and the per-slot copies that depend on it."""
@@ -371,7 +391,10 @@ class FusedPairwiseForces:
         perm, pi = self._list[0], self._list[1]
         self._rs[:] = self.radii[perm]
         _gather_rows(self._body, perm, self._bs)
-        self._bounds = np.concatenate(([0], _chunk_bounds(pi.shape[0], PAIR_CHUNKS)))
+        if self._chunks == 1:
+            self._bounds = _chunk_bounds(pi.shape[0], 1)
+        else:
+            self._bounds = np.concatenate(([0], _chunk_bounds(pi.shape[0], self._chunks)))
 
     def __call__(self, positions):
         x = np.ascontiguousarray(positions, dtype=np.float64)

@@ -398,6 +398,7 @@ def _relax(scene: Scene, law, opts: "RelaxOptions", observer, warn: bool,
 
     lbfgs_state, lbfgs_done = _lbfgs_restart(method, fire_state, opts.lbfgs_state,
                                              opts.lbfgs_steps)
+    final_list = None           # the fused stage that ran last: its list for the final evaluation
     if lbfgs_state is not None:
         state = FireState.start(lbfgs_state.positions, params, lbfgs_state.step)
         before = int(lbfgs_state.step) - int(lbfgs_state.steps)    # steps before the stage
@@ -417,10 +418,17 @@ def _relax(scene: Scene, law, opts: "RelaxOptions", observer, warn: bool,
     positions = state.positions.copy()
     if method == "lbfgs" and lbfgs_done is None:
         lparams = opts.lbfgs or law.lbfgs_params()
+        resumed_lbfgs = lbfgs_state is not None
         if lbfgs_state is None:
             lbfgs_state = LbfgsState.start(state.positions, lparams, int(state.step))
-        lr = _lbfgs_stage(force_fn, lbfgs_state, lparams, force_tol, max_steps, log_every,
-                          every, observer, frame_observer, last, ff)
+        fused_forces = (_FusedLbfgsForces(scene, law, ff, lbfgs_state.positions,
+                                          resumed_lbfgs)
+                        if _runs_fused(law, method, scene) and not lparams.precondition
+                        else None)
+        lr = _lbfgs_stage(fused_forces or force_fn, lbfgs_state, lparams, force_tol,
+                          max_steps, log_every, every, observer, frame_observer, last, ff,
+                          fused_forces)
+        final_list = fused_forces
         history.extend(lr.history)
         lbfgs_steps = lbfgs_state.steps     # one budget (max_steps) for L-BFGS and FIRE
         iterations = int(lbfgs_state.step)
@@ -437,13 +445,14 @@ def _relax(scene: Scene, law, opts: "RelaxOptions", observer, warn: bool,
             log.info("%s; FIRE goes on from there", lr.reason)
     skip_fire = converged or (method == "lbfgs" and fire_steps + lbfgs_steps >= max_steps)
     fused = (_FusedFireStage(scene, law, ff, params, every, log_every, observer,
-                             frame_observer) if _runs_fused(law, method) else None)
+                             frame_observer) if _runs_fused(law, method, scene) else None)
     while not skip_fire:
         good["state"], good["history"] = None, []
         try:
             if fused is not None:
                 fr = fused.run(state, stage_tol, max_steps - fire_steps - lbfgs_steps,
                                resumed=opts.fire_state is not None)
+                final_list = fused
             else:
                 fr = fire_relax(force_fn, state, params, force_tol=stage_tol,
                                 max_steps=max_steps - fire_steps - lbfgs_steps,
@@ -503,8 +512,8 @@ def _relax(scene: Scene, law, opts: "RelaxOptions", observer, warn: bool,
     ff.adaptive_inner = False
     last.clear()
     good.clear()
-    if fused is not None and fused.origin is not None:
-        ff.follow_list(fused.origin, fused.skin)
+    if final_list is not None and final_list.origin is not None:
+        ff.follow_list(final_list.origin, final_list.skin)
     ev = ff.evaluate(positions)
     if not converged:
         reason += _residual_note(scene, ev, bubble_ids)
@@ -534,11 +543,12 @@ def _relax(scene: Scene, law, opts: "RelaxOptions", observer, warn: bool,
         law=law)
 
 
-def _runs_fused(law, method) -> bool:
+def _runs_fused(law, method, scene) -> bool:
     """Whether relax's FIRE stage runs on the fused pairwise kernels: a pairwise law (one
     whose contact force is the kernels' ``pair_law``, ``kernel_law``) under "fire" or
-    "lbfgs" (whose FIRE takes over at a stall); Newton's stages keep the general path."""
-    return hasattr(law, "kernel_law") and method in ("fire", "lbfgs")
+    "lbfgs" (whose FIRE takes over at a stall), on a scene with bubbles; Newton's stages
+    keep the general path."""
+    return hasattr(law, "kernel_law") and method in ("fire", "lbfgs") and scene.n_bubbles > 0
 
 
 def fused_chunks() -> int:
@@ -714,12 +724,54 @@ def _lbfgs_restart(method, fire_state, lbfgs_state, lbfgs_steps):
     return None, int(lbfgs_steps)
 
 
+class _FusedLbfgsForces:
+    """The force function of relax's L-BFGS stage under a pairwise law: the fused pairwise
+    forces (:class:`mwsim.engine.fused_pairwise.FusedPairwiseForces`, the chunks of
+    :func:`fused_chunks`) instead of the force field's evaluation. Frames take their
+    Evaluation from the force field on this list (:meth:`ForceField.follow_list`), which a
+    frame then stores; a resumed stage (``resumed``) builds its list at the restored force
+    field's origin, so it sums its pairs as the uninterrupted run did."""
+
+    def __init__(self, scene, law, ff, positions, resumed):
+        from mwsim.engine.fused_pairwise import (PAIRWISE_SKIN, FusedPairwiseForces,
+                                                 _resumed_origin)
+        self.ff = ff
+        self.skin = PAIRWISE_SKIN
+        self.forces = FusedPairwiseForces(scene.radii, scene.box, law.kernel_law(),
+                                          scene.walls, scene.body_forces(), self.skin,
+                                          method=ff.neighbours, chunks=fused_chunks())
+        origin = _resumed_origin(ff.nl.origin, np.asarray(positions, np.float64),
+                                 self.skin) if resumed else None
+        if origin is not None:
+            self.forces.start_at(origin)
+
+    @property
+    def origin(self):
+        """Where the fused list was last built (None before the first call)."""
+        return self.forces.origin
+
+    def __call__(self, x):
+        return self.forces(x)
+
+    def frame_evaluation(self, positions):
+        """The force field's Evaluation at ``positions`` on this list, made on first use."""
+        positions = np.array(positions, dtype=np.float64)
+        origin = self.origin
+
+        def make():
+            self.ff.follow_list(origin, self.skin)
+            return self.ff.evaluate(positions)
+        return _FrameEvaluation(make)
+
+
 def _lbfgs_stage(force_fn, lstate, lparams, force_tol, max_steps, log_every, every,
-                 observer, frame_observer, last, ff):
+                 observer, frame_observer, last, ff, fused=None):
     """relax's L-BFGS stage from ``lstate`` (an :class:`LbfgsState`, fresh or restored),
     kept up to date in place; the frame observer sees it (all a restart needs, with the
     force field's restart state). With ``lparams.precondition`` the contact-stiffness
-    preconditioner is built at every step from the last evaluation (``last["ev"]``)."""
+    preconditioner is built at every step from the last evaluation (``last["ev"]``).
+    ``fused``: the stage's :class:`_FusedLbfgsForces` (``force_fn`` itself), whose frames
+    evaluate the force field on demand."""
     from mwsim.engine.lbfgs import lbfgs_relax
 
     precondition = None
@@ -737,7 +789,8 @@ def _lbfgs_stage(force_fn, lstate, lparams, force_tol, max_steps, log_every, eve
             if observer is not None:
                 observer(step, x, residual)
             if frame_observer is not None:
-                frame_observer(step, lstate, last["ev"], residual)
+                ev = last["ev"] if fused is None else fused.frame_evaluation(x)
+                frame_observer(step, lstate, ev, residual)
 
     return lbfgs_relax(force_fn, lstate.positions, lparams, force_tol=force_tol,
                        max_steps=max(0, max_steps - int(lstate.step)),
