@@ -47,7 +47,19 @@ def test_relax_fire_on_a_pairwise_packing_runs_the_yardstick_loop():
     ref = fire_relax_pairwise(sc.positions, sc.radii, sc.box, law.kernel_law(), threads=1)
     assert res.converged and ref.converged
     assert res.method == "fire" and res.iterations == ref.steps
+    assert res.info["evaluations"] == 1          # the force field only for the result
     np.testing.assert_array_equal(res.positions, ref.positions)
+    assert_each_bubble_balanced(res, sc)
+
+
+def test_pairwise_lbfgs_runs_on_the_fused_forces():
+    """L-BFGS under a pairwise law evaluates the fused forces (the force field evaluates
+    only the result) and ends with every bubble balanced, recomputed from the contact
+    table."""
+    sc = yardstick_scene(300, 4)
+    res = mwsim.relax(sc, "harmonic", method="lbfgs", warn=False)
+    assert res.converged and res.info["lbfgs_steps"] > 50 and res.info["fire_steps"] == 0
+    assert res.info["evaluations"] == 1
     assert_each_bubble_balanced(res, sc)
 
 
