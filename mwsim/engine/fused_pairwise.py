@@ -55,8 +55,8 @@ from mwsim.geometry.neighbours import PAIRWISE_SKIN
 from mwsim.geometry.walls import as_walls, check_positions_radii
 from mwsim.models.pairwise import PairwiseLaw, pair_law
 
-__all__ = ["FusedFire", "FusedPairwiseForces", "PAIR_CHUNKS", "PAIRWISE_SKIN", "fire_relax_pairwise",
-           "pairwise_force_fn"]
+__all__ = ["FusedFire", "FusedPairwiseForces", "PAIR_CHUNKS", "PAIRWISE_SKIN",
+           "fire_relax_pairwise", "pairwise_force_fn"]
 
 #: status codes of the fused loop (:func:`_fire_pairwise_loop`)
 _CONVERGED = 0        # max_i |F_i| < force_tol
