@@ -265,13 +265,14 @@ def scaling_mw(sizes, steps: int, full_max: int, repeats: int, progress=None) ->
     fixed-step run per bubble. Full relaxations from N = 1000 up run once (minutes each)."""
     from mwsim.engine.relax import relax
 
-    relax(_mw_start(32)[0], "morse-witten", max_steps=20, warn=False)
+    relax(_mw_start(32)[0], "morse-witten", method="fire", max_steps=20, warn=False)
     rows = []
     for N in sizes:
         sc, start = _mw_start(N)
 
         def run(sc=sc):
-            return relax(sc, "morse-witten", max_steps=steps, force_tol=1e-300, warn=False)
+            return relax(sc, "morse-witten", method="fire", max_steps=steps, force_tol=1e-300,
+                         warn=False)
 
         m, s, secs, res = timed_repeats(run, repeats)
         per = [t / max(res.iterations, 1) for t in secs]

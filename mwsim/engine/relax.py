@@ -10,7 +10,9 @@ b away from its contacts; docs/theory.md "An energy for the engine") below ``for
 The law (a name or a :class:`mwsim.models.law.ContactLaw`) gives the forces through one
 :class:`mwsim.engine.forcefield.ForceField`; the driver never asks which law it is.
 
-Methods: ``"fire"`` (:func:`mwsim.engine.fire.fire_relax` with a per-bubble step cap),
+Methods: ``"auto"`` (the default: L-BFGS for packings, FIRE elsewhere, :func:`resolve_method`),
+``"fire"`` (:func:`mwsim.engine.fire.fire_relax` with a per-bubble step cap; for a pairwise
+law the fused kernels of :mod:`mwsim.engine.fused_pairwise`),
 ``"newton"`` (FIRE down to ``newton_start`` then Newton on the residual with the law's
 linearisation, :mod:`mwsim.engine.newton`) and ``"lbfgs"`` (L-BFGS on the radial residual
 with a per-bubble step cap, :mod:`mwsim.engine.lbfgs`; FIRE takes over if it stalls).
@@ -45,7 +47,7 @@ from mwsim.models import get_law, pairwise_model_names
 
 log = logging.getLogger("mwsim.engine")
 
-METHODS = ("fire", "newton", "lbfgs")
+METHODS = ("auto", "fire", "newton", "lbfgs")
 
 
 @dataclass
@@ -57,7 +59,7 @@ class RelaxOptions:
     made (InputError naming the field, its value and what is allowed).
     """
 
-    method: str = "fire"
+    method: str = "auto"
     force_tol: float = 1e-10
     max_steps: int = 100_000
     fire: object = None
@@ -129,7 +131,14 @@ def relax(scene: Scene, model="morse-witten", options: RelaxOptions | None = Non
 
     Other Parameters
     ----------------
-    method : "fire" (default), "newton" or "lbfgs". "newton": FIRE to ``newton_start``
+    method : "auto" (default), "fire", "newton" or "lbfgs". "auto": "lbfgs" for packings
+        (periodic in x, y and z, no walls, at least AUTO_PACKING_MIN = 64 bubbles), "fire"
+        for every other scene (:func:`resolve_method`); ``RelaxResult.method`` is the one
+        that ran, ``info["method_requested"]`` the one asked for. "fire" on a pairwise law
+        runs the fused kernels (:class:`mwsim.engine.fused_pairwise.FusedFire`, the
+        benchmark's loop), stopping only for the observers and log lines; on one numba
+        thread it takes the steps of ``fire_relax_pairwise`` bit for bit
+        (:func:`fused_chunks`). "newton": FIRE to ``newton_start``
         (γR0, default 1e-3), then Newton; when Newton does not converge quadratically, FIRE
         resumes to a 100× tighter stage and Newton is tried again (at most ``max_newton``
         iterations in all). "lbfgs": L-BFGS on the radial residual
@@ -200,12 +209,14 @@ def relax(scene: Scene, model="morse-witten", options: RelaxOptions | None = Non
         raise InputError(f"scene must be a mwsim.Scene, got {type(scene).__name__}")
     opts = _options(options, kwargs)
     law = get_law(model).for_scene(scene)   # an unknown model fails here, not in a rerun
+    requested = opts.method
+    opts = opts.replace(method=resolve_method(requested, law, scene, opts))
     if opts.retain_heap:
         retain_freed_memory()
     observer, warn = opts.observer, opts.warn
     restart = opts.fire_state if opts.fire_state is not None else opts.lbfgs_state
     if not _reorders(opts.reorder, scene, opts.force_field, restart, opts.frame_observer):
-        return _relax(scene, law, opts, observer, warn)
+        return _requested(_relax(scene, law, opts, observer, warn), requested)
     order = spatial_order(scene.positions, scene.box)
     back = np.empty_like(order)                 # scene bubble j is bubble back[j] of the run
     back[order] = np.arange(order.shape[0])
@@ -217,8 +228,49 @@ def relax(scene: Scene, model="morse-witten", options: RelaxOptions | None = Non
         res = _relax(scene.permuted(order), law, opts, inner_observer, False, bubble_ids=order)
     except MwsimError:
         log.info("relax: the reordered run raised; running again in the scene's numbering")
-        return _relax(scene, law, opts, observer, warn)
-    return in_scene_numbering(res, scene, order, back, law, warn)
+        return _requested(_relax(scene, law, opts, observer, warn), requested)
+    return _requested(in_scene_numbering(res, scene, order, back, law, warn), requested)
+
+
+def _requested(res: RelaxResult, method: str) -> RelaxResult:
+    """``res`` with the method asked for in ``info["method_requested"]`` (``res.method``
+    is the one that ran)."""
+    res.info["method_requested"] = method
+    return res
+
+
+#: bubbles from which "auto" relaxes a packing (periodic in x, y and z, no walls) by L-BFGS
+AUTO_PACKING_MIN = 64
+
+
+def resolve_method(method: str, law, scene: Scene, options: "RelaxOptions | None" = None) -> str:
+    """The method relax runs when asked for ``method``: itself, or for "auto" the rule of
+    docs/engine.md ("Which method: auto").
+
+    "auto": "lbfgs" for a packing (a box periodic in x, y and z, no walls, at least
+    AUTO_PACKING_MIN bubbles), whatever the law: L-BFGS reaches 1e-10 in a fraction of
+    FIRE's steps and in less time (preconditioned for Morse-Witten); "fire" for every
+    other scene (trains, plates, single bubbles, small cells: confined or small scenes,
+    where FIRE is as fast and recovers from a step into a configuration without a
+    Morse-Witten solution). A restart continues the stage its state belongs to: an
+    ``lbfgs_state``, or a ``fire_state`` with ``lbfgs_steps`` (the FIRE that took over from
+    L-BFGS), is "lbfgs"; a ``fire_state`` alone is "fire"."""
+    if method != "auto":
+        return method
+    opts = options or RelaxOptions()
+    if opts.lbfgs_state is not None or (opts.fire_state is not None
+                                        and opts.lbfgs_steps is not None):
+        return "lbfgs"
+    if opts.fire_state is not None:
+        return "fire"
+    return "lbfgs" if is_packing(scene) else "fire"
+
+
+def is_packing(scene: Scene) -> bool:
+    """A scene "auto" relaxes by L-BFGS: periodic in x, y and z, no walls, at least
+    AUTO_PACKING_MIN bubbles."""
+    return (bool(np.all(scene.box.periodic)) and len(scene.walls) == 0
+            and scene.n_bubbles >= AUTO_PACKING_MIN)
 
 
 def _check_args(force_tol, max_steps, method, every, log_every):
@@ -346,6 +398,7 @@ def _relax(scene: Scene, law, opts: "RelaxOptions", observer, warn: bool,
 
     lbfgs_state, lbfgs_done = _lbfgs_restart(method, fire_state, opts.lbfgs_state,
                                              opts.lbfgs_steps)
+    final_list = None           # the fused stage that ran last: its list for the final evaluation
     if lbfgs_state is not None:
         state = FireState.start(lbfgs_state.positions, params, lbfgs_state.step)
         before = int(lbfgs_state.step) - int(lbfgs_state.steps)    # steps before the stage
@@ -365,10 +418,17 @@ def _relax(scene: Scene, law, opts: "RelaxOptions", observer, warn: bool,
     positions = state.positions.copy()
     if method == "lbfgs" and lbfgs_done is None:
         lparams = opts.lbfgs or law.lbfgs_params()
+        resumed_lbfgs = lbfgs_state is not None
         if lbfgs_state is None:
             lbfgs_state = LbfgsState.start(state.positions, lparams, int(state.step))
-        lr = _lbfgs_stage(force_fn, lbfgs_state, lparams, force_tol, max_steps, log_every,
-                          every, observer, frame_observer, last, ff)
+        fused_forces = (_FusedLbfgsForces(scene, law, ff, lbfgs_state.positions,
+                                          resumed_lbfgs)
+                        if _runs_fused(law, method, scene) and not lparams.precondition
+                        else None)
+        lr = _lbfgs_stage(fused_forces or force_fn, lbfgs_state, lparams, force_tol,
+                          max_steps, log_every, every, observer, frame_observer, last, ff,
+                          fused_forces)
+        final_list = fused_forces
         history.extend(lr.history)
         lbfgs_steps = lbfgs_state.steps     # one budget (max_steps) for L-BFGS and FIRE
         iterations = int(lbfgs_state.step)
@@ -384,12 +444,19 @@ def _relax(scene: Scene, law, opts: "RelaxOptions", observer, warn: bool,
         else:
             log.info("%s; FIRE goes on from there", lr.reason)
     skip_fire = converged or (method == "lbfgs" and fire_steps + lbfgs_steps >= max_steps)
+    fused = (_FusedFireStage(scene, law, ff, params, every, log_every, observer,
+                             frame_observer) if _runs_fused(law, method, scene) else None)
     while not skip_fire:
         good["state"], good["history"] = None, []
         try:
-            fr = fire_relax(force_fn, state, params, force_tol=stage_tol,
-                            max_steps=max_steps - fire_steps - lbfgs_steps,
-                            observer=fire_observer, every=1)
+            if fused is not None:
+                fr = fused.run(state, stage_tol, max_steps - fire_steps - lbfgs_steps,
+                               resumed=opts.fire_state is not None)
+                final_list = fused
+            else:
+                fr = fire_relax(force_fn, state, params, force_tol=stage_tol,
+                                max_steps=max_steps - fire_steps - lbfgs_steps,
+                                observer=fire_observer, every=1)
         except ModelValidityError:
             # FIRE's momentum can carry bubbles past the point where the MW inner problem
             # has a solution although the relaxed state has one (soft contacts at onset):
@@ -445,6 +512,8 @@ def _relax(scene: Scene, law, opts: "RelaxOptions", observer, warn: bool,
     ff.adaptive_inner = False
     last.clear()
     good.clear()
+    if final_list is not None and final_list.origin is not None:
+        ff.follow_list(final_list.origin, final_list.skin)
     ev = ff.evaluate(positions)
     if not converged:
         reason += _residual_note(scene, ev, bubble_ids)
@@ -472,6 +541,119 @@ def _relax(scene: Scene, law, opts: "RelaxOptions", observer, warn: bool,
               "lbfgs_precon_iterations": lbfgs_precon,
               **({"prerelax": pre_info} if pre_info is not None else {})},
         law=law)
+
+
+def _runs_fused(law, method, scene) -> bool:
+    """Whether relax's FIRE stage runs on the fused pairwise kernels: a pairwise law (one
+    whose contact force is the kernels' ``pair_law``, ``kernel_law``) under "fire" or
+    "lbfgs" (whose FIRE takes over at a stall), on a scene with bubbles; Newton's stages
+    keep the general path."""
+    return hasattr(law, "kernel_law") and method in ("fire", "lbfgs") and scene.n_bubbles > 0
+
+
+def fused_chunks() -> int:
+    """Pair chunks of relax's fused FIRE stage: 1 (the serial loop of the one-thread
+    yardstick, :func:`mwsim.engine.fused_pairwise.fire_relax_pairwise` bit for bit) when numba
+    runs one thread, else FUSED_CHUNKS fixed chunks (with a chunk of their own for the body
+    forces): the bits are the same on any number of threads from two on. Fixed chunks on
+    one thread would cost a third more per step (the chunks' buffers are summed at every
+    step)."""
+    from numba import get_num_threads
+    return 1 if get_num_threads() == 1 else FUSED_CHUNKS
+
+
+#: pair chunks of relax's fused FIRE stage on two or more numba threads (a fixed number,
+#: not the thread count: the same bits on any number of them)
+FUSED_CHUNKS = 8
+
+
+class _FrameEvaluation:
+    """The force field's Evaluation at a fused-FIRE frame, made on first use: a frame
+    observer that writes no trajectory (a progress bar) costs no evaluation."""
+
+    def __init__(self, make):
+        self._make = make
+        self._ev = None
+
+    def __getattr__(self, name):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        if self._ev is None:
+            self._ev = self._make()
+        return getattr(self._ev, name)
+
+
+class _FusedFireStage:
+    """relax's FIRE stage for a pairwise law on the fused kernels
+    (:class:`mwsim.engine.fused_pairwise.FusedFire`: neighbour list, pair forces of
+    ``pair_law`` and the FIRE update in one numba loop), stopping only where relax has
+    something to do: every ``every`` steps for the observers, every ``log_every`` for the
+    log line. A frame's Evaluation comes from the force field on the fused list
+    (:meth:`ForceField.follow_list`), so a trajectory frame stores that list's origin and
+    a run resumed from it (``resumed``) builds its list there: it retraces the
+    uninterrupted run bit for bit."""
+
+    def __init__(self, scene, law, ff, params, every, log_every, observer, frame_observer):
+        from mwsim.engine.fused_pairwise import PAIRWISE_SKIN
+        self.scene, self.ff, self.params = scene, ff, params
+        self.kernel = law.kernel_law()
+        self.skin = PAIRWISE_SKIN
+        self.every, self.log_every = every, log_every
+        self.observer, self.frame_observer = observer, frame_observer
+        self.origin = None
+
+    def _frame_evaluation(self, positions, origin):
+        positions = positions.copy()
+
+        def make():
+            self.ff.follow_list(origin, self.skin)
+            return self.ff.evaluate(positions)
+        return _FrameEvaluation(make)
+
+    def _observe(self, run):
+        st = run.state
+        step = int(st.step)
+        if step % self.log_every == 0:
+            log.info("fire step %d  energy %.12g  residual %.3e", step, run.energy,
+                     run.residual)
+        if step % self.every:
+            return
+        if self.observer is not None:
+            self.observer(step, st.positions, run.residual)
+        if self.frame_observer is not None:
+            self.frame_observer(step, st, self._frame_evaluation(st.positions, st.list_origin),
+                                run.residual)
+
+    def run(self, state, force_tol, max_steps, resumed):
+        """FIRE from ``state`` to max|r| < ``force_tol`` (γR0) or ``max_steps`` steps; a
+        FireResult. ``resumed``: ``state`` is a trajectory frame's, whose list origin the
+        force field was restored with."""
+        from mwsim.engine.fire import FireResult
+        from mwsim.engine.fused_pairwise import FusedFire
+
+        sc = self.scene
+        if resumed and state.list_origin is None and self.ff.nl.origin is not None:
+            state = state.copy()
+            state.list_origin = self.ff.nl.origin
+        run = FusedFire(state, sc.radii, sc.box, self.kernel, sc.walls, sc.body_forces(),
+                        force_tol, self.params, self.skin, fused_chunks(), self.ff.neighbours,
+                        fixed_body_chunk=True, max_steps=max_steps)
+        pause = self.observer is not None or self.frame_observer is not None
+        steps = 0
+        run.advance(0)                          # the forces at the start
+        while True:
+            self._observe(run)
+            if run.converged or steps >= max_steps:
+                break
+            step = int(run.state.step)
+            budget = min(max_steps - steps, self.log_every - step % self.log_every)
+            if pause:
+                budget = min(budget, self.every - step % self.every)
+            steps += run.advance(budget)
+        self.origin = run.state.list_origin
+        return FireResult(state=run.state, converged=run.converged, residual=run.residual,
+                          steps=steps, history=run.history, energies=run.energies,
+                          info={"n_builds": run.builder.n_builds})
 
 
 #: residual (γR0) to which relax's ``prerelax`` stage takes its pairwise model: near a
@@ -542,12 +724,54 @@ def _lbfgs_restart(method, fire_state, lbfgs_state, lbfgs_steps):
     return None, int(lbfgs_steps)
 
 
+class _FusedLbfgsForces:
+    """The force function of relax's L-BFGS stage under a pairwise law: the fused pairwise
+    forces (:class:`mwsim.engine.fused_pairwise.FusedPairwiseForces`, the chunks of
+    :func:`fused_chunks`) instead of the force field's evaluation. Frames take their
+    Evaluation from the force field on this list (:meth:`ForceField.follow_list`), which a
+    frame then stores; a resumed stage (``resumed``) builds its list at the restored force
+    field's origin, so it sums its pairs as the uninterrupted run did."""
+
+    def __init__(self, scene, law, ff, positions, resumed):
+        from mwsim.engine.fused_pairwise import (PAIRWISE_SKIN, FusedPairwiseForces,
+                                                 _resumed_origin)
+        self.ff = ff
+        self.skin = PAIRWISE_SKIN
+        self.forces = FusedPairwiseForces(scene.radii, scene.box, law.kernel_law(),
+                                          scene.walls, scene.body_forces(), self.skin,
+                                          method=ff.neighbours, chunks=fused_chunks())
+        origin = _resumed_origin(ff.nl.origin, np.asarray(positions, np.float64),
+                                 self.skin) if resumed else None
+        if origin is not None:
+            self.forces.start_at(origin)
+
+    @property
+    def origin(self):
+        """Where the fused list was last built (None before the first call)."""
+        return self.forces.origin
+
+    def __call__(self, x):
+        return self.forces(x)
+
+    def frame_evaluation(self, positions):
+        """The force field's Evaluation at ``positions`` on this list, made on first use."""
+        positions = np.array(positions, dtype=np.float64)
+        origin = self.origin
+
+        def make():
+            self.ff.follow_list(origin, self.skin)
+            return self.ff.evaluate(positions)
+        return _FrameEvaluation(make)
+
+
 def _lbfgs_stage(force_fn, lstate, lparams, force_tol, max_steps, log_every, every,
-                 observer, frame_observer, last, ff):
+                 observer, frame_observer, last, ff, fused=None):
     """relax's L-BFGS stage from ``lstate`` (an :class:`LbfgsState`, fresh or restored),
     kept up to date in place; the frame observer sees it (all a restart needs, with the
     force field's restart state). With ``lparams.precondition`` the contact-stiffness
-    preconditioner is built at every step from the last evaluation (``last["ev"]``)."""
+    preconditioner is built at every step from the last evaluation (``last["ev"]``).
+    ``fused``: the stage's :class:`_FusedLbfgsForces` (``force_fn`` itself), whose frames
+    evaluate the force field on demand."""
     from mwsim.engine.lbfgs import lbfgs_relax
 
     precondition = None
@@ -565,7 +789,8 @@ def _lbfgs_stage(force_fn, lstate, lparams, force_tol, max_steps, log_every, eve
             if observer is not None:
                 observer(step, x, residual)
             if frame_observer is not None:
-                frame_observer(step, lstate, last["ev"], residual)
+                ev = last["ev"] if fused is None else fused.frame_evaluation(x)
+                frame_observer(step, lstate, ev, residual)
 
     return lbfgs_relax(force_fn, lstate.positions, lparams, force_tol=force_tol,
                        max_steps=max(0, max_steps - int(lstate.step)),
