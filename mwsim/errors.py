@@ -40,14 +40,18 @@ class ModelValidityError(MwsimError, ArithmeticError):
     """The model has no solution here (e.g. ∇²Φ is not negative definite).
 
     Raised instead of returning a result outside the model's range of validity.
-    ``bubble`` and ``contacts`` name where the failure happened.
+    ``bubble`` and ``contacts`` name where the failure happened; ``last_solvable`` (or
+    None) the forces f = F/R_b (γR_b) of that bubble's loaded contacts at the edge of the
+    model's solutions, the loss of definiteness of ∇²Φ_b
+    (mwsim.engine.validity.no_solution_error).
     """
 
     def __init__(self, message: str, bubble: int | None = None,
-                 contacts: tuple[int, ...] = ()):
+                 contacts: tuple[int, ...] = (), last_solvable=None):
         super().__init__(message)
         self.bubble = bubble
         self.contacts = tuple(contacts)
+        self.last_solvable = last_solvable
 
 
 class ConvergenceError(MwsimError, RuntimeError):

@@ -73,7 +73,7 @@ from mwsim.engine.coordinate_ascent import _counts_above, _local_finish, _restar
 from mwsim.engine.green_blocks import _direction, _max_block, green_blocks
 from mwsim.engine.inner_evaluate import _bubble_energies, _evaluate, _evaluate_bubbles
 from mwsim.engine.inner_hessian import _definite_shifts, _hessian_diagonal, pcg
-from mwsim.errors import ContactGeometryError, ConvergenceError, InputError, ModelValidityError
+from mwsim.errors import ContactGeometryError, ConvergenceError, InputError
 from mwsim.models.morse_witten import (F_RUNAWAY, MAXITER, MIN_CONTACT_ANGLE_DEG, NOT_DEFINITE,
                                        OK, RUNAWAY, projected_gradient_norm)
 
@@ -458,14 +458,10 @@ def solve_contact_forces(problem: InnerProblem, F0=None, *, tol: float | None = 
     if cos_max > _COS_MIN_ANGLE:
         _check_geometry(p, F)          # some bubble has two entries closer than the limit
     if status in (NOT_DEFINITE, RUNAWAY):
-        contacts = tuple(c for c in p.global_contacts_of(bad) if F[c] > 0.0)
-        f_b = F[list(contacts)] / p.radii[bad] if contacts else np.zeros(0)
+        from mwsim.engine.validity import inner_no_solution
         why = ("∇²Φ is not negative definite on its loaded contacts" if status == NOT_DEFINITE
                else "its forces run away past the turning point of the Morse-Witten law")
-        raise ModelValidityError(
-            f"bubble {bad}: {why} (contacts {contacts}, f = "
-            f"{np.array2string(f_b, precision=4)}): the inner problem has no solution "
-            f"within the model's validity", bubble=int(bad), contacts=contacts)
+        raise inner_no_solution(p, F, int(bad), why)
     if status == MAXITER:
         # An iteration that ends where Π* is not concave has crept toward a saddle (e.g. a
         # bubble squeezed between plates to x ≈ −0.7: a stationary point exists, but no
@@ -473,13 +469,9 @@ def solve_contact_forces(problem: InnerProblem, F0=None, *, tol: float | None = 
         # bubble, not a budget problem.
         bad = _first_indefinite_bubble(p, F)
         if bad >= 0:
-            contacts = tuple(c for c in p.global_contacts_of(bad) if F[c] > 0.0)
-            f_b = F[list(contacts)] / p.radii[bad]
-            raise ModelValidityError(
-                f"bubble {bad}: ∇²Φ is not negative definite on its loaded contacts after "
-                f"{maxiter} iterations (contacts {contacts}, f = "
-                f"{np.array2string(f_b, precision=4)}): the inner problem has no solution "
-                f"within the model's validity", bubble=int(bad), contacts=contacts)
+            from mwsim.engine.validity import inner_no_solution
+            raise inner_no_solution(p, F, int(bad), "∇²Φ is not negative definite on its "
+                                    f"loaded contacts after {maxiter} iterations")
         worst = _worst_bubble(p, F, xe)
         raise ConvergenceError(f"inner contact-force solve did not converge in {maxiter} "
                                f"Newton iterations ({m} contacts; largest projected gradient "

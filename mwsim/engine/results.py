@@ -185,8 +185,9 @@ def table_validity(scene: Scene, table: ContactTable, law, warn: bool) -> Validi
     """The validity report of a result's contact table under ``law`` (f = F/R on both
     sides; a wall has one), with its ValidityWarning when ``warn``."""
     rb = np.where(table.b >= 0, scene.radii[np.maximum(table.b, 0)], np.nan)
-    return law.validity(table.force, scene.radii[table.a], rb, warn=warn,
-                        where=f"relax ({law.name})")
+    where = f"relax ({law.name})"
+    report = law.validity(table.force, scene.radii[table.a], rb, warn=warn, where=where)
+    return law.definiteness(report, table, warn=warn, where=where)
 
 
 def in_scene_numbering(res: RelaxResult, scene: Scene, order, back, law,

@@ -12,6 +12,18 @@ has no solution at all raises ModelValidityError in the law's solve instead.
 Every report carries ``margin`` = 1 − max(f_max/bound, ξ_max/ξ_bound) (the overlap term
 only where the law bounds the overlap): positive while every contact lies inside the
 law's range, 0 on its edge, negative outside (1 without contacts).
+
+A many-body law whose forces maximise a concave potential (Morse-Witten, docs/energy.md)
+has a second, sharper edge: the Hessian ∇²Φ_b = diag(s'(f_i)) − G(θ_ij) of a bubble on
+its loaded contacts must stay negative definite, or the bubble has no solution at all
+(fcc loses it at f_t ≈ 0.561, far inside f < 1). Since s'(f) = [ln(f/Λ) + 1]/(4π),
+scaling a bubble's forces f → τf shifts every eigenvalue of ∇²Φ_b by ln τ/(4π), so the
+forces can grow by the factor τ* = exp(−4π λ_max(∇²Φ_b)) before definiteness is lost.
+The definiteness margin of a bubble is 1 − 1/τ* = 1 − exp(4π λ_max(∇²Φ_b)): 1 as f → 0,
+0 on the loss of definiteness, and for an equal-force lattice 1 − f/f_valid exactly
+(f_valid = Λ exp(4π μ_min(G) − 1), mwsim.theory.lattices.validity_limit).
+:func:`with_definiteness` adds the worst bubble's margin to a report and warns below
+DEFINITE_MARGIN_WARN (docs/morse-witten.md "Validity").
 """
 
 from __future__ import annotations
@@ -21,8 +33,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mwsim.errors import ValidityWarning
+from mwsim.errors import ModelValidityError, ValidityWarning
 from mwsim.models.morse_witten import F_VALID
+
+#: a solved bubble whose forces are within this fraction of the load at which ∇²Φ_b stops
+#: being negative definite (definiteness margin below it) is reported with a ValidityWarning
+DEFINITE_MARGIN_WARN = 0.1
 
 
 @dataclass
@@ -32,7 +48,10 @@ class ValidityReport:
     table, of the contact furthest outside (relative to its bound; −1 if none); bound: the
     force bound used (the law's, F_VALID = 1 for Morse-Witten); max_overlap: largest
     overlap ξ = 1 − d/σ (None for laws that do not bound it); overlap_bound: ξ bound
-    (None likewise)."""
+    (None likewise); definite_margin: the smallest definiteness margin 1 − exp(4π
+    λ_max(∇²Φ_b)) over the bubbles (module docstring; None for laws without ∇²Φ),
+    definite_bubble: its bubble (−1 if none), definite_contacts: that bubble's loaded
+    contacts, indices in the result's contact table."""
 
     n_above: int
     worst: float
@@ -40,6 +59,9 @@ class ValidityReport:
     bound: float = F_VALID
     max_overlap: float | None = None
     overlap_bound: float | None = None
+    definite_margin: float | None = None
+    definite_bubble: int = -1
+    definite_contacts: tuple = ()
 
     @property
     def ok(self) -> bool:
@@ -54,14 +76,25 @@ class ValidityReport:
             used = max(used, self.max_overlap / self.overlap_bound)
         return 1.0 - used
 
+    @property
+    def near_loss_of_definiteness(self) -> bool:
+        """True when some bubble's definiteness margin is below DEFINITE_MARGIN_WARN."""
+        return self.definite_margin is not None and self.definite_margin < DEFINITE_MARGIN_WARN
+
     def to_dict(self) -> dict:
         """JSON-able form: max_force, contacts_above_1 (contacts outside the law's range),
         bound, margin, max_overlap and overlap_bound (null where the law has no overlap
-        bound)."""
+        bound), definiteness_margin, definiteness_bubble and definiteness_contacts (the
+        worst bubble's margin to the loss of definiteness of ∇²Φ_b, null / [] where the
+        law has none)."""
+        has = self.definite_margin is not None
         return {"max_force": float(self.worst), "contacts_above_1": int(self.n_above),
                 "bound": float(self.bound), "margin": float(self.margin),
                 "max_overlap": _float_or_none(self.max_overlap),
-                "overlap_bound": _float_or_none(self.overlap_bound)}
+                "overlap_bound": _float_or_none(self.overlap_bound),
+                "definiteness_margin": _float_or_none(self.definite_margin),
+                "definiteness_bubble": int(self.definite_bubble) if has else None,
+                "definiteness_contacts": [int(c) for c in self.definite_contacts]}
 
     def __str__(self) -> str:
         overlap = ("" if self.overlap_bound is None else
@@ -121,3 +154,101 @@ def check_validity(forces, radius_a, radius_b=None, *, bound: float = F_VALID,
                else law.validity_meaning())
         warnings.warn(f"{where}: {rep}; {why}", ValidityWarning, stacklevel=3)
     return rep
+
+
+def definiteness_margin(f, directions) -> float:
+    """1 − exp(4π λ_max(∇²Φ_b)) of one bubble (dimensionless; module docstring).
+
+    ``f`` (k,) the loaded forces F/R_b (γR_b) and ``directions`` (k, 3) their unit contact
+    directions; ∇²Φ_b = diag(s'(f_i)) − G(θ_ij) (eqs. interactionlaw, green). 1 without
+    loaded contacts, 0 where ∇²Φ_b loses negative definiteness, < 0 past it.
+    """
+    f = np.asarray(f, dtype=np.float64)
+    if f.size == 0:
+        return 1.0
+    return float(-np.expm1(4.0 * np.pi * _largest_hessian_eigenvalue(f, directions)))
+
+
+def edge_of_definiteness(f, directions) -> np.ndarray:
+    """The forces τ* f (γR_b) of one bubble scaled to the loss of definiteness of ∇²Φ_b,
+    τ* = exp(−4π λ_max(∇²Φ_b)): the largest load of this pattern with a solution."""
+    f = np.asarray(f, dtype=np.float64)
+    if f.size == 0:
+        return f
+    return f * np.exp(-4.0 * np.pi * _largest_hessian_eigenvalue(f, directions))
+
+
+def _largest_hessian_eigenvalue(f, directions) -> float:
+    """λ_max of ∇²Φ_b = diag(s'(f_i)) − G(θ_ij) (1/γ), f > 0."""
+    from mwsim.models.morse_witten import green_matrix, s_prime
+    n = np.ascontiguousarray(np.reshape(directions, (-1, 3)), dtype=np.float64)
+    H = np.diag(s_prime(f)) - green_matrix(n)
+    return float(np.linalg.eigvalsh(H)[-1])
+
+
+def bubble_entries(table, n_bubbles: int | None = None) -> dict:
+    """{bubble: (rows, f, directions)} of the loaded contacts of a result's contact table:
+    bubble a sees row c along normal[c] with f_a, bubble b along −normal[c] with f_b (a
+    self-image contact twice, a wall once)."""
+    out: dict = {}
+    for c in np.flatnonzero(np.asarray(table.force) > 0.0):
+        sides = [(int(table.a[c]), table.normal[c], table.f_a[c])]
+        if table.b[c] >= 0:
+            sides.append((int(table.b[c]), -table.normal[c], table.f_b[c]))
+        for bubble, n, f in sides:
+            out.setdefault(bubble, ([], [], []))
+            out[bubble][0].append(int(c))
+            out[bubble][1].append(float(f))
+            out[bubble][2].append(np.asarray(n, dtype=np.float64))
+    return out
+
+
+def with_definiteness(report: ValidityReport, table, *, warn: bool = True,
+                      where: str = "result") -> ValidityReport:
+    """``report`` with the smallest definiteness margin over the bubbles of ``table`` (a
+    result's ContactTable), and a ValidityWarning naming the bubble, its contacts and the
+    margin when it is below DEFINITE_MARGIN_WARN."""
+    worst, bubble, rows, f_worst = 1.0, -1, (), np.zeros(0)
+    for b, (r, f, n) in sorted(bubble_entries(table).items()):
+        m = definiteness_margin(f, np.array(n))
+        if m < worst:
+            worst, bubble, rows, f_worst = m, b, tuple(dict.fromkeys(r)), np.array(f)
+    from dataclasses import replace
+    rep = replace(report, definite_margin=worst, definite_bubble=bubble,
+                  definite_contacts=rows)
+    if warn and rep.near_loss_of_definiteness:
+        warnings.warn(
+            f"{where}: bubble {bubble} is close to the loss of definiteness of ∇²Φ_b "
+            f"(contacts {rows}, f = {np.array2string(f_worst, precision=4)}): definiteness "
+            f"margin {worst:.3g} < {DEFINITE_MARGIN_WARN:g}, its forces can grow by only "
+            f"{100 * worst / max(1.0 - worst, 1e-300):.3g}% before the Morse-Witten law has "
+            f"no solution", ValidityWarning, stacklevel=3)
+    return rep
+
+
+def no_solution_error(bubble: int, why: str, contacts, f, directions) -> ModelValidityError:
+    """ModelValidityError for a bubble without a solution within the model: names the
+    bubble and its loaded ``contacts`` and reports the last solvable forces of that load
+    pattern, f scaled back to the loss of definiteness of ∇²Φ_b (:func:`edge_of_definiteness`;
+    for an equal-force lattice the turning force, mwsim.theory.lattices.turning_force),
+    not the values an iterate reached past it."""
+    f = np.asarray(f, dtype=np.float64)
+    contacts = tuple(int(c) for c in contacts)
+    edge = edge_of_definiteness(f, directions)
+    return ModelValidityError(
+        f"bubble {bubble}: the Morse-Witten law has no solution here: {why} (contacts "
+        f"{contacts}); the last solvable forces of this load are f = "
+        f"{np.array2string(edge, precision=4)} (γR_b), where ∇²Φ_b stops being negative "
+        f"definite: the scene is pressed past that point", bubble=int(bubble),
+        contacts=contacts, last_solvable=edge)
+
+
+def inner_no_solution(problem, F, bubble: int, why: str) -> ModelValidityError:
+    """:func:`no_solution_error` for ``bubble`` of an inner problem
+    (mwsim.engine.inner.InnerProblem) at its forces F (γR0): its loaded entries, their
+    directions and f = F/R_b."""
+    lo, hi = int(problem.offsets[bubble]), int(problem.offsets[bubble + 1])
+    entries = [e for e in range(lo, hi) if F[problem.entry_contact[e]] > 0.0]
+    contacts = [int(problem.entry_contact[e]) for e in entries]
+    f = np.asarray(F, dtype=np.float64)[contacts] / problem.radii[bubble]
+    return no_solution_error(bubble, why, contacts, f, problem.directions()[entries])

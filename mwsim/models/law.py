@@ -275,6 +275,14 @@ class ContactLaw(ABC):
         return check_validity(forces, radius_a, radius_b, bound=self.validity_bound,
                               warn=warn, where=where, law=self)
 
+    def definiteness(self, report, table, *, warn: bool = True, where: str = "result"):
+        """``report`` (:meth:`validity` of a result) with the margin to the edge of the
+        law's solutions, given the result's ContactTable ``table``: a law whose forces
+        maximise a concave potential adds the margin to the loss of its definiteness (the
+        Morse-Witten law: mwsim.engine.validity.with_definiteness); the pairwise laws have
+        no such edge and return ``report`` unchanged."""
+        return report
+
     def validity_meaning(self) -> str:
         """Why a contact past ``validity_bound`` matters, for the warning."""
         return (f"bubbles are this far outside the weak-deformation regime "

@@ -97,6 +97,14 @@ class MorseWittenLaw(ContactLaw):
         from mwsim.models.morse_witten import free_surface
         return float(free_surface(directions, f, np.reshape(pole, (1, 3)))[0])
 
+    def definiteness(self, report, table, *, warn: bool = True, where: str = "result"):
+        """``report`` with each bubble's margin to the loss of definiteness of ∇²Φ_b =
+        diag(s'(f_i)) − G at the forces of ``table`` (the result's ContactTable), where the
+        law stops having a solution; a ValidityWarning names the bubble when that margin
+        is below DEFINITE_MARGIN_WARN (mwsim.engine.validity.with_definiteness)."""
+        from mwsim.engine.validity import with_definiteness
+        return with_definiteness(report, table, warn=warn, where=where)
+
     def validity_meaning(self) -> str:
         """The Morse-Witten law's own range."""
         return f"the Morse-Witten law is meant for f < {self.validity_bound:g}"
