@@ -23,7 +23,7 @@ The definiteness margin of a bubble is 1 − 1/τ* = 1 − exp(4π λ_max(∇²�
 0 on the loss of definiteness, and for an equal-force lattice 1 − f/f_valid exactly
 (f_valid = Λ exp(4π μ_min(G) − 1), mwsim.theory.lattices.validity_limit).
 :func:`with_definiteness` adds the worst bubble's margin to a report and warns below
-DEFINITE_MARGIN_WARN (docs/morse-witten.md "Validity").
+DEFINITE_MARGIN_WARN (docs/morse-witten.md, "The margin to the loss of definiteness").
 """
 
 from __future__ import annotations
