@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mwsim.errors import ModelValidityError, ValidityWarning
-from mwsim.models.morse_witten import F_VALID
+from mwsim.models.morse_witten import F_VALID, LAMBDA
 
 #: a solved bubble whose forces are within this fraction of the load at which ∇²Φ_b stops
 #: being negative definite (definiteness margin below it) is reported with a ValidityWarning
@@ -179,28 +179,47 @@ def edge_of_definiteness(f, directions) -> np.ndarray:
 
 
 def _largest_hessian_eigenvalue(f, directions) -> float:
-    """λ_max of ∇²Φ_b = diag(s'(f_i)) − G(θ_ij) (1/γ), f > 0."""
-    from mwsim.models.morse_witten import green_matrix, s_prime
-    n = np.ascontiguousarray(np.reshape(directions, (-1, 3)), dtype=np.float64)
-    H = np.diag(s_prime(f)) - green_matrix(n)
-    return float(np.linalg.eigvalsh(H)[-1])
+    """λ_max of ∇²Φ_b = diag(s'(f_i)) − G(θ_ij) (1/γ) of one bubble, f > 0."""
+    f = np.asarray(f, dtype=np.float64)
+    return float(_largest_eigenvalues(f[None], np.reshape(directions, (1, -1, 3)))[0])
 
 
-def bubble_entries(table, n_bubbles: int | None = None) -> dict:
+def _largest_eigenvalues(f, directions) -> np.ndarray:
+    """λ_max of ∇²Φ_b for a stack of bubbles with k loaded contacts each: f (nb, k) > 0,
+    directions (nb, k, 3) unit vectors; G(θ) = −[1/2 + 4c/3 + c ln((1 − c)/2)]/(4π) with
+    c = cos θ (eq. green), +∞ for parallel contacts."""
+    n = np.asarray(directions, dtype=np.float64)
+    c = np.clip(np.einsum("bid,bjd->bij", n, n), -1.0, 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        G = -(0.5 + 4.0 * c / 3.0 + c * np.log(0.5 * (1.0 - c))) / (4.0 * np.pi)
+    G = np.where(c >= 1.0, np.inf, G)
+    k = f.shape[1]
+    G[:, np.arange(k), np.arange(k)] = 0.0
+    s_prime = (np.log(f / LAMBDA) + 1.0) / (4.0 * np.pi)
+    H = -G
+    H[:, np.arange(k), np.arange(k)] = s_prime
+    if not np.all(np.isfinite(H)):          # parallel contacts: G = +∞, never definite
+        out = np.full(f.shape[0], np.inf)
+        ok = np.all(np.isfinite(H), axis=(1, 2))
+        out[ok] = np.linalg.eigvalsh(H[ok])[:, -1] if ok.any() else out[ok]
+        return out
+    return np.linalg.eigvalsh(H)[:, -1]
+
+
+def bubble_entries(table) -> dict:
     """{bubble: (rows, f, directions)} of the loaded contacts of a result's contact table:
     bubble a sees row c along normal[c] with f_a, bubble b along −normal[c] with f_b (a
     self-image contact twice, a wall once)."""
-    out: dict = {}
-    for c in np.flatnonzero(np.asarray(table.force) > 0.0):
-        sides = [(int(table.a[c]), table.normal[c], table.f_a[c])]
-        if table.b[c] >= 0:
-            sides.append((int(table.b[c]), -table.normal[c], table.f_b[c]))
-        for bubble, n, f in sides:
-            out.setdefault(bubble, ([], [], []))
-            out[bubble][0].append(int(c))
-            out[bubble][1].append(float(f))
-            out[bubble][2].append(np.asarray(n, dtype=np.float64))
-    return out
+    rows = np.flatnonzero(np.asarray(table.force) > 0.0)
+    pair = rows[np.asarray(table.b)[rows] >= 0]
+    normal = np.asarray(table.normal, dtype=np.float64)
+    bubble = np.concatenate([np.asarray(table.a)[rows], np.asarray(table.b)[pair]])
+    row = np.concatenate([rows, pair])
+    f = np.concatenate([np.asarray(table.f_a)[rows], np.asarray(table.f_b)[pair]])
+    n = np.concatenate([normal[rows], -normal[pair]])
+    order = np.argsort(bubble, kind="stable")
+    cuts = np.flatnonzero(np.diff(bubble[order])) + 1
+    return {int(bubble[g[0]]): (row[g], f[g], n[g]) for g in np.split(order, cuts) if g.size}
 
 
 def with_definiteness(report: ValidityReport, table, *, warn: bool = True,
@@ -209,10 +228,17 @@ def with_definiteness(report: ValidityReport, table, *, warn: bool = True,
     result's ContactTable), and a ValidityWarning naming the bubble, its contacts and the
     margin when it is below DEFINITE_MARGIN_WARN."""
     worst, bubble, rows, f_worst = 1.0, -1, (), np.zeros(0)
-    for b, (r, f, n) in sorted(bubble_entries(table).items()):
-        m = definiteness_margin(f, np.array(n))
-        if m < worst:
-            worst, bubble, rows, f_worst = m, b, tuple(dict.fromkeys(r)), np.array(f)
+    entries = bubble_entries(table)
+    for k in sorted({r.size for r, _, _ in entries.values()}):
+        group = [b for b, (r, _, _) in entries.items() if r.size == k]
+        lam = _largest_eigenvalues(np.array([entries[b][1] for b in group]),
+                                   np.array([entries[b][2] for b in group]))
+        margins = -np.expm1(4.0 * np.pi * lam)
+        i = int(np.argmin(margins))
+        if margins[i] < worst or (margins[i] == worst and bubble > group[i]):
+            r, f, _ = entries[group[i]]
+            worst, bubble, f_worst = float(margins[i]), group[i], f
+            rows = tuple(int(c) for c in dict.fromkeys(r))
     from dataclasses import replace
     rep = replace(report, definite_margin=worst, definite_bubble=bubble,
                   definite_contacts=rows)
