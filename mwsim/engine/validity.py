@@ -86,14 +86,14 @@ class ValidityReport:
         bound, margin, max_overlap and overlap_bound (null where the law has no overlap
         bound), definiteness_margin, definiteness_bubble and definiteness_contacts (the
         worst bubble's margin to the loss of definiteness of ∇²Φ_b, null / [] where the
-        law has none)."""
-        has = self.definite_margin is not None
+        law has none; the bubble null without loaded contacts)."""
+        named = self.definite_margin is not None and self.definite_bubble >= 0
         return {"max_force": float(self.worst), "contacts_above_1": int(self.n_above),
                 "bound": float(self.bound), "margin": float(self.margin),
                 "max_overlap": _float_or_none(self.max_overlap),
                 "overlap_bound": _float_or_none(self.overlap_bound),
                 "definiteness_margin": _float_or_none(self.definite_margin),
-                "definiteness_bubble": int(self.definite_bubble) if has else None,
+                "definiteness_bubble": int(self.definite_bubble) if named else None,
                 "definiteness_contacts": [int(c) for c in self.definite_contacts]}
 
     def __str__(self) -> str:
