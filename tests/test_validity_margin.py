@@ -107,3 +107,24 @@ def test_fcc_past_the_turning_point_reports_the_last_solvable_forces():
     assert "no solution" in text and f"{F_T:.4f}" in text and "225" not in text
     shown = [float(v) for v in text.split("f = [")[1].split("]")[0].split()]
     assert max(shown) <= round(F_T, 4) + 1e-12
+
+
+def test_run_json_carries_the_definiteness_margin():
+    """`mwsim run --json`'s `validity` keeps its keys and adds the margin (1 − f/f_t)."""
+    import pathlib
+
+    from mwsim.runner import outcome_json, run_scenario
+    from mwsim.scenes.scenario import apply_overrides
+
+    path = pathlib.Path(__file__).parents[1] / "scenarios" / "fcc_crystal.toml"
+    phi = lattices.gas_fraction(lattices.displacement(0.95 * F_T, "fcc"), "fcc")
+    sc = apply_overrides(path.read_text(), {"lattice.gas_fraction": phi,
+                                            "lattice.cells": [1, 1, 1]}, str(path),
+                         str(path.parent))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        out = run_scenario(sc, trajectory="")
+    v = outcome_json(out)["validity"]
+    assert {"max_force", "contacts_above_1", "bound", "margin"} <= v.keys()
+    assert v["definiteness_margin"] == pytest.approx(0.05, abs=1e-5)
+    assert 0 <= v["definiteness_bubble"] < 4 and len(v["definiteness_contacts"]) == 12
