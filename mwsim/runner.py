@@ -8,7 +8,7 @@
      "method": the method that ran ("fire", "lbfgs", "newton"),
      "method_requested": [solver] method as written (default "auto"),
      "validity": {"max_force": float, "contacts_above_1": int, "bound": float,
-                  "margin": float},
+                  "margin": float, ...},
      "bubbles": [{"id": int, "position": [x, y, z], "radius": float, "axial_length": float,
                   "contacts": [{"with": id | "wall:<name>", "force": float, "x": float}]}]}
 
@@ -25,7 +25,7 @@ Every outcome prints one such object. Without a result (bad input, a trajectory 
 cannot be written, no solution of the model, Ctrl-C) it holds ``"error"`` (the message),
 ``converged`` false, ``residual`` and ``pressure`` null, ``iterations`` 0, no bubbles and
 ``validity`` {"max_force": null, "contacts_above_1": 0, "bound": the law's bound or null,
-"margin": null}: ``validity`` is an object in every outcome.
+"margin": null, the other keys null or []}: ``validity`` is an object in every outcome.
 
 Exactness of ``--resume``: each frame stores the FIRE state (positions, velocities, dt, α,
 steps since P < 0), the contact forces (the inner solve's warm start) and the contact
@@ -461,7 +461,10 @@ def error_json(message: str, bound: float | None = None) -> dict:
     bad input, an unwritable trajectory, no solution of the model, an interrupted run."""
     return {"converged": False, "residual": None, "iterations": 0, "pressure": None,
             "validity": {"max_force": None, "contacts_above_1": 0,
-                         "bound": None if bound is None else float(bound), "margin": None},
+                         "bound": None if bound is None else float(bound), "margin": None,
+                         "max_overlap": None, "overlap_bound": None,
+                         "definiteness_margin": None, "definiteness_bubble": None,
+                         "definiteness_contacts": []},
             "bubbles": [], "error": message}
 
 

@@ -249,7 +249,10 @@ def test_json_bad_input_prints_one_error_object(tmp_path, capsys):
     rc, js, err = run_json(capsys, bad)
     assert rc == 2 and js["error"] and "count" in js["error"] and "count" in err
     assert js["converged"] is False and js["bubbles"] == []
-    assert set(js["validity"]) == {"max_force", "contacts_above_1", "bound", "margin"}
+    # the same keys as a result's validity object (tests/test_scenarios_run.py), all empty
+    assert set(js["validity"]) == {"max_force", "contacts_above_1", "bound", "margin",
+                                   "max_overlap", "overlap_bound", "definiteness_margin",
+                                   "definiteness_bubble", "definiteness_contacts"}
     with pytest.raises(SystemExit) as exc:                              # a usage error
         main(["run", str(bad), "--json", "--every", "x"])
     assert exc.value.code == 2 and "error" in json.loads(capsys.readouterr().out)
