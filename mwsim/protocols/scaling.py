@@ -1,0 +1,74 @@
+r"""Scaling above jamming: the states of one packing at φ_J + Δφ and their excess contacts.
+
+O'Hern, Silbert, Liu and Nagel (PRE 68, 011306 (2003)) measure, for each packing against
+its own jamming point φ_J, Π ∝ (φ − φ_J)^(α−1) (α = 2 for harmonic contacts, so
+exponent 1) and z − z_iso ∝ (φ − φ_J)^(1/2). The measurement needs:
+
+* the same packing on both sides: :func:`above_jamming` compresses the last jammed state
+  of a :func:`mwsim.protocols.targets.jamming` run (the one just above φ_J, after every
+  rearrangement of the decompression) to φ_J + Δφ, warm-started state to state; the
+  states of the decompression path itself belong to packings that later rearranged,
+  each with another φ_J;
+* φ_J known far better than the smallest Δφ: an error δ in φ_J bends log Π against
+  log Δφ by δ/Δφ, so the jamming bracket must be narrow (``width`` ≪ min Δφ);
+* contacts counted between non-rattlers against the isostatic count of the N' non-rattlers
+  (:func:`isostatic_coordination`).
+
+Gas fractions dimensionless, pressures γ/R0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mwsim.errors import InputError
+from mwsim.models import get_law
+from mwsim.protocols.quasistatic import protocol_options, walk
+from mwsim.protocols.result import ProtocolResult
+from mwsim.protocols.targets import JAMMED_PRESSURE
+
+
+def isostatic_coordination(n_nonrattlers: int, d: int = 3) -> float:
+    """z_iso = 2 N_iso / N' with N_iso = d (N' − 1) + 1, the fewest contacts that hold N'
+    non-rattlers jammed in a periodic cell: d (N' − 1) degrees of freedom once the d
+    global translations are removed, plus one for the pressure (Goodrich, Liu and Nagel,
+    PRL 109, 095704 (2012)); z_iso = 2d − 2(d − 1)/N' → 2d as N' → ∞."""
+    n = int(n_nonrattlers)
+    if n < 1:
+        raise InputError(f"isostatic_coordination: n_nonrattlers = {n} must be ≥ 1")
+    return 2.0 * (d * (n - 1) + 1) / n
+
+
+def excess_coordination(state, n_bubbles: int, d: int = 3) -> float:
+    """z' − z_iso(N') of a State: ``z_nonrattler`` less the isostatic coordination of its
+    N' = (1 − rattler_fraction) ``n_bubbles`` non-rattlers."""
+    n = int(round((1.0 - state.rattler_fraction) * n_bubbles))
+    return state.z_nonrattler - isostatic_coordination(n, d)
+
+
+def last_jammed(run: ProtocolResult):
+    """The jammed state (Π > JAMMED_PRESSURE) of a jamming run nearest its φ_J."""
+    jammed = [s for s in run.states if s.pressure > JAMMED_PRESSURE]
+    if run.jamming is None or run.jamming.get("gas_fraction") is None or not jammed:
+        raise InputError("above_jamming: the run found no jamming point")
+    return min(jammed, key=lambda s: s.gas_fraction)
+
+
+def above_jamming(run: ProtocolResult, model="harmonic", excess=(1e-4, 1e-3, 1e-2), *,
+                  options=None) -> ProtocolResult:
+    """The packing of a jamming ``run`` compressed to φ_J + Δφ for each Δφ of ``excess``
+    (> 0, in increasing order), from its last jammed state (module docstring); a
+    ProtocolResult of kind "compress", one state per Δφ reached."""
+    dphi = np.asarray(excess, dtype=np.float64)
+    if dphi.size == 0 or np.any(dphi <= 0) or np.any(np.diff(dphi) <= 0):
+        raise InputError(f"above_jamming: excess = {list(dphi)} must be > 0 and increasing")
+    start = last_jammed(run)
+    law = get_law(model).for_scene(start.scene)
+    targets = run.jamming["gas_fraction"] + dphi
+    return walk(start.scene, law, targets, protocol_options(options), kind="compress",
+                previous=start.result)
+
+
+def power_law_exponent(x, y) -> float:
+    """The least-squares slope of log y against log x (x, y > 0)."""
+    return float(np.polyfit(np.log(np.asarray(x, float)), np.log(np.asarray(y, float)), 1)[0])
