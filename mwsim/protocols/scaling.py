@@ -12,7 +12,10 @@ exponent 1) and z − z_iso ∝ (φ − φ_J)^(1/2). The measurement needs:
 * φ_J known far better than the smallest Δφ: an error δ in φ_J bends log Π against
   log Δφ by δ/Δφ, so the jamming bracket must be narrow (``width`` ≪ min Δφ);
 * contacts counted between non-rattlers against the isostatic count of the N' non-rattlers
-  (:func:`isostatic_coordination`).
+  (:func:`isostatic_coordination`); in a finite packing Δz = z' − z_iso falls below
+  z0 Δφ^(1/2) where Π N² ~ 1 (Goodrich, Liu and Nagel, PRL 109, 095704 (2012)), so the
+  exponent is fitted as O'Hern et al. do, z' = z_c + z0 Δφ^β with z_c free
+  (:func:`coordination_fit`), z_c then lying just below z_iso.
 
 Gas fractions dimensionless, pressures γ/R0.
 """
@@ -67,6 +70,17 @@ def above_jamming(run: ProtocolResult, model="harmonic", excess=(1e-4, 1e-3, 1e-
     targets = run.jamming["gas_fraction"] + dphi
     return walk(start.scene, law, targets, protocol_options(options), kind="compress",
                 previous=start.result)
+
+
+def coordination_fit(dphi, z) -> tuple[float, float, float]:
+    """(z_c, z0, β) of the least-squares fit z = z_c + z0 Δφ^β (O'Hern et al.'s form)
+    to the non-rattler coordinations ``z`` at excesses ``dphi`` above φ_J."""
+    from scipy.optimize import curve_fit
+
+    x, y = np.asarray(dphi, float), np.asarray(z, float)
+    (zc, z0, beta), _ = curve_fit(lambda t, c, a, b: c + a * t ** b, x, y,
+                                  p0=(float(y[0]), 7.0, 0.5), maxfev=10_000)
+    return float(zc), float(z0), float(beta)
 
 
 def power_law_exponent(x, y) -> float:
