@@ -187,3 +187,138 @@ def comparison_figure(cmp: Comparison, path: str) -> str:
     compare_figure(table, path, reference=cmp.reference,
                    title=f"per-bubble quantities under {', '.join(cmp.models)}")
     return path
+
+
+# ---------------------------------------------------------------------------------------
+# a [protocol] scene: the protocol run under each model
+
+
+@dataclass
+class ProtocolComparison:
+    """One ``[protocol]`` scenario run under several laws: ``protocols`` (model ->
+    :class:`mwsim.protocols.ProtocolResult`), the first model the reference, and
+    ``stiffness`` (model -> the sentence saying which pairwise stiffness it uses and why;
+    empty for many-body laws)."""
+
+    models: list
+    reference: str
+    protocols: dict
+    stiffness: dict
+
+    def rows(self) -> list[dict]:
+        """One row per gas fraction reached by the reference: φ, and per model Π (γ/R0),
+        z, z_nonrattler (None where that model stopped before), and ΔΠ = Π − Π_reference."""
+        states = {m: {round(s.gas_fraction, 9): s for s in self.protocols[m].states}
+                  for m in self.models}
+        out = []
+        for s_ref in self.protocols[self.reference].states:
+            key = round(s_ref.gas_fraction, 9)
+            row = {"gas_fraction": s_ref.gas_fraction}
+            for m in self.models:
+                s = states[m].get(key)
+                row[m] = None if s is None else {
+                    "pressure": s.pressure, "z": s.z, "z_nonrattler": s.z_nonrattler,
+                    "pressure_difference": s.pressure - s_ref.pressure}
+            out.append(row)
+        return out
+
+
+def pairwise_stiffness(law) -> str:
+    """Which stiffness a pairwise law uses and why: each parameter's value, units and the
+    reason its default has (the parameter's own description); "" for a many-body law."""
+    from mwsim.models.pairwise_law import PairwiseContactLaw
+
+    if not isinstance(law, PairwiseContactLaw):
+        return ""
+    parts = []
+    for p in law.parameters:
+        value = getattr(law, p.name, None)
+        unit = f" {p.units}" if getattr(p, "units", None) else ""
+        parts.append(f"{p.name} = {value:.6g}{unit}: {p.doc}"
+                     if isinstance(value, float) else f"{p.name} = {value}: {p.doc}")
+    return f"{law.name}: " + "; ".join(parts)
+
+
+def compare_protocol(scenario, models) -> ProtocolComparison:
+    """Run the ``[protocol]`` of ``scenario`` under each of ``models`` (the first is the
+    reference), no trajectory written."""
+    from mwsim.models import canonical_model_name
+    from mwsim.protocols.run import run_protocol
+    from mwsim.scenes.scenario import build_scene, scenario_law
+
+    models = [canonical_model_name(m) for m in models]
+    if len(models) < 2 or len(set(models)) != len(models):
+        raise InputError(f"--models: give two or more different models, got {','.join(models)}")
+    scene = build_scene(scenario)
+    protocols, stiffness = {}, {}
+    for m in models:
+        protocols[m] = run_protocol(scenario, "", None, model=m).protocol
+        stiffness[m] = pairwise_stiffness(scenario_law(scenario, m).for_scene(scene))
+    return ProtocolComparison(models, models[0], protocols, stiffness)
+
+
+def protocol_comparison_json(pc: ProtocolComparison) -> dict:
+    """The ``mwsim compare --json`` object of a protocol scene: per model its protocol's
+    JSON (states, stopped), the stiffness sentences and the rows of :meth:`rows`."""
+    from mwsim.protocols.run import protocol_json
+
+    return {"models": pc.models, "reference": pc.reference, "stiffness": pc.stiffness,
+            "protocols": {m: protocol_json(pc.protocols[m]) for m in pc.models},
+            "rows": pc.rows()}
+
+
+def protocol_comparison_table(pc: ProtocolComparison) -> str:
+    """Π and z of each model per gas fraction, ΔΠ against the reference, where each
+    protocol stopped and the pairwise stiffness used, as text."""
+    ms = pc.models
+    head = ["phi"] + [f"Pi[{m}]" for m in ms] + [f"z'[{m}]" for m in ms] + \
+        [f"dPi[{m}]" for m in ms[1:]]
+    lines = [head]
+    for row in pc.rows():
+        cells = [f"{row['gas_fraction']:.6g}"]
+        for q in ("pressure", "z_nonrattler"):
+            cells += ["—" if row[m] is None else f"{row[m][q]:.6g}" for m in ms]
+        cells += ["—" if row[m] is None else f"{row[m]['pressure_difference']:.3g}"
+                  for m in ms[1:]]
+        lines.append(cells)
+    widths = [max(len(r[k]) for r in lines) for k in range(len(head))]
+    text = ["  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in lines]
+    text.append("")
+    for m in ms:
+        text.append(f"{m}: {pc.protocols[m].stopped.message}")
+    for m in ms:
+        if pc.stiffness[m]:
+            text.append(f"stiffness: {pc.stiffness[m]}")
+    return "\n".join(text)
+
+
+def protocol_comparison_figure(pc: ProtocolComparison, path: str) -> str:
+    """Π(φ), z(φ) (without rattlers) and P(F/⟨F⟩) of the last state of every model, side
+    by side (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_p, ax_z, ax_f) = plt.subplots(1, 3, figsize=(12, 3.6))
+    for m in pc.models:
+        st = pc.protocols[m].states
+        phi = [s.gas_fraction for s in st]
+        ax_p.plot(phi, [s.pressure for s in st], "o-", ms=3, label=m)
+        ax_z.plot(phi, [s.z_nonrattler for s in st], "o-", ms=3, label=m)
+        if st:
+            h = st[-1].force_histogram
+            edges, counts = np.asarray(h["edges"]), np.asarray(h["counts"], float)
+            width = np.diff(edges)
+            density = counts / max(counts.sum(), 1.0) / width
+            ax_f.step(edges[:-1], density, where="post",
+                      label=f"{m} (φ = {st[-1].gas_fraction:.4g})")
+    ax_p.set(xlabel="φ", ylabel="Π (γ/R0)", title="osmotic pressure")
+    ax_z.set(xlabel="φ", ylabel="z without rattlers", title="coordination")
+    ax_f.set(xlabel="F/⟨F⟩", ylabel="P(F/⟨F⟩)", title="contact forces, last state")
+    for ax in (ax_p, ax_z, ax_f):
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -10,7 +10,10 @@ def register(sub):
     p = sub.add_parser("compare", help="run one scenario under several models and compare",
                        description="Relax the scenario's scene under each model (the first is "
                                    "the reference) and report per-bubble and per-contact "
-                                   "differences (forces, positions, axial lengths, pressure).")
+                                   "differences (forces, positions, axial lengths, pressure). "
+                                   "A scene with a [protocol] runs the protocol under each "
+                                   "model: Π(φ), z(φ) and P(f) side by side, the differences "
+                                   "per gas fraction and the pairwise stiffness used.")
     p.add_argument("file", help="scenario file (TOML)")
     p.add_argument("--models", default="morse-witten,two-body",
                    help="comma-separated models (default morse-witten,two-body)")
@@ -26,6 +29,8 @@ def main(args) -> int:
 
     scenario = load(args.file)
     models = [m.strip() for m in args.models.split(",") if m.strip()]
+    if "protocol" in scenario.config:
+        return _compare_protocol(scenario, models, args)
     cmp = compare_models(scenario, models)
     if args.json:
         print(json.dumps(comparison_json(cmp), indent=1, allow_nan=False))
@@ -36,3 +41,21 @@ def main(args) -> int:
         if not args.json:
             print(f"figure: {args.plot}")
     return 0 if all(cmp.converged.values()) else 1
+
+
+def _compare_protocol(scenario, models, args) -> int:
+    """``mwsim compare`` on a [protocol] scene: 0 when every model's protocol ended cleanly."""
+    from mwsim.compare import (compare_protocol, protocol_comparison_figure,
+                               protocol_comparison_json, protocol_comparison_table)
+    from mwsim.protocols.run import ended_cleanly
+
+    pc = compare_protocol(scenario, models)
+    if args.json:
+        print(json.dumps(protocol_comparison_json(pc), indent=1, allow_nan=False))
+    else:
+        print(protocol_comparison_table(pc))
+    if args.plot:
+        protocol_comparison_figure(pc, args.plot)
+        if not args.json:
+            print(f"figure: {args.plot}")
+    return 0 if all(ended_cleanly(pc.protocols[m]) for m in pc.models) else 1
