@@ -6,7 +6,8 @@ a periodic packing (3D, or a monolayer between plates) across gas fraction, one 
 packing at target osmotic pressures and ``jamming`` its jamming point
 (:mod:`mwsim.protocols.targets`); the result's ``states``
 hold the observables of each (:mod:`mwsim.protocols.state`) and ``stopped`` says where
-and why the protocol ended (:mod:`mwsim.protocols.result`). docs/compression.md.
+and why the protocol ended (:mod:`mwsim.protocols.result`); :mod:`mwsim.protocols.scaling`
+measures Π and z against φ − φ_J of one packing above its jamming point. docs/compression.md.
 """
 
 from mwsim.protocols.packing import gas_fraction, gas_fraction_3d, rescaled
