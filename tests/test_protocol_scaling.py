@@ -14,8 +14,8 @@ two-parameter fit gives β ≈ 0.55–0.60.
 Tolerances: the Π exponent within 10 % of 1 (the issue's bound; one packing here, a few
 minutes of one core, marked slow); z' within one contact (2/N') of z_iso at Δφ ≈ 3e-5
 and above it beyond. β of one packing scatters with the compression path (0.49–0.58 seen
-at N = 256), so its 10 % check is expected to fail on one seed (xfail) and is the seed
-average of docs/compression/scaling.py. φ_J is known to the jamming bracket 1e-5, far
+at N = 256), so no bound on it is asserted here: the β check needs the seed average of
+docs/compression/scaling.py. φ_J is known to the jamming bracket 1e-5, far
 below the smallest Δφ, so its error does not bend log Π.
 """
 
@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from mwsim.protocols import jamming
-from mwsim.protocols.scaling import (above_jamming, coordination_fit, excess_coordination,
+from mwsim.protocols.scaling import (above_jamming, excess_coordination,
                                      isostatic_coordination, power_law_exponent)
 
 N = 256
@@ -74,13 +74,3 @@ def test_excess_contacts_start_at_the_isostatic_count(runs):
         n_nonrattlers = 4 / (6 - z_iso)                    # z_iso = 6 − 4/N'
         assert abs(dz[0]) <= 2 / n_nonrattlers[0] + 1e-12  # within one contact at Δφ ~ 3e-5
         assert np.all(dz[1:] > 0)                          # hyperstatic once compressed
-
-
-@pytest.mark.xfail(reason="β of one N = 256 packing scatters from 0.49 to 0.58 with the "
-                          "compression path; the 10 % bound needs the seed average of "
-                          "docs/compression/scaling.py", strict=False)
-def test_excess_contacts_grow_as_square_root(runs):
-    fits = [coordination_fit(dphi, z) for dphi, _, z, _ in runs]
-    assert np.mean([beta for _, _, beta in fits]) == pytest.approx(0.5, rel=0.10)
-    for (zc, _, _), (_, _, z, dz) in zip(fits, runs):
-        assert abs(zc - (z[0] - dz[0])) < 0.1

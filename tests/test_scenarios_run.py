@@ -58,7 +58,8 @@ def by_partner(contacts):
 def test_every_scenario_file_is_checked_here():
     checked = {"capillary_train.toml", "capillary_unit_cell.toml", "experiment_w0775.toml",
                "monolayer_square.toml", "single_bubble_plates.toml", "fcc_crystal.toml",
-               "random_packing.toml", "compare_models.toml", "custom_box.toml"}
+               "random_packing.toml", "compare_models.toml", "custom_box.toml",
+               "fcc_compress.toml"}
     evolver = {n for n in ALL if n.startswith("evolver_")}
     assert set(ALL) - evolver <= checked, set(ALL) - evolver - checked
     assert evolver == {"evolver_capillary_cell.toml", "evolver_cuboid.toml",
@@ -167,6 +168,31 @@ def test_fcc_crystal_lattice_law_and_virial_pressure():
     np.testing.assert_allclose(f, lattices.force(x, "fcc"), rtol=1e-8)
     assert js["pressure"] == pytest.approx(lattices.pressure(lattices.force(x, "fcc"), x, "fcc"),
                                            rel=1e-8)
+
+
+def test_fcc_compress_follows_the_lattice_law_to_its_turning_point(tmp_path):
+    """Every state of the protocol equals the fcc closed form at its gas fraction (eq.
+    interactionlaw on twelve equal contacts), and the run ends cleanly where the law has no
+    solution: between the last state and the next step lies the turning point."""
+    from mwsim.theory import lattices
+
+    path = SCEN / "fcc_compress.toml"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        out = run_scenario(load(path), trajectory=str(tmp_path / "t.h5"))
+    js = outcome_json(out)
+    assert out.error is None and out.ok
+    states = js["states"]
+    assert states[0]["gas_fraction"] == pytest.approx(0.75)
+    for st in states:
+        x = lattices.x_from_gas_fraction(st["gas_fraction"], "fcc")
+        f = lattices.force(x, "fcc")
+        assert st["max_force"] == pytest.approx(f, rel=1e-6)
+        assert st["pressure"] == pytest.approx(lattices.pressure(f, x, "fcc"), rel=1e-6)
+    phi_turn = lattices.gas_fraction(lattices.displacement(lattices.turning_force("fcc"),
+                                                           "fcc"), "fcc")
+    assert states[-1]["gas_fraction"] < phi_turn < states[-1]["gas_fraction"] + 0.01 + 1e-9
+    assert js["stopped"]["reason"] == "no_solution"
 
 
 def test_random_packing_reduced(tmp_path):
