@@ -103,12 +103,9 @@ def _frame_from(step, state, ev, residual, scene, ff, lbfgs_steps=0):
     the stage's state (``state``: FireState, LbfgsState, or None at the end), the force
     field's state before this evaluation and, in a FIRE frame of an L-BFGS run, the
     ``lbfgs_steps`` taken before FIRE took over (docs/trajectories.md, "--resume")."""
-    from mwsim.engine.relax import contact_table
     from mwsim.io.h5md import Frame
 
-    t = contact_table(scene, ev)            # the loaded contacts, x on each side
-    contacts = frame_contacts(t)
-    maxf = float(max(t.f_a.max(initial=0.0), t.f_b.max(initial=0.0)))
+    contacts, maxf = _loaded_contacts(ev, scene.radii)
     restart = {"step": step, "margin": ff.margin, "inner_tol": ff.last_inner_tol,
                **ff.restart_state().as_record(), **_stage_record(state, lbfgs_steps)}
     return Frame(step=int(step), positions=ev.positions.copy(), contacts=contacts,
@@ -116,6 +113,23 @@ def _frame_from(step, state, ev, residual, scene, ff, lbfgs_steps=0):
                               "pressure": scene_pressure(scene, ev.contacts, ev.forces),
                               "max_force": maxf},
                  restart=restart)
+
+
+def _loaded_contacts(ev, radii):
+    """The frame's contact arrays (mwsim.io.h5md: the loaded contacts, x on each side) of
+    an evaluation and the largest f = F/R over both sides of its contacts, from one numba
+    pass (mwsim.geometry.contact_table.loaded_contact_rows)."""
+    from mwsim.geometry.contact_table import loaded_contact_rows
+
+    cs = ev.contacts
+    a, b, wall, shift, F, gap, xa, xb, fmax = loaded_contact_rows(
+        np.ascontiguousarray(ev.forces, np.float64), np.ascontiguousarray(cs.a),
+        np.ascontiguousarray(cs.b), np.ascontiguousarray(cs.wall),
+        np.ascontiguousarray(cs.shift), np.ascontiguousarray(cs.gap, np.float64),
+        np.ascontiguousarray(ev.entry_contact), np.ascontiguousarray(ev.entry_sign),
+        np.ascontiguousarray(ev.x_entries, np.float64), np.ascontiguousarray(radii, np.float64))
+    return ({"a": a, "b": b, "wall": wall, "shift": shift, "force": F, "x_a": xa, "x_b": xb,
+             "gap": gap}, float(fmax))
 
 
 def _stage_record(state, lbfgs_steps) -> dict:

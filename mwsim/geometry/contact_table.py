@@ -439,3 +439,54 @@ def _net_kernel(body, a, b, normal, F):
         res = max(res, math.sqrt(net[i, 0] ** 2 + net[i, 1] ** 2 + net[i, 2] ** 2))
     return net, res
 
+
+
+@njit(cache=True)
+def loaded_contact_rows(F, a, b, wall, shift, gap, entry_contact, entry_sign, x_entries,
+                        radii):
+    r"""The loaded contacts (F_c > 0, γR0) of one evaluation in one serial pass, in the
+    order of its contact table: a, b, wall, shift (int64), F, gap δ (R0), x_a and x_b (the
+    dimensionless displacement of each side, x_b = 0 for a wall: contact plane at R(1 + x)
+    from that centre), and the largest f = F/R over both sides (0 without contacts).
+
+    What a trajectory frame stores (mwsim.io.h5md), value for value the rows of
+    :func:`mwsim.engine.results.contact_table`, without its per-row Python objects."""
+    m = F.shape[0]
+    xa = np.zeros(m)
+    xb = np.zeros(m)
+    for e in range(entry_contact.shape[0]):
+        if entry_sign[e] > 0:
+            xa[entry_contact[e]] = x_entries[e]
+        else:
+            xb[entry_contact[e]] = x_entries[e]
+    k = 0
+    for c in range(m):
+        if F[c] > 0:
+            k += 1
+    oa = np.empty(k, np.int64)
+    ob = np.empty(k, np.int64)
+    ow = np.empty(k, np.int64)
+    osh = np.empty((k, 3), np.int64)
+    oF = np.empty(k)
+    og = np.empty(k)
+    oxa = np.empty(k)
+    oxb = np.empty(k)
+    fmax = 0.0
+    r = 0
+    for c in range(m):
+        if not F[c] > 0:
+            continue
+        oa[r] = a[c]
+        ob[r] = b[c]
+        ow[r] = wall[c]
+        for d in range(3):
+            osh[r, d] = shift[c, d]
+        oF[r] = F[c]
+        og[r] = gap[c]
+        oxa[r] = xa[c]
+        oxb[r] = xb[c]
+        fmax = max(fmax, F[c] / radii[a[c]])
+        if b[c] >= 0:
+            fmax = max(fmax, F[c] / radii[b[c]])
+        r += 1
+    return oa, ob, ow, osh, oF, og, oxa, oxb, fmax
