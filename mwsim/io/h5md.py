@@ -16,6 +16,14 @@ Layout (H5MD 1.1 where it has a place for the data, documented extensions elsewh
     /observables/<name>/{value (T,), step, time}   energy (γR0²), residual (γR0),
                                pressure (γ/R0; 0 with attr valid = 0 where undefined),
                                max_force (dimensionless f)
+    /observables/states        (protocol runs) one row per protocol state, attr states (the
+                               number of complete rows, written last in each row):
+      <name>/{value (S,), step (S,), time (S,)}   STATE_OBSERVABLES: gas_fraction,
+                               pressure (γ/R0), z, z_nonrattler, rattler_fraction,
+                               max_force, margin (NaN where undefined); step = time = the
+                               state's index in the protocol
+      force_histogram/{value (S,B), step, time}   counts of F/⟨F⟩ per bin
+      force_histogram_edges (B+1,)                its bin edges (time-independent)
     /contacts                  (mwsim extension) every contact of every frame, flattened:
       start (T,), count (T,)   frame t's contacts are rows start[t]:start[t]+count[t] of
       a, b (M,)                bubble ids (b = -1 for a wall contact)
@@ -94,6 +102,10 @@ H5MD_VERSION = (1, 1)
 CONTACT_FIELDS = {"a": ("i8", ()), "b": ("i8", ()), "wall": ("i8", ()), "shift": ("i8", (3,)),
                   "force": ("f8", ()), "x_a": ("f8", ()), "x_b": ("f8", ()), "gap": ("f8", ())}
 OBSERVABLES = ("energy", "residual", "pressure", "max_force")
+#: the scalar observables of a protocol state, one row per state under /observables/states
+#: (gas fraction φ, Π in γ/R0, coordinations z, rattler fraction, largest f, validity margin)
+STATE_OBSERVABLES = ("gas_fraction", "pressure", "z", "z_nonrattler", "rattler_fraction",
+                     "max_force", "margin")
 RESTART_SCALARS = {"dt": "f8", "alpha": "f8", "n_since_negative": "i8", "step": "i8",
                    "margin": "f8", "inner_tol": "f8",
                    # which stage the frame restarts (RESTART_KINDS), the force field's and
@@ -374,12 +386,17 @@ class TrajectoryWriter:
     ``parameters`` extra attributes (str, numbers). ``lock``: True takes ``<path>.lock``
     (:class:`TrajectoryLock`) before the file is opened, a held TrajectoryLock is taken
     over, False writes without one; the lock is released by :meth:`close`.
+    ``histogram_edges``: the force-histogram bin edges of a protocol run; when given, the
+    file holds /observables/states, appended by :meth:`append_state`.
     """
 
     def __init__(self, path, radii, box_edges, walls=((), np.zeros((0, 3)), np.zeros((0, 3))),
                  scenario_text: str = "", parameters: dict | None = None,
-                 author: str | None = None, chunk_frames: int = 16, lock=True):
+                 author: str | None = None, chunk_frames: int = 16, lock=True,
+                 histogram_edges=None):
         self.path = os.fspath(path)
+        self.histogram_edges = None if histogram_edges is None else \
+            np.asarray(histogram_edges, dtype=float).ravel()
         self.f = None
         self.frames = 0
         self.lock = TrajectoryLock(self.path).acquire() if lock is True else (lock or None)
@@ -435,6 +452,8 @@ class TrajectoryWriter:
             g.create_dataset("valid", shape=(0,), maxshape=(None,), dtype="i1", chunks=(cf,))
             g.create_dataset("step", shape=(0,), maxshape=(None,), dtype="i8", chunks=(cf,))
             g.create_dataset("time", shape=(0,), maxshape=(None,), dtype="f8", chunks=(cf,))
+        if self.histogram_edges is not None:
+            _create_state_observables(obs, self.histogram_edges, cf)
         c = f.create_group("contacts")
         c.attrs["doc"] = "frame t: rows start[t]:start[t]+count[t]; b = -1 and wall >= 0 for walls"
         for name in ("start", "count"):
@@ -469,6 +488,7 @@ class TrajectoryWriter:
         f.swmr_mode = True
         self.frames = 0
         self.contact_rows = 0
+        self.states = 0
 
     @staticmethod
     def _append(ds, value):
@@ -558,6 +578,43 @@ class TrajectoryWriter:
         f.flush()
         self.frames += 1
 
+    def append_state(self, step: int, observables: dict, histogram_counts) -> None:
+        """Append one protocol state's row to /observables/states (a writer created with
+        ``histogram_edges``): the STATE_OBSERVABLES from ``observables`` (None: NaN) and the
+        force-histogram counts; the row counts once the group's attr ``states`` is updated.
+        A failed write closes the writer and raises TrajectoryWriteError, as for frames."""
+        if self.histogram_edges is None:
+            raise ValueError(f"{self.path}: a writer without histogram_edges holds no states")
+        with _quiet_h5py_dealloc() as drop:
+            try:
+                self._write_state(int(step), observables, histogram_counts)
+                return
+            except (OSError, RuntimeError) as exc:     # h5py's I/O errors
+                reason = _io_reason(exc)
+                exc.__traceback__ = None
+            drop[0] = True
+            closed = self._let_go()
+        raise TrajectoryWriteError(
+            f"writing state {self.states} of trajectory {self.path!r} failed ({reason}); "
+            f"its complete frames are kept", self.path, self.frames, not closed, reason)
+
+    def _write_state(self, step: int, observables: dict, histogram_counts) -> None:
+        g = self.f["observables/states"]
+        counts = np.asarray(histogram_counts, dtype=np.int64).ravel()
+        if counts.size != self.histogram_edges.size - 1:
+            raise ValueError(f"force histogram of {counts.size} bins, the file's edges "
+                             f"have {self.histogram_edges.size - 1}")
+        values = {name: observables.get(name) for name in STATE_OBSERVABLES}
+        for name, v in values.items():
+            self._append(g[name]["value"], np.nan if v is None else float(v))
+        self._append(g["force_histogram/value"], counts)
+        for name in (*STATE_OBSERVABLES, "force_histogram"):
+            self._append(g[name]["step"], step)
+            self._append(g[name]["time"], float(step))
+        g.attrs["states"] = self.states + 1
+        self.f.flush()
+        self.states += 1
+
     def _append_restart_arrays(self, r, restart: dict) -> None:
         """The frame's RESTART_ARRAYS, each appended flat, then their lengths (one row)."""
         counts = []
@@ -603,6 +660,50 @@ class TrajectoryWriter:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _create_state_observables(obs, edges: np.ndarray, cf: int) -> None:
+    """/observables/states (module docstring): the element groups of STATE_OBSERVABLES and
+    of the force histogram with its bin edges, empty and resizable along the states."""
+    g = obs.create_group("states")
+    g.attrs["states"] = 0
+    nb = edges.size - 1
+    for name in (*STATE_OBSERVABLES, "force_histogram"):
+        e = g.create_group(name)
+        shape, dt = ((0, nb), "i8") if name == "force_histogram" else ((0,), "f8")
+        e.create_dataset("value", shape=shape, maxshape=(None, *shape[1:]), dtype=dt,
+                         chunks=(cf, *shape[1:]))
+        e.create_dataset("step", shape=(0,), maxshape=(None,), dtype="i8", chunks=(cf,))
+        e.create_dataset("time", shape=(0,), maxshape=(None,), dtype="f8", chunks=(cf,))
+    g.create_dataset("force_histogram_edges", data=edges)
+
+
+def complete_states(f) -> int:
+    """Number of complete protocol-state rows of an open file (0 without /observables/states)."""
+    if "observables/states" not in f:
+        return 0
+    g = f["observables/states"]
+    lengths = [g[name][k].shape[0] for name in (*STATE_OBSERVABLES, "force_histogram")
+               for k in ("value", "step", "time")]
+    return min(int(g.attrs.get("states", 0)), *lengths)
+
+
+def read_observables(path) -> dict:
+    """The protocol states of a trajectory (/observables/states), one entry per complete
+    state: ``step`` (S,) the state's index, each of STATE_OBSERVABLES as (S,) floats (NaN
+    where undefined; gas_fraction φ, pressure Π in γ/R0, max_force f dimensionless) and
+    ``force_histogram`` {"edges" (B+1,), "counts" (S, B)} of F/⟨F⟩. An empty dict for a
+    file that holds no protocol states."""
+    with _open_read(path) as f:
+        if "observables/states" not in f:
+            return {}
+        g = f["observables/states"]
+        n = complete_states(f)
+        out = {"step": g["gas_fraction/step"][:n]}
+        out.update({name: g[name]["value"][:n] for name in STATE_OBSERVABLES})
+        out["force_histogram"] = {"edges": g["force_histogram_edges"][()],
+                                  "counts": g["force_histogram/value"][:n]}
+        return out
 
 
 def complete_frames(f) -> int:
@@ -715,11 +816,15 @@ def truncate_copy(path, frames: int | None = None, lock=True) -> "TrajectoryWrit
         static = read_static(path)
         n = static["frames"] if frames is None else min(frames, static["frames"])
         kept = [read_frame(path, i) for i in range(n)]
+        states = _states_up_to(read_observables(path), kept[-1].step if kept else None)
         try:
             w = TrajectoryWriter(tmp, static["radii"], static["box_edges"], static["walls"],
-                                 static["scenario"], static["parameters"], lock=False)
+                                 static["scenario"], static["parameters"], lock=False,
+                                 histogram_edges=states.get("edges"))
             for fr in kept:
                 w.append(fr)
+            for step, values, counts in states.get("rows", ()):
+                w.append_state(step, values, counts)
             w.close()
         except TrajectoryWriteError as exc:
             raise TrajectoryWriteError(
@@ -737,6 +842,26 @@ def truncate_copy(path, frames: int | None = None, lock=True) -> "TrajectoryWrit
         raise
     w.lock = held
     return w
+
+
+def _states_up_to(observables: dict, last_step) -> dict:
+    """The protocol-state rows of ``observables`` (:func:`read_observables`) with a step up
+    to ``last_step`` (the last kept frame's; None keeps none), as {"edges", "rows":
+    [(step, values, counts)]}; an empty dict for a file without states."""
+    if not observables:
+        return {}
+    steps = observables["step"]
+    keep = np.flatnonzero(steps <= last_step) if last_step is not None else []
+    counts = observables["force_histogram"]["counts"]
+    rows = [(int(steps[i]), {name: _nan_none(observables[name][i])
+                             for name in STATE_OBSERVABLES}, counts[i]) for i in keep]
+    return {"edges": observables["force_histogram"]["edges"], "rows": rows}
+
+
+def _nan_none(v):
+    """A stored float back as a Python float, NaN as None."""
+    v = float(v)
+    return None if np.isnan(v) else v
 
 
 def summarize(path) -> dict:

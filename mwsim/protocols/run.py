@@ -3,9 +3,12 @@ r"""``mwsim run`` of a scenario with a ``[protocol]`` table (called from mwsim.r
 One H5MD frame per state (``[output] every`` counts states, default 1 here; ``--every``
 overrides it): the state's relaxed positions, its box (a time-dependent box, one (3,3)
 matrix per frame), its loaded contacts and the observables energy, residual, pressure and
-max_force; ``step`` is the state's index in the protocol. ``--resume`` continues after the
+max_force; ``step`` is the state's index in the protocol. Every state (written as a frame
+or not) appends a row to /observables/states (mwsim.io.h5md.STATE_OBSERVABLES and the
+force histogram, read back by :func:`mwsim.io.h5md.read_observables`). ``--resume`` continues after the
 last complete frame: its positions, box and contact forces (the warm start) are those of
-that state; the states of the frames before are evaluated again from their frames (at
+that state (the state rows after it are dropped with the frames); the states of the
+frames before are evaluated again from their frames (at
 equilibrium already: ``iterations`` counts that evaluation), so that ``states`` lists the
 whole protocol. The ``--json`` object gains ``"states"`` (each with
 :data:`mwsim.protocols.state.STATE_KEYS`), ``"stopped"`` and, for the jamming kind,
@@ -69,6 +72,14 @@ def _frame(index, state, law):
                  box=np.diag(np.where(scene.box.periodic, scene.box.lengths, 0.0)))
 
 
+def state_row(state) -> dict:
+    """The STATE_OBSERVABLES of a state, as /observables/states stores them (margin: the
+    law's validity margin, None where the law reports none)."""
+    return {"gas_fraction": state.gas_fraction, "pressure": state.pressure, "z": state.z,
+            "z_nonrattler": state.z_nonrattler, "rattler_fraction": state.rattler_fraction,
+            "max_force": state.max_force, "margin": (state.validity or {}).get("margin")}
+
+
 def _frame_scene(scene, frame):
     """``scene`` with the positions and box of a trajectory frame, and the frame's
     contacts in the form :func:`relax_warm` warm-starts from."""
@@ -110,6 +121,7 @@ def run_protocol(scenario, path, lock, *, every=None, resume=False, progress=Fal
     :class:`mwsim.runner.RunOutcome` with ``protocol`` set."""
     from mwsim.io.h5md import TrajectoryWriter
     from mwsim.progress import Progress
+    from mwsim.protocols.state import HISTOGRAM_EDGES
     from mwsim.scenes.scenario import build_scene, scenario_law
 
     cfg = scenario.config
@@ -146,14 +158,17 @@ def run_protocol(scenario, path, lock, *, every=None, resume=False, progress=Fal
                                   scenario.text, {"model": law.name, "kind": scenario.kind,
                                                   "protocol": pr["kind"],
                                                   "length_unit": scenario.unit_name,
-                                                  "R0_in_length_unit": scenario.R0}, lock=lock)
+                                                  "R0_in_length_unit": scenario.R0}, lock=lock,
+                                  histogram_edges=HISTOGRAM_EDGES)
     bar = Progress(progress, total=None if targeted else len(targets), unit="state",
                    leave=False)
     count = [first]
 
     def observer(state):
         i = count[0]
-        if writer is not None and (i % per_frame == 0):
+        if writer is not None and writer.histogram_edges is not None:
+            writer.append_state(i, state_row(state), state.force_histogram["counts"])
+        if writer is not None and i % per_frame == 0:
             writer.append(_frame(i, state, law))
         bar.update_to(i + 1, f"φ {state.gas_fraction:.4f}  Π {state.pressure:.4g}")
         count[0] += 1

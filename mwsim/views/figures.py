@@ -7,7 +7,10 @@
 * :func:`residual_figure` — residual history (γR0, log scale) of a trajectory;
 * :func:`force_distribution_figure` — P(f) of contact forces, normalised by the mean
   (histogram density, so ∫P = 1), linear and log axes;
-* :func:`compare_figure` — two or more models side by side (``mwsim compare``).
+* :func:`compare_figure` — two or more models side by side (``mwsim compare``);
+* :func:`protocol_figure` — a protocol's trajectory: P(f/⟨f⟩) of chosen states, the
+  osmotic pressure Π(φ) (γ/R0) and the coordination z(φ) with and without rattlers, from
+  the file's /observables/states (:func:`mwsim.io.h5md.read_observables`).
 
 Every function writes ``path`` (format from the suffix) when given, and returns the
 matplotlib Figure. Figures use matplotlib's constrained layout, so titles, axis labels and
@@ -208,4 +211,62 @@ def compare_figure(table: dict, path=None, *, reference: str | None = None,
         row[0].legend(fontsize=8)
         row[1].legend(fontsize=8)
     fig.suptitle(title or f"models compared ({', '.join(models)})")
+    return _finish(fig, path)
+
+
+def state_force_distribution(edges, counts) -> tuple[np.ndarray, np.ndarray]:
+    """(bin centres of f/⟨f⟩, density P) of one state's stored force histogram:
+    P = counts / (Σ counts · bin width), so that ∫P d(f/⟨f⟩) = 1."""
+    edges = np.asarray(edges, dtype=float)
+    counts = np.asarray(counts, dtype=float)
+    total = counts.sum()
+    if total == 0:
+        raise InputError("force histogram: the state has no loaded contact")
+    return 0.5 * (edges[1:] + edges[:-1]), counts / (total * np.diff(edges))
+
+
+def protocol_figure(traj, path=None, *, states=None, title: str | None = None):
+    """P(f/⟨f⟩) of the chosen states, Π(φ) and z(φ) of a protocol trajectory; the Figure.
+
+    ``traj``: an H5MD file of ``mwsim run`` on a ``[protocol]`` scenario. ``states``: the
+    state indices (``step`` of /observables/states) whose force distribution is drawn,
+    default the first and the last. Panels: P(f/⟨f⟩) (one step line per state, labelled
+    by its φ), the osmotic pressure Π (γ/R0) against the gas fraction φ, and the mean
+    coordination z and its value without rattlers z_nonrattler against φ.
+    """
+    from mwsim.io.h5md import read_observables
+
+    obs = read_observables(traj)
+    if not obs or obs["step"].size == 0:
+        raise InputError(f"{os.fspath(traj)}: no protocol state to plot "
+                         f"(a file of mwsim run on a [protocol] scenario holds them)")
+    steps = [int(s) for s in obs["step"]]
+    chosen = sorted({steps[0], steps[-1]}) if states is None else [int(s) for s in states]
+    missing = [s for s in chosen if s not in steps]
+    if missing:
+        raise InputError(f"states {missing}: not in the file (states {steps[0]}..{steps[-1]})")
+    plt = _plt()
+    fig, axes = _subplots(plt, 1, 3, figsize=(12.0, 3.6))
+    hist = obs["force_histogram"]
+    for s in chosen:
+        row = steps.index(s)
+        c, p = state_force_distribution(hist["edges"], hist["counts"][row])
+        axes[0].step(c, p, where="mid", label=f"state {s}, φ = {obs['gas_fraction'][row]:.4f}")
+    axes[0].set_xlabel("$f/\\langle f\\rangle$")
+    axes[0].set_ylabel("$P(f/\\langle f\\rangle)$")
+    axes[0].set_title("contact forces")
+    axes[0].legend(fontsize=8)
+    phi = obs["gas_fraction"]
+    axes[1].plot(phi, obs["pressure"], "o-", ms=4, lw=1, label="Π")
+    axes[1].set_xlabel("gas fraction φ")
+    axes[1].set_ylabel("osmotic pressure Π [$\\gamma/R_0$]")
+    axes[1].set_title("equation of state")
+    axes[2].plot(phi, obs["z"], "o-", ms=4, lw=1, label="z")
+    axes[2].plot(phi, obs["z_nonrattler"], "s--", ms=4, lw=1, label="z without rattlers")
+    axes[2].set_xlabel("gas fraction φ")
+    axes[2].set_ylabel("mean coordination z")
+    axes[2].set_title("coordination")
+    axes[2].legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
     return _finish(fig, path)
