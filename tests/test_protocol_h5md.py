@@ -9,6 +9,7 @@ the number of bubble–bubble contacts in that state's frame, counted from the c
 import contextlib
 import io
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -123,12 +124,12 @@ def test_resume_gives_the_rows_of_the_uninterrupted_run(fcc_run, tmp_path):
     full = read_observables(str(tmp / "t.h5"))
     (tmp_path / "s.toml").write_text(FCC)
     path = str(tmp_path / "t.h5")
+    shutil.copy(tmp / "t.h5", path)
     # as if killed after state 1's row was written but before its frame completed
-    w = truncate_copy(str(tmp / "t.h5"), 1, lock=False)
+    w = truncate_copy(path, 1, lock=False)
     row = {name: full[name][1] for name in STATE_OBSERVABLES}
     w.append_state(1, row, full["force_histogram"]["counts"][1])
     w.close()
-    (tmp / "t.h5").rename(path)
     assert read_observables(path)["step"].tolist() == [0, 1]
     code = main(["run", str(tmp_path / "s.toml"), "-o", path, "--quiet", "--resume"])
     assert code == 0
