@@ -177,3 +177,42 @@ def test_figure_refuses_a_file_without_states_and_unknown_states(tmp_path, fcc_r
         protocol_figure(str(plain))
     with pytest.raises(InputError, match=r"states \[7\]: not in the file"):
         protocol_figure(str(fcc_run[0] / "t.h5"), states=[7])
+
+
+DISORDERED = """
+[scene]
+kind = "periodic"
+[bubbles]
+count = 32
+radii = [1.0, 1.4]
+[packing]
+seed = 3
+[model]
+name = "harmonic"
+[solver]
+method = "lbfgs"
+[protocol]
+kind = "compress"
+gas_fraction = [0.70, 0.76]
+step = 0.03
+"""
+
+
+def test_disordered_histogram_and_z_follow_from_each_frames_contact_table(tmp_path):
+    (tmp_path / "s.toml").write_text(DISORDERED)
+    path = str(tmp_path / "t.h5")
+    assert main(["run", str(tmp_path / "s.toml"), "-o", path, "--quiet"]) == 0
+    obs = read_observables(path)
+    assert obs["step"].tolist() == [0, 1, 2]
+    edges = obs["force_histogram"]["edges"]
+    for row in range(3):
+        c = read_frame(path, row).contacts
+        pair = (c["b"] >= 0) & (c["force"] > 0)
+        F = c["force"][pair]
+        counts = obs["force_histogram"]["counts"][row]
+        assert counts.sum() == F.size > 0
+        assert np.count_nonzero(counts) > 1              # a spread of forces, not a crystal
+        ratio = np.minimum(F / F.mean(), edges[-1])
+        np.testing.assert_array_equal(counts, np.histogram(ratio, edges)[0])
+        assert obs["z"][row] == pytest.approx(2 * F.size / 32, rel=1e-12)
+    assert np.all(np.diff(obs["pressure"]) > 0)          # compression raises Π
