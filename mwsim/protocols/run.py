@@ -5,11 +5,11 @@ overrides it): the state's relaxed positions, its box (a time-dependent box, one
 matrix per frame), its loaded contacts and the observables energy, residual, pressure and
 max_force; ``step`` is the state's index in the protocol. Every state (written as a frame
 or not) appends a row to /observables/states (mwsim.io.h5md.STATE_OBSERVABLES and the
-force histogram, read back by :func:`mwsim.io.h5md.read_observables`). ``--resume`` continues after the
-last complete frame: its positions, box and contact forces (the warm start) are those of
-that state (the state rows after it are dropped with the frames); the states of the
-frames before are evaluated again from their frames (at
-equilibrium already: ``iterations`` counts that evaluation), so that ``states`` lists the
+force histogram, read back by :func:`mwsim.io.h5md.read_observables`). ``--resume``
+continues after the last complete frame: its positions, box and contact forces (the warm
+start) are those of that state (the state rows after it are dropped with the frames); the
+states of the frames before are evaluated again from their frames (at equilibrium
+already: ``iterations`` counts that evaluation), so that ``states`` lists the
 whole protocol. The ``--json`` object gains ``"states"`` (each with
 :data:`mwsim.protocols.state.STATE_KEYS`), ``"stopped"`` and, for the jamming kind,
 ``"jamming"``; ``bubbles`` hold the last state. The run is ``ok`` (exit 0) when it has
