@@ -216,3 +216,18 @@ def test_disordered_histogram_and_z_follow_from_each_frames_contact_table(tmp_pa
         np.testing.assert_array_equal(counts, np.histogram(ratio, edges)[0])
         assert obs["z"][row] == pytest.approx(2 * F.size / 32, rel=1e-12)
     assert np.all(np.diff(obs["pressure"]) > 0)          # compression raises Π
+
+
+def test_mdanalysis_reads_a_protocol_file_with_its_state_rows(fcc_run):
+    pytest.importorskip("MDAnalysis")
+    from MDAnalysis.coordinates.H5MD import H5MDReader
+
+    path = str(fcc_run[0] / "t.h5")
+    obs = read_observables(path)
+    reader = H5MDReader(path, convert_units=False)
+    assert reader.n_frames == 3
+    for i, ts in enumerate(reader):
+        phi = obs["gas_fraction"][i]
+        assert ts.data["states/gas_fraction"] == pytest.approx(phi, abs=1e-12)
+        assert ts.data["states/pressure"] == pytest.approx(lattice_state(phi)[0], abs=1e-6)
+        assert ts.data["states/force_histogram"].sum() == 24

@@ -22,8 +22,11 @@ Layout (H5MD 1.1 where it has a place for the data, documented extensions elsewh
                                pressure (γ/R0), z, z_nonrattler, rattler_fraction,
                                max_force, margin (NaN where undefined); step = time = the
                                state's index in the protocol
-      force_histogram/{value (S,B), step, time}   counts of F/⟨F⟩ per bin
-      force_histogram_edges (B+1,)                its bin edges (time-independent)
+      force_histogram/{value (S,B), step, time, edges (B+1,)}   counts of F/⟨F⟩ per
+                               bin, and the bin edges (time-independent; inside the
+                               element group, where H5MD readers such as MDAnalysis's,
+                               which read every member of /observables/states as an
+                               element, leave it)
     /contacts                  (mwsim extension) every contact of every frame, flattened:
       start (T,), count (T,)   frame t's contacts are rows start[t]:start[t]+count[t] of
       a, b (M,)                bubble ids (b = -1 for a wall contact)
@@ -675,7 +678,7 @@ def _create_state_observables(obs, edges: np.ndarray, cf: int) -> None:
                          chunks=(cf, *shape[1:]))
         e.create_dataset("step", shape=(0,), maxshape=(None,), dtype="i8", chunks=(cf,))
         e.create_dataset("time", shape=(0,), maxshape=(None,), dtype="f8", chunks=(cf,))
-    g.create_dataset("force_histogram_edges", data=edges)
+    g["force_histogram"].create_dataset("edges", data=edges)
 
 
 def complete_states(f) -> int:
@@ -701,7 +704,7 @@ def read_observables(path) -> dict:
         n = complete_states(f)
         out = {"step": g["gas_fraction/step"][:n]}
         out.update({name: g[name]["value"][:n] for name in STATE_OBSERVABLES})
-        out["force_histogram"] = {"edges": g["force_histogram_edges"][()],
+        out["force_histogram"] = {"edges": g["force_histogram/edges"][()],
                                   "counts": g["force_histogram/value"][:n]}
         return out
 
