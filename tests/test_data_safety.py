@@ -266,5 +266,7 @@ def test_validity_is_an_object_when_the_model_has_no_solution(scen):
                      error="ModelValidityError: no solution")
     js = outcome_json(out)
     assert js["validity"] == {"max_force": None, "contacts_above_1": 0, "bound": None,
-                              "margin": None}
+                              "margin": None, "max_overlap": None,
+                              "overlap_bound": None, "definiteness_margin": None,
+                              "definiteness_bubble": None, "definiteness_contacts": []}
     assert js["error"] == "ModelValidityError: no solution"
