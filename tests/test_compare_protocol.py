@@ -20,20 +20,9 @@ from mwsim.cli import main
 from mwsim.models import get_law
 from mwsim.models.pairwise import two_body_force
 from mwsim.theory import lattices as lat
+from protocol_scenes import fcc_compress
 
-FCC = """
-[scene]
-kind = "periodic"
-[lattice]
-type = "fcc"
-cells = [1, 1, 1]
-[solver]
-method = "lbfgs"
-[protocol]
-kind = "compress"
-gas_fraction = [0.78, 0.82]
-step = 0.02
-"""
+FCC = fcc_compress(0.78, 0.82)
 PHI = (0.78, 0.80, 0.82)
 
 

@@ -20,20 +20,9 @@ from mwsim.io.h5md import (STATE_OBSERVABLES, TrajectoryWriter, read_frame, read
 from mwsim.protocols.state import HISTOGRAM_EDGES
 from mwsim.theory import lattices as lat
 from mwsim.views.figures import protocol_figure
+from protocol_scenes import fcc_compress
 
-FCC = """
-[scene]
-kind = "periodic"
-[lattice]
-type = "fcc"
-cells = [1, 1, 1]
-[solver]
-method = "lbfgs"
-[protocol]
-kind = "compress"
-gas_fraction = [0.80, 0.86]
-step = 0.02
-"""
+FCC = fcc_compress(0.80, 0.86)
 
 
 def run(directory, *extra):

@@ -15,20 +15,9 @@ from mwsim.cli import main
 from mwsim.io.h5md import read_frame, read_static, truncate_copy
 from mwsim.protocols.state import STATE_KEYS
 from mwsim.theory import lattices as lat
+from protocol_scenes import fcc_compress
 
-FCC = """
-[scene]
-kind = "periodic"
-[lattice]
-type = "fcc"
-cells = [1, 1, 1]
-[solver]
-method = "lbfgs"
-[protocol]
-kind = "compress"
-gas_fraction = [0.80, 0.86]
-step = 0.02
-"""
+FCC = fcc_compress(0.80, 0.86)
 
 
 def run(tmp_path, capsys, *extra, text=FCC):

@@ -32,15 +32,22 @@ def main(args) -> int:
     if "protocol" in scenario.config:
         return _compare_protocol(scenario, models, args)
     cmp = compare_models(scenario, models)
+    _report(args, comparison_json(cmp) if args.json else None, comparison_table,
+            comparison_figure, cmp)
+    return 0 if all(cmp.converged.values()) else 1
+
+
+def _report(args, json_object, table, figure, comparison) -> None:
+    """Print the comparison as JSON (``json_object``) or as the ``table`` text, and draw
+    ``figure`` into ``--plot`` when it is given."""
     if args.json:
-        print(json.dumps(comparison_json(cmp), indent=1, allow_nan=False))
+        print(json.dumps(json_object, indent=1, allow_nan=False))
     else:
-        print(comparison_table(cmp))
+        print(table(comparison))
     if args.plot:
-        comparison_figure(cmp, args.plot)
+        figure(comparison, args.plot)
         if not args.json:
             print(f"figure: {args.plot}")
-    return 0 if all(cmp.converged.values()) else 1
 
 
 def _compare_protocol(scenario, models, args) -> int:
@@ -50,12 +57,6 @@ def _compare_protocol(scenario, models, args) -> int:
     from mwsim.protocols.run import ended_cleanly
 
     pc = compare_protocol(scenario, models)
-    if args.json:
-        print(json.dumps(protocol_comparison_json(pc), indent=1, allow_nan=False))
-    else:
-        print(protocol_comparison_table(pc))
-    if args.plot:
-        protocol_comparison_figure(pc, args.plot)
-        if not args.json:
-            print(f"figure: {args.plot}")
+    _report(args, protocol_comparison_json(pc) if args.json else None,
+            protocol_comparison_table, protocol_comparison_figure, pc)
     return 0 if all(ended_cleanly(pc.protocols[m]) for m in pc.models) else 1
