@@ -138,6 +138,34 @@ def _brute_kernel(pos, radii, lengths, periodic, extra, fill, pi, pj, sh):
 
 
 @njit(cache=True)
+def _bin_into_cells(pos, n, origin, csize, ncell, total, head, cell_of, order, fillp):
+    """Counting sort of ``n`` points into ``total`` cells of size ``csize`` from ``origin``
+    (cartesian or fractional coordinates alike): ``cell_of[i]`` the cell of point i,
+    ``order[head[c]:head[c + 1]]`` the points of cell c (``fillp`` is scratch)."""
+    for c in range(total + 1):
+        head[c] = 0
+    for i in range(n):
+        c = 0
+        for k in range(3):
+            b = int((pos[i, k] - origin[k]) / csize[k])
+            if b < 0:
+                b = 0
+            if b >= ncell[k]:
+                b = ncell[k] - 1
+            c = c * ncell[k] + b
+        cell_of[i] = c
+        head[c + 1] += 1
+    for c in range(total):
+        head[c + 1] += head[c]
+    for c in range(total):
+        fillp[c] = head[c]
+    for i in range(n):
+        c = cell_of[i]
+        order[fillp[c]] = i
+        fillp[c] += 1
+
+
+@njit(cache=True)
 def _cell_kernel(pos, radii, lengths, periodic, extra, rc_cell, max_cells,
                  cell_of, order, head, fillp, img, wpos, pi, pj, sh):
     """Cell-list candidates (pi < pj) within R_i + R_j + extra.
@@ -198,27 +226,7 @@ def _cell_kernel(pos, radii, lengths, periodic, extra, rc_cell, max_cells,
             break
     total = ncell[0] * ncell[1] * ncell[2]
     # bin the bubbles (counting sort)
-    for c in range(total + 1):
-        head[c] = 0
-    for i in range(n):
-        c = 0
-        for k in range(3):
-            q = int((wpos[i, k] - origin[k]) / csize[k])
-            if q < 0:
-                q = 0
-            if q >= ncell[k]:
-                q = ncell[k] - 1
-            c = c * ncell[k] + q
-        cell_of[i] = c
-        head[c + 1] += 1
-    for c in range(total):
-        head[c + 1] += head[c]
-    for c in range(total):
-        fillp[c] = head[c]
-    for i in range(n):
-        c = cell_of[i]
-        order[fillp[c]] = i
-        fillp[c] += 1
+    _bin_into_cells(wpos, n, origin, csize, ncell, total, head, cell_of, order, fillp)
     m = 0
     cc = np.zeros(3, np.int64)
     nb = np.zeros(3, np.int64)
@@ -394,27 +402,7 @@ def _cell_kernel_tri(pos, radii, edges, finv, periodic, extra, rc_cell, max_cell
         if ncell[0] * ncell[1] * ncell[2] <= 27:
             break
     total = ncell[0] * ncell[1] * ncell[2]
-    for c in range(total + 1):
-        head[c] = 0
-    for i in range(n):
-        c = 0
-        for k in range(3):
-            b = int((q[i, k] - origin[k]) / csize[k])
-            if b < 0:
-                b = 0
-            if b >= ncell[k]:
-                b = ncell[k] - 1
-            c = c * ncell[k] + b
-        cell_of[i] = c
-        head[c + 1] += 1
-    for c in range(total):
-        head[c + 1] += head[c]
-    for c in range(total):
-        fillp[c] = head[c]
-    for i in range(n):
-        c = cell_of[i]
-        order[fillp[c]] = i
-        fillp[c] += 1
+    _bin_into_cells(q, n, origin, csize, ncell, total, head, cell_of, order, fillp)
     m = 0
     cc = np.zeros(3, np.int64)
     nb = np.zeros(3, np.int64)
