@@ -351,3 +351,30 @@ def test_newton_linearisation_is_the_derivative_of_the_residual():
     k = law.contact_stiffness(ev)
     H = ext.hessian(ev.entry_dir, ev.forces[ev.entry_contact])
     np.testing.assert_allclose(k, -1.0 / np.diag(H), rtol=1e-12)
+
+
+def test_newton_direction_solves_its_system_dense_and_sparse():
+    """The inner solve's Newton direction d solves −H d = g on the free contacts, H the
+    sparse sum of the bubbles' ∇²Φ_b blocks, whether it is taken by dense Cholesky or by
+    sparse LU (the two paths of ExtendedProblem.newton_direction, chosen by size)."""
+    from mwsim.engine.forcefield import ForceField
+    from mwsim.models import mw_extended_law as L
+    from mwsim.scenes.builders import random_packing
+
+    scene = random_packing(40, 0.80, 0.1, seed=2)
+    start = relax(scene, "two-body", force_tol=1e-8)
+    ev = ForceField(start.scene, "mw-extended").evaluate(start.positions)
+    prob = ev.state
+    use = prob.forces > 0.0
+    shifts, _ = prob.shifts(use)
+    g = np.random.default_rng(0).standard_normal(int(use.sum()))
+    H, _ = prob.hessian(use, shifts)
+    dense = prob.newton_direction(use, shifts, g)
+    limit = L.DENSE_NEWTON
+    try:
+        L.DENSE_NEWTON = -1
+        sparse = prob.newton_direction(use, shifts, g)
+    finally:
+        L.DENSE_NEWTON = limit
+    for d in (dense, sparse):
+        np.testing.assert_allclose(-H @ d, g, atol=1e-10 * np.abs(g).max())

@@ -45,6 +45,8 @@ _COS_MIN_ANGLE = math.cos(math.radians(MIN_CONTACT_ANGLE_DEG))
 ARMIJO = 1e-4
 #: upper end of the ε-active band, relative to the largest force
 EPS_ACTIVE = 1e-3
+#: Newton systems up to this many contacts are solved densely (Cholesky, LAPACK)
+DENSE_NEWTON = 1500
 
 
 # ---------------------------------------------------------------------------
@@ -258,6 +260,12 @@ def _closest_loaded_pair(offsets, entry_contact, dirs, F):
 # the inner solve
 # ---------------------------------------------------------------------------
 
+def _projected_gradient(F, g) -> float:
+    """max |P g| over the contacts: g where F > 0, its positive part where F = 0 (the KKT
+    residual of max Π* subject to F ≥ 0; a length, R0)."""
+    return float(np.abs(np.where(F > 0.0, g, np.maximum(g, 0.0))).max())
+
+
 class ExtendedProblem:
     """The inner problem of one contact table under the extended law, with the state of
     its solution (forces, ∇²Φ_b blocks) kept for the linearisation (Newton, the
@@ -311,6 +319,46 @@ class ExtendedProblem:
         idx = np.flatnonzero(use)
         return H[idx][:, idx], idx
 
+    def dense_hessian(self, use, shifts=None) -> np.ndarray:
+        """H of :meth:`hessian` as a dense array over the contacts ``use`` (in index order),
+        assembled directly: for the small and medium systems of one packing this is far
+        cheaper than scipy's sparse constructors and factorisation."""
+        vals = self.Hf.copy()
+        if shifts is not None and np.any(shifts > 0):
+            for q in np.flatnonzero(shifts > 0):
+                k = self.offsets[q + 1] - self.offsets[q]
+                start = self.boff[q]
+                vals[start + np.arange(k) * (k + 1)] -= shifts[q]
+        where = np.full(self.m, -1, np.int64)
+        idx = np.flatnonzero(use)
+        where[idx] = np.arange(idx.size)
+        r, c = where[self._rows], where[self._cols]
+        keep = (r >= 0) & (c >= 0)
+        H = np.zeros((idx.size, idx.size))
+        np.add.at(H, (r[keep], c[keep]), vals[keep])
+        return H
+
+    def newton_direction(self, use, shifts, g_use) -> np.ndarray:
+        """d solving −H d = g on the contacts ``use`` (H shifted per bubble to negative
+        definiteness, so −H is symmetric positive definite): Cholesky of the dense matrix
+        up to DENSE_NEWTON contacts, sparse LU above (or where Cholesky finds −H not
+        numerically definite)."""
+        from scipy.linalg import LinAlgError, cho_factor, cho_solve
+        from scipy.sparse.linalg import splu
+
+        from mwsim.engine.newton import single_threaded_blas
+
+        if g_use.size <= DENSE_NEWTON:
+            A = -self.dense_hessian(use, shifts)
+            try:
+                with single_threaded_blas():
+                    return cho_solve(cho_factor(A, check_finite=False), g_use,
+                                     check_finite=False)
+            except LinAlgError:
+                pass
+        H, _idx = self.hessian(use, shifts)
+        return splu((-H).tocsc()).solve(g_use)
+
     def shifts(self, use):
         """Per-bubble shifts to negative definiteness on ``use``, and the first bubble that
         needed one (−1: none)."""
@@ -337,8 +385,6 @@ class ExtendedProblem:
         """Forces maximising Π* from the warm start F0 (into ``forces``); returns the
         Newton iterations. Raises ModelValidityError, ContactGeometryError or
         ConvergenceError."""
-        from scipy.sparse.linalg import splu
-
         m = self.m
         F = np.zeros(m) if F0 is None else np.array(F0, dtype=np.float64).reshape(m)
         F[~np.isfinite(F) | (F < 0)] = 0.0
@@ -354,8 +400,7 @@ class ExtendedProblem:
             if starts.size:
                 self._restart(F, starts)
                 psi, g = self.evaluate(F)
-            pg_vec = np.where(F > 0.0, g, np.maximum(g, 0.0))
-            pg = float(np.abs(pg_vec).max())
+            pg = _projected_gradient(F, g)
             if pg < tol:
                 self.forces = F
                 self._final_checks()
@@ -364,18 +409,21 @@ class ExtendedProblem:
             release = (F > 0.0) & (F <= eps) & (g < 0.0)
             free = (F > 0.0) & ~release
             shifts, _first = self.shifts(free)
-            H, idx = self.hessian(free, shifts)
             d = np.zeros(m)
+            idx = np.flatnonzero(free)
             if idx.size:
-                d[idx] = splu((-H).tocsc()).solve(g[idx])
+                d[idx] = self.newton_direction(free, shifts, g[idx])
             d[release] = -F[release]
             t = 1.0
             for _ls in range(60):
                 Ft = np.maximum(F + t * d, 0.0)
                 Ft[release] = 0.0
-                psi_t = self.evaluate(Ft)[0]
+                psi_t, g_t = self.evaluate(Ft)
                 if psi_t >= psi + ARMIJO * float(g @ (Ft - F)) or (
-                        t == 1.0 and psi_t >= psi - 1e-15 * (1.0 + abs(psi))):
+                        t == 1.0 and (psi_t >= psi - 1e-15 * (1.0 + abs(psi))
+                                      or _projected_gradient(Ft, g_t) <= 0.5 * pg)):
+                    # near the maximum Π* changes below its own round-off: a full Newton
+                    # step that halves the projected gradient is taken as it is
                     break
                 t *= 0.5
             else:
