@@ -75,7 +75,7 @@ def integrate(scene, model="morse-witten", *, drag: float = 1.0, pair_drag: floa
               wall_drag: float = 0.0, duration: float, tolerance: float = 1e-6,
               every: int = 1, release_interval: float = 0.0, release=None, flow=None,
               force_field=None, inner_tol: float | None = None, neighbours: str = "auto",
-              on_step=None, warn: bool = True) -> DynamicsResult:
+              on_step=None, warn: bool = True, scheme: str = "heun") -> DynamicsResult:
     """Integrate ``scene`` under ``model`` in time from its positions over ``duration`` τ.
 
     Parameters
@@ -95,6 +95,10 @@ def integrate(scene, model="morse-witten", *, drag: float = 1.0, pair_drag: floa
     force_field : a ForceField of this scene and law to use (default: a new one, with the
         law's fixed inner tolerance ``inner_tol``).
     on_step : ``on_step(step, t, evaluation)`` after each accepted step.
+    scheme : "heun" (explicit Heun–Euler, :mod:`mwsim.dynamics.integrator`) or
+        "rosenbrock" (L-stable linearly implicit ROS2, :mod:`mwsim.dynamics.rosenbrock`:
+        ends at rest to round-off where the explicit step stalls at stiffness ×
+        tolerance), both under the same error control.
     """
     from mwsim.engine.forcefield import ForceField
     from mwsim.models import get_law
@@ -122,7 +126,7 @@ def integrate(scene, model="morse-witten", *, drag: float = 1.0, pair_drag: floa
     t0 = _time.perf_counter()
     x, ev, stats = integrate_heun(ff, scene.positions, coeffs, float(duration),
                                   float(tolerance), release=release, flow=flow,
-                                  on_step=record)
+                                  on_step=record, scheme=scheme)
     if times[-1] < duration and stats.steps == 0:
         times.append(float(duration))
         frames.append(x.copy())
@@ -133,6 +137,7 @@ def integrate(scene, model="morse-witten", *, drag: float = 1.0, pair_drag: floa
                           np.asarray(stats.history), release,
                           {"drag": coeffs.drag, "pair_drag": coeffs.pair_drag,
                            "wall_drag": coeffs.wall_drag, "tolerance": float(tolerance),
+                           "scheme": scheme,
                            "last_step": stats.h})
 
 

@@ -17,7 +17,9 @@ Morse-Witten contact loaded past F_TURN) is rejected and retried with a quarter 
 
 For the stiff late stage of a relaxation, where the fastest contact mode decays in
 drag/stiffness, the controller keeps h near Heun's stability bound h λ_max ≤ 2 by itself
-(an unstable step shows a growing error and is cut).
+(an unstable step shows a growing error and is cut). The same controller drives the
+L-stable ROS2 step of :mod:`mwsim.dynamics.rosenbrock` (``scheme = "rosenbrock"``), which
+has no such bound.
 """
 
 from __future__ import annotations
@@ -84,16 +86,45 @@ def first_step(v: np.ndarray, tolerance: float, span: float) -> float:
     return span if vmax <= 0.0 else min(span, tolerance / vmax)
 
 
+def heun_step(force_field, x: np.ndarray, ev, k1: np.ndarray, coeffs: Drag,
+              free: np.ndarray, h: float, flow=None):
+    """One Heun step of length ``h`` (τ) from ``x`` with velocities ``k1`` = v(x): returns
+    (x_new, err, stage evaluation), err the Heun − Euler local error (R0, module
+    docstring). The stage evaluation may raise ModelValidityError (the caller rejects)."""
+    ev2 = force_field.evaluate(x + h * k1)
+    k2 = velocities(ev2, coeffs, free, flow)
+    err = 0.5 * h * float(np.max(np.linalg.norm(k2 - k1, axis=1), initial=0.0))
+    return x + 0.5 * h * (k1 + k2), err, ev2
+
+
+#: the steps :func:`integrate_adaptive` takes, by the name ``integrate(scheme=...)`` uses
+SCHEMES = ("heun", "rosenbrock")
+
+
+def stepper(scheme: str):
+    """The one-step function of ``scheme`` ("heun": :func:`heun_step`; "rosenbrock":
+    :func:`mwsim.dynamics.rosenbrock.ros2_stages`)."""
+    if scheme == "heun":
+        return heun_step
+    if scheme == "rosenbrock":
+        from mwsim.dynamics.rosenbrock import ros2_stages
+        return ros2_stages
+    raise InputError(f"dynamics: scheme = {scheme!r}: allowed are "
+                     f"{', '.join(repr(s) for s in SCHEMES)}")
+
+
 def integrate_heun(force_field, x0: np.ndarray, coeffs: Drag, duration: float,
                    tolerance: float, *, release: np.ndarray | None = None, flow=None,
-                   on_step=None) -> tuple[np.ndarray, object, StepStats]:
+                   on_step=None, scheme: str = "heun") -> tuple[np.ndarray, object, StepStats]:
     """Integrate from positions ``x0`` (N, 3; R0) over [0, ``duration``] (τ).
 
     ``force_field``: the scene's :class:`mwsim.engine.forcefield.ForceField` (its warm
     starts carry from one evaluation to the next); ``release`` (N,) τ: bubble b moves from
     release[b] on (default 0: all free); ``on_step(step, t, ev)`` after each accepted step
-    with the evaluation at its end. Returns (final positions, final evaluation, stats).
+    with the evaluation at its end; ``scheme``: the step (:data:`SCHEMES`), both under the
+    same error control. Returns (final positions, final evaluation, stats).
     """
+    take_step = stepper(scheme)
     n = x0.shape[0]
     release = np.zeros(n) if release is None else np.asarray(release, np.float64)
     stats = StepStats()
@@ -117,20 +148,18 @@ def integrate_heun(force_field, x0: np.ndarray, coeffs: Drag, duration: float,
             raise ConvergenceError(f"dynamics: the step fell to {h:.3g} τ at t = {t:.6g} τ "
                                    f"(tolerance {tolerance:g} R0)")
         try:
-            ev2 = force_field.evaluate(x + h * k1)
-            k2 = rate(ev2, free)
+            x_new, err, _ = take_step(force_field, x, ev, k1, coeffs, free, h, flow)
+            stats.evaluations += 1
         except ModelValidityError:
             stats.rejected_steps += 1
             h *= FAILED_STEP_FACTOR
             grow = False
             continue
-        err = 0.5 * h * float(np.max(np.linalg.norm(k2 - k1, axis=1), initial=0.0))
         if err > tolerance:
             stats.rejected_steps += 1
             h *= step_factor(err, tolerance)
             grow = False
             continue
-        x_new = x + 0.5 * h * (k1 + k2)
         try:
             ev_new = force_field.evaluate(x_new)
         except ModelValidityError:

@@ -88,7 +88,7 @@ def run_dynamics(scenario, scene, law, force_field, path, lock, *, every=None,
                             wall_drag=dyn["wall_drag"], duration=dyn["duration"],
                             tolerance=dyn["tolerance"], every=every,
                             release_interval=dyn["release_interval"],
-                            force_field=force_field, on_step=on_step)
+                            force_field=force_field, on_step=on_step, scheme=dyn["scheme"])
         caught = [str(w.message) for w in wlist]
         result = out.final
         info = {"time": float(out.time), "steps": int(out.steps),

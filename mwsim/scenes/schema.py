@@ -138,6 +138,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                          min_open=True),
         "release_interval": Key("float", "bubbles released in turn, the highest first, one "
                                 "every this many τ; 0: all at once", default=0.0, min=0.0),
+        "scheme": Key("str", "the time step: heun (explicit, two force evaluations per step) "
+                      "or rosenbrock (L-stable ROS2, one factorisation more; ends at rest)",
+                      default="heun", choices=("heun", "rosenbrock")),
     },
     "protocol": {
         "kind": Key("str", "protocol across gas fraction (docs/compression.md)",
