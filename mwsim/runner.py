@@ -256,6 +256,10 @@ def run_scenario(scenario: Scenario, *, trajectory: str | None = None, every: in
 
 def _run_locked(scenario, path, lock, *, every, resume, progress, model, max_steps):
     """:func:`run_scenario` once ``path`` is checked and ``lock`` (its TrajectoryLock) held."""
+    if scenario.config.get("protocol", {}).get("kind") == "flow":   # shear flow in time
+        from mwsim.dynamics.flow_run import run_flow
+        return run_flow(scenario, path, lock, every=every, resume=resume, progress=progress,
+                        model=model)
     if "protocol" in scenario.config:           # a walk across gas fraction: mwsim.protocols
         from mwsim.protocols.run import run_protocol
         return run_protocol(scenario, path, lock, every=every, resume=resume,

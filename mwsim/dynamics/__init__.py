@@ -27,7 +27,7 @@ from mwsim.engine.results import (RelaxResult, axial_lengths, contact_table, tab
                                   virial_pressure)
 from mwsim.errors import InputError
 
-__all__ = ["Drag", "DynamicsResult", "integrate", "release_times", "velocities"]
+__all__ = ["Drag", "DynamicsResult", "flow", "integrate", "release_times", "velocities"]
 
 
 @dataclass
@@ -154,3 +154,6 @@ def final_result(scene, law, ev, stats: StepStats, t: float, warn: bool, wall_s:
         info={"wall_s": wall_s, "evaluations": ff.n_evaluations,
               "inner_iterations": ff.inner_iterations, "rejected_steps": stats.rejected_steps},
         law=law)
+
+
+from mwsim.dynamics.flow import flow  # noqa: E402  (needs the names above)

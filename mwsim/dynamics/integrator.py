@@ -86,13 +86,19 @@ def first_step(v: np.ndarray, tolerance: float, span: float) -> float:
 
 def integrate_heun(force_field, x0: np.ndarray, coeffs: Drag, duration: float,
                    tolerance: float, *, release: np.ndarray | None = None, flow=None,
-                   on_step=None) -> tuple[np.ndarray, object, StepStats]:
+                   on_step=None, box_at=None, max_step: float | None = None
+                   ) -> tuple[np.ndarray, object, StepStats]:
     """Integrate from positions ``x0`` (N, 3; R0) over [0, ``duration``] (τ).
 
     ``force_field``: the scene's :class:`mwsim.engine.forcefield.ForceField` (its warm
     starts carry from one evaluation to the next); ``release`` (N,) τ: bubble b moves from
     release[b] on (default 0: all free); ``on_step(step, t, ev)`` after each accepted step
-    with the evaluation at its end. Returns (final positions, final evaluation, stats).
+    with the evaluation at its end; ``box_at(t)``: the periodic box at time t (τ), for a
+    box that deforms in time (Lees-Edwards shear, docs/dynamics.md "Shear flow"): every
+    evaluation, Heun's k2 at t + h included, is made in the box of its own time
+    (:meth:`mwsim.engine.forcefield.ForceField.set_box`); ``max_step``: the longest step
+    (τ; None: no bound), for a box that must not deform by much within one step. Returns
+    (final positions, final evaluation, stats).
     """
     n = x0.shape[0]
     release = np.zeros(n) if release is None else np.asarray(release, np.float64)
@@ -104,20 +110,27 @@ def integrate_heun(force_field, x0: np.ndarray, coeffs: Drag, duration: float,
         stats.evaluations += 1
         return velocities(ev, coeffs, free, flow)
 
-    ev = force_field.evaluate(x)
+    def evaluate(positions, time):
+        if box_at is not None:
+            force_field.set_box(box_at(time))
+        return force_field.evaluate(positions)
+
+    ev = evaluate(x, t)
     free = release <= t
     k1 = rate(ev, free)
     h = first_step(k1, tolerance, next_stop(t, duration, release))
     grow = True
     while t < duration:
         stop = next_stop(t, duration, release)
+        if max_step is not None:
+            h = min(h, max_step)
         planned = h                       # a step cut to land on ``stop`` is not a guide
         h = min(h, stop - t)
         if h < MIN_STEP_FRACTION * max(1.0, t):
             raise ConvergenceError(f"dynamics: the step fell to {h:.3g} τ at t = {t:.6g} τ "
                                    f"(tolerance {tolerance:g} R0)")
         try:
-            ev2 = force_field.evaluate(x + h * k1)
+            ev2 = evaluate(x + h * k1, t + h)
             k2 = rate(ev2, free)
         except ModelValidityError:
             stats.rejected_steps += 1
@@ -131,14 +144,15 @@ def integrate_heun(force_field, x0: np.ndarray, coeffs: Drag, duration: float,
             grow = False
             continue
         x_new = x + 0.5 * h * (k1 + k2)
+        t_new = stop if stop - (t + h) <= 1e-12 * max(1.0, stop) else t + h
         try:
-            ev_new = force_field.evaluate(x_new)
+            ev_new = evaluate(x_new, t_new)
         except ModelValidityError:
             stats.rejected_steps += 1
             h *= FAILED_STEP_FACTOR
             grow = False
             continue
-        t = stop if stop - (t + h) <= 1e-12 * max(1.0, stop) else t + h
+        t = t_new
         x, ev = x_new, ev_new
         free = release <= t
         k1 = rate(ev, free)

@@ -29,6 +29,7 @@ What the force field does for every law, asking the law only what it declares:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -40,7 +41,8 @@ from mwsim.errors import InputError
 from mwsim.geometry import DEFAULT_SKIN, ContactSet, NeighbourList
 from mwsim.geometry.contact_table import (MIN_MARGIN, _carry, _contact_keys, _contacts_kernel,
                                           _csr_entries_kernel, _match_index, _net_kernel,
-                                          _reach_covers, _shift_forces, key_stride)
+                                          _reach_covers, _shift_forces, key_stride,
+                                          remap_contacts)
 from mwsim.models import get_law
 from mwsim.models.law import ContactGraph, ContactLaw
 
@@ -194,6 +196,38 @@ class ForceFieldState:
                    int(record["nl_builds"]), int(record["nl_generation"]))
 
 
+def basis_change(old, new) -> np.ndarray:
+    """(3,3) int M with new edges = M · (old edges, deformed a little): the integer
+    matrix nearest to new frame · old frame⁻¹ (frames: the edge matrices with unit rows
+    on the open axes, :attr:`mwsim.geometry.box.Box.h`). A tilt re-wrap b → b − n a gives
+    M = I − n e_b e_aᵀ. InputError when an entry is not within 1/4 of an integer: the box
+    changed by too much at once to tell a deformation from a change of basis."""
+    T = (old.h_inv @ new.h).T
+    M = np.rint(T)
+    if float(np.max(np.abs(T - M))) > 0.25:
+        raise InputError(f"set_box: {new!r} is no small deformation of {old!r} in any "
+                         f"lattice basis; change the box in smaller steps")
+    return M.astype(np.int64)
+
+
+def remapped_keys(keys, M, n_bubbles: int, n_walls: int) -> np.ndarray:
+    """Contact keys (:func:`mwsim.geometry.contact_table._contact_keys`) with the image
+    shifts written in the basis new edges = M · old edges: decoded into (a, b, wall,
+    shift), remapped by :func:`mwsim.geometry.contact_table.remap_contacts`, encoded
+    again; the same contacts, named as a table built in the new basis names them."""
+    k = np.asarray(keys, np.int64)
+    shift = np.stack([(k // 49) % 7, (k // 7) % 7, k % 7], axis=1) - 3
+    rest = k // 343
+    wall = rest % (n_walls + 1) - 1
+    rest = rest // (n_walls + 1)
+    b = rest % (n_bubbles + 1) - 1
+    a = rest // (n_bubbles + 1)
+    m = k.shape[0]
+    cs = remap_contacts(ContactSet(a, b, wall, shift, np.zeros((m, 3)), np.zeros(m),
+                                   np.zeros(m)), M)
+    return _contact_keys(cs, n_bubbles, n_walls)
+
+
 def _flat(a, dtype):
     return np.zeros(0, dtype) if a is None else np.asarray(a, dtype).ravel()
 
@@ -267,6 +301,29 @@ class ForceField:
         if margin is not None and margin > 0:
             self.margin = float(margin)
         self._next_tol = None if inner_tol is None or not inner_tol > 0 else float(inner_tol)
+
+    def set_box(self, box) -> None:
+        """Evaluate from now on in ``box``: the scene's box deformed (a sheared box at a
+        later time, docs/dynamics.md "Shear flow") and/or re-wrapped into a new lattice
+        basis (:meth:`mwsim.geometry.box.Box.rewrapped`). The change of basis M (new
+        edges = M · old edges up to the deformation) is the integer matrix nearest to
+        new frame · old frame⁻¹; the warm-start contacts get their image shifts in the new
+        basis (:func:`mwsim.geometry.contact_table.remap_contacts`), so a warm start
+        survives a tilt flip. The neighbour list is rebuilt at the next evaluation (the
+        images of a deformed box have moved). InputError when the box changes by half a
+        cell or more at once (no basis change can be read from it)."""
+        old = self.scene.box
+        if box == old:
+            return
+        if not np.array_equal(box.periodic, old.periodic):
+            raise InputError(f"set_box: {box!r} has other periodic axes than {old!r}")
+        M = basis_change(old, box)
+        self.scene = dataclasses.replace(self.scene, box=box)
+        if not np.array_equal(M, np.eye(3, dtype=np.int64)) and self._prev_keys.size:
+            self._prev_keys = remapped_keys(self._prev_keys, M, self.scene.n_bubbles,
+                                            len(self.scene.walls))
+        self._prev_source = None
+        self.nl.set_box(box)
 
     # -- exact restarts ------------------------------------------------------
     def _state(self) -> ForceFieldState:

@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import difflib
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from mwsim.errors import InputError
 
 KINDS = ("capillary_train", "monolayer", "periodic", "custom", "column")
-PROTOCOL_KINDS = ("compress", "decompress", "pressure", "jamming", "moduli", "shear")
+PROTOCOL_KINDS = ("compress", "decompress", "pressure", "jamming", "moduli", "shear", "flow")
 LENGTH_UNITS = {"mm": 1e-3, "m": 1.0}
 
 
@@ -31,7 +31,7 @@ class ScenarioError(InputError):
 class Key:
     """One key of a table: type, default, constraint and its documentation."""
 
-    type: str                       # "int" | "float" | "bool" | "str" | "vec3" | "ints" | "floats3" | "floats"
+    type: str                       # "int" | "float" | "bool" | "str" | "vec3" | "ints" | "floats3" | "floats" | "rates" (one number or a list)
     doc: str
     default: Any = None
     choices: tuple | None = None
@@ -132,7 +132,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "pair_drag": Key("float", "drag on the velocity relative to each contacting bubble (γτ)",
                          default=0.0, min=0.0),
         "wall_drag": Key("float", "drag per loaded wall contact (γτ)", default=0.0, min=0.0),
-        "duration": Key("float", "time to integrate (τ); required", min=0.0, min_open=True),
+        "duration": Key("float", "time to integrate (τ); required (not with [protocol] kind = "
+                        "'flow', which runs to [protocol] strain)", min=0.0, min_open=True),
         "every": Key("int", "accepted steps between trajectory frames", default=10, min=1),
         "tolerance": Key("float", "local error allowed per step (R0)", default=1e-6, min=0.0,
                          min_open=True),
@@ -150,7 +151,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                     "the strain step's magnitude, its sign from strain = [start, stop]",
                     default=0.005, min=0.0, min_open=True),
         "strain": Key("floats", "kind = 'shear': [start, stop] of the simple-shear strain γ "
-                      "of x += γ y (dimensionless, either sign; docs/shear.md)", size=(2,)),
+                      "of x += γ y (dimensionless, either sign; docs/shear.md); kind = 'flow': "
+                      "the averaging window, stop the end strain (default [0.5, 1])", size=(2,)),
+        "shear_rate": Key("rates", "kind = 'flow': the shear rate γ̇ (1/τ), or a list of rates "
+                          "for a flow curve (docs/dynamics.md)", min=0.0, min_open=True),
         "pressure": Key("floats", "kind = 'pressure': target osmotic pressures Π (γ/R0)",
                         min=0.0, min_open=True),
         "moduli": Key("bool", "kind = 'compress' or 'decompress': the elastic moduli of "
@@ -311,6 +315,10 @@ def _coerce(source, table, name, key: Key, value):
             raise _err(source, table, name, value, "must be a string")
     elif t == "floats":
         return _coerce_floats(source, table, name, key, value)
+    elif t == "rates":
+        if isinstance(value, list):
+            return _coerce_floats(source, table, name, key, value)
+        return [_coerce(source, table, name, replace(key, type="float"), value)]
     elif t in ("vec3", "ints", "floats3"):
         size = key.size or (3,)
         if not isinstance(value, list) or len(value) not in size:
@@ -408,7 +416,7 @@ def validate(data: dict, source: str = "<scenario>", base_dir: str = ".") -> dic
         if table not in cfg and table in allowed and table not in ("walls", "units",
                                                                     "dynamics", "protocol"):
             cfg[table] = _validate_table(source, table, {}, SCHEMA[table])
-    if "dynamics" in cfg:
+    if "dynamics" in cfg and cfg.get("protocol", {}).get("kind") != "flow":
         _require(source, cfg, "dynamics", "duration", "(the time to integrate, in τ = ηR0/γ)")
     _check_kind(source, kind, cfg, data)
     if kind == "custom":
@@ -591,7 +599,7 @@ def _check_protocol(source, kind, cfg):
             raise _err(source, table, key, cfg[table][key],
                        "must be absent with [protocol]: the scene is built at [protocol] "
                        "gas_fraction[0]")
-    if "dynamics" in cfg:
+    if "dynamics" in cfg and pr.get("kind") != "flow":
         raise _err(source, "protocol", "kind", pr.get("kind", _MISSING),
                    "is quasi-static and cannot be combined with [dynamics]; remove one of "
                    "the two tables ([dynamics] alone integrates the scene in time)")
@@ -604,7 +612,8 @@ def _check_protocol(source, kind, cfg):
                    f"{where} gives no gas_fraction then)")
     _check_moduli_keys(source, kind, cfg)
     _check_shear_keys(source, kind, cfg)
-    if pr["kind"] in ("moduli", "shear"):
+    _check_flow_keys(source, kind, cfg)
+    if pr["kind"] in ("moduli", "shear", "flow"):
         return
     if len(pr["gas_fraction"]) != 2:
         raise _err(source, "protocol", "gas_fraction", pr["gas_fraction"],
@@ -663,9 +672,9 @@ def _check_shear_keys(source, kind, cfg):
     ``strain`` = [start, stop]; ``strain`` is for kind = 'shear' only."""
     pr = cfg["protocol"]
     if pr["kind"] != "shear":
-        if "strain" in pr:
+        if "strain" in pr and pr["kind"] != "flow":
             raise _err(source, "protocol", "strain", pr["strain"],
-                       "is only used by kind = 'shear'")
+                       "is only used by kind = 'shear' or 'flow'")
         return
     _check_one_periodic_state(source, kind, pr, "shears at")
     if "strain" not in pr:
@@ -678,6 +687,42 @@ def _check_shear_keys(source, kind, cfg):
     for key in ("moduli", "moduli_strain", "pressure"):
         if key in pr and (key != "moduli" or pr[key]):
             raise _err(source, "protocol", key, pr[key], "is not used by kind = 'shear'")
+
+
+def _check_flow_keys(source, kind, cfg):
+    """kind = 'flow' needs a box periodic along x, y and z, one gas fraction [φ],
+    ``shear_rate`` and a ``[dynamics]`` table without ``duration`` (the flow runs to
+    ``strain[1]``); ``strain`` = [start, stop] with 0 ≤ start < stop; ``shear_rate`` is for
+    kind = 'flow' only (docs/dynamics.md "Shear flow")."""
+    pr = cfg["protocol"]
+    if pr["kind"] != "flow":
+        if "shear_rate" in pr:
+            raise _err(source, "protocol", "shear_rate", pr["shear_rate"],
+                       "is only used by kind = 'flow'")
+        return
+    _check_one_periodic_state(source, kind, pr, "flows at")
+    if "shear_rate" not in pr:
+        raise _err(source, "protocol", "shear_rate", _MISSING,
+                   "is required for kind = 'flow': a shear rate > 0 (1/τ) or a list of them")
+    if "dynamics" not in cfg:
+        raise _err(source, "dynamics", None, _MISSING,
+                   "is required for [protocol] kind = 'flow': its drag, pair_drag, wall_drag, "
+                   "every and tolerance set the equations of motion (docs/dynamics.md)")
+    dyn = cfg["dynamics"]
+    if "duration" in dyn:
+        raise _err(source, "dynamics", "duration", dyn["duration"],
+                   "is not used by [protocol] kind = 'flow': each rate runs to the end strain "
+                   "[protocol] strain[1] (time strain[1]/shear_rate); remove duration")
+    if dyn.get("release_interval", 0.0) > 0:
+        raise _err(source, "dynamics", "release_interval", dyn["release_interval"],
+                   "is not used by [protocol] kind = 'flow' (every bubble moves from the start)")
+    if "strain" in pr and not 0 <= pr["strain"][0] < pr["strain"][1]:
+        raise _err(source, "protocol", "strain", pr["strain"],
+                   "kind = 'flow': must be [start, stop] with 0 ≤ start < stop (the averaging "
+                   "window; stop the end strain)")
+    for key in ("moduli", "moduli_strain", "pressure"):
+        if key in pr and (key != "moduli" or pr[key]):
+            raise _err(source, "protocol", key, pr[key], "is not used by kind = 'flow'")
 
 
 def _check_model_parameters(source, model):

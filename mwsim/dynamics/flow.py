@@ -1,0 +1,391 @@
+r"""Steady simple shear flow in time: Lees-Edwards boundaries, the flow curve σ(γ̇) and its
+Herschel–Bulkley fit.
+
+The bubbles of a periodic 3D packing move by Durian's overdamped equations of motion
+(:mod:`mwsim.dynamics.motion`) in the imposed simple shear flow
+
+    u(r) = γ̇ y x̂                                   (R0/τ; γ̇ in 1/τ, τ = η R0/γ)
+
+of the mean-field drag, while the periodic box deforms with the flow (Lees-Edwards
+boundary conditions as a triclinic box, as LAMMPS ``fix deform`` with ``remap v`` and
+HOOMD do): at time t the box tilt is
+
+    xy(t) = xy(0) + γ̇ t L_y,
+
+re-wrapped into [−L_x/2, L_x/2) whenever it leaves it (:meth:`mwsim.geometry.box.Box.
+sheared`, docs/box.md). A periodic image pos + s·edges(t) of a bubble then moves with
+v + s_b γ̇ L_y x̂, the flow at the image's own height: the images see the same flow as
+the bubbles, and a bubble crossing the y boundary reappears with the Lees-Edwards velocity
+jump −γ̇ L_y x̂. Bubble positions are never wrapped (their images are). Every force
+evaluation is made in the box of its own time (Heun's k2 at t + h included,
+:func:`mwsim.dynamics.integrator.integrate_heun` ``box_at``); at a tilt flip the force
+field's warm-start contacts are renamed into the new lattice basis
+(:meth:`mwsim.engine.forcefield.ForceField.set_box`), so a Morse-Witten warm start survives
+it.
+
+For each shear rate in turn (the first from the relaxed scene, each next from the end
+state of the one before), :func:`flow` shears from strain 0 to ``strain[1]`` (time
+strain[1]/γ̇) and reports:
+
+* ``stress``: the contact (virial) Cauchy stress σ = −(1/V) Σ_c F_c ℓ_c n_c ⊗ n_c
+  (γ/R0, tension positive, as the shear protocol's states), time-averaged over the
+  strain window strain[0] ≤ γ̇ t ≤ strain[1] (the accepted steps' values joined linearly
+  in time). The liquid's own viscous stress η γ̇ (γ̇ in the unit 1/τ: η γ̇ = γ̇ γ/R0 in
+  stress units) is not included, nor the drag stresses of the films.
+* ``stress_error``: its standard error from block averages: the window cut into ``blocks``
+  equal time blocks, SE = sd(block means)/√blocks (valid while a block is longer than the
+  stress's correlation time, a few plastic events).
+* ``pressure`` −tr σ/3 and ``z`` (2 × loaded bubble–bubble contacts / N) averaged the same
+  way.
+
+The flow curve σ_xy(γ̇) is fitted by the Herschel–Bulkley law σ = σ_y + k γ̇ⁿ
+(:func:`herschel_bulkley_fit`, at least MIN_FIT_RATES rates); its σ_y is the dynamic yield
+stress, reported beside the quasi-static one (the AQS protocol's ``yield_stress``,
+docs/shear.md) where that is given. docs/dynamics.md "Shear flow".
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mwsim.dynamics.integrator import check_integration, integrate_heun
+from mwsim.dynamics.motion import Drag
+from mwsim.errors import ConvergenceError, InputError
+from mwsim.protocols.result import ProtocolResult, Stopped
+
+#: the default averaging window and end strain [start, stop] of each rate
+DEFAULT_STRAIN = (0.5, 1.0)
+#: time blocks of the standard error
+BLOCKS = 10
+#: the fewest rates a Herschel–Bulkley fit (three parameters) is made from
+MIN_FIT_RATES = 3
+#: the largest strain γ̇ h of one step: the box, and the bubbles with the flow, move by
+#: at most this × L_y resp. × their separation in a step, so that no contact is stepped
+#: over where the error control has nothing to go by (no contacts yet)
+MAX_STRAIN_STEP = 0.01
+
+__all__ = ["FlowResult", "FlowState", "flow", "herschel_bulkley", "herschel_bulkley_fit",
+           "lees_edwards_box", "shear_flow"]
+
+
+# -- input ----------------------------------------------------------------------------
+def check_flow_scene(scene) -> None:
+    """InputError unless ``scene``'s box is periodic along x, y and z."""
+    if not bool(np.all(scene.box.periodic)):
+        raise InputError(f"flow: needs a box periodic along x, y and z; got {scene.box!r}")
+
+
+def shear_rates(shear_rate) -> list[float]:
+    """The rates (1/τ) of ``shear_rate`` (one number or a list), each a finite number > 0."""
+    values = list(shear_rate) if isinstance(shear_rate, (list, tuple, np.ndarray)) \
+        else [shear_rate]
+    if not values:
+        raise InputError("flow: shear_rate = []: give one rate or a list of rates, each > 0")
+    for v in values:
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) \
+                or not math.isfinite(v) or not v > 0:
+            raise InputError(f"flow: shear_rate = {shear_rate!r}: each rate must be a finite "
+                             f"number > 0 (1/τ, τ = η R0/γ)")
+    return [float(v) for v in values]
+
+
+def strain_window(strain) -> tuple[float, float]:
+    """(start, stop) of the averaging window, 0 ≤ start < stop (dimensionless)."""
+    try:
+        start, stop = (float(v) for v in strain)
+    except (TypeError, ValueError):
+        raise InputError(f"flow: strain must be [start, stop], got {strain!r}") from None
+    if not (math.isfinite(start) and math.isfinite(stop) and 0 <= start < stop):
+        raise InputError(f"flow: strain = {list(strain)!r}: must be [start, stop] with "
+                         f"0 ≤ start < stop (the averaging window; stop the end strain)")
+    return start, stop
+
+
+# -- the sheared box and flow ---------------------------------------------------------
+def lees_edwards_box(box, gamma: float):
+    """``box`` sheared by x += γ y (xy += γ L_y), its tilt re-wrapped into [−L_x/2, L_x/2):
+    the Lees-Edwards box at strain γ = γ̇ t from ``box`` at strain 0."""
+    return box.sheared(float(gamma))
+
+
+def shear_flow(rate: float):
+    """u(positions) = (γ̇ y, 0, 0) (R0/τ), the imposed flow of the mean-field drag."""
+    rate = float(rate)
+
+    def u(positions):
+        p = np.asarray(positions, np.float64)
+        out = np.zeros_like(p)
+        out[:, 0] = rate * p[:, 1]
+        return out
+
+    return u
+
+
+# -- observables ----------------------------------------------------------------------
+def contact_stress(ev, volume: float) -> np.ndarray:
+    """σ = −(1/V) Σ_c F_c ℓ_c n_c ⊗ n_c (3×3, γ/R0) over the loaded contacts of an
+    evaluation (ℓ_c the centre–centre distance, n_c the normal, V the cell volume R0³)."""
+    keep = ev.forces > 0
+    w = ev.forces[keep] * ev.contacts.distance[keep]
+    n = ev.contacts.normal[keep]
+    return -np.einsum("c,ci,cj->ij", w, n, n) / float(volume)
+
+
+def loaded_coordination(ev, n_bubbles: int) -> float:
+    """2 × (loaded bubble–bubble contacts) / N."""
+    keep = (ev.forces > 0) & (ev.contacts.b >= 0)
+    return 2.0 * float(np.count_nonzero(keep)) / max(int(n_bubbles), 1)
+
+
+def time_average(t, y, a: float, b: float):
+    """The mean over [a, b] of y(t) joined linearly between the samples (t increasing,
+    y (n, ...)): ∫_a^b y dt / (b − a), the samples interpolated at a and b."""
+    t = np.asarray(t, np.float64)
+    y = np.asarray(y, np.float64)
+    flat = y.reshape(t.size, -1)
+    inside = (t > a) & (t < b)
+    ts = np.concatenate([[a], t[inside], [b]])
+    ys = np.vstack([[np.interp(a, t, col) for col in flat.T], flat[inside],
+                    [np.interp(b, t, col) for col in flat.T]])
+    mean = np.trapezoid(ys, ts, axis=0) / (b - a)
+    return mean.reshape(y.shape[1:]) if y.ndim > 1 else float(mean[0])
+
+
+def block_average(t, y, a: float, b: float, blocks: int = BLOCKS):
+    """(mean, standard error) of y(t) over [a, b]: the means of ``blocks`` equal time
+    blocks, their average and sd/√blocks (sd with ddof 1)."""
+    edges = np.linspace(a, b, int(blocks) + 1)
+    means = np.array([time_average(t, y, edges[i], edges[i + 1]) for i in range(blocks)])
+    return means.mean(axis=0), means.std(axis=0, ddof=1) / math.sqrt(blocks)
+
+
+# -- Herschel–Bulkley -----------------------------------------------------------------
+def herschel_bulkley(rate, yield_stress, consistency, exponent):
+    """σ = σ_y + k γ̇ⁿ (γ/R0; γ̇ in 1/τ, k in γ/R0 · τⁿ)."""
+    return yield_stress + consistency * np.asarray(rate, np.float64) ** exponent
+
+
+def herschel_bulkley_fit(rates, stresses, errors=None) -> dict:
+    """Least-squares fit of σ = σ_y + k γ̇ⁿ to a flow curve (scipy.optimize.curve_fit).
+
+    ``rates`` (1/τ, > 0), ``stresses`` σ_xy (γ/R0) and optionally ``errors`` (their
+    standard errors, the weights, taken as absolute). Returns {"yield_stress",
+    "consistency", "exponent"} and each one's standard error ("yield_stress_error", ...;
+    None where the covariance is undefined: three rates without errors). InputError for
+    fewer than MIN_FIT_RATES rates: three parameters need at least three points.
+    """
+    from scipy.optimize import curve_fit
+
+    g = np.asarray(rates, np.float64)
+    s = np.asarray(stresses, np.float64)
+    if g.size < MIN_FIT_RATES:
+        raise InputError(f"Herschel–Bulkley fit: needs at least {MIN_FIT_RATES} shear rates "
+                         f"(three parameters σ_y, k, n), got {g.size}")
+    if g.shape != s.shape or not np.all(g > 0) or not np.all(np.isfinite(s)):
+        raise InputError("Herschel–Bulkley fit: rates must be > 0 and stresses finite, one "
+                         "per rate")
+    sigma = None
+    if errors is not None:
+        e = np.asarray(errors, np.float64)
+        sigma = e if e.shape == s.shape and np.all(e > 0) and np.all(np.isfinite(e)) else None
+    order = np.argsort(g)
+    rise = float(s[order[-1]] - s[order[0]])
+    n0 = 0.5
+    span = float(g[order[-1]] ** n0 - g[order[0]] ** n0)
+    k0 = max(rise / span, 1e-12) if span > 0 else 1.0
+    p0 = (float(s[order[0]]) - k0 * float(g[order[0]]) ** n0, k0, n0)
+    popt, pcov = curve_fit(herschel_bulkley, g, s, p0=p0, sigma=sigma,
+                           absolute_sigma=sigma is not None,
+                           bounds=([-np.inf, 0.0, 1e-3], [np.inf, np.inf, 10.0]),
+                           max_nfev=20000)
+    perr = np.sqrt(np.diag(pcov)) if np.all(np.isfinite(pcov)) else [math.nan] * 3
+    out = {}
+    for name, value, err in zip(("yield_stress", "consistency", "exponent"), popt, perr):
+        out[name] = float(value)
+        out[f"{name}_error"] = float(err) if math.isfinite(err) else None
+    return out
+
+
+# -- results --------------------------------------------------------------------------
+@dataclass
+class FlowState:
+    """Steady shear at one rate (units γ/R0, τ).
+
+    ``shear_rate`` γ̇ (1/τ); ``strain`` the end strain; ``stress``, ``stress_error`` (3×3)
+    the time-averaged contact stress and its block standard error over the window;
+    ``pressure``, ``pressure_error``, ``z``: the same for −tr σ/3 and the coordination;
+    ``window`` the strain window; ``time`` the time sheared (τ); ``steps``,
+    ``rejected_steps``; ``curve``: {"strain", "stress_xy", "pressure"} after each accepted
+    step (strain 0 first); ``result``: the end state as a RelaxResult (method "dynamics");
+    ``scene``: the end positions in the end box.
+    """
+
+    shear_rate: float
+    strain: float
+    stress: np.ndarray
+    stress_error: np.ndarray
+    pressure: float
+    pressure_error: float
+    z: float
+    window: tuple
+    time: float
+    steps: int
+    rejected_steps: int
+    curve: dict
+    result: object = field(default=None, repr=False)
+    scene: object = field(default=None, repr=False)
+
+    def to_dict(self) -> dict:
+        """JSON-able form: shear_rate, strain, stress, stress_error, pressure,
+        pressure_error, z, window, time, steps, rejected_steps."""
+        return {"shear_rate": self.shear_rate, "strain": self.strain,
+                "stress": np.asarray(self.stress).tolist(),
+                "stress_error": np.asarray(self.stress_error).tolist(),
+                "pressure": float(self.pressure), "pressure_error": float(self.pressure_error),
+                "z": float(self.z), "window": list(self.window), "time": float(self.time),
+                "steps": int(self.steps), "rejected_steps": int(self.rejected_steps)}
+
+
+@dataclass
+class FlowResult(ProtocolResult):
+    """A ProtocolResult of kind "flow": one :class:`FlowState` per rate, and ``flow``, the
+    flow curve (:func:`flow_summary`)."""
+
+    flow: dict | None = None
+
+    def to_dict(self) -> dict:
+        """ProtocolResult's form and "flow"."""
+        out = super().to_dict()
+        out["flow"] = self.flow
+        return out
+
+
+def flow_summary(states, quasistatic_yield_stress=None) -> dict:
+    """{"shear_rate", "stress" (σ_xy per rate), "stress_error", "herschel_bulkley" (the
+    fit's dict, or None), "quasistatic_yield_stress", "note"} of the rates reached; "note"
+    says why there is no fit."""
+    rates = [s.shear_rate for s in states]
+    sxy = [float(s.stress[0, 1]) for s in states]
+    err = [float(s.stress_error[0, 1]) for s in states]
+    fit, note = None, None
+    if len(states) < MIN_FIT_RATES:
+        note = (f"no Herschel–Bulkley fit: it needs at least {MIN_FIT_RATES} shear rates "
+                f"(three parameters σ_y, k, n), got {len(states)}")
+    else:
+        try:
+            fit = herschel_bulkley_fit(rates, sxy, err)
+        except (RuntimeError, ValueError) as exc:
+            note = f"no Herschel–Bulkley fit: the least-squares fit failed ({exc})"
+    qs = None if quasistatic_yield_stress is None else float(quasistatic_yield_stress)
+    return {"shear_rate": rates, "stress": sxy, "stress_error": err, "herschel_bulkley": fit,
+            "quasistatic_yield_stress": qs, "note": note}
+
+
+# -- the protocol ---------------------------------------------------------------------
+def _relaxed_start(scene, law, options):
+    """The scene relaxed as the shear protocol's strain-0 state (its positions; the scene
+    itself where the relaxation does not converge: the flow relaxes it on the way)."""
+    from mwsim.protocols.quasistatic import protocol_options, relax_warm
+
+    res = relax_warm(scene, law, protocol_options(options), None)
+    return res.scene if res.converged else scene
+
+
+def flow(scene, model="morse-witten", shear_rate=1e-3, *, strain=DEFAULT_STRAIN,
+         drag: float = 1.0, pair_drag: float = 0.0, wall_drag: float = 0.0,
+         tolerance: float = 1e-6, every: int = 10, blocks: int = BLOCKS,
+         quasistatic_yield_stress=None, relax_first: bool = True, options=None,
+         inner_tol: float | None = None, on_frame=None) -> FlowResult:
+    """Steady simple shear x += γ̇ t y of ``scene`` (periodic along x, y and z) at each rate
+    of ``shear_rate`` in turn (module docstring).
+
+    ``model``: a law name or object; ``strain`` [start, stop]: the averaging window, stop
+    also the end strain of each rate; ``drag``, ``pair_drag``, ``wall_drag`` (γτ) and
+    ``tolerance`` (R0): the equations of motion and their step control, as
+    :func:`mwsim.dynamics.integrate`; ``every``: accepted steps between recorded frames;
+    ``blocks``: the time blocks of the standard error (≥ 2); ``quasistatic_yield_stress``:
+    the AQS yield stress (γ/R0) to report beside the fit; ``relax_first``: start from the
+    scene relaxed (``options``: its RelaxOptions), as the AQS protocol's strain 0;
+    ``on_frame(step, t, ev, box)`` at each recorded frame (t the time since the first
+    rate began, τ; ``box`` the box of that time). Returns a :class:`FlowResult`; a rate
+    whose step collapses (ConvergenceError) ends it, stopped "not_converged".
+    """
+    from mwsim.dynamics import final_result
+    from mwsim.engine.forcefield import ForceField
+    from mwsim.models import get_law
+    from mwsim.protocols.packing import gas_fraction
+
+    check_flow_scene(scene)
+    rates = shear_rates(shear_rate)
+    window = strain_window(strain)
+    coeffs = Drag(drag, pair_drag, wall_drag)
+    check_integration(1.0, tolerance)
+    if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
+        raise InputError(f"flow: every = {every!r}: must be an integer ≥ 1")
+    if isinstance(blocks, bool) or not isinstance(blocks, (int, np.integer)) or blocks < 2:
+        raise InputError(f"flow: blocks = {blocks!r}: must be an integer ≥ 2")
+    law = get_law(model).for_scene(scene)
+    start = _relaxed_start(scene, law, options) if relax_first else scene
+    ff = ForceField(start, law, inner_tol=inner_tol)
+    volume = float(np.prod(start.box.lengths))
+    n = start.n_bubbles
+    phi = gas_fraction(start)
+    out = FlowResult("flow", law.name)
+    x = np.array(start.positions)
+    clock = {"t": 0.0, "step": 0}
+    for rate in rates:
+        box0 = ff.scene.box
+        duration = window[1] / rate
+        times, sigmas, zs = [0.0], [], []
+
+        def observe(ev):
+            sigmas.append(contact_stress(ev, volume))
+            zs.append(loaded_coordination(ev, n))
+
+        def box_at(t, box0=box0, rate=rate):
+            return lees_edwards_box(box0, rate * t)
+
+        def on_step(step, t, ev, rate=rate):
+            times.append(t)
+            observe(ev)
+            clock["step"] += 1
+            if on_frame is not None and (step % every == 0 or t >= duration):
+                on_frame(clock["step"], clock["t"] + t, ev, ff.scene.box)
+
+        ev0 = ff.evaluate(x)
+        observe(ev0)
+        if on_frame is not None and not out.states:
+            on_frame(0, 0.0, ev0, ff.scene.box)
+        t0 = _time.perf_counter()
+        try:
+            x, ev, stats = integrate_heun(ff, x, coeffs, duration, float(tolerance),
+                                          flow=shear_flow(rate), on_step=on_step,
+                                          box_at=box_at, max_step=MAX_STRAIN_STEP / rate)
+        except ConvergenceError as exc:
+            out.stopped = Stopped("not_converged", phi, None, (), None,
+                                  f"the flow at shear rate {rate:g}/τ did not go on: {exc}")
+            break
+        clock["t"] += duration
+        t = np.asarray(times)
+        sig = np.asarray(sigmas)
+        a, b = window[0] / rate, window[1] / rate
+        mean, se = block_average(t, sig, a, b, int(blocks))
+        p = -np.trace(sig, axis1=1, axis2=2) / 3.0
+        p_mean, p_se = block_average(t, p, a, b, int(blocks))
+        final = final_result(ff.scene, law, ev, stats, duration, False,
+                             _time.perf_counter() - t0, ff)
+        out.states.append(FlowState(
+            rate, window[1], mean, se, float(p_mean) + 0.0, float(p_se),
+            float(time_average(t, np.asarray(zs), a, b)), window, duration, stats.steps,
+            stats.rejected_steps,
+            {"strain": rate * t, "stress_xy": sig[:, 0, 1].copy(), "pressure": p},
+            final, final.scene))
+    else:
+        out.stopped = Stopped("end", phi, None, (), None,
+                              f"sheared at {len(rates)} rate(s) to strain {window[1]:g} each")
+    out.flow = flow_summary(out.states, quasistatic_yield_stress)
+    return out
