@@ -107,7 +107,7 @@ def test_two_harmonic_bubbles_across_the_sheared_boundary_follow_the_pair_equati
     scene = Scene(p, 1.0, box=Box(L, [True] * 3))
     frames, on_frame = _recorder()
     _flow(scene, get_law("harmonic", k=k), rate, strain=(0.5, 1.5), drag=drag,
-          tolerance=1e-9, every=1, relax_first=False, on_frame=on_frame)
+          tolerance=1e-7, every=1, relax_first=False, on_frame=on_frame)
 
     def rhs(t, d):
         r = math.sqrt(d @ d)
@@ -119,7 +119,7 @@ def test_two_harmonic_bubbles_across_the_sheared_boundary_follow_the_pair_equati
     ref = solve_ivp(rhs, (0.0, times[-1]), d0, t_eval=times, rtol=1e-11, atol=1e-13,
                     method="DOP853")
     got = np.array([box.minimum_image(pos[1] - pos[0]) for _, pos, box in frames])
-    np.testing.assert_allclose(got, ref.y.T, atol=2e-6)
+    np.testing.assert_allclose(got, ref.y.T, atol=1e-6)
     assert min(box.tilt[0] for _, _, box in frames) < 0        # crossed the flip
     assert np.linalg.norm(got[-1]) > sigma > np.linalg.norm(got[0])   # they part
 
@@ -191,36 +191,42 @@ def test_set_box_refuses_a_jump_it_cannot_read_as_a_deformation():
         ff.set_box(Box(L, [True] * 3, (2.0, 0.0, 0.0)))
 
 
-def _bidisperse(n=16, phi=0.75, seed=1):
+def _bidisperse(n, phi, seed=1):
     from mwsim.scenes.builders import random_packing
     return random_packing(n, phi, mixture=([1.0, 1.4], [0.5, 0.5]), seed=seed)
 
 
 def test_slow_flow_is_near_the_quasistatic_curve_and_its_stress_grows_with_rate():
-    """A 16-bubble harmonic packing relaxed, then sheared over strain 0–0.2 in three ways
-    from that same state: AQS in steps of 0.01 (mwsim.protocols.shear, the quasi-static
-    reference) and in time at γ̇ = 1e-3, 1e-2 and 1e-1 (drag 1). The slowest flow's σ_xy,
-    time-averaged over 0.05 ≤ γ ≤ 0.2, is within 5 % (plus three of its standard errors)
-    of the AQS curve averaged over the same strains: at γ̇ drag/k ≪ 1 each state is near
-    the relaxed one. σ_xy grows with the rate: the drag against the flow pushes the
-    bubbles into one another."""
+    """A 16-bubble harmonic packing at φ = 0.85 relaxed, then sheared over strain 0–0.06
+    (its elastic branch: no plastic event) in four ways from that same state: AQS in steps
+    of 0.003 (mwsim.protocols.shear, the quasi-static reference) and in time at γ̇ = 1e-3,
+    1e-2 and 1e-1 (drag 1, k 1: γ̇ drag/k is the distance from quasi-static). At
+    γ̇ = 1e-3 the flow curve stays within 0.5 % of the pressure Π₀ of the AQS curve at
+    every AQS strain, and its σ_xy time-averaged over 0.02 ≤ γ ≤ 0.06 within 3 % of the
+    AQS curve's mean over the same strains. The distance from the AQS curve and σ_xy
+    grow with the rate: the drag against the flow pushes the bubbles into one another."""
     from mwsim.protocols.quasistatic import protocol_options, relax_warm
     from mwsim.protocols.shear import shear
 
     law = get_law("harmonic")
-    relaxed = relax_warm(_bidisperse(), law, protocol_options(), None).scene
-    aqs = shear(relaxed, law, strain=(0.0, 0.2), step=0.01)
+    relaxed = relax_warm(_bidisperse(16, 0.85), law, protocol_options(), None).scene
+    window = (0.02, 0.06)
+    aqs = shear(relaxed, law, strain=(0.0, window[1]), step=0.003)
+    assert aqs.shear["events"] == []
     g = np.array([s.strain for s in aqs.states])
     sxy = np.array([s.stress[0, 1] for s in aqs.states])
-    window = (0.05, 0.2)
+    p0 = aqs.states[0].pressure
     reference = time_average(g, sxy, *window)       # strain ∝ time at a constant rate
-    means, errors = [], []
+    means, distances = [], []
     for rate in (1e-3, 1e-2, 1e-1):
-        res = _flow(relaxed, law, rate, strain=window, tolerance=1e-4, relax_first=False)
-        means.append(float(res.states[0].stress[0, 1]))
-        errors.append(float(res.states[0].stress_error[0, 1]))
-    assert reference > 0
-    assert abs(means[0] - reference) <= 0.05 * reference + 3 * errors[0]
+        state = _flow(relaxed, law, rate, strain=window, tolerance=1e-4,
+                      relax_first=False).states[0]
+        means.append(float(state.stress[0, 1]))
+        curve = np.interp(g, state.curve["strain"], state.curve["stress_xy"])
+        distances.append(float(np.max(np.abs(curve - sxy))))
+    assert distances[0] <= 0.005 * p0
+    assert means[0] == pytest.approx(reference, rel=0.03)
+    assert distances[0] < distances[1] < distances[2]
     assert means[0] < means[1] < means[2]
 
 
@@ -327,9 +333,15 @@ def test_run_flow_json_frames_with_time_and_box_and_movie(tmp_path, capsys):
     assert len({float(frame_box(f).tilt[0]) for f in frames}) > 3
     pytest.importorskip("pyvista")
     from mwsim.cli import main
+    from mwsim.views.scene import load_frame
 
+    picks = [0, len(frames) // 3, 2 * len(frames) // 3]
+    for i in picks:                 # the view draws each frame in its own box
+        np.testing.assert_array_equal(load_frame(path, i).box_matrix, frames[i].box)
+    assert len({float(frames[i].box[1, 0]) for i in picks}) == 3
     movie = tmp_path / "flow.mp4"
-    assert main(["render", path, "--movie", str(movie), "--size", "160x120"]) == 0
+    assert main(["render", path, "--movie", str(movie), "--size", "160x120", "--frames",
+                 ",".join(map(str, picks))]) == 0
     assert movie.stat().st_size > 0
 
 
