@@ -59,7 +59,8 @@ def test_every_scenario_file_is_checked_here():
     checked = {"capillary_train.toml", "capillary_unit_cell.toml", "experiment_w0775.toml",
                "monolayer_square.toml", "single_bubble_plates.toml", "fcc_crystal.toml",
                "random_packing.toml", "compare_models.toml", "custom_box.toml",
-               "fcc_compress.toml", "column.toml"}   # column.toml: tests/test_column.py
+               "fcc_compress.toml", "column.toml",   # column.toml: tests/test_column.py
+               "flow.toml"}                          # flow.toml: tests/test_flow.py
     evolver = {n for n in ALL if n.startswith("evolver_")}
     assert set(ALL) - evolver <= checked, set(ALL) - evolver - checked
     assert evolver == {"evolver_capillary_cell.toml", "evolver_cuboid.toml",
