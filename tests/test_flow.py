@@ -346,7 +346,8 @@ def test_run_flow_json_frames_with_time_and_box_and_movie(tmp_path, capsys):
 
 
 def test_flow_scenario_file_runs(tmp_path):
-    """scenarios/flow.toml, its strains shortened: a flow curve of three rates."""
+    """scenarios/flow.toml with 8 bubbles and its strains shortened: a flow curve of four
+    rates with its fit, each rate's mean stress the time average of its own curve."""
     from mwsim.runner import outcome_json, run_scenario
     from mwsim.scenes.scenario import apply_overrides
     from mwsim.scenes.schema import load
@@ -357,7 +358,12 @@ def test_flow_scenario_file_runs(tmp_path):
     out = run_scenario(sc, trajectory="")
     assert out.ok, out.error
     js = outcome_json(out)
-    assert len(js["states"]) == 3 and js["flow"]["herschel_bulkley"] is not None
+    assert [s["shear_rate"] for s in js["states"]] == [0.03, 0.1, 0.3, 1.0]
+    assert js["flow"]["herschel_bulkley"] is not None
+    for state in out.protocol.states:
+        curve = state.curve
+        assert state.stress[0, 1] == pytest.approx(
+            time_average(curve["strain"], curve["stress_xy"], 0.02, 0.05), rel=1e-9)
 
 
 @pytest.mark.parametrize("old, new, named", [

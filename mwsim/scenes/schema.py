@@ -31,7 +31,9 @@ class ScenarioError(InputError):
 class Key:
     """One key of a table: type, default, constraint and its documentation."""
 
-    type: str                       # "int" | "float" | "bool" | "str" | "vec3" | "ints" | "floats3" | "floats" | "rates" (one number or a list)
+    # "int" | "float" | "bool" | "str" | "vec3" | "ints" | "floats3" | "floats" | "rates"
+    # ("rates": one number or a list of them, read as a list)
+    type: str
     doc: str
     default: Any = None
     choices: tuple | None = None
