@@ -288,6 +288,7 @@ tolerance = 1e-4
 def run_json(tmp_path, capsys, text, *extra):
     from mwsim.cli import main
 
+    tmp_path.mkdir(exist_ok=True)
     (tmp_path / "s.toml").write_text(text)
     code = main(["run", str(tmp_path / "s.toml"), "-o", str(tmp_path / "t.h5"), "--json",
                  "--quiet", *extra])
@@ -295,13 +296,26 @@ def run_json(tmp_path, capsys, text, *extra):
     return code, (json.loads(out.out) if code == 0 else out.err)
 
 
+def _aqs_yield_stress(tmp_path, capsys, step):
+    """The yield stress `mwsim run` reports for SCENARIO's packing under [protocol]
+    kind = "shear" from strain 0 to 1 in steps of ``step`` (the AQS protocol)."""
+    head = SCENARIO[:SCENARIO.index("[protocol]")]
+    aqs = head + ('[protocol]\nkind = "shear"\ngas_fraction = [0.75]\nstrain = [0.0, 1.0]\n'
+                  f'step = {step}\n')
+    code, out = run_json(tmp_path / "aqs", capsys, aqs)
+    assert code == 0, out
+    return out["shear"]["yield_stress"]
+
+
 def test_run_flow_json_frames_with_time_and_box_and_movie(tmp_path, capsys):
     """`mwsim run` of a flow scenario: one state per rate with the contract keys, the
-    "flow" object, frames carrying their time (τ) and their own sheared box (tilt γ̇ t L_y
-    of the rate's start box, re-wrapped), and `mwsim render --movie` of the run."""
+    "flow" object (with ``[protocol] step`` its quasi-static yield stress is the AQS
+    protocol's on the same packing), frames carrying their time (τ) and their own sheared
+    box (tilt γ̇ t L_y of the rate's start box, re-wrapped), and `mwsim render --movie`."""
     from mwsim.io.h5md import frame_box, read_frame, read_static
 
-    code, out = run_json(tmp_path, capsys, SCENARIO)
+    code, out = run_json(tmp_path, capsys, SCENARIO.replace("strain = [0.2, 0.6]",
+                                                            "strain = [0.2, 0.6]\nstep = 0.1"))
     assert code == 0, out
     assert [s["shear_rate"] for s in out["states"]] == [0.1, 0.2, 0.4]
     for s in out["states"]:
@@ -316,7 +330,8 @@ def test_run_flow_json_frames_with_time_and_box_and_movie(tmp_path, capsys):
     assert set(fl["herschel_bulkley"]) == {"yield_stress", "yield_stress_error",
                                            "consistency", "consistency_error", "exponent",
                                            "exponent_error"}
-    assert fl["quasistatic_yield_stress"] is None
+    assert fl["quasistatic_yield_stress"] == pytest.approx(
+        _aqs_yield_stress(tmp_path, capsys, 0.1), rel=1e-9)
     assert out["time"] == pytest.approx(0.6 / 0.1 + 0.6 / 0.2 + 0.6 / 0.4)
     path = str(tmp_path / "t.h5")
     static = read_static(path)

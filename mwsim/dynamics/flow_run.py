@@ -10,7 +10,10 @@ its own Lees-Edwards box (the time-dependent box of the protocols), so that ``mw
 --movie`` shows the box deforming. ``--json``: the end state as a relaxation's, ``"states"``
 (one per rate: shear_rate, strain, stress, stress_error, pressure, z, ...), ``"stopped"``,
 ``"flow"`` (the flow curve and its Herschel–Bulkley fit) and ``"time"``, ``"steps"``,
-``"rejected_steps"`` of the whole run. ``--resume`` is refused.
+``"rejected_steps"`` of the whole run. With ``[protocol] step`` written, the start packing
+is also sheared quasi-statically (mwsim.protocols.shear, strain 0–1 in steps of ``step``)
+and its yield stress is ``"flow"``'s ``quasistatic_yield_stress`` (null otherwise).
+``--resume`` is refused.
 """
 
 from __future__ import annotations
@@ -99,11 +102,13 @@ def run_flow(scenario, path, lock, *, every=None, resume=False, progress=False, 
         last["step"] = int(step)
 
     error, out = None, None
+    options = _relax_options(cfg)
     try:
+        qs = _quasistatic_yield_stress(scenario, scene, law, options)
         out = flow(scene, law, pr["shear_rate"], strain=pr.get("strain", (0.5, 1.0)),
                    drag=dyn["drag"], pair_drag=dyn["pair_drag"], wall_drag=dyn["wall_drag"],
                    tolerance=dyn["tolerance"], every=every, on_frame=on_frame,
-                   options=_relax_options(cfg))
+                   options=options, quasistatic_yield_stress=qs)
     except (ModelValidityError, ContactGeometryError) as exc:
         error = f"{type(exc).__name__}: {exc}"
     except TrajectoryWriteError as exc:
@@ -137,6 +142,30 @@ def run_flow(scenario, path, lock, *, every=None, resume=False, progress=False, 
                       time.perf_counter() - t0,
                       None if last_state is not None else out.stopped.message, path, frames,
                       notes, law, dynamics=info, protocol=out)
+
+
+def written_step(scenario) -> float | None:
+    """``[protocol] step`` as the scenario file writes it (None where it is left out: the
+    schema's default is a gas-fraction step, not a strain step)."""
+    import tomllib
+
+    written = tomllib.loads(scenario.text).get("protocol", {}) if scenario.text else {}
+    step = written.get("step")
+    return None if step is None else float(step)
+
+
+def _quasistatic_yield_stress(scenario, scene, law, options):
+    """With ``[protocol] step`` written: the AQS yield stress of the start packing (its
+    quasi-static shear over strain 0–1 in steps of ``step``, mwsim.protocols.shear, the
+    mean σ_xy over strain 0.5–1, γ/R0), the γ̇ → 0 limit reported beside the fit; None
+    without ``step`` or where the AQS run stops before strain 0.5."""
+    from mwsim.protocols.shear import YIELD_WINDOW, shear
+
+    step = written_step(scenario)
+    if step is None:
+        return None
+    return shear(scene, law, strain=(0.0, YIELD_WINDOW[1]), step=step,
+                 options=options).shear["yield_stress"]
 
 
 def _relax_options(cfg):

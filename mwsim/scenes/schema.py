@@ -150,7 +150,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                             "gas fraction", size=(1, 2), min=0.0, max=1.0, min_open=True,
                             max_open=True),
         "step": Key("float", "gas-fraction step, its direction from kind; kind = 'shear': "
-                    "the strain step's magnitude, its sign from strain = [start, stop]",
+                    "the strain step's magnitude, its sign from strain = [start, stop]; "
+                    "kind = 'flow': the strain step of the quasi-static shear whose yield "
+                    "stress is reported beside the fit (no quasi-static run without it)",
                     default=0.005, min=0.0, min_open=True),
         "strain": Key("floats", "kind = 'shear': [start, stop] of the simple-shear strain γ "
                       "of x += γ y (dimensionless, either sign; docs/shear.md); kind = 'flow': "
