@@ -183,6 +183,29 @@ def test_morse_witten_forces_are_continuous_across_the_tilt_flip():
     assert warm_iterations < cold_ff.inner_iterations
 
 
+def test_morse_witten_fcc_flows_affinely_with_the_strained_lattice_stress():
+    """An fcc crystal under Morse-Witten: every bubble is a centre of inversion, so at the
+    affine positions no bubble feels a net force and it moves with the flow, at any rate.
+    The stress after every accepted step of the flow is then that of the lattice strained
+    to γ̇ t, the 12-contact system of eq. interactionlaw solved at the strained contact
+    directions and distances (mwsim.theory.lattices.mw_lattice_stress), to 1e-6."""
+    from mwsim.scenes.builders import periodic_lattice
+    from mwsim.theory import lattices as lat
+
+    phi = 0.8
+    scene = periodic_lattice("fcc", (1, 1, 1), phi)
+    state = _flow(scene, "morse-witten", 0.05, strain=(0.01, 0.03), tolerance=1e-6,
+                  relax_first=False).states[0]
+    curve = state.curve
+    assert len(curve["strain"]) >= 4
+    for gamma, sxy, p in zip(curve["strain"], curve["stress_xy"], curve["pressure"]):
+        ref = lat.mw_lattice_stress("fcc", phi, lat.voigt_gradient(5, gamma))
+        scale = np.abs(ref).max()
+        assert sxy == pytest.approx(ref[0, 1], abs=1e-6 * scale)
+        assert p == pytest.approx(-np.trace(ref) / 3.0, abs=1e-6 * scale)
+    assert state.result.residual < 1e-9
+
+
 def test_set_box_refuses_a_jump_it_cannot_read_as_a_deformation():
     L = np.array([6.0, 6.0, 6.0])
     ff = ForceField(Scene(np.array([[1.0, 1.0, 1.0]]), 1.0, box=Box(L, [True] * 3)),
