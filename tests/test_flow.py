@@ -95,33 +95,43 @@ def test_bubbles_without_contacts_move_affinely_through_lees_edwards_images():
     assert res.states[0].stress == pytest.approx(np.zeros((3, 3)))
 
 
-def test_two_harmonic_bubbles_across_the_sheared_boundary_follow_the_pair_equation():
+@pytest.mark.parametrize("pair_drag", [0.0, 0.5])
+def test_two_harmonic_bubbles_across_the_sheared_boundary_follow_the_pair_equation(pair_drag):
     """Two harmonic bubbles touching through the y boundary (bubble 1's image below bubble
-    0) in simple shear at γ̇: with mean-field drag only, the relative vector d (minimum
-    image in the box of time t) obeys ḋ = γ̇ d_y x̂ + 2 F(|d|) d̂/drag, F = (k/σ)(1 − |d|/σ)
-    while |d| < σ (docs/models.md). Integrated here by solve_ivp, through the tilt re-wrap
-    at γ = 1/2, against the engine's pair at every frame."""
+    0) in simple shear at γ̇. The image moves with v_1 + γ̇ L_y x̂, so the relative vector
+    d = r_1 + s·edges(t) − r_0 (the minimum image in the box of time t) obeys
+    (drag + 2 pair_drag) ḋ = drag γ̇ d_y x̂ + 2 F(|d|) d̂, F = (k/σ)(1 − |d|/σ), while
+    |d| < σ, and ḋ = γ̇ d_y x̂ once they part (docs/models.md; the local drag acts on the
+    velocity relative to the partner's image). Integrated here by solve_ivp, through the
+    tilt re-wrap at γ = 1/2, against the engine's pair at every frame."""
     k, drag, rate, sigma = 2.0, 1.0, 0.5, 2.0
     L = np.array([6.0, 6.0, 6.0])
     p = np.array([[3.0, 0.4, 3.0], [3.5, 6.0 - 1.2, 3.0]])
     scene = Scene(p, 1.0, box=Box(L, [True] * 3))
     frames, on_frame = _recorder()
     _flow(scene, get_law("harmonic", k=k), rate, strain=(0.5, 1.5), drag=drag,
-          tolerance=1e-7, every=1, relax_first=False, on_frame=on_frame)
+          pair_drag=pair_drag, tolerance=1e-7, every=1, relax_first=False,
+          on_frame=on_frame)
 
     def rhs(t, d):
         r = math.sqrt(d @ d)
-        f = (k / sigma) * (1.0 - r / sigma) if r < sigma else 0.0
-        return np.array([rate * d[1], 0.0, 0.0]) + 2.0 * f * d / (r * drag)
+        if r >= sigma:
+            return np.array([rate * d[1], 0.0, 0.0])
+        f = (k / sigma) * (1.0 - r / sigma)
+        return (drag * np.array([rate * d[1], 0.0, 0.0]) + 2.0 * f * d / r) \
+            / (drag + 2.0 * pair_drag)
+
+    def parting(t, d):
+        return math.sqrt(d @ d) - sigma
 
     times = np.array([f[0] for f in frames])
     d0 = scene.box.minimum_image(p[1] - p[0])
     ref = solve_ivp(rhs, (0.0, times[-1]), d0, t_eval=times, rtol=1e-11, atol=1e-13,
-                    method="DOP853")
+                    method="DOP853", events=parting)
+    assert ref.t_events[0].size == 1                         # they part once
     got = np.array([box.minimum_image(pos[1] - pos[0]) for _, pos, box in frames])
     np.testing.assert_allclose(got, ref.y.T, atol=1e-6)
     assert min(box.tilt[0] for _, _, box in frames) < 0        # crossed the flip
-    assert np.linalg.norm(got[-1]) > sigma > np.linalg.norm(got[0])   # they part
 
 
 def _fcc_at_the_flip():

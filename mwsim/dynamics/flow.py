@@ -16,7 +16,9 @@ re-wrapped into [−L_x/2, L_x/2) whenever it leaves it (:meth:`mwsim.geometry.b
 sheared`, docs/box.md). A periodic image pos + s·edges(t) of a bubble then moves with
 v + s_b γ̇ L_y x̂, the flow at the image's own height: the images see the same flow as
 the bubbles, and a bubble crossing the y boundary reappears with the Lees-Edwards velocity
-jump −γ̇ L_y x̂. Bubble positions are never wrapped (their images are). Every force
+jump −γ̇ L_y x̂. Durian's local drag of a contact through the sheared boundary acts on
+the velocity relative to the partner's image, v_a − v_j − γ̇ s_b L_y x̂
+(:func:`lees_edwards_velocities`). Bubble positions are never wrapped. Every force
 evaluation is made in the box of its own time (Heun's k2 at t + h included,
 :func:`mwsim.dynamics.integrator.integrate_heun` ``box_at``); at a tilt flip the force
 field's warm-start contacts are renamed into the new lattice basis
@@ -123,6 +125,41 @@ def shear_flow(rate: float):
         return out
 
     return u
+
+
+def image_drag_force(ev, pair_drag: float, rate: float, edges_y) -> np.ndarray:
+    """(N, 3) γR0: the known part of the local drag across the sheared boundaries. The
+    box edges move as d(edges)/dt = γ̇ (edges · ŷ) x̂ (the re-wraps subtract multiples of
+    a, which has no y component), so the image pos_j + s·edges of a partner moves with
+    v_j + γ̇ (s · edges_y) x̂, ``edges_y`` (3,) the y components of the edges (0, L_y,
+    yz). The drag pair_drag (v_a − v_j − γ̇ (s · edges_y) x̂) of a loaded contact (a, j, s)
+    then puts + pair_drag γ̇ (s · edges_y) x̂ on a's side of the equations of motion and
+    its opposite on j's (zero for contacts within the cell)."""
+    cs = ev.contacts
+    n = ev.positions.shape[0]
+    keep = (ev.forces > 0) & (cs.b >= 0) & (cs.a != cs.b)
+    out = np.zeros((n, 3))
+    if pair_drag == 0.0 or not keep.any():
+        return out
+    shift_y = np.asarray(cs.shift, np.float64).reshape(-1, 3)[keep] @ np.asarray(edges_y)
+    push = pair_drag * rate * shift_y
+    np.add.at(out[:, 0], np.asarray(cs.a)[keep].astype(np.int64), push)
+    np.add.at(out[:, 0], np.asarray(cs.b)[keep].astype(np.int64), -push)
+    return out
+
+
+def lees_edwards_velocities(ev, coeffs, free, rate: float, edges_y) -> np.ndarray:
+    """(N, 3) R0/τ: Durian's velocities (:func:`mwsim.dynamics.motion.velocities`) in the
+    flow u = γ̇ y x̂ of a box sheared at γ̇, the local drag taken against each partner
+    image's own velocity (:func:`image_drag_force`): in matrix form
+    (drag I + pair_drag L) V = F + drag U + pair_drag Σ_c γ̇ (s_c · edges_y) x̂."""
+    from mwsim.dynamics.motion import velocities
+
+    u = shear_flow(rate)
+    extra = image_drag_force(ev, coeffs.pair_drag, rate, edges_y)
+    if not extra.any():
+        return velocities(ev, coeffs, free, u)
+    return velocities(ev, coeffs, free, lambda p: u(p) + extra / coeffs.drag)
 
 
 # -- observables ----------------------------------------------------------------------
@@ -332,6 +369,7 @@ def flow(scene, model="morse-witten", shear_rate=1e-3, *, strain=DEFAULT_STRAIN,
     start = _relaxed_start(scene, law, options) if relax_first else scene
     ff = ForceField(start, law, inner_tol=inner_tol)
     volume = float(np.prod(start.box.lengths))
+    edges_y = np.array(start.box.edges[:, 1])
     n = start.n_bubbles
     phi = gas_fraction(start)
     out = FlowResult("flow", law.name)
@@ -363,8 +401,11 @@ def flow(scene, model="morse-witten", shear_rate=1e-3, *, strain=DEFAULT_STRAIN,
         t0 = _time.perf_counter()
         try:
             x, ev, stats = integrate_heun(ff, x, coeffs, duration, float(tolerance),
-                                          flow=shear_flow(rate), on_step=on_step,
-                                          box_at=box_at, max_step=MAX_STRAIN_STEP / rate)
+                                          on_step=on_step, box_at=box_at,
+                                          max_step=MAX_STRAIN_STEP / rate,
+                                          velocity=lambda ev, free, rate=rate:
+                                          lees_edwards_velocities(ev, coeffs, free, rate,
+                                                                  edges_y))
         except ConvergenceError as exc:
             out.stopped = Stopped("not_converged", phi, None, (), None,
                                   f"the flow at shear rate {rate:g}/τ did not go on: {exc}")

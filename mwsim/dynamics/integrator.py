@@ -86,8 +86,8 @@ def first_step(v: np.ndarray, tolerance: float, span: float) -> float:
 
 def integrate_heun(force_field, x0: np.ndarray, coeffs: Drag, duration: float,
                    tolerance: float, *, release: np.ndarray | None = None, flow=None,
-                   on_step=None, box_at=None, max_step: float | None = None
-                   ) -> tuple[np.ndarray, object, StepStats]:
+                   on_step=None, box_at=None, max_step: float | None = None,
+                   velocity=None) -> tuple[np.ndarray, object, StepStats]:
     """Integrate from positions ``x0`` (N, 3; R0) over [0, ``duration``] (τ).
 
     ``force_field``: the scene's :class:`mwsim.engine.forcefield.ForceField` (its warm
@@ -97,8 +97,11 @@ def integrate_heun(force_field, x0: np.ndarray, coeffs: Drag, duration: float,
     box that deforms in time (Lees-Edwards shear, docs/dynamics.md "Shear flow"): every
     evaluation, Heun's k2 at t + h included, is made in the box of its own time
     (:meth:`mwsim.engine.forcefield.ForceField.set_box`); ``max_step``: the longest step
-    (τ; None: no bound), for a box that must not deform by much within one step. Returns
-    (final positions, final evaluation, stats).
+    (τ; None: no bound), for a box that must not deform by much within one step;
+    ``velocity(ev, free)`` → (N, 3): the velocities at an evaluation, in place of
+    :func:`mwsim.dynamics.motion.velocities` with ``coeffs`` and ``flow`` (the shear flow's
+    equations with the Lees-Edwards velocities of the images). Returns (final positions,
+    final evaluation, stats).
     """
     n = x0.shape[0]
     release = np.zeros(n) if release is None else np.asarray(release, np.float64)
@@ -108,6 +111,8 @@ def integrate_heun(force_field, x0: np.ndarray, coeffs: Drag, duration: float,
 
     def rate(ev, free):
         stats.evaluations += 1
+        if velocity is not None:
+            return velocity(ev, free)
         return velocities(ev, coeffs, free, flow)
 
     def evaluate(positions, time):

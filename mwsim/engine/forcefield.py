@@ -310,8 +310,8 @@ class ForceField:
         new frame · old frame⁻¹; the warm-start contacts get their image shifts in the new
         basis (:func:`mwsim.geometry.contact_table.remap_contacts`), so a warm start
         survives a tilt flip. The neighbour list is rebuilt at the next evaluation (the
-        images of a deformed box have moved). InputError when the box changes by half a
-        cell or more at once (no basis change can be read from it)."""
+        images of a deformed box have moved). InputError when the box changes by a
+        quarter of a cell or more at once (no basis change can be read from it)."""
         old = self.scene.box
         if box == old:
             return
