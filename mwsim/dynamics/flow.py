@@ -332,6 +332,71 @@ def _relaxed_start(scene, law, options):
     return res.scene if res.converged else scene
 
 
+class _FlowRun:
+    """One flow protocol's force field (its box the Lees-Edwards box of the current time),
+    settings and clock (time since the first rate began, τ; accepted steps)."""
+
+    def __init__(self, ff, law, coeffs, window, tolerance, every, blocks, on_frame):
+        self.ff, self.law, self.coeffs, self.window = ff, law, coeffs, window
+        self.tolerance, self.every, self.blocks, self.on_frame = (tolerance, every, blocks,
+                                                                  on_frame)
+        self.volume = float(np.prod(ff.scene.box.lengths))
+        self.edges_y = np.array(ff.scene.box.edges[:, 1])  # constant under x += γ y
+        self.time, self.step = 0.0, 0
+
+    def shear_at(self, x, rate: float, *, first: bool):
+        """Shear from positions ``x`` (R0) in the force field's current box at ``rate``
+        (1/τ) to the end strain: (end positions, :class:`FlowState`). ``first``: record
+        the start as frame 0."""
+        from mwsim.dynamics import final_result
+
+        ff, n = self.ff, self.ff.scene.n_bubbles
+        box0 = ff.scene.box
+        duration = self.window[1] / rate
+        times, sigmas, zs = [0.0], [], []
+
+        def observe(ev):
+            sigmas.append(contact_stress(ev, self.volume))
+            zs.append(loaded_coordination(ev, n))
+
+        def on_step(step, t, ev):
+            times.append(t)
+            observe(ev)
+            self.step += 1
+            if self.on_frame is not None and (step % self.every == 0 or t >= duration):
+                self.on_frame(self.step, self.time + t, ev, ff.scene.box)
+
+        ev0 = ff.evaluate(x)
+        observe(ev0)
+        if first and self.on_frame is not None:
+            self.on_frame(0, 0.0, ev0, ff.scene.box)
+        t0 = _time.perf_counter()
+        x, ev, stats = integrate_heun(
+            ff, x, self.coeffs, duration, self.tolerance, on_step=on_step,
+            box_at=lambda t: lees_edwards_box(box0, rate * t),
+            max_step=MAX_STRAIN_STEP / rate,
+            velocity=lambda e, free: lees_edwards_velocities(e, self.coeffs, free, rate,
+                                                             self.edges_y))
+        self.time += duration
+        final = final_result(ff.scene, self.law, ev, stats, duration, False,
+                             _time.perf_counter() - t0, ff)
+        return x, self.steady_state(rate, np.asarray(times), np.asarray(sigmas),
+                                    np.asarray(zs), stats, final)
+
+    def steady_state(self, rate, t, sigmas, zs, stats, final) -> FlowState:
+        """The FlowState of one rate from its stress σ (n, 3, 3) and coordination z (n,)
+        at the times t (n,) τ of its accepted steps (module docstring: the window's time
+        averages and block standard errors)."""
+        a, b = self.window[0] / rate, self.window[1] / rate
+        mean, se = block_average(t, sigmas, a, b, self.blocks)
+        p = -np.trace(sigmas, axis1=1, axis2=2) / 3.0
+        p_mean, p_se = block_average(t, p, a, b, self.blocks)
+        curve = {"strain": rate * t, "stress_xy": sigmas[:, 0, 1].copy(), "pressure": p}
+        return FlowState(rate, self.window[1], mean, se, float(p_mean) + 0.0, float(p_se),
+                         float(time_average(t, zs, a, b)), self.window, float(t[-1]),
+                         stats.steps, stats.rejected_steps, curve, final, final.scene)
+
+
 def flow(scene, model="morse-witten", shear_rate=1e-3, *, strain=DEFAULT_STRAIN,
          drag: float = 1.0, pair_drag: float = 0.0, wall_drag: float = 0.0,
          tolerance: float = 1e-6, every: int = 10, blocks: int = BLOCKS,
@@ -351,7 +416,6 @@ def flow(scene, model="morse-witten", shear_rate=1e-3, *, strain=DEFAULT_STRAIN,
     rate began, τ; ``box`` the box of that time). Returns a :class:`FlowResult`; a rate
     whose step collapses (ConvergenceError) ends it, stopped "not_converged".
     """
-    from mwsim.dynamics import final_result
     from mwsim.engine.forcefield import ForceField
     from mwsim.models import get_law
     from mwsim.protocols.packing import gas_fraction
@@ -360,71 +424,26 @@ def flow(scene, model="morse-witten", shear_rate=1e-3, *, strain=DEFAULT_STRAIN,
     rates = shear_rates(shear_rate)
     window = strain_window(strain)
     coeffs = Drag(drag, pair_drag, wall_drag)
-    check_integration(1.0, tolerance)
+    check_integration(1.0, tolerance)           # (the duration comes from each rate)
     if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
         raise InputError(f"flow: every = {every!r}: must be an integer ≥ 1")
     if isinstance(blocks, bool) or not isinstance(blocks, (int, np.integer)) or blocks < 2:
         raise InputError(f"flow: blocks = {blocks!r}: must be an integer ≥ 2")
     law = get_law(model).for_scene(scene)
     start = _relaxed_start(scene, law, options) if relax_first else scene
-    ff = ForceField(start, law, inner_tol=inner_tol)
-    volume = float(np.prod(start.box.lengths))
-    edges_y = np.array(start.box.edges[:, 1])
-    n = start.n_bubbles
-    phi = gas_fraction(start)
+    run = _FlowRun(ForceField(start, law, inner_tol=inner_tol), law, coeffs, window,
+                   float(tolerance), int(every), int(blocks), on_frame)
     out = FlowResult("flow", law.name)
+    phi = gas_fraction(start)
     x = np.array(start.positions)
-    clock = {"t": 0.0, "step": 0}
     for rate in rates:
-        box0 = ff.scene.box
-        duration = window[1] / rate
-        times, sigmas, zs = [0.0], [], []
-
-        def observe(ev):
-            sigmas.append(contact_stress(ev, volume))
-            zs.append(loaded_coordination(ev, n))
-
-        def box_at(t, box0=box0, rate=rate):
-            return lees_edwards_box(box0, rate * t)
-
-        def on_step(step, t, ev, rate=rate):
-            times.append(t)
-            observe(ev)
-            clock["step"] += 1
-            if on_frame is not None and (step % every == 0 or t >= duration):
-                on_frame(clock["step"], clock["t"] + t, ev, ff.scene.box)
-
-        ev0 = ff.evaluate(x)
-        observe(ev0)
-        if on_frame is not None and not out.states:
-            on_frame(0, 0.0, ev0, ff.scene.box)
-        t0 = _time.perf_counter()
         try:
-            x, ev, stats = integrate_heun(ff, x, coeffs, duration, float(tolerance),
-                                          on_step=on_step, box_at=box_at,
-                                          max_step=MAX_STRAIN_STEP / rate,
-                                          velocity=lambda ev, free, rate=rate:
-                                          lees_edwards_velocities(ev, coeffs, free, rate,
-                                                                  edges_y))
+            x, state = run.shear_at(x, rate, first=not out.states)
         except ConvergenceError as exc:
             out.stopped = Stopped("not_converged", phi, None, (), None,
                                   f"the flow at shear rate {rate:g}/τ did not go on: {exc}")
             break
-        clock["t"] += duration
-        t = np.asarray(times)
-        sig = np.asarray(sigmas)
-        a, b = window[0] / rate, window[1] / rate
-        mean, se = block_average(t, sig, a, b, int(blocks))
-        p = -np.trace(sig, axis1=1, axis2=2) / 3.0
-        p_mean, p_se = block_average(t, p, a, b, int(blocks))
-        final = final_result(ff.scene, law, ev, stats, duration, False,
-                             _time.perf_counter() - t0, ff)
-        out.states.append(FlowState(
-            rate, window[1], mean, se, float(p_mean) + 0.0, float(p_se),
-            float(time_average(t, np.asarray(zs), a, b)), window, duration, stats.steps,
-            stats.rejected_steps,
-            {"strain": rate * t, "stress_xy": sig[:, 0, 1].copy(), "pressure": p},
-            final, final.scene))
+        out.states.append(state)
     else:
         out.stopped = Stopped("end", phi, None, (), None,
                               f"sheared at {len(rates)} rate(s) to strain {window[1]:g} each")
