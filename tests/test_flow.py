@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from mwsim.dynamics import flow
 from mwsim.dynamics.flow import (herschel_bulkley, herschel_bulkley_fit, lees_edwards_box,
                                  time_average)
 from mwsim.engine.forcefield import ForceField
@@ -32,11 +33,6 @@ def one_numba_thread():
     numba.set_num_threads(1)
     yield
     numba.set_num_threads(before)
-
-
-def _flow(*args, **kw):
-    from mwsim.dynamics.flow import flow
-    return flow(*args, **kw)
 
 
 def _recorder():
@@ -60,7 +56,7 @@ def test_bubbles_without_contacts_move_affinely_through_lees_edwards_images():
     p0 = np.array([[1.0, 0.5, 1.0], [4.0, 3.0, 4.0], [6.0, 5.5, 2.0]])
     scene = Scene(p0, R, box=Box(L, [True] * 3), bond=bond, gravity=[0.0, -1.0, 0.0])
     frames, on_frame = _recorder()
-    res = _flow(scene, "harmonic", rate, strain=(0.5, 2.0), drag=drag, tolerance=1e-6,
+    res = flow(scene, "harmonic", rate, strain=(0.5, 2.0), drag=drag, tolerance=1e-6,
                 every=1, relax_first=False, on_frame=on_frame)
     vy = 4.0 * math.pi / 3.0 * bond * R ** 3 / drag
     times = np.array([f[0] for f in frames])
@@ -109,7 +105,7 @@ def test_two_harmonic_bubbles_across_the_sheared_boundary_follow_the_pair_equati
     p = np.array([[3.0, 0.4, 3.0], [3.5, 6.0 - 1.2, 3.0]])
     scene = Scene(p, 1.0, box=Box(L, [True] * 3))
     frames, on_frame = _recorder()
-    _flow(scene, get_law("harmonic", k=k), rate, strain=(0.5, 1.5), drag=drag,
+    flow(scene, get_law("harmonic", k=k), rate, strain=(0.5, 1.5), drag=drag,
           pair_drag=pair_drag, tolerance=1e-7, every=1, relax_first=False,
           on_frame=on_frame)
 
@@ -204,7 +200,7 @@ def test_morse_witten_fcc_flows_affinely_with_the_strained_lattice_stress():
 
     phi = 0.8
     scene = periodic_lattice("fcc", (1, 1, 1), phi)
-    state = _flow(scene, "morse-witten", 0.05, strain=(0.01, 0.03), tolerance=1e-6,
+    state = flow(scene, "morse-witten", 0.05, strain=(0.01, 0.03), tolerance=1e-6,
                   relax_first=False).states[0]
     curve = state.curve
     assert len(curve["strain"]) >= 4
@@ -252,7 +248,7 @@ def test_slow_flow_is_near_the_quasistatic_curve_and_its_stress_grows_with_rate(
     reference = time_average(g, sxy, *window)       # strain ∝ time at a constant rate
     means, distances = [], []
     for rate in (1e-3, 1e-2, 1e-1):
-        state = _flow(relaxed, law, rate, strain=window, tolerance=1e-4,
+        state = flow(relaxed, law, rate, strain=window, tolerance=1e-4,
                       relax_first=False).states[0]
         means.append(float(state.stress[0, 1]))
         curve = np.interp(g, state.curve["strain"], state.curve["stress_xy"])
@@ -282,7 +278,7 @@ def test_herschel_bulkley_fit_recovers_known_parameters_from_noisy_data():
 def test_herschel_bulkley_fit_refuses_fewer_than_three_rates():
     with pytest.raises(InputError, match="at least 3 shear rates"):
         herschel_bulkley_fit([1e-3, 1e-2], [0.1, 0.2])
-    res = _flow(Scene(np.array([[1.0, 1.0, 1.0]]), 1.0, box=Box.periodic_cube(6.0)),
+    res = flow(Scene(np.array([[1.0, 1.0, 1.0]]), 1.0, box=Box.periodic_cube(6.0)),
                 "harmonic", [0.1, 0.2], strain=(0.1, 0.2), relax_first=False)
     assert res.flow["herschel_bulkley"] is None
     assert "needs at least 3 shear rates" in res.flow["note"]
