@@ -86,43 +86,52 @@ def first_step(v: np.ndarray, tolerance: float, span: float) -> float:
     return span if vmax <= 0.0 else min(span, tolerance / vmax)
 
 
-def heun_step(force_field, x: np.ndarray, ev, k1: np.ndarray, coeffs: Drag,
-              free: np.ndarray, h: float, flow=None):
-    """One Heun step of length ``h`` (τ) from ``x`` with velocities ``k1`` = v(x): returns
-    (x_new, err, stage evaluation), err the Heun − Euler local error (R0, module
-    docstring). The stage evaluation may raise ModelValidityError (the caller rejects)."""
-    ev2 = force_field.evaluate(x + h * k1)
-    k2 = velocities(ev2, coeffs, free, flow)
+def heun_step(evaluate, rate, x: np.ndarray, t: float, ev, k1: np.ndarray,
+              free: np.ndarray, h: float, coeffs: Drag):
+    """One Heun step of length ``h`` (τ) from ``x`` at time ``t`` with velocities ``k1`` =
+    v(x): returns (x_new, err), err the Heun − Euler local error (R0, module docstring).
+    ``evaluate(positions, time)`` and ``rate(ev, free)`` are the integrator's; the stage
+    evaluation may raise ModelValidityError (the caller rejects the step)."""
+    k2 = rate(evaluate(x + h * k1, t + h), free)
     err = 0.5 * h * float(np.max(np.linalg.norm(k2 - k1, axis=1), initial=0.0))
-    return x + 0.5 * h * (k1 + k2), err, ev2
+    return x + 0.5 * h * (k1 + k2), err
 
 
-#: the steps :func:`integrate_adaptive` takes, by the name ``integrate(scheme=...)`` uses
+#: the steps :func:`integrate_heun` takes, by the name ``integrate(scheme=...)`` uses
 SCHEMES = ("heun", "rosenbrock")
 
 
 def stepper(scheme: str):
     """The one-step function of ``scheme`` ("heun": :func:`heun_step`; "rosenbrock":
-    :func:`mwsim.dynamics.rosenbrock.ros2_stages`)."""
+    :func:`mwsim.dynamics.rosenbrock.ros2_step`)."""
     if scheme == "heun":
         return heun_step
     if scheme == "rosenbrock":
-        from mwsim.dynamics.rosenbrock import ros2_stages
-        return ros2_stages
+        from mwsim.dynamics.rosenbrock import ros2_step
+        return ros2_step
     raise InputError(f"dynamics: scheme = {scheme!r}: allowed are "
                      f"{', '.join(repr(s) for s in SCHEMES)}")
 
 
 def integrate_heun(force_field, x0: np.ndarray, coeffs: Drag, duration: float,
                    tolerance: float, *, release: np.ndarray | None = None, flow=None,
-                   on_step=None, scheme: str = "heun") -> tuple[np.ndarray, object, StepStats]:
+                   on_step=None, box_at=None, max_step: float | None = None,
+                   velocity=None, scheme: str = "heun") -> tuple[np.ndarray, object, StepStats]:
     """Integrate from positions ``x0`` (N, 3; R0) over [0, ``duration``] (τ).
 
     ``force_field``: the scene's :class:`mwsim.engine.forcefield.ForceField` (its warm
     starts carry from one evaluation to the next); ``release`` (N,) τ: bubble b moves from
     release[b] on (default 0: all free); ``on_step(step, t, ev)`` after each accepted step
-    with the evaluation at its end; ``scheme``: the step (:data:`SCHEMES`), both under the
-    same error control. Returns (final positions, final evaluation, stats).
+    with the evaluation at its end; ``box_at(t)``: the periodic box at time t (τ), for a
+    box that deforms in time (Lees-Edwards shear, docs/dynamics.md "Shear flow"): every
+    evaluation, Heun's k2 at t + h included, is made in the box of its own time
+    (:meth:`mwsim.engine.forcefield.ForceField.set_box`); ``max_step``: the longest step
+    (τ; None: no bound), for a box that must not deform by much within one step;
+    ``velocity(ev, free)`` → (N, 3): the velocities at an evaluation, in place of
+    :func:`mwsim.dynamics.motion.velocities` with ``coeffs`` and ``flow`` (the shear flow's
+    equations with the Lees-Edwards velocities of the images); ``scheme``: the step
+    (:data:`SCHEMES`), both under the same error control. Returns (final positions, final
+    evaluation, stats).
     """
     take_step = stepper(scheme)
     n = x0.shape[0]
@@ -133,23 +142,31 @@ def integrate_heun(force_field, x0: np.ndarray, coeffs: Drag, duration: float,
 
     def rate(ev, free):
         stats.evaluations += 1
+        if velocity is not None:
+            return velocity(ev, free)
         return velocities(ev, coeffs, free, flow)
 
-    ev = force_field.evaluate(x)
+    def evaluate(positions, time):
+        if box_at is not None:
+            force_field.set_box(box_at(time))
+        return force_field.evaluate(positions)
+
+    ev = evaluate(x, t)
     free = release <= t
     k1 = rate(ev, free)
     h = first_step(k1, tolerance, next_stop(t, duration, release))
     grow = True
     while t < duration:
         stop = next_stop(t, duration, release)
+        if max_step is not None:
+            h = min(h, max_step)
         planned = h                       # a step cut to land on ``stop`` is not a guide
         h = min(h, stop - t)
         if h < MIN_STEP_FRACTION * max(1.0, t):
             raise ConvergenceError(f"dynamics: the step fell to {h:.3g} τ at t = {t:.6g} τ "
                                    f"(tolerance {tolerance:g} R0)")
         try:
-            x_new, err, _ = take_step(force_field, x, ev, k1, coeffs, free, h, flow)
-            stats.evaluations += 1
+            x_new, err = take_step(evaluate, rate, x, t, ev, k1, free, h, coeffs)
         except ModelValidityError:
             stats.rejected_steps += 1
             h *= FAILED_STEP_FACTOR
@@ -160,14 +177,15 @@ def integrate_heun(force_field, x0: np.ndarray, coeffs: Drag, duration: float,
             h *= step_factor(err, tolerance)
             grow = False
             continue
+        t_new = stop if stop - (t + h) <= 1e-12 * max(1.0, stop) else t + h
         try:
-            ev_new = force_field.evaluate(x_new)
+            ev_new = evaluate(x_new, t_new)
         except ModelValidityError:
             stats.rejected_steps += 1
             h *= FAILED_STEP_FACTOR
             grow = False
             continue
-        t = stop if stop - (t + h) <= 1e-12 * max(1.0, stop) else t + h
+        t = t_new
         x, ev = x_new, ev_new
         free = release <= t
         k1 = rate(ev, free)

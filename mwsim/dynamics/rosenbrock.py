@@ -38,8 +38,7 @@ import math
 import numpy as np
 import scipy.sparse as sp
 
-from mwsim.dynamics.motion import (Drag, loaded_pairs, mobility_matrix, velocities,
-                                   wall_contact_counts)
+from mwsim.dynamics.motion import Drag, loaded_pairs, mobility_matrix, wall_contact_counts
 
 #: γ of ROS2: L-stable (R(∞) = 0)
 GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
@@ -205,22 +204,20 @@ def law_jacobian(ev, n: int):
     return coupled_jacobian(ev, n, ev.law.contact_coupling(ev)).tocsr()
 
 
-def ros2_stages(force_field, x: np.ndarray, ev, k1_explicit: np.ndarray, coeffs: Drag,
-                free: np.ndarray, h: float, flow=None):
-    """One ROS2 step of length ``h`` (τ) from positions ``x`` with evaluation ``ev``.
-
-    ``k1_explicit``: v(x), the velocities at ``x`` (R0/τ). Returns (x_new, err, ev2) with
-    the stage point's evaluation ev2 (its law may raise ModelValidityError: the caller
-    rejects the step) and err the local error estimate (R0, module docstring).
-    """
+def ros2_step(evaluate, rate, x: np.ndarray, t: float, ev, k1_explicit: np.ndarray,
+              free: np.ndarray, h: float, coeffs: Drag):
+    """One ROS2 step of length ``h`` (τ) from positions ``x`` at time ``t`` with evaluation
+    ``ev`` and velocities ``k1_explicit`` = v(x) (R0/τ): returns (x_new, err), err the
+    local error estimate (R0, module docstring). ``evaluate(positions, time)`` and
+    ``rate(ev, free)`` are the integrator's (mwsim.dynamics.integrator.integrate_heun);
+    the stage evaluation may raise ModelValidityError (the caller rejects the step)."""
     from mwsim.engine.newton import single_threaded_blas
 
     with single_threaded_blas():      # small dense solves: one BLAS thread (engine.newton)
         W = StageMatrix(ev, coeffs, free, GAMMA * h)
         k1 = W.solve(W.drag_times(k1_explicit))
-    ev2 = force_field.evaluate(x + h * k1)
-    v2 = velocities(ev2, coeffs, free, flow)
+    v2 = rate(evaluate(x + h * k1, t + h), free)
     with single_threaded_blas():
         k2 = W.solve(W.drag_times(v2 - 2.0 * k1))
     err = 0.5 * h * float(np.max(np.linalg.norm(k1 + k2, axis=1), initial=0.0))
-    return x + 1.5 * h * k1 + 0.5 * h * k2, err, ev2
+    return x + 1.5 * h * k1 + 0.5 * h * k2, err
