@@ -205,9 +205,18 @@ class ProtocolComparison:
     protocols: dict
     stiffness: dict
 
+    @property
+    def kind(self) -> str:
+        """The protocol kind ("compress", "shear", ...) of the reference's run."""
+        return self.protocols[self.reference].kind
+
     def rows(self) -> list[dict]:
-        """One row per gas fraction reached by the reference: φ, and per model Π (γ/R0),
-        z, z_nonrattler (None where that model stopped before), and ΔΠ = Π − Π_reference."""
+        """One row per state reached by the reference, matched across models by gas
+        fraction (by strain for the shear kind: :meth:`strain_rows`): φ, and per model
+        Π (γ/R0), z, z_nonrattler (None where that model stopped before), and
+        ΔΠ = Π − Π_reference."""
+        if self.kind == "shear":
+            return self.strain_rows()
         states = {m: {round(s.gas_fraction, 9): s for s in self.protocols[m].states}
                   for m in self.models}
         out = []
@@ -221,6 +230,52 @@ class ProtocolComparison:
                     "pressure_difference": s.pressure - s_ref.pressure}
             out.append(row)
         return out
+
+    def strain_rows(self) -> list[dict]:
+        """Shear kind: one row per strain γ of the reference's states (every model walks
+        the same strains from the same packing, so states match by γ): γ, φ, and per model
+        σ_xy, Π (γ/R0), z, z_nonrattler, ΔΠ and Δσ_xy = σ_xy − σ_xy,reference (None
+        where that model stopped before γ)."""
+        states = {m: {round(s.strain, 9): s for s in self.protocols[m].states}
+                  for m in self.models}
+        out = []
+        for s_ref in self.protocols[self.reference].states:
+            key = round(s_ref.strain, 9)
+            row = {"strain": s_ref.strain, "gas_fraction": s_ref.gas_fraction}
+            for m in self.models:
+                s = states[m].get(key)
+                row[m] = None if s is None else {
+                    "stress_xy": float(s.stress[0, 1]), "pressure": s.pressure, "z": s.z,
+                    "z_nonrattler": s.z_nonrattler,
+                    "pressure_difference": s.pressure - s_ref.pressure,
+                    "stress_difference": float(s.stress[0, 1] - s_ref.stress[0, 1])}
+            out.append(row)
+        return out
+
+    def shear_summaries(self) -> dict:
+        """Shear kind: model -> :func:`shear_comparison_summary` of its run."""
+        return {m: shear_comparison_summary(self.protocols[m]) for m in self.models}
+
+
+def shear_comparison_summary(protocol) -> dict:
+    """The side-by-side summary of one law's shear run (mwsim.protocols.shear, stresses
+    in γ/R0): ``yield_stress`` (mean σ_xy over strain 0.5–1, None where not reached),
+    ``peak_stress`` and ``peak_strain``, ``event_count`` (the plastic events: stress drops
+    above ``drop_tol``), ``swap_count`` (contact swaps summed over the events),
+    ``mean_stress_drop`` and ``largest_stress_drop`` over the events (None without one),
+    ``drop_tol``, and ``final_strain``, the last strain the law reached."""
+    summary = getattr(protocol, "shear", None) or {}
+    events = summary.get("events", [])
+    drops = [e["stress_drop"] for e in events]
+    return {"yield_stress": summary.get("yield_stress"),
+            "peak_stress": summary.get("peak_stress"),
+            "peak_strain": summary.get("peak_strain"),
+            "event_count": len(events),
+            "swap_count": int(sum(e["swaps"] for e in events)),
+            "mean_stress_drop": float(np.mean(drops)) if drops else None,
+            "largest_stress_drop": float(np.max(drops)) if drops else None,
+            "drop_tol": summary.get("drop_tol"),
+            "final_strain": None if protocol.last is None else protocol.last.strain}
 
 
 def pairwise_stiffness(law) -> str:
@@ -241,7 +296,9 @@ def pairwise_stiffness(law) -> str:
 
 def compare_protocol(scenario, models) -> ProtocolComparison:
     """Run the ``[protocol]`` of ``scenario`` under each of ``models`` (the first is the
-    reference), no trajectory written."""
+    reference), no trajectory written. Every model starts from the same packing: the
+    scenario's scene, built from its lattice or its seeded packing (no law enters the
+    build), so a shear run compares the laws' stress–strain curves of one packing."""
     from mwsim.models import canonical_model_name
     from mwsim.protocols.run import run_protocol
     from mwsim.scenes.scenario import build_scene, scenario_law
@@ -259,17 +316,24 @@ def compare_protocol(scenario, models) -> ProtocolComparison:
 
 def protocol_comparison_json(pc: ProtocolComparison) -> dict:
     """The ``mwsim compare --json`` object of a protocol scene: per model its protocol's
-    JSON (states, stopped), the stiffness sentences and the rows of :meth:`rows`."""
+    JSON (states, stopped), the stiffness sentences and the rows of :meth:`rows`; for
+    the shear kind also ``"shear"``, model -> :func:`shear_comparison_summary`."""
     from mwsim.protocols.run import protocol_json
 
-    return {"models": pc.models, "reference": pc.reference, "stiffness": pc.stiffness,
-            "protocols": {m: protocol_json(pc.protocols[m]) for m in pc.models},
-            "rows": pc.rows()}
+    out = {"models": pc.models, "reference": pc.reference, "stiffness": pc.stiffness,
+           "protocols": {m: protocol_json(pc.protocols[m]) for m in pc.models},
+           "rows": pc.rows()}
+    if pc.kind == "shear":
+        out["shear"] = pc.shear_summaries()
+    return out
 
 
 def protocol_comparison_table(pc: ProtocolComparison) -> str:
     """Π and z of each model per gas fraction, ΔΠ against the reference, where each
-    protocol stopped and the pairwise stiffness used, as text."""
+    protocol stopped and the pairwise stiffness used, as text (the shear kind:
+    :func:`shear_comparison_table`)."""
+    if pc.kind == "shear":
+        return shear_comparison_table(pc)
     ms = pc.models
     head = ["phi"] + [f"Pi[{m}]" for m in ms] + [f"z'[{m}]" for m in ms] + \
         [f"dPi[{m}]" for m in ms[1:]]
@@ -281,25 +345,75 @@ def protocol_comparison_table(pc: ProtocolComparison) -> str:
         cells += ["—" if row[m] is None else f"{row[m]['pressure_difference']:.3g}"
                   for m in ms[1:]]
         lines.append(cells)
-    widths = [max(len(r[k]) for r in lines) for k in range(len(head))]
-    text = ["  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in lines]
+    return "\n".join(_aligned(lines) + [""] + _stops_and_stiffness(pc))
+
+
+#: the most strain rows the shear table prints (every k-th state beyond; --json has all)
+SHEAR_TABLE_ROWS = 50
+
+
+def shear_comparison_table(pc: ProtocolComparison) -> str:
+    """σ_xy, Π and z' of each model per strain (at most SHEAR_TABLE_ROWS rows, evenly
+    spaced, the last state always), Δσ_xy against the reference, then each model's yield
+    stress, peak, events and swaps, where it stopped and the pairwise stiffness."""
+    ms = pc.models
+    rows = pc.rows()
+    every = max(1, -(-len(rows) // SHEAR_TABLE_ROWS))
+    shown = rows[::every] + ([rows[-1]] if rows and (len(rows) - 1) % every else [])
+    head = ["gamma"] + [f"sxy[{m}]" for m in ms] + [f"Pi[{m}]" for m in ms] + \
+        [f"z'[{m}]" for m in ms] + [f"dsxy[{m}]" for m in ms[1:]]
+    lines = [head]
+    for row in shown:
+        cells = [f"{row['strain']:.6g}"]
+        for q in ("stress_xy", "pressure", "z_nonrattler"):
+            cells += ["—" if row[m] is None else f"{row[m][q]:.6g}" for m in ms]
+        cells += ["—" if row[m] is None else f"{row[m]['stress_difference']:.3g}"
+                  for m in ms[1:]]
+        lines.append(cells)
+    text = _aligned(lines)
+    if every > 1:
+        text.append(f"(every {every}th of {len(rows)} strains; --json for all)")
     text.append("")
-    for m in ms:
-        text.append(f"{m}: {pc.protocols[m].stopped.message}")
-    for m in ms:
-        if pc.stiffness[m]:
-            text.append(f"stiffness: {pc.stiffness[m]}")
-    return "\n".join(text)
+    for m, s in pc.shear_summaries().items():
+        text.append(f"{m}: {_shear_summary_line(s)}")
+    return "\n".join(text + _stops_and_stiffness(pc))
+
+
+def _shear_summary_line(s: dict) -> str:
+    """One law's :func:`shear_comparison_summary` in words (stresses γ/R0)."""
+    def num(v):
+        return "n/a" if v is None else f"{v:.4g}"
+
+    return (f"yield stress {num(s['yield_stress'])} (mean σ_xy over strain 0.5–1), peak "
+            f"{num(s['peak_stress'])} at strain {num(s['peak_strain'])}, "
+            f"{s['event_count']} events (stress drops > {num(s['drop_tol'])}, mean "
+            f"{num(s['mean_stress_drop'])}, largest {num(s['largest_stress_drop'])}), "
+            f"{s['swap_count']} contact swaps in them")
+
+
+def _aligned(lines: list) -> list[str]:
+    """Rows of cells as right-aligned text columns."""
+    widths = [max(len(r[k]) for r in lines) for k in range(len(lines[0]))]
+    return ["  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in lines]
+
+
+def _stops_and_stiffness(pc: ProtocolComparison) -> list[str]:
+    """Where each model's protocol stopped, then the pairwise stiffness sentences."""
+    text = [f"{m}: {pc.protocols[m].stopped.message}" for m in pc.models]
+    text += [f"stiffness: {pc.stiffness[m]}" for m in pc.models if pc.stiffness[m]]
+    return text
 
 
 def protocol_comparison_figure(pc: ProtocolComparison, path: str) -> str:
     """Π(φ), z(φ) (without rattlers) and P(F/⟨F⟩) of the last state of every model, side
-    by side (PNG)."""
+    by side (PNG; the shear kind: :func:`shear_comparison_figure`)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    if pc.kind == "shear":
+        return shear_comparison_figure(pc, path)
     fig, (ax_p, ax_z, ax_f) = plt.subplots(1, 3, figsize=(12, 3.6))
     for m in pc.models:
         st = pc.protocols[m].states
@@ -317,6 +431,46 @@ def protocol_comparison_figure(pc: ProtocolComparison, path: str) -> str:
     ax_z.set(xlabel="φ", ylabel="z without rattlers", title="coordination")
     ax_f.set(xlabel="F/⟨F⟩", ylabel="P(F/⟨F⟩)", title="contact forces, last state")
     for ax in (ax_p, ax_z, ax_f):
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def shear_comparison_figure(pc: ProtocolComparison, path: str) -> str:
+    """σ_xy(γ) of every model with its plastic events marked and its yield stress drawn
+    over strain 0.5–1, Π(γ), and z'(γ) (without rattlers), side by side (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mwsim.protocols.shear import YIELD_WINDOW
+
+    fig, (ax_s, ax_p, ax_z) = plt.subplots(1, 3, figsize=(12, 3.6))
+    summaries = pc.shear_summaries()
+    for k, m in enumerate(pc.models):
+        colour = f"C{k}"
+        st = pc.protocols[m].states
+        gamma = [s.strain for s in st]
+        ax_s.plot(gamma, [s.stress[0, 1] for s in st], "-", lw=1, color=colour, label=m)
+        events = pc.protocols[m].shear["events"] if pc.protocols[m].shear else []
+        at = {round(s.strain, 9): s.stress[0, 1] for s in st}
+        ax_s.plot([e["strain"] for e in events],
+                  [at[round(e["strain"], 9)] for e in events], "v", ms=3, color=colour)
+        tau = summaries[m]["yield_stress"]
+        if tau is not None:
+            sign = 1.0 if gamma[-1] >= gamma[0] else -1.0
+            ax_s.plot([sign * YIELD_WINDOW[0], sign * YIELD_WINDOW[1]], [tau, tau], "--",
+                      lw=1, color=colour)
+        ax_p.plot(gamma, [s.pressure for s in st], "-", lw=1, color=colour, label=m)
+        ax_z.plot(gamma, [s.z_nonrattler for s in st], "-", lw=1, color=colour, label=m)
+    ax_s.set(xlabel="γ", ylabel="σ_xy (γ/R0)",
+             title="shear stress (▼ events, -- yield stress)")
+    ax_p.set(xlabel="γ", ylabel="Π (γ/R0)", title="pressure")
+    ax_z.set(xlabel="γ", ylabel="z without rattlers", title="coordination")
+    for ax in (ax_s, ax_p, ax_z):
         ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

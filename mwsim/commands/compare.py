@@ -13,7 +13,10 @@ def register(sub):
                                    "differences (forces, positions, axial lengths, pressure). "
                                    "A scene with a [protocol] runs the protocol under each "
                                    "model: Π(φ), z(φ) and P(f) side by side, the differences "
-                                   "per gas fraction and the pairwise stiffness used.")
+                                   "per gas fraction and the pairwise stiffness used; "
+                                   "a kind = 'shear' protocol gives σ_xy(γ) side by side, "
+                                   "matched by strain, with each model's yield stress, "
+                                   "peak, plastic events and contact swaps.")
     p.add_argument("file", help="scenario file (TOML)")
     p.add_argument("--models", default="morse-witten,two-body",
                    help="comma-separated models (default morse-witten,two-body)")
