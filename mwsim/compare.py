@@ -372,7 +372,7 @@ def shear_comparison_table(pc: ProtocolComparison) -> str:
         lines.append(cells)
     text = _aligned(lines)
     if every > 1:
-        text.append(f"(every {every}th of {len(rows)} strains; --json for all)")
+        text.append(f"(one row in {every} of {len(rows)} strains; --json has all)")
     text.append("")
     for m, s in pc.shear_summaries().items():
         text.append(f"{m}: {_shear_summary_line(s)}")

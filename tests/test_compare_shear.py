@@ -187,10 +187,17 @@ def test_summary_counts_events_and_swaps_of_the_run():
 
 
 def test_table_lists_each_laws_yield_peak_and_events(tmp_path, capsys):
+    from mwsim.compare import SHEAR_TABLE_ROWS
+
     path = tmp_path / "shear.toml"
-    path.write_text(fcc_shear((0.0, 0.05), 0.025))
+    path.write_text(fcc_shear((0.0, 0.06), 0.001))            # 61 states
     assert main(["compare", str(path), "--models", "morse-witten,harmonic"]) == 0
     text = capsys.readouterr().out
     assert "sxy[harmonic]" in text and "dsxy[harmonic]" in text
+    strains = [float(line.split()[0]) for line in text.splitlines()
+               if line.strip() and line.split()[0][0].isdigit()]
+    assert len(strains) <= SHEAR_TABLE_ROWS + 1
+    assert strains[0] == 0.0 and strains[1] == pytest.approx(0.002) and strains[-1] == 0.06
+    assert "(one row in 2 of 61 strains; --json has all)" in text
     assert "harmonic: yield stress n/a" in text and "0 events" in text
-    assert "reached the stop value strain 0.05" in text
+    assert "reached the stop value strain 0.06" in text
