@@ -11,11 +11,12 @@ References, each independent of the compared runs:
   the moduli of that state at the same ε (the same relaxed reference, so equal up to the
   solver tolerance).
 * fcc under harmonic and two-body: the whole curve is the lattice sum of the affinely
-  strained crystal, σ = −(1/2v) Σ_c F(ℓ_c)/ℓ_c r_c ⊗ r_c over the 12 neighbours r_c = F d_c
-  (mwsim.theory.lattices.pair_lattice_stress; every bubble a centre of inversion, so
-  the affine map is in equilibrium; up to γ = 0.1 no second neighbour comes within
-  σ = 2, the nearest stays beyond 2.5), with contacts opening on the way; at small
-  strain σ_xy/γ = C44 of the closed form fcc_pair_cubic (docs/moduli.md).
+  strained crystal, σ = −(1/2v) Σ_c F(ℓ_c)/ℓ_c r_c ⊗ r_c over the 12 neighbours
+  r_c = F d_c (mwsim.theory.lattices.pair_lattice_stress; every bubble a centre of
+  inversion, so the affine map is in equilibrium; up to γ = 0.1 no farther lattice
+  vector comes within σ = 2, the shortest stays at the cell edge a = 2.76), with
+  contacts opening on the way; at small strain σ_xy/γ = C44 of the closed form
+  fcc_pair_cubic (docs/moduli.md).
 * fcc under Morse-Witten: the 12-contact system of eq. interactionlaw solved at the
   strained contact directions and distances (mwsim.theory.lattices.mw_lattice_stress).
 """

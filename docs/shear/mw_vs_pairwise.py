@@ -14,7 +14,7 @@ ratio μ = yield stress / that Π (the laws give different Π at one φ, μ comp
 equal pressure), the swaps per event, the shear modulus G = C66 and the isotropic G of
 the unstrained state (mwsim.protocols.moduli.elastic_constants) and G/Π₀, and where the
 run stopped.
-Usage: python docs/shear/mw_vs_pairwise.py [N] [seed]  (default 256, seed 1).
+Usage: python docs/shear/mw_vs_pairwise.py [N] [seed]  (default 1000, seed 1).
 """
 
 import json
@@ -29,10 +29,10 @@ from mwsim.protocols.shear import YIELD_WINDOW
 from mwsim.scenes.schema import loads
 
 MODELS = ("morse-witten", "two-body", "harmonic")
-#: the gas fraction: Morse-Witten has no solution for this packing at φ = 0.80 straight
-#: from the soft-sphere start (a bubble's ∇²Φ_b loses definiteness), at 0.78 it has
-PHI = 0.78
-STEP = 0.005
+#: the gas fraction: straight from the soft-sphere start Morse-Witten has no solution at
+#: φ = 0.78 for N = 512 and 1000 (seed 1: one bubble's ∇²Φ_b is not definite), at 0.77 it has
+PHI = 0.77
+STEP = 0.01
 HERE = Path(__file__).parent
 
 
@@ -63,6 +63,8 @@ def start_moduli(state):
 def law_record(protocol, summary):
     """The JSON record of one law's run (module docstring)."""
     st = protocol.states
+    if not st:
+        return {"summary": summary, "stopped": protocol.stopped.to_dict()}
     gamma = np.array([s.strain for s in st])
     sxy = np.array([float(s.stress[0, 1]) for s in st])
     pressure = np.array([s.pressure for s in st])
@@ -81,7 +83,7 @@ def law_record(protocol, summary):
 
 
 def main(argv):
-    n = int(argv[0]) if argv else 256
+    n = int(argv[0]) if argv else 1000
     seed = int(argv[1]) if len(argv) > 1 else 1
     text = scenario_text(n, seed)
     pc = compare_protocol(loads(text, source="mw_vs_pairwise"), MODELS)
@@ -93,6 +95,9 @@ def main(argv):
     shear_comparison_figure(pc, str(HERE / "mw_vs_pairwise.png"))
     for m, r in out["laws"].items():
         s = r["summary"]
+        if "G" not in r:
+            print(f"{m}: {r['stopped']['message']}")
+            continue
         print(f"{m}: yield stress {s['yield_stress']}, μ {r['friction']}, peak "
               f"{s['peak_stress']} at {s['peak_strain']}, {s['event_count']} events, "
               f"{s['swap_count']} swaps, G {r['G']:.4g}; "
