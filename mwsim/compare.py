@@ -232,23 +232,28 @@ class ProtocolComparison:
         return out
 
     def strain_rows(self) -> list[dict]:
-        """Shear kind: one row per strain γ of the reference's states (every model walks
-        the same strains from the same packing, so states match by γ): γ, φ, and per model
-        σ_xy, Π (γ/R0), z, z_nonrattler, ΔΠ and Δσ_xy = σ_xy − σ_xy,reference (None
-        where that model stopped before γ)."""
+        """Shear kind: one row per strain γ reached by any model (every model walks the
+        same strains from the same packing, so states match by γ; a model that stopped
+        early leaves the rest to the others): γ, φ, and per model σ_xy, Π (γ/R0), z,
+        z_nonrattler, ΔΠ and Δσ_xy = σ_xy − σ_xy,reference (None where that model, or
+        for the differences the reference, stopped before γ)."""
         states = {m: {round(s.strain, 9): s for s in self.protocols[m].states}
                   for m in self.models}
+        longest = max(self.models, key=lambda m: len(self.protocols[m].states))
         out = []
-        for s_ref in self.protocols[self.reference].states:
-            key = round(s_ref.strain, 9)
-            row = {"strain": s_ref.strain, "gas_fraction": s_ref.gas_fraction}
+        for s_long in self.protocols[longest].states:
+            key = round(s_long.strain, 9)
+            s_ref = states[self.reference].get(key)
+            row = {"strain": s_long.strain, "gas_fraction": s_long.gas_fraction}
             for m in self.models:
                 s = states[m].get(key)
                 row[m] = None if s is None else {
                     "stress_xy": float(s.stress[0, 1]), "pressure": s.pressure, "z": s.z,
                     "z_nonrattler": s.z_nonrattler,
-                    "pressure_difference": s.pressure - s_ref.pressure,
-                    "stress_difference": float(s.stress[0, 1] - s_ref.stress[0, 1])}
+                    "pressure_difference": None if s_ref is None
+                    else s.pressure - s_ref.pressure,
+                    "stress_difference": None if s_ref is None
+                    else float(s.stress[0, 1] - s_ref.stress[0, 1])}
             out.append(row)
         return out
 
@@ -367,8 +372,8 @@ def shear_comparison_table(pc: ProtocolComparison) -> str:
         cells = [f"{row['strain']:.6g}"]
         for q in ("stress_xy", "pressure", "z_nonrattler"):
             cells += ["—" if row[m] is None else f"{row[m][q]:.6g}" for m in ms]
-        cells += ["—" if row[m] is None else f"{row[m]['stress_difference']:.3g}"
-                  for m in ms[1:]]
+        cells += ["—" if row[m] is None or row[m]["stress_difference"] is None
+                  else f"{row[m]['stress_difference']:.3g}" for m in ms[1:]]
         lines.append(cells)
     text = _aligned(lines)
     if every > 1:
@@ -407,13 +412,13 @@ def _stops_and_stiffness(pc: ProtocolComparison) -> list[str]:
 def protocol_comparison_figure(pc: ProtocolComparison, path: str) -> str:
     """Π(φ), z(φ) (without rattlers) and P(F/⟨F⟩) of the last state of every model, side
     by side (PNG; the shear kind: :func:`shear_comparison_figure`)."""
+    if pc.kind == "shear":
+        return shear_comparison_figure(pc, path)
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    if pc.kind == "shear":
-        return shear_comparison_figure(pc, path)
     fig, (ax_p, ax_z, ax_f) = plt.subplots(1, 3, figsize=(12, 3.6))
     for m in pc.models:
         st = pc.protocols[m].states

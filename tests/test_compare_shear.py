@@ -65,7 +65,7 @@ PAIR_LAWS = {"harmonic": (harmonic_force, harmonic_stiffness),
              "two-body": (two_body_pair_force, two_body_stiffness)}
 
 
-def fcc_shear(strain, step):
+def fcc_shear(strain, step, phi=PHI):
     return f"""
 [scene]
 kind = "periodic"
@@ -76,7 +76,7 @@ cells = [1, 1, 1]
 method = "lbfgs"
 [protocol]
 kind = "shear"
-gas_fraction = [{PHI}]
+gas_fraction = [{phi}]
 strain = [{strain[0]}, {strain[1]}]
 step = {step}
 """
@@ -154,6 +154,35 @@ def test_fcc_curves_are_the_strained_lattice(tmp_path, capsys):
     assert set(out) >= {"models", "reference", "stiffness", "protocols", "rows", "shear"}
     assert set(out["protocols"]["harmonic"]["shear"]) == {"yield_stress", "peak_stress",
                                                           "peak_strain", "events"}
+
+
+def test_a_law_that_stops_early_leaves_the_other_strains_to_the_rest(tmp_path, capsys):
+    """fcc at φ = 0.845, near Morse-Witten's turning point (φ_t = 0.849): the shear raises
+    the loads of some contacts until a bubble's ∇²Φ_b loses definiteness, and the
+    Morse-Witten run (the reference) ends with no_solution before γ = 0.2; the pairwise
+    laws go on to γ = 0.3, their rows still the strained lattice, the differences
+    against the reference None where it has no state."""
+    phi = 0.845
+    code, out = compare_json(tmp_path, capsys, fcc_shear((0.0, 0.3), 0.05, phi))
+    assert code == 0                                  # no_solution is a clean end
+    assert out["protocols"]["morse-witten"]["stopped"]["reason"] == "no_solution"
+    mw_last = out["shear"]["morse-witten"]["final_strain"]
+    assert mw_last < 0.2
+    assert [r["strain"] for r in out["rows"]] == pytest.approx(np.arange(7) * 0.05)
+    for row in out["rows"]:
+        F = lat.voigt_gradient(5, row["strain"])
+        for m in PAIR_LAWS:
+            ref = lat.pair_lattice_stress("fcc", phi, F, PAIR_LAWS[m][0])
+            assert row[m]["stress_xy"] == pytest.approx(ref[0, 1], abs=1e-6 * np.abs(ref).max())
+        if row["strain"] > mw_last + 1e-9:
+            assert row["morse-witten"] is None
+            assert row["harmonic"]["stress_difference"] is None
+        else:
+            ref = lat.mw_lattice_stress("fcc", phi, F)
+            assert row["morse-witten"]["stress_xy"] == pytest.approx(
+                ref[0, 1], abs=1e-6 * np.abs(ref).max())
+    for m in PAIR_LAWS:
+        assert out["shear"][m]["final_strain"] == pytest.approx(0.3)
 
 
 def test_disordered_initial_slope_is_each_laws_modulus(tmp_path):
