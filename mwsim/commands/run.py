@@ -40,14 +40,16 @@ def _error_json(message: str) -> dict:
 
 
 def interrupted_line(args, stop) -> str:
-    """The one line of a run stopped by Ctrl-C: how far it got, how to continue it."""
-    where = "before its first frame" if stop.step is None else f"at step {stop.step}"
+    """The one line of a run stopped by Ctrl-C: how far it got (the step of a relaxation
+    or a [dynamics] run, the state of a [protocol]), how to continue it."""
+    unit = getattr(stop, "unit", "step")
+    where = "before its first frame" if stop.step is None else f"at {unit} {stop.step}"
     if not stop.trajectory:
         return f"mwsim run: interrupted {where} (no trajectory written: nothing to resume)"
     again = ["mwsim", "run", args.file] + (["-o", args.output] if args.output else [])
-    if not getattr(stop, "resumable", True):       # a [dynamics] run
-        return (f"mwsim run: interrupted {where}; a [dynamics] run cannot be resumed: start "
-                f"again with {shlex.join(again + ['--force'])}")
+    if not getattr(stop, "resumable", True):       # a [protocol] kind = "moduli" run
+        return (f"mwsim run: interrupted {where}; a {getattr(stop, 'what', 'this')} run "
+                f"cannot be resumed: start again with {shlex.join(again + ['--force'])}")
     if not stop.frames:
         return (f"mwsim run: interrupted {where}; {stop.trajectory} holds no complete "
                 f"frame: start again with {shlex.join(again + ['--force'])}")

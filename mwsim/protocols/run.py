@@ -119,11 +119,12 @@ def _frame_scene(scene, frame):
 
 
 def _resumed(path, scenario, scene, law, options, lock, kind, moduli=False,
-             moduli_strain=None):
+             moduli_strain=None, strains=None):
     """(writer after the frames kept, ProtocolResult of their states, the next state
     index, the last scene, its warm start, the :class:`mwsim.protocols.targets.Resume`
-    of a "pressure" or "jamming" kind or None) of ``--resume`` (``moduli``: each state's
-    elastic constants measured again)."""
+    of a "pressure" or "jamming" kind, the :class:`mwsim.protocols.shear.ShearResume` of
+    a "shear" kind, or None) of ``--resume`` (``moduli``: each state's elastic constants
+    measured again; ``strains``: the shear kind's strain of each state index)."""
     from mwsim.io.h5md import read_frame, read_static, truncate_copy
 
     static = read_static(path)
@@ -135,7 +136,7 @@ def _resumed(path, scenario, scene, law, options, lock, kind, moduli=False,
     rows = _state_rows(path)
     keep = _frames_to_keep(path, static["frames"], kind, rows)
     out = ProtocolResult(kind, law.name)
-    at, previous, index, framed = scene, None, -1, {}
+    at, previous, index, framed, keys = scene, None, -1, {}, []
     for i in range(keep):
         frame = read_frame(path, i)
         at, previous = _frame_scene(scene, frame)
@@ -146,11 +147,34 @@ def _resumed(path, scenario, scene, law, options, lock, kind, moduli=False,
         out.states.append(state)
         index = int(frame.step)
         framed[index] = out.states[-1]
+        if strains is not None:
+            keys.append(_shear_frame_keys(path, i, frame, at, scene, strains))
+            state.strain = float(strains[index])
     writer = truncate_copy(path, keep, lock=lock)
     targeted = None
     if kind in ("pressure", "jamming"):
         targeted = _target_resume(framed, rows, index, at, previous)
+    elif kind == "shear":
+        from mwsim.protocols.shear import ShearResume
+        targeted = ShearResume(out.states, keys, at, previous)
     return writer, out, index + 1, at, previous, targeted
+
+
+def _shear_frame_keys(path, i, frame, at, scene, strains) -> set:
+    """The :func:`mwsim.protocols.shear.contact_keys` of shear frame ``i`` from its stored
+    contact table and box (those of the uninterrupted run, so that the plastic events
+    across the resume count the same swaps); InputError unless frame ``i`` holds state
+    ``i`` (a shear run resumes from one frame per state: its events compare consecutive
+    states)."""
+    from mwsim.protocols.shear import contact_keys
+
+    if int(frame.step) != i or i >= len(strains):
+        raise InputError(f"--resume: {path} frame {i} holds state {frame.step}: a "
+                         f"[protocol] kind = 'shear' run resumes only from one frame per "
+                         f"state ([output] every = 1), since its plastic events compare the "
+                         f"contacts of consecutive states; run it again with --force")
+    table = SimpleNamespace(**{k: frame.contacts[k] for k in ("a", "b", "shift", "force")})
+    return contact_keys(table, at.box, scene.box.edges, float(strains[i]))
 
 
 def _state_rows(path) -> dict:
@@ -224,9 +248,11 @@ def run_protocol(scenario, path, lock, *, every=None, resume=False, progress=Fal
     if resume and pr["kind"] == "moduli":
         raise InputError("--resume: a [protocol] kind = 'moduli' run is one state and starts "
                          "again: run it without --resume")
-    if resume and pr["kind"] == "shear":
-        raise InputError("--resume: a [protocol] kind = 'shear' run does not resume: run it "
-                         "without --resume")
+    if resume and pr["kind"] == "shear" and _state_every(scenario, every) != 1:
+        raise InputError("--resume: a [protocol] kind = 'shear' run resumes only with one "
+                         "frame per state ([output] every = 1, no --every), since its plastic "
+                         "events compare the contacts of consecutive states; run it again "
+                         "with --force")
     targets = (gas_fraction_steps(pr["kind"], pr["gas_fraction"], pr["step"])
                if not targeted else None)
     options = protocol_options(method=solver["method"], force_tol=solver["force_tol"],
@@ -238,7 +264,7 @@ def run_protocol(scenario, path, lock, *, every=None, resume=False, progress=Fal
     if resume:
         writer, result, first, start, previous, recorded = _resumed(
             path, scenario, scene, law, options, lock, pr["kind"], pr.get("moduli", False),
-            pr.get("moduli_strain"))
+            pr.get("moduli_strain"), _shear_strains(pr))
     elif path:
         from mwsim.runner import writer_walls
 
@@ -250,7 +276,7 @@ def run_protocol(scenario, path, lock, *, every=None, resume=False, progress=Fal
                                   histogram_edges=HISTOGRAM_EDGES)
     bar = Progress(progress, total=None if targeted else len(targets), unit="state",
                    leave=False)
-    count = [first]
+    count, framed = [first], [first - 1 if first > 0 else None]
 
     def observer(state):
         i = count[0]
@@ -258,11 +284,13 @@ def run_protocol(scenario, path, lock, *, every=None, resume=False, progress=Fal
             writer.append_state(i, state_row(state), state.force_histogram["counts"])
         if writer is not None and i % per_frame == 0:
             writer.append(_frame(i, state, law))
+            framed[0] = i
         where = (f"γ {state.strain:.4f}  σxy {state.stress[0, 1]:.4g}"
                  if state.strain is not None else f"φ {state.gas_fraction:.4f}")
         bar.update_to(i + 1, f"{where}  Π {state.pressure:.4g}")
         count[0] += 1
 
+    interrupted = False
     try:
         if targeted:
             result = _targeted(pr, scene, law, options, observer, recorded)
@@ -270,12 +298,31 @@ def run_protocol(scenario, path, lock, *, every=None, resume=False, progress=Fal
             walk(start, law, targets[first:], options, kind=pr["kind"], previous=previous,
                  observer=observer, result=result, stop=targets[-1],
                  moduli=pr.get("moduli", False), moduli_strain=pr.get("moduli_strain"))
+    except KeyboardInterrupt:
+        interrupted = True
     finally:
         bar.close()
         frames = writer.frames if writer is not None else 0
         if writer is not None:
             writer.close()
+    if interrupted:
+        raise _interrupted(pr["kind"], framed[0], frames if writer is not None else None,
+                           path) from None
     return protocol_outcome(scenario, scene, law, result, t0, path, frames, notes)
+
+
+def _interrupted(kind, state, frames, path):
+    """The RunInterrupted of a protocol stopped by Ctrl-C: the index of its last framed
+    state, the complete frames of ``path``; not resumable for the moduli kind (one
+    state)."""
+    from mwsim.runner import RunInterrupted
+
+    stop = RunInterrupted(state, frames, path)
+    stop.unit = "state"
+    if kind == "moduli":
+        stop.resumable = False
+        stop.what = "[protocol] kind = 'moduli'"
+    return stop
 
 
 def _moduli_protocol(pr, scene, law, options, observer) -> ProtocolResult:
@@ -307,14 +354,22 @@ def _moduli_protocol(pr, scene, law, options, observer) -> ProtocolResult:
     return out
 
 
-def _shear_protocol(pr, scene, law, options, observer) -> ProtocolResult:
+def _shear_strains(pr):
+    """The strain of each state of a "shear" [protocol] (None for the other kinds)."""
+    from mwsim.protocols.shear import strain_steps
+
+    return strain_steps(pr["strain"], pr["step"]) if pr["kind"] == "shear" else None
+
+
+def _shear_protocol(pr, scene, law, options, observer, resume=None) -> ProtocolResult:
     """The ShearResult of a "shear" [protocol] (mwsim.protocols.shear): the scene, built at
-    gas_fraction[0], sheared from strain[0] to strain[1] in steps of ``step``."""
-    from mwsim.protocols.shear import check_shear_scene, shear_walk, strain_steps
+    gas_fraction[0], sheared from strain[0] to strain[1] in steps of ``step``, going on
+    after the states of ``resume`` (a ShearResume) where given."""
+    from mwsim.protocols.shear import check_shear_scene, shear_walk
 
     check_shear_scene(scene)
-    targets = strain_steps(pr["strain"], pr["step"])
-    return shear_walk(scene, law, targets, options, observer=observer)
+    return shear_walk(scene, law, _shear_strains(pr), options, observer=observer,
+                      resume=resume)
 
 
 def _targeted(pr, scene, law, options, observer, resume=None):
@@ -324,7 +379,7 @@ def _targeted(pr, scene, law, options, observer, resume=None):
     from mwsim.protocols.targets import at_pressure, jamming
 
     if pr["kind"] == "shear":
-        return _shear_protocol(pr, scene, law, options, observer)
+        return _shear_protocol(pr, scene, law, options, observer, resume)
     if pr["kind"] == "moduli":
         return _moduli_protocol(pr, scene, law, options, observer)
     if pr["kind"] == "pressure":

@@ -102,15 +102,25 @@ def sheared(scene, previous, gamma: float):
     if previous is None:
         return out, None
     t = previous.contacts
-    n = len(t.a)
-    cs = remap_contacts(ContactSet(np.asarray(t.a, np.int64), np.asarray(t.b, np.int64),
-                                   np.asarray(t.wall, np.int64),
-                                   np.asarray(t.shift, np.int64).reshape(-1, 3),
-                                   np.asarray(t.normal, np.float64).reshape(-1, 3),
-                                   np.asarray(t.distance, np.float64), np.zeros(n)), M)
+    cs = remap_contacts(_contact_set(t), M)
     warm = SimpleNamespace(contacts=SimpleNamespace(a=t.a, b=t.b, wall=t.wall, shift=cs.shift,
                                                     force=t.force))
     return out, warm
+
+
+def _contact_set(t) -> ContactSet:
+    """The ContactSet of contact table ``t`` (a, b, wall, shift; normal and distance where
+    it has them, else zero: a warm start read from a trajectory frame carries none, and
+    the re-wrap of the shifts does not use them)."""
+    n = len(t.a)
+    normal = getattr(t, "normal", None)
+    distance = getattr(t, "distance", None)
+    return ContactSet(np.asarray(t.a, np.int64), np.asarray(t.b, np.int64),
+                      np.asarray(t.wall, np.int64), np.asarray(t.shift, np.int64).reshape(-1, 3),
+                      np.zeros((n, 3)) if normal is None else
+                      np.asarray(normal, np.float64).reshape(-1, 3),
+                      np.zeros(n) if distance is None else np.asarray(distance, np.float64),
+                      np.zeros(n))
 
 
 def reference_shifts(table, box, reference_edges, gamma: float) -> np.ndarray:
@@ -181,6 +191,20 @@ class ShearResult(ProtocolResult):
         return out
 
 
+@dataclass
+class ShearResume:
+    """Where a resumed shear walk goes on (``mwsim run --resume``, mwsim.protocols.run):
+    ``states`` the States reached before (``strain`` set, in order from the first),
+    ``keys`` their :func:`contact_keys`, ``scene`` the last one's packing (positions and
+    tilted box as its trajectory frame stores them) and ``previous`` its warm start (the
+    frame's contacts: a, b, wall, shift, force in γR0)."""
+
+    states: list
+    keys: list
+    scene: object
+    previous: object
+
+
 def _stopped(reason, phi, last, message, bubble=None, contacts=()) -> Stopped:
     """A Stopped at gas fraction ``phi`` (shear keeps it), ``last`` the last State."""
     return Stopped(reason, float(phi), bubble,
@@ -189,14 +213,21 @@ def _stopped(reason, phi, last, message, bubble=None, contacts=()) -> Stopped:
 
 
 def shear_walk(scene, law, targets, options, *, observer=None, previous=None,
-               drop_tol: float | None = None) -> ShearResult:
+               drop_tol: float | None = None, resume: ShearResume | None = None
+               ) -> ShearResult:
     """Relax ``scene`` sheared to each strain of ``targets`` in turn (module docstring; the
-    scene's own box is strain 0), warm-started from ``previous`` for the first one."""
+    scene's own box is strain 0), warm-started from ``previous`` for the first one.
+    ``resume``: the states already reached (the first ``len(resume.states)`` of
+    ``targets``); the walk goes on from the last of them and its summary covers all."""
     out = ShearResult("shear", law.name)
     reference_edges = np.array(scene.box.edges)
     current, gamma, keys = scene, 0.0, []
     phi = gas_fraction(scene)
-    for target in targets:
+    if resume is not None and resume.states:
+        out.states.extend(resume.states)
+        keys = list(resume.keys)
+        current, previous, gamma = resume.scene, resume.previous, float(out.last.strain)
+    for target in targets[len(out.states):]:
         trial, warm = sheared(current, previous, float(target) - gamma)
         try:
             res = relax_warm(trial, law, options, warm)
