@@ -44,13 +44,15 @@ MIN_STEP_FRACTION = 1e-14
 @dataclass
 class StepStats:
     """Counters of an integration: accepted ``steps``, ``rejected_steps`` (error too large
-    or no solution of the law), force ``evaluations``, the last step size ``h`` (τ) and
+    or no solution of the law), force ``evaluations``, the last step size ``h`` (τ),
+    ``next_h`` the step the controller takes next (τ; what a restart continues with) and
     ``history``, the residual max_b |F_b| (γR0) after each accepted step."""
 
     steps: int = 0
     rejected_steps: int = 0
     evaluations: int = 0
     h: float = 0.0
+    next_h: float = 0.0
     history: list = field(default_factory=list)
 
 
@@ -86,19 +88,23 @@ def first_step(v: np.ndarray, tolerance: float, span: float) -> float:
 
 def integrate_heun(force_field, x0: np.ndarray, coeffs: Drag, duration: float,
                    tolerance: float, *, release: np.ndarray | None = None, flow=None,
-                   on_step=None) -> tuple[np.ndarray, object, StepStats]:
-    """Integrate from positions ``x0`` (N, 3; R0) over [0, ``duration``] (τ).
+                   on_step=None, t0: float = 0.0, h0: float | None = None,
+                   stats: StepStats | None = None) -> tuple[np.ndarray, object, StepStats]:
+    """Integrate from positions ``x0`` (N, 3; R0) at time ``t0`` to ``duration`` (τ).
 
     ``force_field``: the scene's :class:`mwsim.engine.forcefield.ForceField` (its warm
     starts carry from one evaluation to the next); ``release`` (N,) τ: bubble b moves from
     release[b] on (default 0: all free); ``on_step(step, t, ev)`` after each accepted step
-    with the evaluation at its end. Returns (final positions, final evaluation, stats).
+    with the evaluation at its end (``stats`` then holds the step counts and ``next_h``).
+    A restart from the end of an accepted step: ``t0`` its time, ``h0`` the step the
+    controller proposed there (its ``next_h``; default: :func:`first_step`), ``stats`` the
+    counters reached, carried on. Returns (final positions, final evaluation, stats).
     """
     n = x0.shape[0]
     release = np.zeros(n) if release is None else np.asarray(release, np.float64)
-    stats = StepStats()
+    stats = StepStats() if stats is None else stats
     x = np.array(x0, dtype=np.float64)
-    t = 0.0
+    t = float(t0)
 
     def rate(ev, free):
         stats.evaluations += 1
@@ -107,7 +113,7 @@ def integrate_heun(force_field, x0: np.ndarray, coeffs: Drag, duration: float,
     ev = force_field.evaluate(x)
     free = release <= t
     k1 = rate(ev, free)
-    h = first_step(k1, tolerance, next_stop(t, duration, release))
+    h = first_step(k1, tolerance, next_stop(t, duration, release)) if h0 is None else float(h0)
     grow = True
     while t < duration:
         stop = next_stop(t, duration, release)
@@ -148,6 +154,7 @@ def integrate_heun(force_field, x0: np.ndarray, coeffs: Drag, duration: float,
         factor = step_factor(err, tolerance)
         proposed = h * (factor if grow else min(1.0, factor))
         h = max(planned, proposed) if h < planned else proposed
+        stats.next_h = h
         grow = True
         if on_step is not None:
             on_step(stats.steps, t, ev)

@@ -7,7 +7,16 @@ The trajectory gets a frame at the start, every ``[dynamics] every`` accepted st
 step count). ``--json`` reports the final state as a relaxation's (bubbles, residual,
 validity) plus ``"time"`` (τ), ``"steps"`` and ``"rejected_steps"``; ``"converged"`` is
 true when the run reached ``duration`` (``"residual"`` tells whether it is at rest).
-``--resume`` is refused: a dynamics run starts from its scene.
+
+``--resume`` continues from the last complete frame: its time, step count, positions,
+the integrator's next step and rejected-step count (``/restart`` ``dt`` and
+``rejected_steps``, kind "dynamics") and the force field's state before the frame's
+evaluation (:meth:`mwsim.engine.forcefield.ForceField.restore`: the warm start, margins
+and neighbour list), so that evaluating the frame again gives its forces bit for bit and
+the resumed run retraces the uninterrupted one, its frames continuing the time axis. The
+release times of held bubbles are those of the scenario (the same scene and
+``release_interval``). A file written by another scenario is refused; a file whose last
+frame is the first one starts again from the scene.
 """
 
 from __future__ import annotations
@@ -46,66 +55,140 @@ def _writer(path, scene, scenario, model, lock):
                              "time_unit_definition": TIME_UNIT_DEFINITION}, lock=lock)
 
 
+@dataclasses.dataclass
+class Restart:
+    """Where a resumed dynamics run goes on: the end of accepted step ``steps`` at
+    ``time`` (τ), ``positions`` (N, 3) R0, ``next_h`` the controller's next step (τ) and
+    ``rejected_steps`` so far (the force field already restored to that frame)."""
+
+    time: float
+    steps: int
+    positions: np.ndarray
+    next_h: float
+    rejected_steps: int
+
+
+def _resumed(path, scenario, force_field, lock):
+    """(writer after the frames kept, :class:`Restart` or None) of ``--resume``: the last
+    complete frame restores ``force_field``; a file holding only the first frame starts
+    again (None, the writer emptied)."""
+    from mwsim.engine.forcefield import ForceFieldState
+    from mwsim.io.h5md import RESTART_KINDS, read_frame, read_static, truncate_copy
+
+    static = read_static(path)
+    if static["scenario"].strip() != scenario.text.strip():
+        raise InputError(f"--resume: {path} was written by a different scenario; "
+                         f"run it with the scenario stored in the file")
+    if static["frames"] == 0:
+        raise InputError(f"--resume: {path} holds no complete frame to resume from")
+    frame = read_frame(path, static["frames"] - 1)
+    r = frame.restart
+    if frame.step == 0:
+        return truncate_copy(path, 0, lock=lock), None
+    saved = ForceFieldState.from_record(r)
+    if r.get("kind") != RESTART_KINDS["dynamics"] or saved is None:
+        raise InputError(f"--resume: the last frame of {path} holds no state of a [dynamics] "
+                         f"run to resume from; run it again with --force")
+    force_field.restore(saved)
+    start = Restart(float(frame.time), int(frame.step), np.array(frame.positions),
+                    float(r["dt"]), int(r["rejected_steps"] or 0))
+    return truncate_copy(path, static["frames"], lock=lock), start
+
+
+def _integrate(scene, force_field, dyn, on_step, stats, start=None):
+    """(final evaluation, wall s) of the scene integrated to ``duration``
+    (:func:`mwsim.dynamics.integrator.integrate_heun`, the scenario's drag and release
+    times) from the scene's positions, or from ``start`` (a Restart); ``stats`` (a
+    StepStats, the counters of ``start``) is filled as it goes."""
+    from mwsim.dynamics import Drag, release_times
+    from mwsim.dynamics.integrator import check_integration, integrate_heun
+
+    coeffs = Drag(dyn["drag"], dyn["pair_drag"], dyn["wall_drag"])
+    check_integration(dyn["duration"], dyn["tolerance"])
+    release = release_times(scene, dyn["release_interval"])
+    resumed = {} if start is None else {"t0": start.time, "h0": start.next_h}
+    x0 = scene.positions if start is None else start.positions
+    wall = time.perf_counter()
+    _, ev, _ = integrate_heun(force_field, x0, coeffs, float(dyn["duration"]),
+                              float(dyn["tolerance"]), release=release, on_step=on_step,
+                              stats=stats, **resumed)
+    return ev, time.perf_counter() - wall
+
+
+def _frame(step, t, ev, scene, force_field, stats):
+    """The trajectory frame of accepted step ``step`` at time ``t`` (τ): positions,
+    contacts, observables and the restart of :func:`_resumed` (``stats`` None: the first
+    frame, no restart state)."""
+    from mwsim.io.h5md import RESTART_KINDS
+    from mwsim.runner import _frame_from
+
+    frame = _frame_from(step, None, ev, ev.residual, scene, force_field)
+    if stats is not None:
+        frame.restart.update({"kind": RESTART_KINDS["dynamics"], "dt": float(stats.next_h),
+                              "rejected_steps": int(stats.rejected_steps)})
+    return dataclasses.replace(frame, time=float(t))
+
+
 def run_dynamics(scenario, scene, law, force_field, path, lock, *, every=None,
                  resume=False, progress=False, t0=None):
     """Integrate the scenario's scene in time and record it (module docstring); returns
     the :class:`mwsim.runner.RunOutcome` with ``dynamics`` = {"time", "steps",
     "rejected_steps"}."""
-    from mwsim.dynamics import integrate
+    from mwsim.dynamics import final_result
+    from mwsim.dynamics.integrator import StepStats
     from mwsim.io.h5md import TrajectoryWriteError
     from mwsim.progress import Progress
-    from mwsim.runner import RunInterrupted, RunOutcome, _frame_from
+    from mwsim.runner import RunInterrupted, RunOutcome
 
-    if resume:
-        raise InputError(f"{scenario.source}: --resume: a [dynamics] run cannot be resumed; "
-                         f"run it again (with --force)")
     t0 = time.perf_counter() if t0 is None else t0
     dyn = dynamics_settings(scenario)
     every = int(every or dyn["every"])
-    writer = _writer(path, scene, scenario, law.name, lock) if path else None
+    start = None
+    if resume:
+        writer, start = _resumed(path, scenario, force_field, lock)
+    else:
+        writer = _writer(path, scene, scenario, law.name, lock) if path else None
     notes = [lock.note] if lock is not None and lock.note else []
     bar = Progress(progress, unit="step", leave=False, mininterval=0.5, dynamic_ncols=True)
-    last = {"step": None}
+    last = {"step": None if start is None else start.steps}
+    stats = StepStats() if start is None else StepStats(steps=start.steps,
+                                                        rejected_steps=start.rejected_steps)
 
-    def write(step, t, ev):
+    def write(step, t, ev, counts=None):
         if writer is not None:
-            frame = _frame_from(step, None, ev, ev.residual, scene, force_field)
-            writer.append(dataclasses.replace(frame, time=float(t)))
+            writer.append(_frame(step, t, ev, scene, force_field, counts))
         last["step"] = int(step)
 
     def on_step(step, t, ev):
         bar.update_to(step, f"t = {t:.4g} / {dyn['duration']:.4g} τ")
         if step % every == 0 or t >= dyn["duration"]:
-            write(step, t, ev)
+            write(step, t, ev, stats)
 
     error, result, info, caught = None, None, None, []
     try:
-        if writer is not None:
+        if writer is not None and start is None:
             write(0, 0.0, force_field.evaluate(scene.positions))
         with warnings.catch_warnings(record=True) as wlist:
             warnings.simplefilter("always")
-            out = integrate(scene, law, drag=dyn["drag"], pair_drag=dyn["pair_drag"],
-                            wall_drag=dyn["wall_drag"], duration=dyn["duration"],
-                            tolerance=dyn["tolerance"], every=every,
-                            release_interval=dyn["release_interval"],
-                            force_field=force_field, on_step=on_step)
+            ev, wall = _integrate(scene, force_field, dyn, on_step, stats, start)
+            result = final_result(scene, law, ev, stats, float(dyn["duration"]), True, wall,
+                                  force_field)
         caught = [str(w.message) for w in wlist]
-        result = out.final
-        info = {"time": float(out.time), "steps": int(out.steps),
-                "rejected_steps": int(out.rejected_steps)}
+        info = {"time": float(dyn["duration"]), "steps": int(stats.steps),
+                "rejected_steps": int(stats.rejected_steps)}
     except (ModelValidityError, ContactGeometryError, ConvergenceError) as exc:
         error = f"{type(exc).__name__}: {exc}"
     except TrajectoryWriteError as exc:
-        raise TrajectoryWriteError(f"{exc}; run it again with --force once the disk has room",
-                                   exc.path, exc.frames, exc.unclosed, exc.reason) from None
+        hint = ("continue the run with --resume" if exc.frames
+                else "run it again with --force")
+        raise TrajectoryWriteError(f"{exc}; {hint} once the disk has room", exc.path,
+                                   exc.frames, exc.unclosed, exc.reason) from None
     except KeyboardInterrupt:
         bar.close()
         frames = writer.frames if writer is not None else None
         if writer is not None:
             writer.close()
-        stop = RunInterrupted(last["step"], frames, path)
-        stop.resumable = False
-        raise stop from None
+        raise RunInterrupted(last["step"], frames, path) from None
     finally:
         bar.close()
         frames = writer.frames if writer is not None else 0

@@ -37,8 +37,11 @@ Layout (H5MD 1.1 where it has a place for the data, documented extensions elsewh
       gap (M,)                 δ = d − R_a − R_b (wall: d − R_a), R0
     /walls                     (mwsim extension) name (W,), point (W,3), normal (W,3)
     /restart                   (mwsim extension) what an exact restart needs, per frame:
-      kind (T,)                0 FIRE, 1 L-BFGS, -1 none (the final frame)
-      velocities (T,N,3), dt (T,), alpha (T,), n_since_negative (T,), step (T,)   FIRE
+      kind (T,)                0 FIRE, 1 L-BFGS, 2 dynamics, -1 none (the final frame
+                               of a relaxation, the first of a [dynamics] run)
+      velocities (T,N,3), dt (T,), alpha (T,), n_since_negative (T,), step (T,)   FIRE;
+                               in a dynamics frame dt is the integrator's next step (τ)
+      rejected_steps (T,)      dynamics: the steps rejected up to the frame
       margin (T,)              contact-candidate margin after the frame's evaluation (R0)
       inner_tol (T,)           tolerance of the inner solve that gave the frame's forces
       ff_* (T,), nl_* (T,)     the force field's state before the frame's evaluation:
@@ -123,14 +126,16 @@ RESTART_SCALARS = {"dt": "f8", "alpha": "f8", "n_since_negative": "i8", "step": 
                    "lbfgs_best": "f8", "lbfgs_best_step": "i8", "lbfgs_low_energy": "f8",
                    "lbfgs_low_step": "i8", "lbfgs_cap_scale": "f8", "lbfgs_cap_until": "i8",
                    "lbfgs_resets": "i8", "lbfgs_recoveries": "i8", "lbfgs_evaluations": "i8",
-                   "lbfgs_precon_iterations": "i8"}
+                   "lbfgs_precon_iterations": "i8",
+                   # a [dynamics] frame (mwsim.dynamics.run): the rejected steps so far
+                   "rejected_steps": "i8"}
 #: restart arrays of varying length, one flat run per frame (lengths in restart/array_count)
 RESTART_ARRAYS = {"ff_keys": "i8", "ff_forces": "f8", "ff_gaps": "f8", "ff_source": "i8",
                   "ff_reach": "f8", "nl_origin": "f8", "lbfgs_s": "f4", "lbfgs_y": "f4",
                   "lbfgs_rho": "f8"}
-#: restart/kind: a FIRE state, an L-BFGS state, or none (the final frame: restart from an
-#: earlier one)
-RESTART_KINDS = {"fire": 0, "lbfgs": 1, "none": -1}
+#: restart/kind: a FIRE state, an L-BFGS state, the integrator's state of a [dynamics] run
+#: (time, next step, step counts), or none (the final frame: restart from an earlier one)
+RESTART_KINDS = {"fire": 0, "lbfgs": 1, "dynamics": 2, "none": -1}
 
 
 @dataclass
