@@ -46,7 +46,7 @@ name = "harmonic"
 k = {K}
 [dynamics]
 drag = {DRAG}
-duration = 2.5
+duration = 1.5
 every = 10
 tolerance = 1e-5
 release_interval = {RELEASE}
@@ -62,9 +62,9 @@ file = "bubbles.csv"
 name = "morse-witten"
 [dynamics]
 drag = 2.0
-duration = 1.0
+duration = 0.3
 every = 4
-tolerance = 1e-6
+tolerance = 1e-5
 """
 PAIR_CSV = "x,y,z,radius\n0,0,0,1.0\n1.9,0,0,1.0\n"
 

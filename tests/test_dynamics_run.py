@@ -85,23 +85,34 @@ def test_dynamics_without_duration_is_refused(tmp_path, capsys):
     assert "[dynamics] duration: is required" in json.loads(capsys.readouterr().out)["error"]
 
 
-def test_dynamics_run_cannot_be_resumed(tmp_path, capsys):
+def test_finished_dynamics_run_resumes_to_the_same_end(tmp_path, capsys):
+    """--resume of a run that reached ``duration``: its last frame is the end, nothing is
+    integrated again, and the report is the uninterrupted run's (the lone bubble at
+    z = v t, closed form)."""
     scenario = _write(tmp_path)
     traj = str(tmp_path / "rise.h5")
     assert main(["run", scenario, "--json", "--quiet", "-o", traj]) == 0
-    capsys.readouterr()
+    full = json.loads(capsys.readouterr().out)
     rc = main(["run", scenario, "--json", "--quiet", "-o", traj, "--resume"])
-    assert rc == 2
-    assert "cannot be resumed" in json.loads(capsys.readouterr().out)["error"]
+    assert rc == 0
+    again = json.loads(capsys.readouterr().out)
+    for key in ("time", "steps", "rejected_steps", "bubbles", "residual"):
+        assert again[key] == full[key]
+    v = 4.0 * math.pi / 3.0 * BOND / DRAG
+    assert again["bubbles"][0]["position"] == pytest.approx([0.0, 0.0, v * DURATION],
+                                                            abs=1e-12)
+    with h5py.File(traj, "r") as f:
+        t = f["particles/bubbles/position/time"][:]
+    assert t[-1] == pytest.approx(DURATION) and np.all(np.diff(t) > 0)
 
 
-def test_interrupted_dynamics_run_says_to_start_again():
+def test_interrupted_dynamics_run_says_to_resume():
     from argparse import Namespace
 
     from mwsim.commands.run import interrupted_line
     from mwsim.runner import RunInterrupted
 
     stop = RunInterrupted(12, 3, "rise.h5")
-    stop.resumable = False
     line = interrupted_line(Namespace(file="rise.toml", output=None), stop)
-    assert "cannot be resumed" in line and line.endswith("--force")
+    assert "at step 12 (3 complete frame(s) in rise.h5)" in line
+    assert line.endswith("mwsim run rise.toml --resume")
