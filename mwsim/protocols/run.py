@@ -22,10 +22,16 @@ true``), ``"stopped"``, for the jamming kind ``"jamming"`` and for the moduli ki
 ``"moduli"`` ({"G", "K", "C"} in γ/R0, docs/moduli.md: one state, relaxed at
 gas_fraction[0], then strained by ±ε along each Voigt strain); ``bubbles`` hold the last
 state. The "shear" kind (:mod:`mwsim.protocols.shear`) walks ``[protocol] strain`` at
-one gas fraction, each frame holding its state's tilted box, adds ``"shear"`` (yield
-stress, peak, events; docs/shear.md) and does not resume. The run is ``ok`` (exit 0) when it has states and ended at its stop value or where
-the law has no solution (the jamming kind: when it found φ_J; the moduli kind: when it
-measured them).
+one gas fraction, each frame holding its state's tilted box, and adds ``"shear"`` (yield
+stress, peak, events; docs/shear.md). It resumes from one frame per state (``every`` 1):
+the states of the frames are evaluated again at their strains, their contact keys taken
+from the frames' stored contact tables (so the events across the cut count the swaps
+the uninterrupted run counts), and the walk goes on from the last frame's positions,
+tilted box (re-wrapped as stored) and contact forces, exactly the uninterrupted run's
+next relaxation (:class:`mwsim.protocols.shear.ShearResume`). Ctrl-C raises
+:class:`mwsim.runner.RunInterrupted` with the last framed state. The run is ``ok``
+(exit 0) when it has states and ended at its stop value or where the law has no solution
+(the jamming kind: when it found φ_J; the moduli kind: when it measured them).
 """
 
 from __future__ import annotations
