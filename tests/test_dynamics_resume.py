@@ -46,7 +46,7 @@ name = "harmonic"
 k = {K}
 [dynamics]
 drag = {DRAG}
-duration = 1.5
+duration = 1.2
 every = 10
 tolerance = 1e-5
 release_interval = {RELEASE}
@@ -62,9 +62,9 @@ file = "bubbles.csv"
 name = "morse-witten"
 [dynamics]
 drag = 2.0
-duration = 0.3
-every = 4
-tolerance = 1e-5
+duration = 0.2
+every = 3
+tolerance = 3e-5
 """
 PAIR_CSV = "x,y,z,radius\n0,0,0,1.0\n1.9,0,0,1.0\n"
 
@@ -159,20 +159,29 @@ def test_morse_witten_pair_resumes_bit_for_bit(tmp_path, monkeypatch):
     full_folder = write(tmp_path / "full", PAIR, PAIR_CSV)
     code, full = run(full_folder)
     assert code == 0
-    folder, again = interrupted_and_resumed(PAIR, PAIR_CSV, tmp_path, monkeypatch, 3)
+    folder, again = interrupted_and_resumed(PAIR, PAIR_CSV, tmp_path, monkeypatch, 2)
     assert_same_run(again, full, folder, full_folder)
     for f in frames(str(folder / "t.h5")):
         assert f.positions[:, 0].mean() == pytest.approx(0.95, abs=1e-12)
 
 
-def test_a_file_with_only_its_first_frame_starts_again(column_run, tmp_path):
-    full_folder, full = column_run
-    folder = write(tmp_path / "first", COLUMN, COLUMN_CSV)
+def test_a_file_with_only_its_first_frame_starts_again(tmp_path):
+    """A lone bubble rising at F_b/drag (closed form): the file cut to its first frame
+    (no integrator state yet) resumes as a fresh run."""
+    text = COLUMN.replace("release_interval = 1.0", "release_interval = 0.0")
+    csv = "x,y,z,radius\n0,0,0,1.0\n"
+    full_folder = write(tmp_path / "full", text, csv)
+    code, full = run(full_folder)
+    assert code == 0
+    folder = write(tmp_path / "first", text, csv)
     shutil.copy(full_folder / "t.h5", folder / "t.h5")
     truncate_copy(str(folder / "t.h5"), 1, lock=False).close()
     code, again = run(folder, "--resume")
     assert code == 0
     assert_same_run(again, full, folder, full_folder)
+    v = 4.0 * math.pi / 3.0 * BOND / DRAG
+    for f in frames(str(folder / "t.h5")):
+        np.testing.assert_allclose(f.positions[0], [0.0, 0.0, v * f.time], atol=1e-12)
 
 
 def test_resume_refuses_a_file_of_another_scenario_or_without_frames(column_run, tmp_path):

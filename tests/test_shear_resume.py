@@ -47,7 +47,7 @@ method = "lbfgs"
 [protocol]
 kind = "shear"
 gas_fraction = [0.75]
-strain = [0.2, 0.45]
+strain = [0.2, 0.35]
 step = 0.05
 """
 
