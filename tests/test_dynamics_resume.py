@@ -153,13 +153,16 @@ def test_column_with_held_bubbles_resumes_bit_for_bit(column_run, tmp_path, monk
         assert ell == pytest.approx(ref, abs=1e-4)
 
 
-def test_morse_witten_pair_resumes_bit_for_bit(tmp_path, monkeypatch):
+@pytest.mark.parametrize("scheme", ["heun", "rosenbrock"])
+def test_morse_witten_pair_resumes_bit_for_bit(tmp_path, monkeypatch, scheme):
     """The MW inner solve's warm start and the neighbour list are restored from the
-    frame, so the resumed forces are the uninterrupted ones to the bit."""
-    full_folder = write(tmp_path / "full", PAIR, PAIR_CSV)
+    frame, so the resumed forces are the uninterrupted ones to the bit, under either time
+    step (the L-stable one builds its stage matrix from the restored evaluation)."""
+    text = PAIR + f'scheme = "{scheme}"\n'
+    full_folder = write(tmp_path / "full", text, PAIR_CSV)
     code, full = run(full_folder)
     assert code == 0
-    folder, again = interrupted_and_resumed(PAIR, PAIR_CSV, tmp_path, monkeypatch, 2)
+    folder, again = interrupted_and_resumed(text, PAIR_CSV, tmp_path, monkeypatch, 2)
     assert_same_run(again, full, folder, full_folder)
     for f in frames(str(folder / "t.h5")):
         assert f.positions[:, 0].mean() == pytest.approx(0.95, abs=1e-12)
