@@ -1,6 +1,6 @@
-"""Scenario text shared by the protocol tests: a one-cell fcc crystal (4 bubbles) under
-Morse-Witten, compressed by ``[protocol]``, and a small harmonic bidisperse packing
-(docs/compression.md)."""
+"""Scenario text shared by the protocol tests: a one-cell fcc crystal (4 bubbles)
+compressed or sheared by ``[protocol]``, and a small harmonic bidisperse packing
+(docs/compression.md, docs/shear.md)."""
 
 
 def fcc_compress(start: float, stop: float, step: float = 0.02) -> str:
@@ -38,5 +38,26 @@ method = "lbfgs"
 [protocol]
 kind = "{kind}"
 gas_fraction = [{start:.2f}, {stop:.2f}]
+step = {step}
+"""
+
+
+def fcc_shear(phi: str, strain, step, model: str | None = None) -> str:
+    """TOML of the AQS shear of a one-cell fcc crystal at gas fraction ``phi`` (written as
+    given, e.g. "0.80"), ``strain`` [start, stop] in steps of ``step``, under ``model``
+    (None: the scenario default, Morse-Witten)."""
+    law = "" if model is None else f'[model]\nname = "{model}"\n'
+    return f"""
+[scene]
+kind = "periodic"
+[lattice]
+type = "fcc"
+cells = [1, 1, 1]
+{law}[solver]
+method = "lbfgs"
+[protocol]
+kind = "shear"
+gas_fraction = [{phi}]
+strain = [{strain[0]}, {strain[1]}]
 step = {step}
 """

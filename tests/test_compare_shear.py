@@ -35,6 +35,7 @@ from mwsim.protocols.shear import shear
 from mwsim.scenes.builders import periodic_lattice, random_packing
 from mwsim.scenes.schema import load
 from mwsim.theory import lattices as lat
+import protocol_scenes
 
 PHI = 0.8
 MODELS = ("morse-witten", "two-body", "harmonic")
@@ -66,20 +67,7 @@ PAIR_LAWS = {"harmonic": (harmonic_force, harmonic_stiffness),
 
 
 def fcc_shear(strain, step, phi=PHI):
-    return f"""
-[scene]
-kind = "periodic"
-[lattice]
-type = "fcc"
-cells = [1, 1, 1]
-[solver]
-method = "lbfgs"
-[protocol]
-kind = "shear"
-gas_fraction = [{phi}]
-strain = [{strain[0]}, {strain[1]}]
-step = {step}
-"""
+    return protocol_scenes.fcc_shear(phi, strain, step)
 
 
 def disordered_shear(eps):

@@ -32,6 +32,7 @@ from mwsim.protocols.moduli import moduli
 from mwsim.protocols.shear import (YIELD_WINDOW, shear, shear_summary, strain_steps)
 from mwsim.scenes.builders import periodic_lattice, random_packing
 from mwsim.theory import lattices as lat
+from protocol_scenes import fcc_shear
 
 PHI = 0.8
 
@@ -193,22 +194,7 @@ def test_summary_definitions_on_a_given_curve():
 
 # -- the scenario form -----------------------------------------------------------------
 
-SCENARIO = """
-[scene]
-kind = "periodic"
-[lattice]
-type = "fcc"
-cells = [1, 1, 1]
-[model]
-name = "harmonic"
-[solver]
-method = "lbfgs"
-[protocol]
-kind = "shear"
-gas_fraction = [0.80]
-strain = [0.45, 0.55]
-step = 0.05
-"""
+SCENARIO = fcc_shear("0.80", (0.45, 0.55), 0.05, "harmonic")
 
 
 def run_json(tmp_path, capsys, text):

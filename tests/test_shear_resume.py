@@ -31,6 +31,7 @@ import mwsim.protocols.run as protocol_run
 from mwsim.cli import main
 from mwsim.io.h5md import frame_box, read_frame, read_observables, read_static
 from mwsim.theory import lattices as lat
+from protocol_scenes import fcc_shear
 
 PACKING = """
 [scene]
@@ -51,22 +52,7 @@ strain = [0.2, 0.35]
 step = 0.05
 """
 
-FCC_MW = """
-[scene]
-kind = "periodic"
-[lattice]
-type = "fcc"
-cells = [1, 1, 1]
-[model]
-name = "morse-witten"
-[solver]
-method = "lbfgs"
-[protocol]
-kind = "shear"
-gas_fraction = [0.76]
-strain = [0.45, 0.55]
-step = 0.05
-"""
+FCC_MW = fcc_shear("0.76", (0.45, 0.55), 0.05, "morse-witten")
 
 
 def run(folder, *extra, stop_after=None, monkeypatch=None):

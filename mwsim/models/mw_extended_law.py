@@ -307,28 +307,27 @@ class ExtendedProblem:
         block shifted by −shifts[b] on its diagonal."""
         import scipy.sparse as sp
 
-        vals = self.Hf.copy()
-        if shifts is not None and np.any(shifts > 0):
-            for q in np.flatnonzero(shifts > 0):
-                k = self.offsets[q + 1] - self.offsets[q]
-                start = self.boff[q]
-                vals[start + np.arange(k) * (k + 1)] -= shifts[q]
+        vals = self._shifted_blocks(shifts)
         keep = use[self._rows] & use[self._cols]
         H = sp.coo_matrix((vals[keep], (self._rows[keep], self._cols[keep])),
                           shape=(self.m, self.m)).tocsc()
         idx = np.flatnonzero(use)
         return H[idx][:, idx], idx
 
-    def dense_hessian(self, use, shifts=None) -> np.ndarray:
-        """H of :meth:`hessian` as a dense array over the contacts ``use`` (in index order),
-        assembled directly: for the small and medium systems of one packing this is far
-        cheaper than scipy's sparse constructors and factorisation."""
+    def _shifted_blocks(self, shifts) -> np.ndarray:
+        """The flat ∇²Φ_b blocks, each bubble's diagonal shifted by −shifts[b] (None: none)."""
         vals = self.Hf.copy()
         if shifts is not None and np.any(shifts > 0):
             for q in np.flatnonzero(shifts > 0):
                 k = self.offsets[q + 1] - self.offsets[q]
-                start = self.boff[q]
-                vals[start + np.arange(k) * (k + 1)] -= shifts[q]
+                vals[self.boff[q] + np.arange(k) * (k + 1)] -= shifts[q]
+        return vals
+
+    def dense_hessian(self, use, shifts=None) -> np.ndarray:
+        """H of :meth:`hessian` as a dense array over the contacts ``use`` (in index order),
+        assembled directly: for the small and medium systems of one packing this is far
+        cheaper than scipy's sparse constructors and factorisation."""
+        vals = self._shifted_blocks(shifts)
         where = np.full(self.m, -1, np.int64)
         idx = np.flatnonzero(use)
         where[idx] = np.arange(idx.size)
