@@ -12,6 +12,10 @@ split by responsibility:
   mw_target) and the timing helpers;
 * :mod:`mwsim.bench.compression`: the full MW compression against the two-body law
   (compression) and its targets;
+* :mod:`mwsim.bench.shear`: athermal quasi-static shear under MW against the harmonic law
+  (shear) and its target, with the section's text;
+* :mod:`mwsim.bench.dynamics`: bubble-steps per second of overdamped dynamics per law
+  against N (dynamics), with the section's text;
 * :mod:`mwsim.bench.accuracy`: the accuracy sections (model_error, evolver);
 * :mod:`mwsim.bench.markdown`: the report's text and tables;
 * :mod:`mwsim.bench.plots`: its figures;
@@ -52,7 +56,7 @@ from mwsim.bench.measure import (  # noqa: F401  (re-exported)
     MW_TARGET_RATIO,
     MW_TILE_BASE,
     PERIOD,
-    SECTIONS,
+    SECTIONS as MEASURE_SECTIONS,
     SPEED_METHODS,
     _check_tols,
     _mw_start,
@@ -69,12 +73,23 @@ from mwsim.bench.measure import (  # noqa: F401  (re-exported)
     timed_repeats,
     yardstick,
 )
+from mwsim.bench import dynamics as _dynamics
+from mwsim.bench import shear as _shear
 from mwsim.bench.compression import compression
 from mwsim.bench.lammps import lammps_available  # noqa: F401  (re-exported)
 from mwsim.bench.peers import peers_section
 from mwsim.bench.plots import FIGURES, plot_figures
 from mwsim.errors import InputError, MwsimError
 from mwsim.progress import Progress
+
+#: the sections that carry their own text (title, markdown of the section's dict): the
+#: report places them after those of mwsim.bench.markdown, before its notes
+OWN_TEXT = {"shear": ("Athermal quasi-static shear under Morse-Witten (target)",
+                      _shear.markdown),
+            "dynamics": ("Overdamped dynamics: bubble-steps per second per law",
+                         _dynamics.markdown)}
+#: every section, in the order of the report
+SECTIONS = MEASURE_SECTIONS + tuple(OWN_TEXT)
 
 #: Scaling sizes and the other sizes of the quick and the full report. The full report
 #: relaxes MW fully up to the yardstick's largest size (16 384) and leaves 10 000 out of
@@ -85,13 +100,25 @@ from mwsim.progress import Progress
 #: ``compression_sizes``, ``compression_step``, ``compression_threads``: the sizes, the
 #: gas-fraction step and the numba threads of the compression section
 #: (mwsim.bench.compression, over the seeds of ``starts``; its targets are set at
-#: N = 4096, step 0.0025, 2 threads, ≥ 4 starts).
+#: N = 4096, step 0.0025, 2 threads, ≥ 4 starts); ``shear_sizes``, ``shear_strain``,
+#: ``shear_starts``, ``shear_threads``: the sizes, the final strain (steps of 1e-3), the
+#: starts (seeds 0 … S − 1) and the numba threads of the shear section
+#: (mwsim.bench.shear; its target is set at N = 1000 to strain 1; the full report runs 3
+#: starts, each a shear of tens of minutes on a 2-core machine, so that the section's
+#: median has a spread without taking most of the report's hours); ``dynamics_sizes``,
+#: ``dynamics_starts``, ``dynamics_duration`` (τ), ``dynamics_threads``: those of the
+#: dynamics section (mwsim.bench.dynamics). Both default to one thread: on a machine
+#: shared with other processes a second numba thread waits for a descheduled one in every
+#: parallel region (docs/performance.md).
 QUICK = dict(pair_sizes=(128, 512, 1024, 4096), mw_sizes=(64, 128, 512, 1024, 4096),
              pair_full_max=4096, mw_full_max=128, pair_steps=200, mw_steps=10,
              yardstick_sizes=(1000,), yardstick_threads=(1,), evolver_level=2,
              evolver_lengths=(1.9, 1.85, 1.8), packing_count=32, train_count=4,
              starts=2, peer_sizes=(1024,), peer_threads=(1,), mw_target_sizes=(1000,),
-             compression_sizes=(64,), compression_step=0.01, compression_threads=2)
+             compression_sizes=(64,), compression_step=0.01, compression_threads=2,
+             shear_sizes=(64,), shear_strain=0.01, shear_starts=2, shear_threads=1,
+             dynamics_sizes=(64, 256), dynamics_starts=2, dynamics_duration=0.5,
+             dynamics_threads=1)
 FULL = dict(pair_sizes=(100, 316, 1000, 3162, 10_000, 31_623, 100_000),
             mw_sizes=(100, 316, 1000, 3162, 16_384, 131_072),
             pair_full_max=16_384, mw_full_max=16_384, pair_steps=100, mw_steps=10,
@@ -99,12 +126,15 @@ FULL = dict(pair_sizes=(100, 316, 1000, 3162, 10_000, 31_623, 100_000),
             evolver_lengths=(1.9, 1.85, 1.8, 1.75), packing_count=64, train_count=8,
             starts=8, peer_sizes=(16_384,), peer_threads=(1, 2),
             mw_target_sizes=(1000, 4096), compression_sizes=(4096,),
-            compression_step=0.0025, compression_threads=2)
+            compression_step=0.0025, compression_threads=2,
+            shear_sizes=(1000,), shear_strain=1.0, shear_starts=3, shear_threads=1,
+            dynamics_sizes=(64, 256, 1000), dynamics_starts=3, dynamics_duration=2.0,
+            dynamics_threads=1)
 #: the order the sections run in: the peers section first (subprocesses only, on a machine
 #: no other section has warmed); the yardstick's one-thread relaxations are kept
 #: (mwsim.bench.yardstick.relaxed_yardstick) and are the MW scaling rows' starts
 RUN_ORDER = ("peers", "speed_error", "yardstick", "scaling", "mw_target", "compression",
-             "model_error", "evolver")
+             "shear", "dynamics", "model_error", "evolver")
 
 
 def bench_config(quick: bool = True, **overrides) -> dict:
@@ -124,6 +154,9 @@ def bench_config(quick: bool = True, **overrides) -> dict:
         raise InputError(f"repeats must be ≥ 1, got {cfg['repeats']}")
     if not (isinstance(cfg["starts"], (int, np.integer)) and cfg["starts"] >= 1):
         raise InputError(f"starts must be an integer ≥ 1, got {cfg['starts']!r}")
+    for key in ("shear_starts", "shear_threads", "dynamics_starts", "dynamics_threads"):
+        if not (isinstance(cfg[key], (int, np.integer)) and cfg[key] >= 1):
+            raise InputError(f"{key} must be an integer ≥ 1, got {cfg[key]!r}")
     if not cfg["peer_threads"] or min(cfg["peer_threads"]) < 1:
         raise InputError(f"peer_threads must be integers ≥ 1, got {cfg['peer_threads']!r}")
     _check_tols(cfg["tols"])
@@ -146,7 +179,10 @@ def run_bench(quick: bool = True, progress: bool = True, **overrides) -> dict:
                   if "peers" in secs else 0)
                + (len(cfg["evolver_lengths"]) if "evolver" in secs else 0)
                + (len(cfg["compression_sizes"]) * cfg["starts"]
-                  if "compression" in secs else 0))
+                  if "compression" in secs else 0)
+               + (len(cfg["shear_sizes"]) * cfg["shear_starts"] if "shear" in secs else 0)
+               + (sum(len(_dynamics.laws_at(n)) for n in cfg["dynamics_sizes"])
+                  * cfg["dynamics_starts"] if "dynamics" in secs else 0))
     bar = Progress(progress, n_tasks, unit="task", leave=True)
     rep = int(cfg["repeats"])
     t_start = time.perf_counter()
@@ -170,6 +206,15 @@ def run_bench(quick: bool = True, progress: bool = True, **overrides) -> dict:
                                            tuple(range(cfg["starts"])),
                                            cfg["compression_threads"],
                                            cfg["compression_step"], progress=bar.step),
+        "shear": lambda: _shear.shear_section(cfg["shear_sizes"],
+                                              tuple(range(cfg["shear_starts"])),
+                                              cfg["shear_strain"], cfg["shear_threads"],
+                                              progress=bar.step),
+        "dynamics": lambda: _dynamics.dynamics_section(cfg["dynamics_sizes"],
+                                                       tuple(range(cfg["dynamics_starts"])),
+                                                       cfg["dynamics_duration"],
+                                                       cfg["dynamics_threads"],
+                                                       progress=bar.step),
         "model_error": lambda: model_error(train_count=cfg["train_count"],
                                            packing_count=cfg["packing_count"],
                                            progress=bar.step),
@@ -225,6 +270,31 @@ def _finite_json(obj):
     return obj
 
 
+def _own_section(name: str, sec: dict) -> str:
+    """The markdown of an OWN_TEXT section: its title, its text (or why it was not
+    measured) and its time and load."""
+    title, fn = OWN_TEXT[name]
+    if "error" in sec:
+        return f"## {title}\n\nNot measured: {sec['error']}\n"
+    text = f"## {title}\n\n{fn(sec)}\n"
+    la = sec.get("load_average")
+    if la:
+        text += (f"\n_Section took {sec['section_seconds']:.1f} s; load average at its end "
+                 f"{la[0]:.2f}._\n")
+    return text
+
+
+def render_report(data: dict, figures: dict) -> str:
+    """The report text: :func:`mwsim.bench.markdown.render_markdown` with the OWN_TEXT
+    sections of ``data`` placed before its notes."""
+    base = render_markdown(data, figures)
+    own = "\n".join(_own_section(n, data[n]) for n in OWN_TEXT if n in data)
+    if not own:
+        return base
+    head = base[:-len(NOTES)] if base.endswith(NOTES) else base
+    return head + own + "\n" + (NOTES if base.endswith(NOTES) else "")
+
+
 #: file stems of the two reports: a quick report never replaces the full one
 FULL_STEM = "benchmarks"
 QUICK_STEM = "benchmarks-quick"
@@ -248,7 +318,7 @@ def write_report(data: dict, out_dir="docs") -> dict:
     figures = {name: f"{stem}/{fname}"
                for name, fname in plot_figures(data, fig_dir).items()}
     md = out / f"{stem}.md"
-    md.write_text(render_markdown(data, figures))
+    md.write_text(render_report(data, figures))
     js = out / f"{stem}.json"
     js.write_text(json.dumps(data, indent=1, allow_nan=False))
     return {"markdown": str(md), "json": str(js),

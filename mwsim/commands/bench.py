@@ -2,8 +2,8 @@
 
 The sizes, thread counts and number of starts of every section are flags (``--starts``,
 ``--peer-sizes``, ``--peer-threads``, ``--mw-target-sizes``, ``--yardstick-sizes``,
-``--pair-sizes``, ``--mw-sizes``), so that the full protocol can be validated on small N
-first.
+``--pair-sizes``, ``--mw-sizes``, ``--compression-*``, ``--shear-*``, ``--dynamics-*``),
+so that the full protocol can be validated on small N first.
 
 Writes ``benchmarks.md``, ``benchmarks.json`` and ``benchmarks/*.png`` into the output folder;
 with ``--quick`` ``benchmarks-quick.md``, ``benchmarks-quick.json`` and
@@ -78,6 +78,27 @@ def register(sub):
                         "0.0025 full)")
     p.add_argument("--compression-threads", type=int, default=None,
                    help="numba threads of the compression section (default 2)")
+    p.add_argument("--shear-sizes", default=None,
+                   help="comma-separated N of the shear section (default 64 quick, 1000 full)")
+    p.add_argument("--shear-strain", type=float, default=None,
+                   help="final strain of the shear section, in steps of 1e-3 (default 0.01 "
+                        "quick, 1.0 full; the target is judged only on a measured shear to "
+                        "strain 1)")
+    p.add_argument("--shear-starts", type=int, default=None,
+                   help="starts (seeds 0 … S−1) of the shear section (default 2 quick, 3 full)")
+    p.add_argument("--shear-threads", type=int, default=None,
+                   help="numba threads of the shear section (default 1)")
+    p.add_argument("--dynamics-sizes", default=None,
+                   help="comma-separated N of the dynamics section (default 64,256 quick, "
+                        "64,256,1000 full)")
+    p.add_argument("--dynamics-starts", type=int, default=None,
+                   help="starts (seeds 0 … S−1) of the dynamics section (default 2 quick, 3 "
+                        "full)")
+    p.add_argument("--dynamics-duration", type=float, default=None,
+                   help="time integrated per run of the dynamics section, τ (default 0.5 "
+                        "quick, 2 full)")
+    p.add_argument("--dynamics-threads", type=int, default=None,
+                   help="numba threads of the dynamics section (default 1)")
     p.add_argument("--quiet", "--no-progress", dest="no_progress", action="store_true",
                    help="no progress bar on stderr")
     p.set_defaults(func=main)
@@ -85,6 +106,7 @@ def register(sub):
 
 def main(args) -> int:
     """Run the benchmark and write the report; 1 when a section failed, else 0."""
+    import math
     import os
 
     from mwsim.bench.report import SECTIONS, run_bench, write_report
@@ -112,7 +134,7 @@ def main(args) -> int:
     if args.mw_sizes is not None:
         over["mw_sizes"] = _ints(args.mw_sizes, "--mw-sizes")
     for flag in ("yardstick_sizes", "peer_sizes", "peer_threads", "mw_target_sizes",
-                 "compression_sizes"):
+                 "compression_sizes", "shear_sizes", "dynamics_sizes"):
         text = getattr(args, flag)
         if text is not None:
             values = _ints(text, "--" + flag.replace("_", "-"))
@@ -128,6 +150,22 @@ def main(args) -> int:
         if args.compression_threads < 1:
             raise InputError(f"--compression-threads must be ≥ 1, got {args.compression_threads}")
         over["compression_threads"] = args.compression_threads
+    if args.shear_strain is not None:
+        if not (math.isfinite(args.shear_strain) and args.shear_strain >= 0.002):
+            raise InputError(f"--shear-strain must be a number ≥ 0.002 (two steps of 1e-3), "
+                             f"got {args.shear_strain}")
+        over["shear_strain"] = args.shear_strain
+    if args.dynamics_duration is not None:
+        if not (math.isfinite(args.dynamics_duration) and args.dynamics_duration > 0):
+            raise InputError(f"--dynamics-duration must be a number > 0 (τ), got "
+                             f"{args.dynamics_duration}")
+        over["dynamics_duration"] = args.dynamics_duration
+    for flag in ("shear_starts", "shear_threads", "dynamics_starts", "dynamics_threads"):
+        value = getattr(args, flag)
+        if value is not None:
+            if value < 1:
+                raise InputError(f"--{flag.replace('_', '-')} must be ≥ 1, got {value}")
+            over[flag] = value
     if args.starts is not None:
         if args.starts < 1:
             raise InputError(f"--starts must be ≥ 1, got {args.starts}")
