@@ -142,6 +142,26 @@ def test_dynamics_rates_follow_their_definitions(tiny):
             np.median([r["bubble_steps_per_second"] for r in runs]))
 
 
+def test_a_failed_integration_is_a_row_and_the_other_laws_still_run(monkeypatch):
+    from mwsim.errors import ModelValidityError
+
+    real = dy.timed_integration
+
+    def failing(scene, model, duration):
+        if model == "mw-extended":
+            raise ModelValidityError("no solution here")
+        return real(scene, model, duration)
+
+    monkeypatch.setattr(dy, "timed_integration", failing)
+    sec = dy.dynamics_section((16,), (0,), 0.02, 1)
+    failed = [r for r in sec["rows"] if "error" in r]
+    assert [r["model"] for r in failed] == ["mw-extended"]
+    assert "no solution here" in failed[0]["error"]
+    assert [s["model"] for s in sec["summary"]] == [m for m in dy.LAWS if m != "mw-extended"]
+    assert "| mw-extended | 16 | 0 | failed: ModelValidityError: no solution here" in \
+        dy.markdown(sec)
+
+
 def test_dearer_laws_run_at_small_sizes_only():
     assert dy.laws_at(dy.SMALL_ONLY_MAX_N) == dy.LAWS
     assert dy.laws_at(1000) == tuple(m for m in dy.LAWS if m not in dy.LAWS_SMALL_ONLY)

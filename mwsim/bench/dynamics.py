@@ -26,7 +26,7 @@ import time
 import numpy as np
 
 from mwsim.bench.compression import stats
-from mwsim.errors import InputError
+from mwsim.errors import InputError, MwsimError
 
 #: the packing: gas fraction of the harmonic quench, polydispersity, and the gas fraction
 #: it is compressed to before the run
@@ -93,6 +93,15 @@ def _check(sizes, seeds, duration, threads):
     return sizes, tuple(int(s) for s in seeds), duration
 
 
+def _one_run(scene, model: str, duration: float) -> dict:
+    """:func:`timed_integration`, or {"model", "error"} where the integration fails (the
+    other laws and starts still run)."""
+    try:
+        return timed_integration(scene, model, duration)
+    except MwsimError as exc:
+        return {"model": model, "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}"}
+
+
 def _summary(N, model, runs) -> dict:
     """The median ± se of one law's runs at one size."""
     return {"N": N, "model": model, "starts": len(runs),
@@ -108,7 +117,8 @@ def dynamics_section(sizes=(64, 256, 1000), seeds=(0, 1, 2), duration: float = D
     integration over ``duration`` τ on ``threads`` numba threads (at most numba's
     configured count), the laws taking turns on each start. Returns {"rows", "summary",
     "threads", "laws", "duration", "drag", "tolerance", "gas_fraction", "compressed",
-    "polydispersity", "load_average"}; each row {"N", "seed", **timed_integration}."""
+    "polydispersity", "load_average"}; each row {"N", "seed", **timed_integration} (or
+    {"N", "seed", "model", "error"}: a failed run, left out of the summary)."""
     import numba
 
     from mwsim.bench.measure import load_average
@@ -120,19 +130,20 @@ def dynamics_section(sizes=(64, 256, 1000), seeds=(0, 1, 2), duration: float = D
     try:
         warm = dynamics_start(min(WARM_UP_N, max(sizes)), 0)
         for model in laws_at(warm.n_bubbles):
-            timed_integration(warm, model, duration / 20)
+            _one_run(warm, model, duration / 20)
         rows, summary = [], []
         for N in sizes:
             for seed in seeds:
                 scene = dynamics_start(N, seed)
                 for model in laws_at(N):
-                    rows.append({"N": N, "seed": seed,
-                                 **timed_integration(scene, model, duration)})
+                    rows.append({"N": N, "seed": seed, **_one_run(scene, model, duration)})
                     if progress:
                         progress(f"dynamics N={N} seed={seed} {model}")
             for model in laws_at(N):
-                summary.append(_summary(N, model, [r for r in rows if r["N"] == N
-                                                   and r["model"] == model]))
+                runs = [r for r in rows if r["N"] == N and r["model"] == model
+                        and "error" not in r]
+                if runs:
+                    summary.append(_summary(N, model, runs))
     finally:
         numba.set_num_threads(before)
     return {"rows": rows, "summary": summary, "threads": T, "laws": list(LAWS),
@@ -175,6 +186,10 @@ def markdown(sec: dict) -> str:
     lines += ["\nEvery run:\n", "| law | N | seed | wall s | steps | rejected | evaluations "
               "| bubble-steps / s | residual at the end (γR0) |", "|" + "---|" * 9]
     for r in sec["rows"]:
+        if "error" in r:
+            lines.append(f"| {r['model']} | {r['N']} | {r['seed']} | failed: {r['error']} "
+                         f"| | | | | |")
+            continue
         lines.append(f"| {r['model']} | {r['N']} | {r['seed']} | {r['seconds']:.3g} | "
                      f"{r['steps']} | {r['rejected_steps']} | {r['evaluations']} | "
                      f"{r['bubble_steps_per_second']:.3g} | {r['residual']:.2e} |")

@@ -276,19 +276,22 @@ def markdown(sec: dict) -> str:
         f"strain {t['strain']:g}, ≤ {t['threads']} threads, the median MW shear within "
         f"{t['seconds']:g} s, judged only from a measured run."
         + (" Not measured: " + "; ".join(why) + "." if why else ""))
-    lines += ["\nEvery run:\n", "| N | seed | MW s | MW first state s | MW states | MW "
-              "iterations | stopped | harmonic s | harmonic iterations | MW / harmonic |",
+    lines += ["\nEvery run (iterations: those of the states after the first):\n",
+              "| N | seed | MW s | MW first state s | MW states | MW iterations | stopped | "
+              "harmonic s | harmonic iterations | MW / harmonic |",
               "|" + "---|" * 10]
     for r in sec["rows"]:
-        mw, harm = r["mw"], r["harmonic"] or {}
-        ratio = "—" if r["ratio"] is None else f"{r['ratio']:.2f}"
+        mw, harm = r["mw"], r["harmonic"]
+        reached = "—" if mw["strain_reached"] is None else f"{mw['strain_reached']:g}"
         first = "—" if mw["first_state_seconds"] is None else f"{mw['first_state_seconds']:.3g}"
+        ratio = "—" if r["ratio"] is None else f"{r['ratio']:.2f}"
+        harmonic = (f"{harm['seconds']:.3g} | {harm['iterations']}" if harm else "— | —")
         lines.append(f"| {r['N']} | {r['seed']} | {mw['seconds']:.3g} | {first} | "
                      f"{mw['states']} | {mw['iterations']} | {mw['stopped']['reason']} "
-                     f"(strain {mw['strain_reached'] if mw['strain_reached'] is not None else '—'}) | "
-                     f"{harm['seconds']:.3g} | {harm['iterations']} | {ratio} |"
-                     if harm else
-                     f"| {r['N']} | {r['seed']} | {mw['seconds']:.3g} | {first} | "
-                     f"{mw['states']} | {mw['iterations']} | {mw['stopped']['reason']} | — "
-                     f"| — | — |")
+                     f"(strain {reached}) | {harmonic} | {ratio} |")
+    early = [f"N = {r['N']}, seed {r['seed']}: {r['mw']['stopped']['message']}"
+             for r in sec["rows"] if r["mw"]["stopped"]["reason"] != "end"]
+    if early:
+        lines.append("\nMW runs that ended before their stop strain: " + "; ".join(early)
+                     + ".")
     return "\n".join(lines)
