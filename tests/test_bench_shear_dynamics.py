@@ -73,6 +73,7 @@ def test_shear_walks_the_protocols_strains_under_both_laws(tiny):
             assert run["shear_seconds"] == pytest.approx(
                 sum(s["seconds"] for s in run["per_state"]))
             assert run["iterations"] == sum(s["iterations"] for s in run["per_state"])
+            assert 0 < run["cpu_seconds"]
         assert r["ratio"] == pytest.approx(mw["shear_seconds"] / harm["shear_seconds"])
     (s,) = sec["summary"]
     pooled = [p["seconds"] for r in sec["rows"] for p in r["mw"]["per_state"]]
@@ -130,7 +131,7 @@ def test_dynamics_rates_follow_their_definitions(tiny):
     assert [(r["N"], r["seed"], r["model"]) for r in sec["rows"]] == [
         (16, seed, m) for seed in (0, 1) for m in dy.LAWS]
     for r in sec["rows"]:
-        assert r["steps"] >= 1 and r["seconds"] > 0
+        assert r["steps"] >= 1 and r["seconds"] > 0 and r["cpu_seconds"] > 0
         assert r["bubble_steps_per_second"] == pytest.approx(16 * r["steps"] / r["seconds"])
         assert r["evaluations_per_second"] == pytest.approx(r["evaluations"] / r["seconds"])
         assert r["evaluations"] >= 2 * r["steps"]       # Heun–Euler: two per accepted step

@@ -57,17 +57,18 @@ def dynamics_start(N: int, seed: int):
 
 def timed_integration(scene, model: str, duration: float) -> dict:
     """``mwsim.dynamics.integrate(scene, model, drag=DRAG, duration=duration,
-    tolerance=TOLERANCE)`` timed: {"model", "seconds", "steps", "rejected_steps",
+    tolerance=TOLERANCE)`` timed: {"model", "seconds", "cpu_seconds" (process CPU time,
+    every thread), "steps", "rejected_steps",
     "evaluations", "bubble_steps_per_second", "evaluations_per_second", "residual" (γR0,
     at the end)}."""
     from mwsim.dynamics import integrate
 
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     res = integrate(scene, model, drag=DRAG, duration=float(duration), tolerance=TOLERANCE,
                     every=2 ** 62, warn=False)
-    seconds = time.perf_counter() - t0
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - cpu0
     n = scene.n_bubbles
-    return {"model": res.final.model, "seconds": seconds, "steps": int(res.steps),
+    return {"model": res.final.model, "seconds": seconds, "cpu_seconds": cpu, "steps": int(res.steps),
             "rejected_steps": int(res.rejected_steps), "evaluations": int(res.evaluations),
             "bubble_steps_per_second": res.steps * n / seconds,
             "evaluations_per_second": res.evaluations / seconds,
@@ -183,14 +184,15 @@ def markdown(sec: dict) -> str:
         f"more per rejected one) / wall seconds; medians over the starts ± 1.2533 s/√n. "
         f"No target."
         + (f" {', '.join(small)}: up to N = {SMALL_ONLY_MAX_N} only." if small else ""))
-    lines += ["\nEvery run:\n", "| law | N | seed | wall s | steps | rejected | evaluations "
-              "| bubble-steps / s | residual at the end (γR0) |", "|" + "---|" * 9]
+    lines += ["\nEvery run (CPU s: the process CPU time, below the wall time where the run "
+              "waited for a core):\n", "| law | N | seed | wall s | CPU s | steps | rejected | "
+              "evaluations | bubble-steps / s | residual at the end (γR0) |", "|" + "---|" * 10]
     for r in sec["rows"]:
         if "error" in r:
             lines.append(f"| {r['model']} | {r['N']} | {r['seed']} | failed: {r['error']} "
-                         f"| | | | | |")
+                         f"| | | | | | |")
             continue
         lines.append(f"| {r['model']} | {r['N']} | {r['seed']} | {r['seconds']:.3g} | "
-                     f"{r['steps']} | {r['rejected_steps']} | {r['evaluations']} | "
+                     f"{r['cpu_seconds']:.3g} | {r['steps']} | {r['rejected_steps']} | {r['evaluations']} | "
                      f"{r['bubble_steps_per_second']:.3g} | {r['residual']:.2e} |")
     return "\n".join(lines)

@@ -64,7 +64,8 @@ def shear_start(N: int, seed: int):
 
 def timed_shear(scene, model: str, strain: float, step: float) -> dict:
     """``mwsim.protocols.shear.shear(scene, model, (0, strain), step)`` timed: {"model",
-    "seconds" (the whole protocol), "first_state_seconds", "first_state_iterations",
+    "seconds" (the whole protocol), "cpu_seconds" (its process CPU time, every thread:
+    on a shared machine the part of the wall time the run had a core), "first_state_seconds", "first_state_iterations",
     "shear_seconds" (the states after the first), "states", "strain_reached",
     "iterations" (after the first state), "per_state" [{"strain", "seconds",
     "iterations"}] (after the first state), "stopped" {"reason", "message"}}."""
@@ -79,13 +80,13 @@ def timed_shear(scene, model: str, strain: float, step: float) -> dict:
                           "iterations": int(state.iterations)})
         clock[0] = now
 
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     clock[0] = t0
     result = shear(scene, model, strain=(0.0, float(strain)), step=float(step),
                    observer=observer)
-    seconds = time.perf_counter() - t0
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - cpu0
     first, rest = (per_state[:1], per_state[1:])
-    return {"model": result.model, "seconds": seconds,
+    return {"model": result.model, "seconds": seconds, "cpu_seconds": cpu,
             "first_state_seconds": first[0]["seconds"] if first else None,
             "first_state_iterations": first[0]["iterations"] if first else None,
             "shear_seconds": float(sum(s["seconds"] for s in rest)),
@@ -277,18 +278,21 @@ def markdown(sec: dict) -> str:
         f"{t['seconds']:g} s, judged only from a measured run."
         + (" Not measured: " + "; ".join(why) + "." if why else ""))
     lines += ["\nEvery run (iterations: those of the states after the first):\n",
-              "| N | seed | MW s | MW first state s | MW states | MW iterations | stopped | "
-              "harmonic s | harmonic iterations | MW / harmonic |",
-              "|" + "---|" * 10]
+              "| N | seed | MW s | MW CPU s | MW first state s | MW states | MW iterations | "
+              "stopped | harmonic s | harmonic iterations | MW / harmonic |",
+              "|" + "---|" * 11]
     for r in sec["rows"]:
         mw, harm = r["mw"], r["harmonic"]
         reached = "—" if mw["strain_reached"] is None else f"{mw['strain_reached']:g}"
         first = "—" if mw["first_state_seconds"] is None else f"{mw['first_state_seconds']:.3g}"
         ratio = "—" if r["ratio"] is None else f"{r['ratio']:.2f}"
         harmonic = (f"{harm['seconds']:.3g} | {harm['iterations']}" if harm else "— | —")
-        lines.append(f"| {r['N']} | {r['seed']} | {mw['seconds']:.3g} | {first} | "
+        lines.append(f"| {r['N']} | {r['seed']} | {mw['seconds']:.3g} | "
+                     f"{mw['cpu_seconds']:.3g} | {first} | "
                      f"{mw['states']} | {mw['iterations']} | {mw['stopped']['reason']} "
                      f"(strain {reached}) | {harmonic} | {ratio} |")
+    lines.append("\nMW CPU s: the process CPU time of the MW run; below its wall time "
+                 "where the run waited for a core.")
     early = [f"N = {r['N']}, seed {r['seed']}: {r['mw']['stopped']['message']}"
              for r in sec["rows"] if r["mw"]["stopped"]["reason"] != "end"]
     if early:
