@@ -93,6 +93,7 @@ def test_shortened_shear_is_not_measured_and_its_total_is_extrapolated(tiny):
     assert tt["seconds"]["median"] == pytest.approx(np.median(est))
     assert s["target"]["judged"] is False and s["target"]["met"] is None
     assert "extrapolated" in s["target"]["why"] and "N = 24" in s["target"]["why"]
+    assert "2 start(s)" in s["target"]["why"]
 
 
 def _row(strain_reached, reason, seconds=100.0):
@@ -102,7 +103,7 @@ def _row(strain_reached, reason, seconds=100.0):
 
 
 def _summary(rows, strain=1.0, N=1000, threads=2, step=1e-3):
-    out = {"N": N, "step": step, "strain": strain, "threads": threads,
+    out = {"N": N, "step": step, "strain": strain, "threads": threads, "starts": len(rows),
            "mw_to_target": sh.to_target(rows, strain, step)}
     return out, sh.judge(out)
 
@@ -112,8 +113,13 @@ def test_target_is_judged_only_on_a_measured_shear_to_strain_one():
                        _row(1.0, "end", 550.0)])
     assert out["mw_to_target"]["measured"] and j["judged"] and j["why"] == ""
     assert j["met"] is True                                    # median 550 s ≤ 600 s
-    out, j = _summary([_row(1.0, "end", 650.0)])
-    assert j["judged"] and j["met"] is False
+    out, j = _summary([_row(1.0, "end", 650.0), _row(1.0, "end", 500.0),
+                       _row(1.0, "end", 700.0)])
+    assert j["judged"] and j["met"] is False                   # median 650 s > 600 s
+    # one measured shear is one sample: not judged
+    out, j = _summary([_row(1.0, "end", 500.0)])
+    assert out["mw_to_target"]["measured"] and not j["judged"] and j["met"] is None
+    assert "1 start(s)" in j["why"]
     # a start that lost its MW solution before strain 1: not measured, extrapolated
     out, j = _summary([_row(1.0, "end"), _row(0.9, "no_solution")])
     assert not out["mw_to_target"]["measured"] and j["met"] is None
@@ -121,7 +127,7 @@ def test_target_is_judged_only_on_a_measured_shear_to_strain_one():
     assert out["mw_to_target"]["seconds"]["median"] == pytest.approx(10.0 + 100.0)
     for kw, word in ((dict(strain=0.1), "extrapolated"), (dict(N=512), "N = 512"),
                      (dict(threads=4), "4 threads"), (dict(step=2e-3), "step 0.002")):
-        out, j = _summary([_row(1.0, "end")], **kw)
+        out, j = _summary([_row(1.0, "end")] * 3, **kw)
         assert not j["judged"] and j["met"] is None and word in j["why"]
 
 

@@ -23,8 +23,8 @@ given apart, since it is a relaxation from far away, not a strain step):
   states excluded), median ± se.
 
 The target: at N = TARGET_N, steps of TARGET_STEP to strain TARGET_STRAIN on at most
-TARGET_THREADS numba threads (a 2-core machine), the median MW shear (whole protocol)
-within TARGET_SECONDS. :func:`judge` says whether a size's summary meets it, and never
+TARGET_THREADS numba threads (a 2-core machine), over at least MIN_STARTS starts, the
+median MW shear (whole protocol) within TARGET_SECONDS. :func:`judge` says whether a size's summary meets it, and never
 judges an extrapolation. Units: seconds of wall clock, strains dimensionless.
 """
 
@@ -51,6 +51,8 @@ TARGET_STEP = 1e-3
 TARGET_STRAIN = 1.0
 TARGET_THREADS = 2
 TARGET_SECONDS = 600.0
+#: the starts a judgement needs (one shear is one sample of a chaotic path)
+MIN_STARTS = 3
 #: the size of the warm-up shear (where the cell-list kernels compile too)
 WARM_UP_N = 256
 
@@ -123,7 +125,8 @@ def to_target(mw_rows, strain: float, step: float) -> dict:
 def judge(summary: dict) -> dict:
     """The target of one size's ``summary`` (keys N, step, strain, threads, starts,
     mw_to_target): {"judged", "why", "met"}; ``met`` None where it cannot be judged
-    (another N, step or thread count, or a time that is extrapolated, not measured)."""
+    (another N, step or thread count, fewer than MIN_STARTS starts, or a time that is
+    extrapolated, not measured)."""
     why = []
     if summary["N"] != TARGET_N:
         why.append(f"N = {summary['N']}, the target is set at N = {TARGET_N}")
@@ -131,6 +134,8 @@ def judge(summary: dict) -> dict:
         why.append(f"step {summary['step']:g}, the target is set at {TARGET_STEP:g}")
     if summary["threads"] > TARGET_THREADS:
         why.append(f"{summary['threads']} threads, the target allows {TARGET_THREADS}")
+    if summary["starts"] < MIN_STARTS:
+        why.append(f"{summary['starts']} start(s), the target needs ≥ {MIN_STARTS}")
     tt = summary["mw_to_target"]
     if not tt["measured"]:
         why.append(f"the time to strain {TARGET_STRAIN:g} is extrapolated (runs to strain "
@@ -224,7 +229,8 @@ def shear_section(sizes=(TARGET_N,), seeds=(0,), strain: float = TARGET_STRAIN,
     return {"rows": rows, "summary": summary, "threads": T, "step": STEP, "strain": strain,
             "gas_fraction": GAS_FRACTION, "polydispersity": POLYDISPERSITY,
             "target": {"N": TARGET_N, "step": TARGET_STEP, "strain": TARGET_STRAIN,
-                       "threads": TARGET_THREADS, "seconds": TARGET_SECONDS},
+                       "threads": TARGET_THREADS, "min_starts": MIN_STARTS,
+                       "seconds": TARGET_SECONDS},
             "load_average": load_average()}
 
 
@@ -274,8 +280,8 @@ def markdown(sec: dict) -> str:
         f"only where every start ran the whole shear to strain {t['strain']:g}; otherwise "
         f"it is first state + {int(round(t['strain'] / t['step']))} × the mean seconds per "
         f"state, an extrapolation. The target: at N = {t['N']}, steps of {t['step']:g} to "
-        f"strain {t['strain']:g}, ≤ {t['threads']} threads, the median MW shear within "
-        f"{t['seconds']:g} s, judged only from a measured run."
+        f"strain {t['strain']:g}, ≤ {t['threads']} threads, over ≥ {t['min_starts']} starts, "
+        f"the median MW shear within {t['seconds']:g} s, judged only from measured runs."
         + (" Not measured: " + "; ".join(why) + "." if why else ""))
     lines += ["\nEvery run (iterations: those of the states after the first):\n",
               "| N | seed | MW s | MW CPU s | MW first state s | MW states | MW iterations | "
