@@ -181,7 +181,7 @@ def test_markdown_renders_both_sections_before_the_notes(tiny):
     assert md.index(shear_title) < md.index(dyn_title) < notes
     shear_part = md[md.index(shear_title):md.index(dyn_title)]
     assert "| 24 | 2 | 1 | 0.003 " in shear_part and "| extrapolated | not measured |" in \
-        shear_part and "Not measured: N = 24" in shear_part
+        shear_part and "Not judged: N = 24" in shear_part
     dyn_part = md[md.index(dyn_title):notes]
     for m in dy.LAWS:
         assert f"| {m} | 16 | 2 | " in dyn_part

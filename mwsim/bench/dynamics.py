@@ -192,7 +192,8 @@ def markdown(sec: dict) -> str:
             lines.append(f"| {r['model']} | {r['N']} | {r['seed']} | failed: {r['error']} "
                          f"| | | | | | |")
             continue
+        cpu = "—" if r.get("cpu_seconds") is None else f"{r['cpu_seconds']:.3g}"
         lines.append(f"| {r['model']} | {r['N']} | {r['seed']} | {r['seconds']:.3g} | "
-                     f"{r['cpu_seconds']:.3g} | {r['steps']} | {r['rejected_steps']} | {r['evaluations']} | "
+                     f"{cpu} | {r['steps']} | {r['rejected_steps']} | {r['evaluations']} | "
                      f"{r['bubble_steps_per_second']:.3g} | {r['residual']:.2e} |")
     return "\n".join(lines)

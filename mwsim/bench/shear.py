@@ -253,7 +253,8 @@ def markdown(sec: dict) -> str:
              f"≤ {t['seconds']:g} s |", "|" + "---|" * 12]
     for s in sec["summary"]:
         j, tt = s["target"], s["mw_to_target"]
-        verdict = {True: "yes", False: "no"}[j["met"]] if j["judged"] else "not measured"
+        verdict = ({True: "yes", False: "no"}[j["met"]] if j["judged"]
+                   else "not judged" if tt["measured"] else "not measured")
         lines.append(
             f"| {s['N']} | {s['starts']} | {s['threads']} | {s['strain']:g} "
             f"({s['mw_strain_reached']['min']:g}–{s['mw_strain_reached']['max']:g}) | "
@@ -282,7 +283,7 @@ def markdown(sec: dict) -> str:
         f"state, an extrapolation. The target: at N = {t['N']}, steps of {t['step']:g} to "
         f"strain {t['strain']:g}, ≤ {t['threads']} threads, over ≥ {t['min_starts']} starts, "
         f"the median MW shear within {t['seconds']:g} s, judged only from measured runs."
-        + (" Not measured: " + "; ".join(why) + "." if why else ""))
+        + (" Not judged: " + "; ".join(why) + "." if why else ""))
     lines += ["\nEvery run (iterations: those of the states after the first):\n",
               "| N | seed | MW s | MW CPU s | MW first state s | MW states | MW iterations | "
               "stopped | harmonic s | harmonic iterations | MW / harmonic |",
@@ -293,8 +294,8 @@ def markdown(sec: dict) -> str:
         first = "—" if mw["first_state_seconds"] is None else f"{mw['first_state_seconds']:.3g}"
         ratio = "—" if r["ratio"] is None else f"{r['ratio']:.2f}"
         harmonic = (f"{harm['seconds']:.3g} | {harm['iterations']}" if harm else "— | —")
-        lines.append(f"| {r['N']} | {r['seed']} | {mw['seconds']:.3g} | "
-                     f"{mw['cpu_seconds']:.3g} | {first} | "
+        cpu = "—" if mw.get("cpu_seconds") is None else f"{mw['cpu_seconds']:.3g}"
+        lines.append(f"| {r['N']} | {r['seed']} | {mw['seconds']:.3g} | {cpu} | {first} | "
                      f"{mw['states']} | {mw['iterations']} | {mw['stopped']['reason']} "
                      f"(strain {reached}) | {harmonic} | {ratio} |")
     lines.append("\nMW CPU s: the process CPU time of the MW run; below its wall time "
