@@ -117,7 +117,7 @@ QUICK = dict(pair_sizes=(128, 512, 1024, 4096), mw_sizes=(64, 128, 512, 1024, 40
              starts=2, peer_sizes=(1024,), peer_threads=(1,), mw_target_sizes=(1000,),
              compression_sizes=(64,), compression_step=0.01, compression_threads=2,
              shear_sizes=(64,), shear_strain=0.01, shear_starts=2, shear_threads=1,
-             dynamics_sizes=(64, 256), dynamics_starts=2, dynamics_duration=0.5,
+             dynamics_sizes=(64, 128), dynamics_starts=2, dynamics_duration=0.5,
              dynamics_threads=1)
 FULL = dict(pair_sizes=(100, 316, 1000, 3162, 10_000, 31_623, 100_000),
             mw_sizes=(100, 316, 1000, 3162, 16_384, 131_072),
