@@ -14,7 +14,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from mwsim.dynamics import flow
-from mwsim.dynamics.flow import (herschel_bulkley, herschel_bulkley_fit, lees_edwards_box,
+from mwsim.dynamics.shear_flow import (herschel_bulkley, herschel_bulkley_fit, lees_edwards_box,
                                  time_average)
 from mwsim.engine.forcefield import ForceField
 from mwsim.engine.state import Scene

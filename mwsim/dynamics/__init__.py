@@ -161,4 +161,4 @@ def final_result(scene, law, ev, stats: StepStats, t: float, warn: bool, wall_s:
         law=law)
 
 
-from mwsim.dynamics.flow import flow  # noqa: E402  (needs the names above)
+from mwsim.dynamics.shear_flow import flow  # noqa: E402  (needs the names above)

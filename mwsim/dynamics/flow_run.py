@@ -1,7 +1,7 @@
 r"""``mwsim run`` of a scenario with ``[protocol] kind = "flow"`` and a ``[dynamics]`` table.
 
 The scene, built at ``[protocol] gas_fraction[0]`` and relaxed, is sheared in time at each
-``[protocol] shear_rate`` in turn (:func:`mwsim.dynamics.flow.flow`) with the drag,
+``[protocol] shear_rate`` in turn (:func:`mwsim.dynamics.shear_flow.flow`) with the drag,
 tolerance and frame interval of ``[dynamics]``. The trajectory gets a frame at the start
 and every ``[dynamics] every`` accepted steps (``--every`` overrides it), each with its
 ``time`` (τ = η R0/γ, counted from the start of the first rate; ``/parameters`` attrs
@@ -68,7 +68,7 @@ def run_flow(scenario, path, lock, *, every=None, resume=False, progress=False, 
     """Run the scenario's flow protocol (module docstring); returns the
     :class:`mwsim.runner.RunOutcome` with ``protocol`` the FlowResult and ``dynamics``
     {"time", "steps", "rejected_steps", "flow"}."""
-    from mwsim.dynamics.flow import check_flow_scene, flow
+    from mwsim.dynamics.shear_flow import check_flow_scene, flow
     from mwsim.io.h5md import TrajectoryWriteError
     from mwsim.progress import Progress
     from mwsim.runner import RunInterrupted, RunOutcome
