@@ -92,6 +92,21 @@ def _trajectory_path(scenario: Scenario, override) -> str | None:
     return os.fspath(path) if path else None
 
 
+def resume_static(path, scenario, unit: str = "frame") -> dict:
+    """The static part of trajectory ``path`` (:func:`mwsim.io.h5md.read_static`) that
+    ``--resume`` of ``scenario`` continues: InputError where the file was written by another
+    scenario or holds no complete ``unit`` (frame, or state for protocols)."""
+    from mwsim.io.h5md import read_static
+
+    static = read_static(path)
+    if static["scenario"].strip() != scenario.text.strip():
+        raise InputError(f"--resume: {path} was written by a different scenario; "
+                         f"run it with the scenario stored in the file")
+    if static["frames"] == 0:
+        raise InputError(f"--resume: {path} holds no complete {unit} to resume from")
+    return static
+
+
 def writer_walls(walls) -> tuple:
     """``walls`` (a Walls or None) as TrajectoryWriter takes them: (names, points (W,3),
     normals (W,3)), empty for a scene without walls."""
@@ -267,7 +282,7 @@ def _run_locked(scenario, path, lock, *, every, resume, progress, model, max_ste
     from mwsim.engine.lbfgs import LbfgsState
     from mwsim.engine.relax import ForceField, relax, resolve_method
     from mwsim.io.h5md import (TrajectoryWriteError, TrajectoryWriter, last_restart_frame,
-                               read_frame, read_static, truncate_copy)
+                               read_frame, truncate_copy)
     from mwsim.progress import Progress
     from mwsim.scenes.scenario import build_scene, scenario_law
 
@@ -295,12 +310,7 @@ def _run_locked(scenario, path, lock, *, every, resume, progress, model, max_ste
     writer = None
     notes = [lock.note] if lock is not None and lock.note else []
     if resume:
-        static = read_static(path)
-        if static["scenario"].strip() != scenario.text.strip():
-            raise InputError(f"--resume: {path} was written by a different scenario; "
-                             f"run it with the scenario stored in the file")
-        if static["frames"] == 0:
-            raise InputError(f"--resume: {path} holds no complete frame to resume from")
+        resume_static(path, scenario)
         index = last_restart_frame(path)
         if index < 0:
             raise InputError(f"--resume: {path} holds no frame with a restart state")

@@ -73,14 +73,11 @@ def _resumed(path, scenario, force_field, lock):
     complete frame restores ``force_field``; a file holding only the first frame starts
     again (None, the writer emptied)."""
     from mwsim.engine.forcefield import ForceFieldState
-    from mwsim.io.h5md import RESTART_KINDS, read_frame, read_static, truncate_copy
+    from mwsim.io.h5md import RESTART_KINDS, read_frame, truncate_copy
 
-    static = read_static(path)
-    if static["scenario"].strip() != scenario.text.strip():
-        raise InputError(f"--resume: {path} was written by a different scenario; "
-                         f"run it with the scenario stored in the file")
-    if static["frames"] == 0:
-        raise InputError(f"--resume: {path} holds no complete frame to resume from")
+    from mwsim.runner import resume_static
+
+    static = resume_static(path, scenario)
     frame = read_frame(path, static["frames"] - 1)
     r = frame.restart
     if frame.step == 0:

@@ -131,14 +131,11 @@ def _resumed(path, scenario, scene, law, options, lock, kind, moduli=False,
     of a "pressure" or "jamming" kind, the :class:`mwsim.protocols.shear.ShearResume` of
     a "shear" kind, or None) of ``--resume`` (``moduli``: each state's elastic constants
     measured again; ``strains``: the shear kind's strain of each state index)."""
-    from mwsim.io.h5md import read_frame, read_static, truncate_copy
+    from mwsim.io.h5md import read_frame, truncate_copy
 
-    static = read_static(path)
-    if static["scenario"].strip() != scenario.text.strip():
-        raise InputError(f"--resume: {path} was written by a different scenario; "
-                         f"run it with the scenario stored in the file")
-    if static["frames"] == 0:
-        raise InputError(f"--resume: {path} holds no complete state to resume from")
+    from mwsim.runner import resume_static
+
+    static = resume_static(path, scenario, "state")
     rows = _state_rows(path)
     keep = _frames_to_keep(path, static["frames"], kind, rows)
     out = ProtocolResult(kind, law.name)
