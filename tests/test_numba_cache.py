@@ -170,3 +170,81 @@ def test_hashing_is_fast():
     t = time.perf_counter()
     nc.source_hash(PACKAGE)
     assert time.perf_counter() - t < 0.5
+
+
+# -- parallel kernels called from cached kernels -----------------------------------------
+#
+# numba (0.68 and before) loads a cached kernel that calls a *cached* parallel=True kernel
+# with a dangling reference when the callee's cache entry was written by another process
+# (the caller compiled later, its callee loaded from the cache): the next process to load
+# the caller crashes (SIGSEGV). mwsim's rule (docs/numba-cache.md): a parallel kernel that
+# other kernels call is not cached itself, so it is always compiled in the same process
+# as its cached callers; Python calls it through a cached entry kernel.
+
+def _jit_options(node):
+    """{option: value} of ``node``'s @njit / @jit decorator, or None if it has none."""
+    import ast
+
+    for d in node.decorator_list:
+        name = d.func if isinstance(d, ast.Call) else d
+        name = getattr(name, "id", getattr(name, "attr", None))
+        if name in ("njit", "jit"):
+            if not isinstance(d, ast.Call):
+                return {}
+            return {k.arg: getattr(k.value, "value", True) for k in d.keywords}
+    return None
+
+
+def _kernels_and_calls():
+    """({(module, name): jit options} of every kernel in mwsim, [(caller key or None for
+    Python code, callee key)] of every call by name of a kernel, names resolved within the
+    module and through ``from mwsim... import``)."""
+    import ast
+
+    trees = {p: ast.parse(p.read_text()) for p in PACKAGE.rglob("*.py")}
+    modname = {p: ".".join(("mwsim",) + p.relative_to(PACKAGE).with_suffix("").parts)
+               .removesuffix(".__init__") for p in trees}
+    kernels = {}
+    for p, tree in trees.items():
+        for node in ast.walk(tree):
+            if isinstance(node, ast.FunctionDef) and (opts := _jit_options(node)) is not None:
+                kernels[(modname[p], node.name)] = opts
+    calls = []
+    for p, tree in trees.items():
+        scope = {name: (m, name) for (m, name) in kernels if m == modname[p]}
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("mwsim"):
+                for alias in node.names:
+                    if (node.module, alias.name) in kernels:
+                        scope[alias.asname or alias.name] = (node.module, alias.name)
+        kernel_nodes = {id(n): (modname[p], n.name) for n in ast.walk(tree)
+                        if isinstance(n, ast.FunctionDef) and (modname[p], n.name) in kernels}
+
+        def visit(node, caller):
+            if isinstance(node, ast.FunctionDef):
+                caller = kernel_nodes.get(id(node), None)
+            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
+                    and node.func.id in scope and scope[node.func.id] != caller):
+                calls.append((caller, scope[node.func.id]))
+            for child in ast.iter_child_nodes(node):
+                visit(child, caller)
+
+        visit(tree, None)
+    return kernels, calls
+
+
+def test_no_cached_kernel_calls_a_cached_parallel_kernel():
+    kernels, calls = _kernels_and_calls()
+    nested = {callee for caller, callee in calls if caller is not None}
+    bad = sorted(f"{m}.{n}" for (m, n) in nested
+                 if kernels[(m, n)].get("parallel") and kernels[(m, n)].get("cache"))
+    assert not bad, f"parallel kernels called from other kernels must not be cached: {bad}"
+    assert len(nested & {k for k, o in kernels.items() if o.get("parallel")}) >= 10
+
+
+def test_python_calls_uncached_parallel_kernels_only_through_a_cached_entry():
+    # an uncached kernel called from Python would compile again in every process
+    kernels, calls = _kernels_and_calls()
+    bad = sorted(f"{m}.{n}" for caller, (m, n) in calls if caller is None
+                 and kernels[(m, n)].get("parallel") and not kernels[(m, n)].get("cache"))
+    assert not bad, f"called from Python, not cached: {bad}"

@@ -193,7 +193,7 @@ def _start_chunk(Ft, body, t):
             Ft[i, 2] = 0.0
 
 
-@njit(cache=True, parallel=True)
+@njit(parallel=True)  # not cached (docs/numba-cache.md)
 def _pair_forces(x, radii, pi, pj, svec, law, p0, p1, wpts, wnrm, body, bounds, Fbuf, Ubuf):
     """Fbuf[0] ← body + pair forces + wall forces (γR0); returns the energy U (γR0²).
 
@@ -229,6 +229,15 @@ def _pair_forces(x, radii, pi, pj, svec, law, p0, p1, wpts, wnrm, body, bounds, 
         U += Ubuf[t]
     U += _add_wall_forces(x, radii, law, p0, p1, wpts, wnrm, Fbuf[0])
     return U
+
+
+@njit(cache=True)
+def _pair_forces_entry(x, radii, pi, pj, svec, law, p0, p1, wpts, wnrm, body, bounds, Fbuf,
+                       Ubuf):
+    """:func:`_pair_forces` for calls from Python: a cached kernel around the uncached
+    parallel one, which is compiled into it (docs/numba-cache.md)."""
+    return _pair_forces(x, radii, pi, pj, svec, law, p0, p1, wpts, wnrm, body, bounds, Fbuf,
+                        Ubuf)
 
 
 def _chunk_bounds(m, nchunk):
@@ -406,8 +415,8 @@ class FusedPairwiseForces:
         perm, pi, pj, svec = self._list
         _gather_rows(x, perm, self._xs)
         law, p0, p1 = self._law
-        U = _pair_forces(self._xs, self._rs, pi, pj, svec, law, p0, p1, self._wpts,
-                         self._wnrm, self._bs, self._bounds, self._Fbuf, self._Ubuf)
+        U = _pair_forces_entry(self._xs, self._rs, pi, pj, svec, law, p0, p1, self._wpts,
+                               self._wnrm, self._bs, self._bounds, self._Fbuf, self._Ubuf)
         F = np.empty((x.shape[0], 3))
         _scatter_rows(self._Fbuf[0], perm, F)
         if not (math.isfinite(U) and np.isfinite(F).all()):

@@ -67,7 +67,7 @@ def _max_block(offsets):
     return kmax
 
 
-@njit(cache=True, parallel=True, fastmath=FAST)
+@njit(parallel=True, fastmath=FAST)  # not cached (docs/numba-cache.md)
 def _packed_cosines(offsets, rows, index, sign):
     """(gofs, C, cmax): per bubble the packed cos θ_ij, i < j, clamped at _COS_CLAMP, in
     the layout of :func:`green_blocks`, and the largest cos θ of each bubble. Each
@@ -118,7 +118,7 @@ def _green_of_log(C, lo, n, lg):
         Cv[j] = -(0.5 + 4.0 * c / 3.0 + c * lg[j]) / (4.0 * PI)
 
 
-@njit(cache=True, parallel=True)
+@njit(parallel=True)  # not cached (docs/numba-cache.md)
 def _green_in_place(C):
     """C ← G(C) (eq. green) elementwise for cosines −1 ≤ c ≤ _COS_CLAMP (a cosine below −1
     by rounding counts as −1, as in green_cos), in fixed chunks over the flat array, each

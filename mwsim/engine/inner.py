@@ -72,7 +72,8 @@ from numba import njit
 from mwsim.engine.coordinate_ascent import _counts_above, _local_finish, _restart_damped
 from mwsim.engine.green_blocks import _direction, _max_block, green_blocks
 from mwsim.engine.inner_evaluate import _bubble_energies, _evaluate, _evaluate_bubbles
-from mwsim.engine.inner_hessian import _definite_shifts, _hessian_diagonal, pcg
+from mwsim.engine.inner_hessian import (_definite_shifts, _hessian_diagonal, definite_shifts,
+                                         pcg)
 from mwsim.errors import ContactGeometryError, ConvergenceError, InputError
 from mwsim.models.morse_witten import (F_RUNAWAY, MAXITER, MIN_CONTACT_ANGLE_DEG, NOT_DEFINITE,
                                        OK, RUNAWAY, projected_gradient_norm)
@@ -486,8 +487,8 @@ def _first_indefinite_bubble(p: InnerProblem, F) -> int:
     _hessian_diagonal(p.offsets, p.entry_contact, p.radii, F, hd)
     nb = p.radii.shape[0]
     kmax = max(1, int(np.diff(p.offsets).max())) if nb else 1
-    return int(_definite_shifts(p.offsets, p.entry_contact, G, hd, gofs, F > 0.0, np.zeros(nb),
-                                kmax))
+    return int(definite_shifts(p.offsets, p.entry_contact, G, hd, gofs, F > 0.0, np.zeros(nb),
+                               kmax))
 
 
 def _worst_bubble(p: InnerProblem, F, xe) -> int:

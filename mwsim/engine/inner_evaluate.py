@@ -50,7 +50,7 @@ def _contact_gradient(c_ent, entry_bubble, radii, xe, gaps, c):
     return acc
 
 
-@njit(cache=True, parallel=True)
+@njit(parallel=True)  # not cached (docs/numba-cache.md)
 def _gather_gradient(c_ent, entry_bubble, radii, xe, gaps, g):
     """g = ∇Π* for every contact (:func:`_contact_gradient`)."""
     for c in prange(g.shape[0]):
@@ -86,7 +86,7 @@ def _terms_of_bubble(b, offsets, entry_contact, G, gofs, radii, F, xe, pot, hd, 
     pot[b] = R * R * tot
 
 
-@njit(cache=True, parallel=True, fastmath=FAST)
+@njit(parallel=True, fastmath=FAST)  # not cached (docs/numba-cache.md)
 def _bubble_terms(offsets, entry_contact, G, gofs, radii, F, xe, pot, hd):
     """One pass per bubble: x_e = s(f_e) − Σ_e' G_ee' f_e' (eq. interactionlaw),
     R_b² Φ_b = R_b² [Σ_e φ(f_e) − ½ Σ_e f_e Σ_e' G_ee' f_e'] (γR0²; the potential whose

@@ -124,7 +124,7 @@ def _diagonally_dominant(G, hd, base, k, lo, entry_contact, free, w, rsum):
     return plain or scaled
 
 
-@njit(cache=True, parallel=True)
+@njit(parallel=True)  # not cached (docs/numba-cache.md)
 def _definite_shifts(offsets, entry_contact, G, hd, gofs, free, shifts, kmax):
     """Per-bubble diagonal shift τ_b ≥ 0 making −(∇²Φ_b − τ_b I) SPD on free entries.
 
@@ -159,7 +159,15 @@ def _definite_shifts(offsets, entry_contact, G, hd, gofs, free, shifts, kmax):
     return -1
 
 
-@njit(cache=True, parallel=True, fastmath=FAST)
+
+@njit(cache=True)
+def definite_shifts(offsets, entry_contact, G, hd, gofs, free, shifts, kmax):
+    """:func:`_definite_shifts` for calls from Python: a cached kernel around the uncached
+    parallel one, which is compiled into it (docs/numba-cache.md)."""
+    return _definite_shifts(offsets, entry_contact, G, hd, gofs, free, shifts, kmax)
+
+
+@njit(parallel=True, fastmath=FAST)  # not cached (docs/numba-cache.md)
 def _neg_hess_entries(offsets, entry_contact, G, gofs, hd, shifts, free, v, ye):
     """Per entry e of a free contact: ye_e = (τ_b − s'(f_e)) v_e + Σ_e' G_ee' v_e' (free e').
 
@@ -187,7 +195,7 @@ def _neg_hess_entries(offsets, entry_contact, G, gofs, hd, shifts, free, v, ye):
                 ye[lo + i] = acc[i] if free[entry_contact[lo + i]] else 0.0
 
 
-@njit(cache=True, parallel=True)
+@njit(parallel=True)  # not cached (docs/numba-cache.md)
 def _neg_hess_matvec(offsets, entry_contact, c_ent, G, gofs, hd, shifts, free, v, ye, y):
     """y = −(H + shifts) v on the free contacts (matrix-free over bubble blocks)."""
     _neg_hess_entries(offsets, entry_contact, G, gofs, hd, shifts, free, v, ye)

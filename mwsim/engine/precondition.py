@@ -229,7 +229,7 @@ def _relative_normal(w0, w1, w2, j, v0, v1, v2, p):
     return w0 * v0 + w1 * v1 + w2 * v2
 
 
-@njit(cache=True, parallel=True)
+@njit(parallel=True)  # not cached (docs/numba-cache.md)
 def _matvec_dot(offsets, other, w, mu, p, q, p2, q2, two):
     """q = (K + M) p and p · q (and, with ``two``, q2 = (K + M) p2 and p2 · q2: both
     right-hand sides of one L-BFGS step share the pass over the contact lists), in one
@@ -280,6 +280,14 @@ def _matvec_dot(offsets, other, w, mu, p, q, p2, q2, two):
     return _ordered_sum(part), _ordered_sum(part2)
 
 
+
+@njit(cache=True)
+def _matvec_dot_entry(offsets, other, w, mu, p, q, p2, q2, two):
+    """:func:`_matvec_dot` for calls from Python: a cached kernel around the uncached
+    parallel one, which is compiled into it (docs/numba-cache.md)."""
+    return _matvec_dot(offsets, other, w, mu, p, q, p2, q2, two)
+
+
 @njit(cache=True, inline="always")
 def _step_rows(inv, alpha, p, q, x, r, z, lo, hi):
     """x += α p, r −= α q, z = D⁻¹ r on bubbles lo..hi−1; returns their (r·r, r·z)."""
@@ -298,7 +306,7 @@ def _step_rows(inv, alpha, p, q, x, r, z, lo, hi):
     return rr, rz
 
 
-@njit(cache=True, parallel=True)
+@njit(parallel=True)  # not cached (docs/numba-cache.md)
 def _step_and_precondition(inv, alpha, p, q, x, r, z, alpha2, p2, q2, x2, r2, z2, two):
     """x += α p, r −= α q, z = D⁻¹ r (block Jacobi) in one parallel pass, and the same for
     the second right-hand side with ``two``; returns (r·r, r·z, r2·r2, r2·z2)."""
@@ -314,7 +322,7 @@ def _step_and_precondition(inv, alpha, p, q, x, r, z, alpha2, p2, q2, x2, r2, z2
             _ordered_sum(part[3]))
 
 
-@njit(cache=True, parallel=True)
+@njit(parallel=True)  # not cached (docs/numba-cache.md)
 def _next_direction(z, beta, p, z2, beta2, p2, two):
     """p = z + β p (and p2 = z2 + β2 p2 with ``two``)."""
     for i in prange(p.shape[0]):
@@ -456,8 +464,8 @@ class StiffnessPreconditioner:
         """(K + M) v, for tests."""
         vv = self._rhs(v)
         y = np.empty_like(vv)
-        _matvec_dot(self.offsets, self.other, self.w, self.mu_bubble, vv, y, vv, y,
-                    False)                       # the CG's own kernel
+        _matvec_dot_entry(self.offsets, self.other, self.w, self.mu_bubble, vv, y, vv, y,
+                          False)                 # the CG's own kernel
         return y.reshape(np.shape(v))
 
 

@@ -31,7 +31,7 @@ MIN_MARGIN = 0.02
 CONTACT_CHUNKS = 16
 
 
-@njit(cache=True, parallel=True)
+@njit(parallel=True)  # not cached (docs/numba-cache.md)
 def _candidate_flags(pos, radii, pi, pj, shifts, lengths, margin, reach, keep, counts,
                      coincident):
     """First pass of :func:`_contacts_kernel`, in CONTACT_CHUNKS fixed blocks of candidates
@@ -58,7 +58,7 @@ def _candidate_flags(pos, radii, pi, pj, shifts, lengths, margin, reach, keep, c
         coincident[t] = first
 
 
-@njit(cache=True, parallel=True)
+@njit(parallel=True)  # not cached (docs/numba-cache.md)
 def _fill_pair_rows(pos, radii, pi, pj, shifts, lengths, keep, starts, a, b, wall, sh, nrm,
                     dist, gap, src):
     """Second pass of :func:`_contacts_kernel`: block t writes its kept candidates, in
