@@ -19,10 +19,12 @@ and its yield stress is ``"flow"``'s ``quasistatic_yield_stress`` (null otherwis
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 
 import numpy as np
 
+from mwsim.dynamics.run import trajectory_writer
 from mwsim.errors import ContactGeometryError, InputError, ModelValidityError
 
 #: the keys of ``"flow"`` in ``mwsim run --json`` (a contract; docs/dynamics.md)
@@ -30,32 +32,17 @@ FLOW_KEYS = ("shear_rate", "stress", "stress_error", "herschel_bulkley",
              "quasistatic_yield_stress")
 
 
-def _writer(path, scene, scenario, law, lock):
-    """A TrajectoryWriter of the flow run, its /parameters naming the time unit."""
-    from mwsim.dynamics.run import TIME_UNIT, TIME_UNIT_DEFINITION
-    from mwsim.io.h5md import TrajectoryWriter
-    from mwsim.runner import writer_walls
+def _frame(record, scene):
+    """The H5MD frame of one :class:`mwsim.dynamics.shear_flow.FlowRecord`: positions,
+    loaded contacts and observables in the Lees-Edwards box of its time (``box``), its time
+    (τ), the integrator's and the force field's restart state (the first frame: none) and
+    the samples of /series taken since the frame before."""
+    from mwsim.dynamics.run import _frame as integration_frame
 
-    return TrajectoryWriter(path, scene.radii, scene.box, writer_walls(scene.walls),
-                            scenario.text,
-                            {"model": law.name, "kind": scenario.kind, "protocol": "flow",
-                             "length_unit": scenario.unit_name,
-                             "R0_in_length_unit": scenario.R0, "time_unit": TIME_UNIT,
-                             "time_unit_definition": TIME_UNIT_DEFINITION}, lock=lock)
-
-
-def _frame(step, t, ev, scene):
-    """The H5MD frame of one evaluation of the flow: positions, loaded contacts,
-    observables, its time (τ) and its box (``scene.box``, the Lees-Edwards box of t)."""
-    from mwsim.io.h5md import Frame
-    from mwsim.runner import _loaded_contacts, scene_pressure
-
-    contacts, maxf = _loaded_contacts(ev, scene.radii)
-    return Frame(step=int(step), positions=ev.positions.copy(), contacts=contacts,
-                 observables={"energy": float(ev.energy), "residual": float(ev.residual),
-                              "pressure": scene_pressure(scene, ev.contacts, ev.forces),
-                              "max_force": maxf},
-                 time=float(t), box=np.array(scene.box.edges))
+    at = dataclasses.replace(scene, box=record.box)
+    frame = integration_frame(record.step, record.time, record.ev, at, record.force_field,
+                              record.stats)
+    return dataclasses.replace(frame, box=np.array(record.box.edges), series=record.series)
 
 
 def flow_json(result) -> dict:
@@ -75,9 +62,6 @@ def run_flow(scenario, path, lock, *, every=None, resume=False, progress=False, 
     from mwsim.scenes.scenario import build_scene, scenario_law
     from mwsim.scenes.schema import ScenarioError
 
-    if resume:
-        raise InputError(f"{scenario.source}: --resume: a [protocol] kind = 'flow' run cannot "
-                         f"be resumed; run it again (with --force)")
     t0 = time.perf_counter()
     cfg = scenario.config
     pr, dyn = cfg["protocol"], cfg["dynamics"]
@@ -90,38 +74,50 @@ def run_flow(scenario, path, lock, *, every=None, resume=False, progress=False, 
         raise ScenarioError(f"{scenario.source}: {exc}") from None
     law = scenario_law(scenario, model).for_scene(scene)
     every = int(every or dyn["every"])
-    writer = _writer(path, scene, scenario, law, lock) if path else None
+    point = _resume_point(path, scenario) if resume else None
     notes = [lock.note] if lock is not None and lock.note else []
     bar = Progress(progress, unit="step", leave=False, mininterval=0.5, dynamic_ncols=True)
-    last = {"step": None}
+    last = {"step": None if point is None else int(point.frame.step)}
+    writer = None
 
-    def on_frame(step, t, ev, box):
-        bar.update_to(step, f"t = {t:.4g} τ")
+    def on_record(record):
+        bar.update_to(record.step, f"t = {record.time:.4g} τ")
         if writer is not None:
-            writer.append(_frame(step, t, ev, dataclasses.replace(scene, box=box)))
-        last["step"] = int(step)
+            writer.append(_frame(record, scene))
+        last["step"] = int(record.step)
 
     error, out = None, None
     options = _relax_options(cfg)
     try:
-        qs = _quasistatic_yield_stress(scenario, scene, law, options)
-        out = flow(scene, law, pr["shear_rate"], strain=pr.get("strain", (0.5, 1.0)),
+        if point is None:
+            qs = _quasistatic_yield_stress(scenario, scene, law, options)
+            start, begin = {}, scene
+            if path:
+                writer = trajectory_writer(path, scene, scenario, law.name, "flow", lock,
+                                           parameters={QS_PARAMETER: _stored(qs)},
+                                           series=True)
+        else:
+            qs = _read_back(point.static["parameters"].get(QS_PARAMETER))
+            begin, start = _restart_of(point, scene, pr["shear_rate"])
+            writer = point.writer(lock)
+        out = flow(begin, law, pr["shear_rate"], strain=pr.get("strain", (0.5, 1.0)),
                    drag=dyn["drag"], pair_drag=dyn["pair_drag"], wall_drag=dyn["wall_drag"],
-                   tolerance=dyn["tolerance"], every=every, on_frame=on_frame,
-                   options=options, quasistatic_yield_stress=qs, scheme=dyn["scheme"])
+                   tolerance=dyn["tolerance"], every=every, on_record=on_record,
+                   options=options, quasistatic_yield_stress=qs, scheme=dyn["scheme"],
+                   **start)
     except (ModelValidityError, ContactGeometryError) as exc:
         error = f"{type(exc).__name__}: {exc}"
     except TrajectoryWriteError as exc:
-        raise TrajectoryWriteError(f"{exc}; run it again with --force once the disk has room",
-                                   exc.path, exc.frames, exc.unclosed, exc.reason) from None
+        hint = ("continue the run with --resume" if exc.frames
+                else "run it again with --force")
+        raise TrajectoryWriteError(f"{exc}; {hint} once the disk has room", exc.path,
+                                   exc.frames, exc.unclosed, exc.reason) from None
     except KeyboardInterrupt:
         bar.close()
         frames = writer.frames if writer is not None else None
         if writer is not None:
             writer.close()
-        stop = RunInterrupted(last["step"], frames, path)
-        stop.resumable = False
-        raise stop from None
+        raise RunInterrupted(last["step"], frames, path) from None
     finally:
         bar.close()
         frames = writer.frames if writer is not None else 0
@@ -142,6 +138,65 @@ def run_flow(scenario, path, lock, *, every=None, resume=False, progress=False, 
                       time.perf_counter() - t0,
                       None if last_state is not None else out.stopped.message, path, frames,
                       notes, law, dynamics=info, protocol=out)
+
+
+#: the /parameters attr of a flow trajectory holding its quasi-static yield stress (γ/R0;
+#: NaN: none), so that a resumed run reports it without shearing quasi-statically again
+QS_PARAMETER = "quasistatic_yield_stress"
+
+
+def _stored(value) -> float:
+    """A value that may be None as an HDF5 attr: None as NaN."""
+    return math.nan if value is None else float(value)
+
+
+def _read_back(value):
+    """A :func:`_stored` value read back (NaN or missing: None)."""
+    return None if value is None or math.isnan(float(value)) else float(value)
+
+
+def _resume_point(path, scenario):
+    """The :class:`mwsim.dynamics.run.ResumePoint` of ``--resume`` of a flow run: its last
+    complete frame (InputError for a file of another scenario, without a complete frame
+    or without the samples of /series)."""
+    from mwsim.dynamics.run import resume_point
+
+    return resume_point(path, scenario, series=True)
+
+
+def _restart_of(point, scene, shear_rate) -> tuple:
+    """(scene, arguments) of :func:`mwsim.dynamics.shear_flow.flow` that go on from
+    ``point``: from its first frame, the relaxed start it recorded (not relaxed again);
+    from a later one, a :class:`mwsim.dynamics.shear_flow.FlowRestart` of the samples of
+    /series up to it (each finished rate's end frame giving its positions and rejected
+    steps)."""
+    from mwsim.dynamics.shear_flow import FlowRestart, RateSeries, shear_rates
+    from mwsim.io.h5md import read_frame, read_series
+
+    if point.state is None:
+        return scene.with_positions(point.frame.positions), {"relax_first": False}
+    rows = read_series(point.path, point.static["frames"])
+    ends = np.cumsum(rows["count"])          # frame i holds the rows before ends[i]
+    k = int(rows["rate_index"][-1]) if rows["rate_index"].size else -1
+    if not 0 <= k < len(shear_rates(shear_rate)) \
+            or rows["step"].size - (k + 1) != point.frame.step:
+        raise InputError(f"--resume: the samples in /series of {point.path} do not lead to "
+                         f"its last frame; run it again with --force")
+
+    def rate_series(j, frame):
+        mine = rows["rate_index"] == j
+        return RateSeries(rows["time"][mine], rows["stress"][mine], rows["z"][mine],
+                          int(frame.restart["rejected_steps"] or 0),
+                          np.array(frame.positions))
+
+    done = []
+    for j in range(k):
+        last_row = int(np.flatnonzero(rows["rate_index"] == j)[-1])
+        end = int(np.searchsorted(ends, last_row, side="right"))
+        done.append(rate_series(j, read_frame(point.path, end)))
+    r = point.frame.restart
+    return scene, {"restart": FlowRestart(k, rate_series(k, point.frame), float(r["dt"]),
+                                          point.state, done)}
 
 
 def written_step(scenario) -> float | None:

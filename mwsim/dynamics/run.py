@@ -39,20 +39,21 @@ def dynamics_settings(scenario) -> dict:
     return dict(scenario.config["dynamics"])
 
 
-def _writer(path, scene, scenario, model, lock):
-    """A TrajectoryWriter for the run, its /parameters naming the time unit."""
+def trajectory_writer(path, scene, scenario, model: str, protocol: str, lock, *,
+                      parameters=None, series: bool = False):
+    """A TrajectoryWriter of a run in time (``protocol`` "dynamics" or "flow"), its
+    /parameters naming the model, the units and the time unit τ (plus ``parameters``);
+    ``series``: the file holds /series (mwsim.io.h5md)."""
     from mwsim.io.h5md import TrajectoryWriter
+    from mwsim.runner import writer_walls
 
-    walls = scene.walls
-    wtuple = ((), np.zeros((0, 3)), np.zeros((0, 3))) if walls is None or len(walls) == 0 \
-        else (list(walls.names), walls.points, walls.normals)
-    return TrajectoryWriter(path, scene.radii,
-                            np.where(scene.box.periodic, scene.box.lengths, 0.0), wtuple,
+    return TrajectoryWriter(path, scene.radii, scene.box, writer_walls(scene.walls),
                             scenario.text,
-                            {"model": model, "kind": scenario.kind, "protocol": "dynamics",
+                            {"model": model, "kind": scenario.kind, "protocol": protocol,
                              "length_unit": scenario.unit_name,
                              "R0_in_length_unit": scenario.R0, "time_unit": TIME_UNIT,
-                             "time_unit_definition": TIME_UNIT_DEFINITION}, lock=lock)
+                             "time_unit_definition": TIME_UNIT_DEFINITION,
+                             **(parameters or {})}, lock=lock, series=series)
 
 
 @dataclasses.dataclass
@@ -68,28 +69,66 @@ class Restart:
     rejected_steps: int
 
 
-def _resumed(path, scenario, force_field, lock):
-    """(writer after the frames kept, :class:`Restart` or None) of ``--resume``: the last
-    complete frame restores ``force_field``; a file holding only the first frame starts
-    again (None, the writer emptied)."""
-    from mwsim.engine.forcefield import ForceFieldState
-    from mwsim.io.h5md import RESTART_KINDS, read_frame, truncate_copy
+@dataclasses.dataclass
+class ResumePoint:
+    """The last complete frame of a trajectory that ``--resume`` continues: ``path``,
+    ``static`` (:func:`mwsim.io.h5md.read_static`), ``frame`` and ``state`` its force
+    field's state before the frame's evaluation (None for the first frame: the run starts
+    again)."""
 
+    path: str
+    static: dict
+    frame: object
+    state: object
+
+    def writer(self, lock):
+        """The writer after the frames kept (none where the run starts again)."""
+        from mwsim.io.h5md import truncate_copy
+
+        kept = 0 if self.state is None else self.static["frames"]
+        return truncate_copy(self.path, kept, lock=lock)
+
+
+def resume_point(path, scenario, *, series: bool = False) -> ResumePoint:
+    """The :class:`ResumePoint` of ``--resume`` of an integration in time: InputError for a
+    file of another scenario, without a complete frame, whose last frame holds no
+    integrator state or (``series``) no /series."""
+    from mwsim.engine.forcefield import ForceFieldState
+    from mwsim.io.h5md import RESTART_KINDS, read_frame, read_static
     from mwsim.runner import resume_static
 
-    static = resume_static(path, scenario)
+    try:
+        static = resume_static(path, scenario)
+    except InputError as exc:
+        if read_static(path)["frames"]:
+            raise
+        raise InputError(f"{exc}; run it again with --force") from None
+    if series and not static["series"]:
+        raise InputError(f"--resume: {path} holds no /series of the flow to resume from; "
+                         f"run it again with --force")
     frame = read_frame(path, static["frames"] - 1)
-    r = frame.restart
     if frame.step == 0:
-        return truncate_copy(path, 0, lock=lock), None
+        return ResumePoint(path, static, frame, None)
+    r = frame.restart
     saved = ForceFieldState.from_record(r)
     if r.get("kind") != RESTART_KINDS["dynamics"] or saved is None:
         raise InputError(f"--resume: the last frame of {path} holds no state of a [dynamics] "
                          f"run to resume from; run it again with --force")
-    force_field.restore(saved)
+    return ResumePoint(path, static, frame, saved)
+
+
+def _resumed(path, scenario, force_field, lock):
+    """(writer after the frames kept, :class:`Restart` or None) of ``--resume``: the last
+    complete frame restores ``force_field``; a file holding only the first frame starts
+    again (None, the writer emptied)."""
+    point = resume_point(path, scenario)
+    if point.state is None:
+        return point.writer(lock), None
+    force_field.restore(point.state)
+    frame, r = point.frame, point.frame.restart
     start = Restart(float(frame.time), int(frame.step), np.array(frame.positions),
                     float(r["dt"]), int(r["rejected_steps"] or 0))
-    return truncate_copy(path, static["frames"], lock=lock), start
+    return point.writer(lock), start
 
 
 def _integrate(scene, force_field, dyn, on_step, stats, start=None):
@@ -113,9 +152,10 @@ def _integrate(scene, force_field, dyn, on_step, stats, start=None):
 
 
 def _frame(step, t, ev, scene, force_field, stats):
-    """The trajectory frame of accepted step ``step`` at time ``t`` (τ): positions,
-    contacts, observables and the restart of :func:`_resumed` (``stats`` None: the first
-    frame, no restart state)."""
+    """The trajectory frame of accepted step ``step`` at time ``t`` (τ) of an integration
+    in time: positions, contacts, observables (in ``scene``'s box) and the restart of
+    :func:`resume_point` (``stats``: the StepStats of its ``next_h`` and
+    ``rejected_steps``; None: the first frame, no integrator state)."""
     from mwsim.io.h5md import RESTART_KINDS
     from mwsim.runner import _frame_from
 
@@ -144,7 +184,8 @@ def run_dynamics(scenario, scene, law, force_field, path, lock, *, every=None,
     if resume:
         writer, start = _resumed(path, scenario, force_field, lock)
     else:
-        writer = _writer(path, scene, scenario, law.name, lock) if path else None
+        writer = (trajectory_writer(path, scene, scenario, law.name, "dynamics", lock)
+                  if path else None)
     notes = [lock.note] if lock is not None and lock.note else []
     bar = Progress(progress, unit="step", leave=False, mininterval=0.5, dynamic_ncols=True)
     last = {"step": None if start is None else start.steps}

@@ -70,8 +70,8 @@ MIN_FIT_RATES = 3
 #: over where the error control has nothing to go by (no contacts yet)
 MAX_STRAIN_STEP = 0.01
 
-__all__ = ["FlowResult", "FlowState", "flow", "herschel_bulkley", "herschel_bulkley_fit",
-           "lees_edwards_box", "shear_flow"]
+__all__ = ["FlowRecord", "FlowRestart", "FlowResult", "FlowState", "RateSeries", "flow",
+           "herschel_bulkley", "herschel_bulkley_fit", "lees_edwards_box", "shear_flow"]
 
 
 # -- input ----------------------------------------------------------------------------
@@ -332,45 +332,128 @@ def _relaxed_start(scene, law, options):
     return res.scene if res.converged else scene
 
 
+@dataclass
+class FlowRecord:
+    """One recorded frame of :func:`flow` (its ``on_record`` hook): ``step`` accepted steps
+    since the first rate began, ``time`` (τ) since then, ``ev`` the evaluation and ``box``
+    the Lees-Edwards box of that time, ``stats`` the rate's StepStats (its ``next_h`` and
+    ``rejected_steps``; None at the start), ``force_field`` (its restart state is the one
+    before ``ev``) and ``series``: the samples taken since the record before, this one's
+    included ({"rate_index", "step", "time" (τ since the rate began), "stress" (n, 3, 3)
+    γ/R0, "z"}, the rows of mwsim.io.h5md /series)."""
+
+    step: int
+    time: float
+    ev: object
+    box: object
+    stats: object
+    force_field: object
+    series: dict
+
+
+@dataclass
+class RateSeries:
+    """The samples of one rate: ``time`` (n,) τ since the rate began (its start first, then
+    each accepted step), ``stress`` (n, 3, 3) γ/R0 and ``z`` (n,); ``rejected_steps`` of
+    the rate; ``positions`` (N, 3) R0 at the last sample."""
+
+    time: np.ndarray
+    stress: np.ndarray
+    z: np.ndarray
+    rejected_steps: int
+    positions: np.ndarray
+
+
+@dataclass
+class FlowRestart:
+    """Where a resumed :func:`flow` goes on: the end of an accepted step of the rate
+    ``rate_index`` (counted from 0), ``current`` that rate's samples up to it (its
+    ``positions`` there), ``next_h`` the controller's next step (τ), ``force_field_state``
+    the force field's state before that step's evaluation
+    (:meth:`mwsim.engine.forcefield.ForceField.restore`) and ``done`` the samples of each
+    rate before (their summaries are computed from them again)."""
+
+    rate_index: int
+    current: RateSeries
+    next_h: float
+    force_field_state: object
+    done: list
+
+
 class _FlowRun:
     """One flow protocol's force field (its box the Lees-Edwards box of the current time),
-    settings and clock (time since the first rate began, τ; accepted steps)."""
+    settings and clock (time since the first rate began, τ; accepted steps); ``box`` the
+    box at strain 0 (its volume and y components are those of every sheared box)."""
 
-    def __init__(self, ff, law, coeffs, window, tolerance, every, blocks, on_frame):
+    def __init__(self, ff, law, coeffs, window, tolerance, every, blocks, on_frame,
+                 box, on_record=None):
         self.ff, self.law, self.coeffs, self.window = ff, law, coeffs, window
         self.tolerance, self.every, self.blocks, self.on_frame = (tolerance, every, blocks,
                                                                   on_frame)
-        self.volume = float(np.prod(ff.scene.box.lengths))
-        self.edges_y = np.array(ff.scene.box.edges[:, 1])  # constant under x += γ y
+        self.on_record = on_record
+        self.volume = float(np.prod(box.lengths))
+        self.edges_y = np.array(box.edges[:, 1])  # constant under x += γ y
         self.time, self.step = 0.0, 0
         self.scheme = "heun"
+        self.rate_index = 0
+        self.pending = []
 
-    def shear_at(self, x, rate: float, *, first: bool):
+    def record(self, t, ev, stats):
+        """A recorded frame at the current step, ``t`` (τ) since the first rate began."""
+        if self.on_frame is not None:
+            self.on_frame(self.step, t, ev, self.ff.scene.box)
+        if self.on_record is not None:
+            rows, self.pending = self.pending, []
+            series = {"rate_index": np.array([r[0] for r in rows], np.int64),
+                      "step": np.array([r[1] for r in rows], np.int64),
+                      "time": np.array([r[2] for r in rows], np.float64),
+                      "stress": np.array([r[3] for r in rows], np.float64).reshape(-1, 3, 3),
+                      "z": np.array([r[4] for r in rows], np.float64)}
+            self.on_record(FlowRecord(self.step, t, ev, self.ff.scene.box, stats, self.ff,
+                                      series))
+
+    def shear_at(self, x, rate: float, *, first: bool, resume: RateSeries | None = None,
+                 next_h: float | None = None, box0=None):
         """Shear from positions ``x`` (R0) in the force field's current box at ``rate``
         (1/τ) to the end strain: (end positions, :class:`FlowState`). ``first``: record
-        the start as frame 0."""
+        the start as frame 0. ``resume``: go on from the last of these samples of this
+        rate (the force field restored to it, ``x`` its positions, ``next_h`` the step
+        that follows it, ``box0`` the box the rate began in)."""
         from mwsim.dynamics import final_result
+        from mwsim.dynamics.integrator import StepStats
 
         ff, n = self.ff, self.ff.scene.n_bubbles
-        box0 = ff.scene.box
         duration = self.window[1] / rate
         times, sigmas, zs = [0.0], [], []
+        box0 = ff.scene.box if box0 is None else box0
+        stats, restart = None, {}
+        if resume is not None:
+            times, sigmas, zs = list(resume.time), list(resume.stress), list(resume.z)
+            stats = StepStats(steps=len(times) - 1, rejected_steps=resume.rejected_steps)
+            restart = {"t0": float(times[-1]), "h0": float(next_h), "stats": stats}
 
-        def observe(ev):
-            sigmas.append(contact_stress(ev, self.volume))
-            zs.append(loaded_coordination(ev, n))
+        def observe(t, ev):
+            sigma, z = contact_stress(ev, self.volume), loaded_coordination(ev, n)
+            sigmas.append(sigma)
+            zs.append(z)
+            if self.on_record is not None:
+                self.pending.append((self.rate_index, self.step, float(t), sigma, z))
 
         def on_step(step, t, ev):
-            times.append(t)
-            observe(ev)
             self.step += 1
-            if self.on_frame is not None and (step % self.every == 0 or t >= duration):
-                self.on_frame(self.step, self.time + t, ev, ff.scene.box)
+            times.append(t)
+            observe(t, ev)
+            if step % self.every == 0 or t >= duration:
+                self.record(self.time + t, ev, step_stats[0])
 
-        ev0 = ff.evaluate(x)
-        observe(ev0)
-        if first and self.on_frame is not None:
-            self.on_frame(0, 0.0, ev0, ff.scene.box)
+        step_stats = [stats]
+        if resume is None:
+            ev0 = ff.evaluate(x)
+            observe(0.0, ev0)
+            if first:
+                self.record(0.0, ev0, None)
+            step_stats[0] = stats = StepStats()
+            restart = {"stats": stats}
         t0 = _time.perf_counter()
         x, ev, stats = integrate_heun(
             ff, x, self.coeffs, duration, self.tolerance, on_step=on_step,
@@ -378,17 +461,22 @@ class _FlowRun:
             max_step=MAX_STRAIN_STEP / rate,
             velocity=lambda e, free: lees_edwards_velocities(e, self.coeffs, free, rate,
                                                              self.edges_y),
-            scheme=self.scheme)
+            scheme=self.scheme, **restart)
         self.time += duration
+        self.rate_index += 1
         final = final_result(ff.scene, self.law, ev, stats, duration, False,
                              _time.perf_counter() - t0, ff)
         return x, self.steady_state(rate, np.asarray(times), np.asarray(sigmas),
-                                    np.asarray(zs), stats, final)
+                                    np.asarray(zs), stats.steps, stats.rejected_steps,
+                                    final, final.scene)
 
-    def steady_state(self, rate, t, sigmas, zs, stats, final) -> FlowState:
+    def steady_state(self, rate, t, sigmas, zs, steps, rejected_steps, final,
+                     scene) -> FlowState:
         """The FlowState of one rate from its stress σ (n, 3, 3) and coordination z (n,)
         at the times t (n,) τ of its accepted steps (module docstring: the window's time
-        averages and block standard errors)."""
+        averages and block standard errors), ``steps`` and ``rejected_steps`` its step
+        counts, ``final`` its end state (a RelaxResult, or None) and ``scene`` the end
+        positions in the end box."""
         a, b = self.window[0] / rate, self.window[1] / rate
         mean, se = block_average(t, sigmas, a, b, self.blocks)
         p = -np.trace(sigmas, axis1=1, axis2=2) / 3.0
@@ -396,14 +484,15 @@ class _FlowRun:
         curve = {"strain": rate * t, "stress_xy": sigmas[:, 0, 1].copy(), "pressure": p}
         return FlowState(rate, self.window[1], mean, se, float(p_mean) + 0.0, float(p_se),
                          float(time_average(t, zs, a, b)), self.window, float(t[-1]),
-                         stats.steps, stats.rejected_steps, curve, final, final.scene)
+                         int(steps), int(rejected_steps), curve, final, scene)
 
 
 def flow(scene, model="morse-witten", shear_rate=1e-3, *, strain=DEFAULT_STRAIN,
          drag: float = 1.0, pair_drag: float = 0.0, wall_drag: float = 0.0,
          tolerance: float = 1e-6, every: int = 10, blocks: int = BLOCKS,
          quasistatic_yield_stress=None, relax_first: bool = True, options=None,
-         inner_tol: float | None = None, on_frame=None, scheme: str = "heun") -> FlowResult:
+         inner_tol: float | None = None, on_frame=None, scheme: str = "heun",
+         on_record=None, restart: FlowRestart | None = None) -> FlowResult:
     """Steady simple shear x += γ̇ t y of ``scene`` (periodic along x, y and z) at each rate
     of ``shear_rate`` in turn (module docstring).
 
@@ -415,9 +504,14 @@ def flow(scene, model="morse-witten", shear_rate=1e-3, *, strain=DEFAULT_STRAIN,
     the AQS yield stress (γ/R0) to report beside the fit; ``relax_first``: start from the
     scene relaxed (``options``: its RelaxOptions), as the AQS protocol's strain 0;
     ``on_frame(step, t, ev, box)`` at each recorded frame (t the time since the first
-    rate began, τ; ``box`` the box of that time); ``scheme``: the time step, as for
-    :func:`mwsim.dynamics.integrate`. Returns a :class:`FlowResult`; a rate
-    whose step collapses (ConvergenceError) ends it, stopped "not_converged".
+    rate began, τ; ``box`` the box of that time); ``on_record(record)`` there too, with
+    what a resumable trajectory stores (:class:`FlowRecord`); ``scheme``: the time step,
+    as for :func:`mwsim.dynamics.integrate`. ``restart`` (a :class:`FlowRestart`): go on
+    from a recorded frame of the same flow of ``scene`` (neither relaxed again nor
+    recorded again; the rates before give their states from their samples, without an end
+    RelaxResult): the run then retraces the uninterrupted one bit for bit. Returns a
+    :class:`FlowResult`; a rate whose step collapses (ConvergenceError) ends it, stopped
+    "not_converged".
     """
     from mwsim.engine.forcefield import ForceField
     from mwsim.models import get_law
@@ -434,23 +528,83 @@ def flow(scene, model="morse-witten", shear_rate=1e-3, *, strain=DEFAULT_STRAIN,
     if isinstance(blocks, bool) or not isinstance(blocks, (int, np.integer)) or blocks < 2:
         raise InputError(f"flow: blocks = {blocks!r}: must be an integer ≥ 2")
     law = get_law(model).for_scene(scene)
-    start = _relaxed_start(scene, law, options) if relax_first else scene
-    run = _FlowRun(ForceField(start, law, inner_tol=inner_tol), law, coeffs, window,
-                   float(tolerance), int(every), int(blocks), on_frame)
+    if restart is None:
+        start = _relaxed_start(scene, law, options) if relax_first else scene
+        ff = ForceField(start, law, inner_tol=inner_tol)
+    else:
+        start = scene
+        ff = _restored_force_field(scene, law, rates, window, restart, inner_tol)
+    run = _FlowRun(ff, law, coeffs, window, float(tolerance), int(every), int(blocks),
+                   on_frame, start.box, on_record)
     run.scheme = scheme
     out = FlowResult("flow", law.name)
     phi = gas_fraction(start)
     x = np.array(start.positions)
-    for rate in rates:
+    resume = {}
+    if restart is not None:
+        out.states = _finished_states(run, scene, rates, restart.done)
+        run.rate_index = restart.rate_index
+        for rate in rates[:restart.rate_index]:
+            run.time += window[1] / rate        # as each finished rate added its duration
+        run.step = sum(len(d.time) - 1 for d in (*restart.done, restart.current))
+        x = np.array(restart.current.positions)
+        resume = {"resume": restart.current, "next_h": restart.next_h,
+                  "box0": rate_start_boxes(scene.box, rates, window)[restart.rate_index]}
+    for rate in rates[run.rate_index:]:
         try:
-            x, state = run.shear_at(x, rate, first=not out.states)
+            x, state = run.shear_at(x, rate, first=not out.states, **resume)
         except ConvergenceError as exc:
             out.stopped = Stopped("not_converged", phi, None, (), None,
                                   f"the flow at shear rate {rate:g}/τ did not go on: {exc}")
             break
+        resume = {}
         out.states.append(state)
     else:
         out.stopped = Stopped("end", phi, None, (), None,
                               f"sheared at {len(rates)} rate(s) to strain {window[1]:g} each")
     out.flow = flow_summary(out.states, quasistatic_yield_stress)
     return out
+
+
+def rate_start_boxes(box, rates, window) -> list:
+    """The box each rate begins in: ``box`` (strain 0) for the first, then the end box of
+    the one before, lees_edwards_box(start, γ̇ · strain[1]/γ̇) (its last evaluation's box,
+    computed as the run computes it)."""
+    boxes = [box]
+    for rate in rates[:-1]:
+        boxes.append(lees_edwards_box(boxes[-1], rate * (window[1] / rate)))
+    return boxes
+
+
+def _restored_force_field(scene, law, rates, window, restart: FlowRestart, inner_tol):
+    """The force field of ``restart``: ``scene`` at its positions in the Lees-Edwards box of
+    its time, its state restored (evaluating those positions again gives the recorded
+    forces)."""
+    import dataclasses
+
+    from mwsim.engine.forcefield import ForceField
+
+    k = restart.rate_index
+    t = float(restart.current.time[-1])
+    box = lees_edwards_box(rate_start_boxes(scene.box, rates, window)[k], rates[k] * t)
+    at = dataclasses.replace(scene.with_positions(restart.current.positions), box=box)
+    ff = ForceField(at, law, inner_tol=inner_tol)
+    ff.restore(restart.force_field_state)
+    return ff
+
+
+def _finished_states(run, scene, rates, done) -> list:
+    """The FlowStates of the rates a restart has finished, from their samples (no end
+    RelaxResult; their scene the end positions in the end box)."""
+    import dataclasses
+
+    boxes = rate_start_boxes(scene.box, rates, run.window) + [None]
+    states = []
+    for j, series in enumerate(done):
+        end_box = lees_edwards_box(boxes[j], rates[j] * float(series.time[-1]))
+        end = dataclasses.replace(scene.with_positions(series.positions), box=end_box)
+        states.append(run.steady_state(rates[j], np.asarray(series.time),
+                                       np.asarray(series.stress), np.asarray(series.z),
+                                       len(series.time) - 1, series.rejected_steps, None,
+                                       end))
+    return states

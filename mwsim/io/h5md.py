@@ -36,6 +36,16 @@ Layout (H5MD 1.1 where it has a place for the data, documented extensions elsewh
       x_a, x_b (M,)            contact displacement on each side (units of that bubble's R)
       gap (M,)                 δ = d − R_a − R_b (wall: d − R_a), R0
     /walls                     (mwsim extension) name (W,), point (W,3), normal (W,3)
+    /series                    (mwsim extension; a flow run) one row per sample between
+                               frames, the samples its time averages are made of:
+      start (T,), count (T,)   frame t's samples are rows start[t]:start[t]+count[t] (those
+                               taken after frame t−1, up to and including frame t's own)
+      rate_index (M,)          the shear rate the sample belongs to ([protocol] shear_rate,
+                               counted from 0)
+      step (M,)                accepted steps since the run began
+      time (M,)                time since that rate began (τ)
+      stress (M,3,3)           contact stress σ (γ/R0, tension positive)
+      z (M,)                   coordination 2 × loaded bubble–bubble contacts / N
     /restart                   (mwsim extension) what an exact restart needs, per frame:
       kind (T,)                0 FIRE, 1 L-BFGS, 2 dynamics, -1 none (the final frame
                                of a relaxation, the first of a [dynamics] run)
@@ -108,6 +118,9 @@ H5MD_VERSION = (1, 1)
 CONTACT_FIELDS = {"a": ("i8", ()), "b": ("i8", ()), "wall": ("i8", ()), "shift": ("i8", (3,)),
                   "force": ("f8", ()), "x_a": ("f8", ()), "x_b": ("f8", ()), "gap": ("f8", ())}
 OBSERVABLES = ("energy", "residual", "pressure", "max_force")
+#: the per-sample rows of /series (a flow run): name → (dtype, shape of one row)
+SERIES_FIELDS = {"rate_index": ("i8", ()), "step": ("i8", ()), "time": ("f8", ()),
+                 "stress": ("f8", (3, 3)), "z": ("f8", ())}
 #: the scalar observables of a protocol state, one row per state under /observables/states
 #: (gas fraction φ, Π in γ/R0, coordinations z, rattler fraction, largest f, validity margin)
 STATE_OBSERVABLES = ("gas_fraction", "pressure", "z", "z_nonrattler", "rattler_fraction",
@@ -150,6 +163,8 @@ class Frame:
     ``box``: (3,3) box matrix in R0, rows the edge vectors (zero row: axis not periodic),
     tilt included (:attr:`mwsim.geometry.Box.edges`; :func:`frame_box` reads it back as a
     Box); None writes the writer's box.
+    ``series``: the /series rows of the frame (a dict of arrays with the keys of
+    SERIES_FIELDS, one length), for a writer created with ``series=True``; None: no rows.
     """
 
     step: int
@@ -159,6 +174,7 @@ class Frame:
     restart: dict = field(default_factory=dict)
     time: float | None = None
     box: np.ndarray | None = None
+    series: dict | None = None
 
 
 def _box_matrix(box) -> np.ndarray:
@@ -395,14 +411,16 @@ class TrajectoryWriter:
     (:class:`TrajectoryLock`) before the file is opened, a held TrajectoryLock is taken
     over, False writes without one; the lock is released by :meth:`close`.
     ``histogram_edges``: the force-histogram bin edges of a protocol run; when given, the
-    file holds /observables/states, appended by :meth:`append_state`.
+    file holds /observables/states, appended by :meth:`append_state`. ``series``: the file
+    holds /series, each frame's :attr:`Frame.series` rows appended with it.
     """
 
     def __init__(self, path, radii, box_edges, walls=((), np.zeros((0, 3)), np.zeros((0, 3))),
                  scenario_text: str = "", parameters: dict | None = None,
                  author: str | None = None, chunk_frames: int = 16, lock=True,
-                 histogram_edges=None):
+                 histogram_edges=None, series: bool = False):
         self.path = os.fspath(path)
+        self.series = bool(series)
         self.histogram_edges = None if histogram_edges is None else \
             np.asarray(histogram_edges, dtype=float).ravel()
         self.f = None
@@ -469,6 +487,8 @@ class TrajectoryWriter:
         for name, (dt, tail) in CONTACT_FIELDS.items():
             c.create_dataset(name, shape=(0, *tail), maxshape=(None, *tail), dtype=dt,
                              chunks=(4096, *tail))
+        if self.series:
+            _create_series(f, cf)
         names, points, normals = walls
         w = f.create_group("walls")
         w.create_dataset("name", data=np.array([s.encode() for s in names], dtype="S64"))
@@ -496,6 +516,7 @@ class TrajectoryWriter:
         f.swmr_mode = True
         self.frames = 0
         self.contact_rows = 0
+        self.series_rows = 0
         self.states = 0
 
     @staticmethod
@@ -570,6 +591,8 @@ class TrajectoryWriter:
         self._append(c["start"], self.contact_rows)
         self._append(c["count"], m)
         self.contact_rows += m
+        if self.series:
+            self._write_series(frame.series)
         r = f["restart"]
         vel = frame.restart.get("velocities")
         self._append(r["velocities"], np.zeros((self.n, 3)) if vel is None else
@@ -585,6 +608,21 @@ class TrajectoryWriter:
         f["h5md"].attrs["frames"] = self.frames + 1
         f.flush()
         self.frames += 1
+
+    def _write_series(self, rows) -> None:
+        """The frame's /series rows (``rows``: SERIES_FIELDS arrays, or None: none), then
+        their start and count."""
+        g = self.f["series"]
+        m = 0 if not rows else len(rows["step"])
+        for name, (dt, tail) in SERIES_FIELDS.items():
+            vals = np.asarray(rows[name] if m else np.zeros((0, *tail)), dtype=dt)
+            ds = g[name]
+            ds.resize((self.series_rows + m, *tail))
+            ds[self.series_rows:] = vals.reshape(m, *tail)
+            ds.flush()
+        self._append(g["start"], self.series_rows)
+        self._append(g["count"], m)
+        self.series_rows += m
 
     def append_state(self, step: int, observables: dict, histogram_counts) -> None:
         """Append one protocol state's row to /observables/states (a writer created with
@@ -686,6 +724,41 @@ def _create_state_observables(obs, edges: np.ndarray, cf: int) -> None:
     g["force_histogram"].create_dataset("edges", data=edges)
 
 
+def _create_series(f, cf: int) -> None:
+    """/series (module docstring): start, count and the SERIES_FIELDS, empty and
+    resizable."""
+    g = f.create_group("series")
+    g.attrs["doc"] = "frame t: rows start[t]:start[t]+count[t], the samples after frame t-1"
+    for name in ("start", "count"):
+        g.create_dataset(name, shape=(0,), maxshape=(None,), dtype="i8", chunks=(cf,))
+    for name, (dt, tail) in SERIES_FIELDS.items():
+        g.create_dataset(name, shape=(0, *tail), maxshape=(None, *tail), dtype=dt,
+                         chunks=(1024, *tail))
+
+
+def _series_rows(f, i0: int, i1: int) -> dict:
+    """The /series rows of frames i0..i1−1 of an open file (SERIES_FIELDS arrays)."""
+    g = f["series"]
+    if i1 <= i0:
+        return {name: np.zeros((0, *tail), dt) for name, (dt, tail) in SERIES_FIELDS.items()}
+    s0 = int(g["start"][i0])
+    s1 = int(g["start"][i1 - 1] + g["count"][i1 - 1])
+    return {name: g[name][s0:s1] for name in SERIES_FIELDS}
+
+
+def read_series(path, frames: int | None = None) -> dict | None:
+    """The /series rows of the first ``frames`` complete frames (all of them: None), as
+    SERIES_FIELDS arrays plus ``count`` (frames,), the rows each frame holds; None for a
+    file without /series."""
+    with _open_read(path) as f:
+        if "series" not in f:
+            return None
+        n = complete_frames(f) if frames is None else min(int(frames), complete_frames(f))
+        out = _series_rows(f, 0, n)
+        out["count"] = f["series/count"][:n]
+        return out
+
+
 def complete_states(f) -> int:
     """Number of complete protocol-state rows of an open file (0 without /observables/states)."""
     if "observables/states" not in f:
@@ -722,6 +795,8 @@ def complete_frames(f) -> int:
                f["restart/step"].shape[0]]
     if not _is_static_box(f):
         lengths.append(f["particles/bubbles/box/edges/value"].shape[0])
+    if "series" in f:
+        lengths.append(f["series/count"].shape[0])
     return min(n, *lengths)
 
 
@@ -752,7 +827,8 @@ def read_frame(path, index: int = -1) -> Frame:
         restart.update(_restart_arrays(r, i))
         return Frame(step=step, positions=pos, contacts=contacts, observables=obs,
                      restart=restart, time=float(f["particles/bubbles/position/time"][i]),
-                     box=_frame_box(f, i))
+                     box=_frame_box(f, i),
+                     series=_series_rows(f, i, i + 1) if "series" in f else None)
 
 
 def _attr_value(v):
@@ -791,7 +867,8 @@ def last_restart_frame(path) -> int:
 
 def read_static(path) -> dict:
     """Time-independent content as a dict: radii and box edges (R0), walls,
-    scenario text, parameters, number of complete frames, creator."""
+    scenario text, parameters, number of complete frames, creator, and ``series``: whether
+    the file holds /series."""
     with _open_read(path) as f:
         w = f["walls"]
         return {
@@ -804,6 +881,7 @@ def read_static(path) -> dict:
                            if k not in ("scenario", "box_edges")},
             "frames": complete_frames(f),
             "creator": dict(f["h5md/creator"].attrs),
+            "series": "series" in f,
         }
 
 
@@ -828,7 +906,8 @@ def truncate_copy(path, frames: int | None = None, lock=True) -> "TrajectoryWrit
         try:
             w = TrajectoryWriter(tmp, static["radii"], static["box_edges"], static["walls"],
                                  static["scenario"], static["parameters"], lock=False,
-                                 histogram_edges=states.get("edges"))
+                                 histogram_edges=states.get("edges"),
+                                 series=static["series"])
             for fr in kept:
                 w.append(fr)
             for step, values, counts in states.get("rows", ()):
