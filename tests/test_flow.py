@@ -440,8 +440,14 @@ def test_bad_flow_input_exits_2_naming_table_key_value(tmp_path, capsys, old, ne
     assert named in err
 
 
-def test_flow_run_refuses_resume(tmp_path, capsys):
-    (tmp_path / "t.h5").write_bytes(b"")
+def test_flow_run_resume_refuses_a_file_of_another_scenario(tmp_path, capsys):
+    """``--resume`` of a flow run goes on from the trajectory's last frame
+    (tests/test_flow_resume.py); a file written by another scenario is refused before
+    anything runs."""
+    from mwsim.io.h5md import TrajectoryWriter
+
+    TrajectoryWriter(str(tmp_path / "t.h5"), np.ones(8), np.full(3, 5.0),
+                     scenario_text="[scene]\nkind = 'periodic'\n", lock=False).close()
     code, err = run_json(tmp_path, capsys, SCENARIO, "--resume")
     assert code == 2
-    assert "cannot be resumed" in err
+    assert "written by a different scenario" in err

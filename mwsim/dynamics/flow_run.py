@@ -13,7 +13,18 @@ its own Lees-Edwards box (the time-dependent box of the protocols), so that ``mw
 ``"rejected_steps"`` of the whole run. With ``[protocol] step`` written, the start packing
 is also sheared quasi-statically (mwsim.protocols.shear, strain 0–1 in steps of ``step``)
 and its yield stress is ``"flow"``'s ``quasistatic_yield_stress`` (null otherwise).
-``--resume`` is refused.
+
+``--resume`` continues from the last complete frame, mid-rate, and retraces the
+uninterrupted run bit for bit (docs/dynamics.md "A flow run stopped and resumed"). Each
+frame after the first stores the integrator's state and the force field's
+(:func:`mwsim.dynamics.run.resume_point`, as a ``[dynamics]`` frame), and with each frame
+go the samples taken since the one before (``/series``: rate, step, time since the rate
+began, σ, z; mwsim.io.h5md), from which the finished rates' states are made again and
+the rate in progress goes on; its box is the Lees-Edwards box of its time, computed
+again from the scenario. The quasi-static yield stress is stored as ``/parameters``
+attr ``quasistatic_yield_stress`` and the relaxed start is frame 0's positions, so
+neither is computed again. A file of another scenario, without a complete frame or
+without ``/series`` is refused.
 """
 
 from __future__ import annotations
@@ -171,6 +182,7 @@ def _restart_of(point, scene, shear_rate) -> tuple:
     /series up to it (each finished rate's end frame giving its positions and rejected
     steps)."""
     from mwsim.dynamics.shear_flow import FlowRestart, RateSeries, shear_rates
+    from mwsim.engine.forcefield import ForceFieldState
     from mwsim.io.h5md import read_frame, read_series
 
     if point.state is None:
@@ -187,7 +199,7 @@ def _restart_of(point, scene, shear_rate) -> tuple:
         mine = rows["rate_index"] == j
         return RateSeries(rows["time"][mine], rows["stress"][mine], rows["z"][mine],
                           int(frame.restart["rejected_steps"] or 0),
-                          np.array(frame.positions))
+                          np.array(frame.positions), ForceFieldState.from_record(frame.restart))
 
     done = []
     for j in range(k):
@@ -196,7 +208,7 @@ def _restart_of(point, scene, shear_rate) -> tuple:
         done.append(rate_series(j, read_frame(point.path, end)))
     r = point.frame.restart
     return scene, {"restart": FlowRestart(k, rate_series(k, point.frame), float(r["dt"]),
-                                          point.state, done)}
+                                          done)}
 
 
 def written_step(scenario) -> float | None:

@@ -355,28 +355,29 @@ class FlowRecord:
 class RateSeries:
     """The samples of one rate: ``time`` (n,) τ since the rate began (its start first, then
     each accepted step), ``stress`` (n, 3, 3) γ/R0 and ``z`` (n,); ``rejected_steps`` of
-    the rate; ``positions`` (N, 3) R0 at the last sample."""
+    the rate; ``positions`` (N, 3) R0 at the last sample and ``force_field_state`` the
+    force field's state before its evaluation
+    (:meth:`mwsim.engine.forcefield.ForceField.restore`)."""
 
     time: np.ndarray
     stress: np.ndarray
     z: np.ndarray
     rejected_steps: int
     positions: np.ndarray
+    force_field_state: object
 
 
 @dataclass
 class FlowRestart:
     """Where a resumed :func:`flow` goes on: the end of an accepted step of the rate
     ``rate_index`` (counted from 0), ``current`` that rate's samples up to it (its
-    ``positions`` there), ``next_h`` the controller's next step (τ), ``force_field_state``
-    the force field's state before that step's evaluation
-    (:meth:`mwsim.engine.forcefield.ForceField.restore`) and ``done`` the samples of each
-    rate before (their summaries are computed from them again)."""
+    positions and force field state there), ``next_h`` the controller's next step (τ) and
+    ``done`` the samples of each rate before (their states are computed from them again,
+    their end evaluated again from their last sample's state)."""
 
     rate_index: int
     current: RateSeries
     next_h: float
-    force_field_state: object
     done: list
 
 
@@ -508,8 +509,8 @@ def flow(scene, model="morse-witten", shear_rate=1e-3, *, strain=DEFAULT_STRAIN,
     what a resumable trajectory stores (:class:`FlowRecord`); ``scheme``: the time step,
     as for :func:`mwsim.dynamics.integrate`. ``restart`` (a :class:`FlowRestart`): go on
     from a recorded frame of the same flow of ``scene`` (neither relaxed again nor
-    recorded again; the rates before give their states from their samples, without an end
-    RelaxResult): the run then retraces the uninterrupted one bit for bit. Returns a
+    recorded again; the rates before give their states from their samples and their ends
+    evaluated again): the run then retraces the uninterrupted one bit for bit. Returns a
     :class:`FlowResult`; a rate whose step collapses (ConvergenceError) ends it, stopped
     "not_converged".
     """
@@ -533,7 +534,10 @@ def flow(scene, model="morse-witten", shear_rate=1e-3, *, strain=DEFAULT_STRAIN,
         ff = ForceField(start, law, inner_tol=inner_tol)
     else:
         start = scene
-        ff = _restored_force_field(scene, law, rates, window, restart, inner_tol)
+        k, current = restart.rate_index, restart.current
+        box = lees_edwards_box(rate_start_boxes(scene.box, rates, window)[k],
+                               rates[k] * float(current.time[-1]))
+        ff = _restored_force_field(scene, law, box, current, inner_tol)
     run = _FlowRun(ff, law, coeffs, window, float(tolerance), int(every), int(blocks),
                    on_frame, start.box, on_record)
     run.scheme = scheme
@@ -542,7 +546,7 @@ def flow(scene, model="morse-witten", shear_rate=1e-3, *, strain=DEFAULT_STRAIN,
     x = np.array(start.positions)
     resume = {}
     if restart is not None:
-        out.states = _finished_states(run, scene, rates, restart.done)
+        out.states = _finished_states(run, scene, rates, restart.done, inner_tol)
         run.rate_index = restart.rate_index
         for rate in rates[:restart.rate_index]:
             run.time += window[1] / rate        # as each finished rate added its duration
@@ -576,35 +580,37 @@ def rate_start_boxes(box, rates, window) -> list:
     return boxes
 
 
-def _restored_force_field(scene, law, rates, window, restart: FlowRestart, inner_tol):
-    """The force field of ``restart``: ``scene`` at its positions in the Lees-Edwards box of
-    its time, its state restored (evaluating those positions again gives the recorded
-    forces)."""
+def _restored_force_field(scene, law, box, series: RateSeries, inner_tol):
+    """The force field at the last sample of ``series``: ``scene`` at its positions in
+    ``box`` (the Lees-Edwards box of its time), its state restored, so that evaluating
+    those positions again gives the recorded forces bit for bit."""
     import dataclasses
 
     from mwsim.engine.forcefield import ForceField
 
-    k = restart.rate_index
-    t = float(restart.current.time[-1])
-    box = lees_edwards_box(rate_start_boxes(scene.box, rates, window)[k], rates[k] * t)
-    at = dataclasses.replace(scene.with_positions(restart.current.positions), box=box)
+    at = dataclasses.replace(scene.with_positions(series.positions), box=box)
     ff = ForceField(at, law, inner_tol=inner_tol)
-    ff.restore(restart.force_field_state)
+    ff.restore(series.force_field_state)
     return ff
 
 
-def _finished_states(run, scene, rates, done) -> list:
-    """The FlowStates of the rates a restart has finished, from their samples (no end
-    RelaxResult; their scene the end positions in the end box)."""
-    import dataclasses
+def _finished_states(run, scene, rates, done, inner_tol) -> list:
+    """The FlowStates of the rates a restart has finished, from their samples; each end
+    state evaluated again at its last sample (the recorded forces; its residual history
+    empty)."""
+    from mwsim.dynamics import final_result
+    from mwsim.dynamics.integrator import StepStats
 
-    boxes = rate_start_boxes(scene.box, rates, run.window) + [None]
+    boxes = rate_start_boxes(scene.box, rates, run.window)
     states = []
     for j, series in enumerate(done):
-        end_box = lees_edwards_box(boxes[j], rates[j] * float(series.time[-1]))
-        end = dataclasses.replace(scene.with_positions(series.positions), box=end_box)
-        states.append(run.steady_state(rates[j], np.asarray(series.time),
-                                       np.asarray(series.stress), np.asarray(series.z),
-                                       len(series.time) - 1, series.rejected_steps, None,
-                                       end))
+        t = np.asarray(series.time)
+        end_box = lees_edwards_box(boxes[j], rates[j] * float(t[-1]))
+        ff = _restored_force_field(scene, run.law, end_box, series, inner_tol)
+        stats = StepStats(steps=t.size - 1, rejected_steps=series.rejected_steps)
+        final = final_result(ff.scene, run.law, ff.evaluate(ff.scene.positions), stats,
+                             float(t[-1]), False, 0.0, ff)
+        states.append(run.steady_state(rates[j], t, np.asarray(series.stress),
+                                       np.asarray(series.z), stats.steps,
+                                       stats.rejected_steps, final, final.scene))
     return states
