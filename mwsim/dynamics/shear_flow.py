@@ -425,13 +425,14 @@ class _FlowRun:
 
         ff, n = self.ff, self.ff.scene.n_bubbles
         duration = self.window[1] / rate
-        times, sigmas, zs = [0.0], [], []
         box0 = ff.scene.box if box0 is None else box0
-        stats, restart = None, {}
-        if resume is not None:
+        if resume is None:
+            times, sigmas, zs = [0.0], [], []
+            stats, restart = StepStats(), {}
+        else:
             times, sigmas, zs = list(resume.time), list(resume.stress), list(resume.z)
             stats = StepStats(steps=len(times) - 1, rejected_steps=resume.rejected_steps)
-            restart = {"t0": float(times[-1]), "h0": float(next_h), "stats": stats}
+            restart = {"t0": float(times[-1]), "h0": float(next_h)}
 
         def observe(t, ev):
             sigma, z = contact_stress(ev, self.volume), loaded_coordination(ev, n)
@@ -445,16 +446,13 @@ class _FlowRun:
             times.append(t)
             observe(t, ev)
             if step % self.every == 0 or t >= duration:
-                self.record(self.time + t, ev, step_stats[0])
+                self.record(self.time + t, ev, stats)
 
-        step_stats = [stats]
         if resume is None:
             ev0 = ff.evaluate(x)
             observe(0.0, ev0)
             if first:
                 self.record(0.0, ev0, None)
-            step_stats[0] = stats = StepStats()
-            restart = {"stats": stats}
         t0 = _time.perf_counter()
         x, ev, stats = integrate_heun(
             ff, x, self.coeffs, duration, self.tolerance, on_step=on_step,
@@ -462,7 +460,7 @@ class _FlowRun:
             max_step=MAX_STRAIN_STEP / rate,
             velocity=lambda e, free: lees_edwards_velocities(e, self.coeffs, free, rate,
                                                              self.edges_y),
-            scheme=self.scheme, **restart)
+            scheme=self.scheme, stats=stats, **restart)
         self.time += duration
         self.rate_index += 1
         final = final_result(ff.scene, self.law, ev, stats, duration, False,
