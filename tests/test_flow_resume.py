@@ -10,7 +10,7 @@ and after the first frame; under a harmonic law and under Morse-Witten.
 Physics of the resumed file, independent of the engine:
 
 * each frame's box is the Lees-Edwards box of its strain, tilt xy = L_y γ(t) re-wrapped
-  into [−L_x/2, L_x/2), γ(t) = γ̇_1 t in the first rate and 0.6 + γ̇_2 (t − 0.6/γ̇_1) in
+  into [−L_x/2, L_x/2), γ(t) = γ̇_1 t in the first rate and 0.3 + γ̇_2 (t − 0.3/γ̇_1) in
   the second;
 * the stress sample stored with each frame is the virial −(1/V) Σ_c F_c d_c ⊗ d_c / |d_c|
   of the frame's own contacts (d_c = x_b + s·edges − x_a), and its z is 2 × contacts / N;
@@ -33,7 +33,7 @@ import mwsim.dynamics.shear_flow as shear_flow
 from mwsim.cli import main
 from mwsim.io.h5md import frame_box, read_frame, read_static, truncate_copy
 
-RATES, WINDOW = (0.2, 0.4), (0.2, 0.6)
+RATES, WINDOW = (0.2, 0.4), (0.1, 0.3)
 SCENARIO = f"""
 [scene]
 kind = "periodic"
@@ -208,12 +208,11 @@ def test_morse_witten_flow_resumes_bit_for_bit(tmp_path, monkeypatch):
     """The MW inner solve's warm start, renamed at each tilt flip, and the neighbour list
     of the sheared box are restored from the frame: the resumed forces are the
     uninterrupted ones to the bit."""
-    text = MW.replace(f"strain = {list(WINDOW)}", "strain = [0.1, 0.3]")
-    full_folder = write(tmp_path / "full", text)
+    full_folder = write(tmp_path / "full", MW)
     code, full = run(full_folder)
     assert code == 0, full
     n = len(frames(full_folder))
-    folder, again = cut_and_resume(tmp_path, monkeypatch, n - 3, text)
+    folder, again = cut_and_resume(tmp_path, monkeypatch, n - 3, MW)
     assert_same_run(again, full, folder, full_folder)
 
 
