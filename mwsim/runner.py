@@ -98,12 +98,17 @@ def resume_static(path, scenario, unit: str = "frame") -> dict:
     scenario or holds no complete ``unit`` (frame, or state for protocols)."""
     from mwsim.io.h5md import read_static
 
-    static = read_static(path)
+    try:
+        static = read_static(path)
+    except (OSError, KeyError) as exc:      # not HDF5, or HDF5 without mwsim's groups
+        raise InputError(f"--resume: {path} is not an mwsim trajectory to resume from "
+                         f"({' '.join(str(exc).split())}); run it again with --force") from None
     if static["scenario"].strip() != scenario.text.strip():
         raise InputError(f"--resume: {path} was written by a different scenario; "
                          f"run it with the scenario stored in the file")
     if static["frames"] == 0:
-        raise InputError(f"--resume: {path} holds no complete {unit} to resume from")
+        raise InputError(f"--resume: {path} holds no complete {unit} to resume from; "
+                         f"run it again with --force")
     return static
 
 

@@ -270,3 +270,21 @@ def test_validity_is_an_object_when_the_model_has_no_solution(scen):
                               "overlap_bound": None, "definiteness_margin": None,
                               "definiteness_bubble": None, "definiteness_contacts": []}
     assert js["error"] == "ModelValidityError: no solution"
+
+
+@pytest.mark.parametrize("content", [b"not a trajectory\n", None])
+def test_resume_of_a_file_that_is_no_trajectory_says_so(tmp_path, capsys, scen, content):
+    """--resume of a text file, or of an HDF5 file without mwsim's groups: exit 2 with a
+    message naming the file and what to do, not an h5py traceback."""
+    import h5py
+
+    traj = tmp_path / "t.h5"
+    if content is None:
+        with h5py.File(traj, "w") as f:
+            f.create_group("other")
+    else:
+        traj.write_bytes(content)
+    rc, js, _ = run_json(capsys, scen, "-o", traj, "--resume")
+    assert rc == 2
+    assert f"{traj} is not an mwsim trajectory" in js["error"]
+    assert "run it again with --force" in js["error"]

@@ -94,15 +94,10 @@ def resume_point(path, scenario, *, series: bool = False) -> ResumePoint:
     file of another scenario, without a complete frame, whose last frame holds no
     integrator state or (``series``) no /series."""
     from mwsim.engine.forcefield import ForceFieldState
-    from mwsim.io.h5md import RESTART_KINDS, read_frame, read_static
+    from mwsim.io.h5md import RESTART_KINDS, read_frame
     from mwsim.runner import resume_static
 
-    try:
-        static = resume_static(path, scenario)
-    except InputError as exc:
-        if read_static(path)["frames"]:
-            raise
-        raise InputError(f"{exc}; run it again with --force") from None
+    static = resume_static(path, scenario)
     if series and not static["series"]:
         raise InputError(f"--resume: {path} holds no /series of the flow to resume from; "
                          f"run it again with --force")
