@@ -50,7 +50,7 @@ from mwsim.protocols.quasistatic import protocol_options, relax_warm
 from mwsim.protocols.result import ProtocolResult, Stopped
 from mwsim.protocols.state import observe
 
-#: the strain window of the yield stress, |γ| (strain 0.5–1, as docs/shear.md defines the yield stress)
+#: the strain window of the yield stress, |γ| (docs/shear.md "Yield stress")
 YIELD_WINDOW = (0.5, 1.0)
 #: default event threshold as a fraction of the first state's pressure Π₀
 DROP_FRACTION = 1e-3
