@@ -1,7 +1,10 @@
-"""Shared by the tests that run ``mwsim`` in subprocesses: a small capillary-train
-scenario with frequent frames, the command line as a subprocess, and a trajectory's
-complete frame count."""
+"""Shared by the tests that run ``mwsim``: a small capillary-train scenario with frequent
+frames, the command line as a subprocess, a trajectory's complete frame count, and
+``mwsim run --json`` in this process, interrupted after a number of frames."""
 
+import contextlib
+import io
+import json
 import subprocess
 import sys
 
@@ -43,3 +46,29 @@ def frames(path):
         return read_static(path)["frames"]
     except Exception:
         return 0
+
+
+def run_stopping(folder, module, *extra, stop_after=None, monkeypatch=None):
+    """(exit status, --json object) of ``mwsim run s.toml -o t.h5 --json --quiet`` in
+    ``folder``, in this process; ``stop_after``: Ctrl-C once that many frames are written
+    (the frames ``module._frame`` builds: mwsim.dynamics.run or .flow_run)."""
+    from mwsim.cli import main
+
+    if stop_after is not None:
+        calls = [0]
+        frame = module._frame
+
+        def interrupt(*args):
+            calls[0] += 1
+            if calls[0] > stop_after:
+                raise KeyboardInterrupt
+            return frame(*args)
+
+        monkeypatch.setattr(module, "_frame", interrupt)
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+        code = main(["run", str(folder / "s.toml"), "-o", str(folder / "t.h5"), "--json",
+                     "--quiet", *extra])
+    if stop_after is not None:
+        monkeypatch.undo()
+    return code, json.loads(out.getvalue())

@@ -19,9 +19,6 @@ Physics beside, independent of the engine:
   keep their centre of mass where it was.
 """
 
-import contextlib
-import io
-import json
 import math
 import shutil
 
@@ -29,7 +26,7 @@ import numpy as np
 import pytest
 
 import mwsim.dynamics.run as dynamics_run
-from mwsim.cli import main
+from cli_runs import run_stopping
 from mwsim.io.h5md import read_frame, read_static, truncate_copy
 
 BOND, DRAG, K, RELEASE = 0.05, 1.0, 1.0, 1.0
@@ -79,24 +76,8 @@ def write(folder, text, csv):
 def run(folder, *extra, stop_after=None, monkeypatch=None):
     """(exit status, --json object) of ``mwsim run`` in ``folder``; ``stop_after``: Ctrl-C
     once that many frames are written."""
-    if stop_after is not None:
-        calls = [0]
-        frame = dynamics_run._frame
-
-        def interrupt(*args):
-            calls[0] += 1
-            if calls[0] > stop_after:
-                raise KeyboardInterrupt
-            return frame(*args)
-
-        monkeypatch.setattr(dynamics_run, "_frame", interrupt)
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
-        code = main(["run", str(folder / "s.toml"), "-o", str(folder / "t.h5"), "--json",
-                     "--quiet", *extra])
-    if stop_after is not None:
-        monkeypatch.undo()
-    return code, json.loads(out.getvalue())
+    return run_stopping(folder, dynamics_run, *extra, stop_after=stop_after,
+                        monkeypatch=monkeypatch)
 
 
 def frames(path):

@@ -18,9 +18,6 @@ Physics of the resumed file, independent of the engine:
   (the trapezoid rule over the samples, interpolated at the window's ends).
 """
 
-import contextlib
-import io
-import json
 import shutil
 
 import h5py
@@ -30,7 +27,7 @@ import pytest
 
 import mwsim.dynamics.flow_run as flow_run
 import mwsim.dynamics.shear_flow as shear_flow
-from mwsim.cli import main
+from cli_runs import run_stopping
 from mwsim.io.h5md import frame_box, read_frame, read_static, truncate_copy
 
 RATES, WINDOW = (0.2, 0.4), (0.1, 0.3)
@@ -76,26 +73,10 @@ def write(folder, text=SCENARIO):
 
 
 def run(folder, *extra, stop_after=None, monkeypatch=None):
-    """(exit status, --json object) of ``mwsim run`` in ``folder``;
-    ``stop_after``: Ctrl-C once that many frames are written."""
-    if stop_after is not None:
-        calls = [0]
-        frame = flow_run._frame
-
-        def interrupt(*args):
-            calls[0] += 1
-            if calls[0] > stop_after:
-                raise KeyboardInterrupt
-            return frame(*args)
-
-        monkeypatch.setattr(flow_run, "_frame", interrupt)
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
-        code = main(["run", str(folder / "s.toml"), "-o", str(folder / "t.h5"), "--json",
-                     "--quiet", *extra])
-    if stop_after is not None:
-        monkeypatch.undo()
-    return code, json.loads(out.getvalue())
+    """(exit status, --json object) of ``mwsim run`` in ``folder``; ``stop_after``: Ctrl-C
+    once that many frames are written."""
+    return run_stopping(folder, flow_run, *extra, stop_after=stop_after,
+                        monkeypatch=monkeypatch)
 
 
 def frames(folder):
