@@ -206,39 +206,92 @@ def _largest_eigenvalues(f, directions) -> np.ndarray:
     return np.linalg.eigvalsh(H)[:, -1]
 
 
+#: matrix elements n k² per batch of :func:`_largest_eigenvalues` in
+#: :func:`with_definiteness` (n bubbles of k loaded contacts): the batch's (n, k, k) work
+#: arrays take a fixed amount of memory (a few 32 KiB arrays) whatever the packing's size
+DEFINITE_BATCH = 4096
+
+
+def _loaded_sides(table):
+    """The loaded sides of a result's contact table, grouped by bubble: (src, side_row,
+    n_a, starts, bubbles). Side s is row side_row[s] of the table seen from its bubble a
+    (s < n_a: along normal[c], with f_a) or from its bubble b (along −normal[c], with f_b):
+    every loaded row once from a, and once more from b where b is a bubble (a self-image
+    contact twice, a wall once). ``src`` orders the sides by bubble (stable: within a
+    bubble, a-sides first, each in row order); bubble ``bubbles[g]`` holds the sides
+    src[starts[g]:starts[g + 1]]."""
+    rows = np.flatnonzero(np.asarray(table.force) > 0.0)
+    pair = rows[np.asarray(table.b)[rows] >= 0]
+    side_row = np.concatenate([rows, pair])
+    bubble = np.concatenate([np.asarray(table.a)[rows], np.asarray(table.b)[pair]])
+    src = np.argsort(bubble, kind="stable")
+    bubble = bubble[src]
+    starts = np.zeros(1, np.int64)
+    if bubble.size:
+        starts = np.concatenate([[0], np.flatnonzero(np.diff(bubble)) + 1, [bubble.size]])
+    return src, side_row, rows.shape[0], starts, bubble[starts[:-1]]
+
+
+def _side_arrays(table, sides, side_row, n_a):
+    """(contact rows, f, directions) of the loaded sides ``sides`` (any shape) of
+    :func:`_loaded_sides`; a direction points from the side's bubble toward the contact."""
+    row = side_row[sides]
+    on_b = sides >= n_a
+    f = np.where(on_b, np.asarray(table.f_b)[row], np.asarray(table.f_a)[row])
+    n = np.asarray(table.normal, dtype=np.float64)[row]
+    n[on_b] *= -1.0
+    return row, f, n
+
+
 def bubble_entries(table) -> dict:
     """{bubble: (rows, f, directions)} of the loaded contacts of a result's contact table:
     bubble a sees row c along normal[c] with f_a, bubble b along −normal[c] with f_b (a
-    self-image contact twice, a wall once)."""
-    rows = np.flatnonzero(np.asarray(table.force) > 0.0)
-    pair = rows[np.asarray(table.b)[rows] >= 0]
-    normal = np.asarray(table.normal, dtype=np.float64)
-    bubble = np.concatenate([np.asarray(table.a)[rows], np.asarray(table.b)[pair]])
-    row = np.concatenate([rows, pair])
-    f = np.concatenate([np.asarray(table.f_a)[rows], np.asarray(table.f_b)[pair]])
-    n = np.concatenate([normal[rows], -normal[pair]])
-    order = np.argsort(bubble, kind="stable")
-    cuts = np.flatnonzero(np.diff(bubble[order])) + 1
-    return {int(bubble[g[0]]): (row[g], f[g], n[g]) for g in np.split(order, cuts) if g.size}
+    self-image contact twice, a wall once). A dict of small arrays per bubble, for
+    inspecting a few bubbles (:func:`with_definiteness` works on the grouped sides)."""
+    src, side_row, n_a, starts, bubbles = _loaded_sides(table)
+    row, f, n = _side_arrays(table, src, side_row, n_a)
+    return {int(b): (row[lo:hi], f[lo:hi], n[lo:hi])
+            for b, lo, hi in zip(bubbles, starts[:-1], starts[1:])}
+
+
+def _worst_of_size(table, k, src, side_row, n_a, starts, bubbles):
+    """(margin, bubble, contact rows, f) of the bubble with the smallest definiteness
+    margin among those with k loaded sides (the first such bubble on ties), its
+    λ_max(∇²Φ_b) computed in batches of DEFINITE_BATCH / k² bubbles; None without any."""
+    groups = np.flatnonzero(np.diff(starts) == k)
+    if groups.size == 0:
+        return None
+    best_margin, best_group = np.inf, -1
+    batch = max(1, DEFINITE_BATCH // (k * k))
+    for lo in range(0, groups.size, batch):
+        g = groups[lo:lo + batch]
+        sides = src[starts[g][:, None] + np.arange(k)]
+        _row, f, n = _side_arrays(table, sides, side_row, n_a)
+        margins = -np.expm1(4.0 * np.pi * _largest_eigenvalues(f, n))
+        i = int(np.argmin(margins))
+        if margins[i] < best_margin or best_group < 0:
+            best_margin, best_group = float(margins[i]), int(g[i])
+    sides = src[starts[best_group]:starts[best_group + 1]]
+    row, f, _n = _side_arrays(table, sides, side_row, n_a)
+    return best_margin, int(bubbles[best_group]), row, f
 
 
 def with_definiteness(report: ValidityReport, table, *, warn: bool = True,
                       where: str = "result") -> ValidityReport:
     """``report`` with the smallest definiteness margin over the bubbles of ``table`` (a
     result's ContactTable), and a ValidityWarning naming the bubble, its contacts and the
-    margin when it is below DEFINITE_MARGIN_WARN."""
+    margin when it is below DEFINITE_MARGIN_WARN. Bubbles with the same number k of
+    loaded contacts are taken together (one (n, k, k) eigenvalue problem per batch)."""
     worst, bubble, rows, f_worst = 1.0, -1, (), np.zeros(0)
-    entries = bubble_entries(table)
-    for k in sorted({r.size for r, _, _ in entries.values()}):
-        group = [b for b, (r, _, _) in entries.items() if r.size == k]
-        lam = _largest_eigenvalues(np.array([entries[b][1] for b in group]),
-                                   np.array([entries[b][2] for b in group]))
-        margins = -np.expm1(4.0 * np.pi * lam)
-        i = int(np.argmin(margins))
-        if margins[i] < worst or (margins[i] == worst and bubble > group[i]):
-            r, f, _ = entries[group[i]]
-            worst, bubble, f_worst = float(margins[i]), group[i], f
-            rows = tuple(int(c) for c in dict.fromkeys(r))
+    grouped = _loaded_sides(table)
+    for k in np.unique(np.diff(grouped[3])).tolist():
+        found = _worst_of_size(table, int(k), *grouped)
+        if found is None:
+            continue
+        margin, b, r, f = found
+        if margin < worst or (margin == worst and bubble > b):
+            worst, bubble, f_worst = margin, b, f
+            rows = tuple(int(c) for c in dict.fromkeys(r.tolist()))
     from dataclasses import replace
     rep = replace(report, definite_margin=worst, definite_bubble=bubble,
                   definite_contacts=rows)
