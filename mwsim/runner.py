@@ -336,6 +336,7 @@ def _run_locked(scenario, path, lock, *, every, resume, progress, model, max_ste
             stage["lbfgs"] = state          # live: its steps count on to the stage's end
         elif stage["lbfgs"] is not None:
             stage["lbfgs_steps"] = stage["lbfgs"].steps
+            stage["lbfgs"] = None           # the stage is over: its (s, y) pairs are not kept
         if writer is not None:
             writer.append(_frame_from(step, state, ev, residual, scene, ff,
                                       stage["lbfgs_steps"]))

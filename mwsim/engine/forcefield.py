@@ -537,6 +537,8 @@ class ForceField:
             # the forces found could close a gap left out: widen and solve again
             margin = max(margin, 1.5 * need)
             reach = 1.5 * sol.bulge
+            if _attempt + 1 < MAX_WIDENINGS:
+                cs = graph = keys = sol = None     # not held through the next solve (peak memory)
         if sol.bulge is not None:
             self.margin = max(MIN_MARGIN, 1.25 * need)
             self._reach = REACH_SAFETY * sol.bulge

@@ -425,6 +425,7 @@ def _relax(scene: Scene, law, opts: "RelaxOptions", observer, warn: bool,
                                           resumed_lbfgs)
                         if _runs_fused(law, method, scene) and not lparams.precondition
                         else None)
+        state = positions = start = None     # the stage runs on lbfgs_state's copy (peak memory)
         lr = _lbfgs_stage(fused_forces or force_fn, lbfgs_state, lparams, force_tol,
                           max_steps, log_every, every, observer, frame_observer, last, ff,
                           fused_forces)
@@ -443,6 +444,7 @@ def _relax(scene: Scene, law, opts: "RelaxOptions", observer, warn: bool,
             reason = lr.reason + f" (max_steps = {max_steps}, force_tol = {force_tol:g})"
         else:
             log.info("%s; FIRE goes on from there", lr.reason)
+        lbfgs_state = lr = None     # its (s, y) pairs are not held from here on (peak memory)
     skip_fire = converged or (method == "lbfgs" and fire_steps + lbfgs_steps >= max_steps)
     fused = (_FusedFireStage(scene, law, ff, params, every, log_every, observer,
                              frame_observer) if _runs_fused(law, method, scene) else None)
