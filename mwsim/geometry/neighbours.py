@@ -561,6 +561,15 @@ class CellWork:
         self.cap = 0
         self.pi = self.pj = self.sh = None
 
+    def release(self):
+        """Drop every buffer, the per-bubble work arrays too (96 B per bubble: cell of each
+        bubble, the cell order, heads, fill pointers, images and wrapped positions), once a
+        build is done: a NeighbourList builds every few tens of steps, and the next build
+        allocates them again (np.empty: every entry is written before it is read)."""
+        self.release_output()
+        self.n = -1
+        self.cell_of = self.order = self.head = self.fillp = self.img = self.wpos = None
+
 
 def cell_candidates_into(pos, rad, box, extra, work: CellWork):
     """Cell-list candidates written into ``work``'s buffers; returns m (views work.pi[:m] ...)."""
@@ -723,7 +732,7 @@ class NeighbourList:
         if method == "cells":
             self.candidates = cell_candidates(pos, rad, self.box, self.extra, self._work,
                                               compact=True)
-            self._work.release_output()
+            self._work.release()
         else:
             self.candidates = compact_candidates(*brute_candidates(pos, rad, self.box,
                                                                    self.extra))
