@@ -77,7 +77,7 @@ def test_block_jacobi_inverts_the_diagonal_blocks(which, request):
     A = dense_stiffness(ev, k, sc.n_bubbles) + regulariser(P)
     for b in range(sc.n_bubbles):
         blk = A[3 * b:3 * b + 3, 3 * b:3 * b + 3]
-        np.testing.assert_allclose(P.inv[b] @ blk, np.eye(3), atol=1e-12)
+        np.testing.assert_allclose(P.block_inverse(b) @ blk, np.eye(3), atol=1e-12)
 
 
 def test_regulariser_follows_the_coordination(packing_eval):

@@ -131,17 +131,18 @@ def mw_contact_stiffness(a, b, radii, F):
     return k
 
 
-@njit(cache=True, inline="always")
-def _entry_weights(e, a, b, entry_contact, entry_sign, normal, k, other, w):
-    """Entry e of contact c: its partner bubble o(e) (b on a's side, a on b's side, −1 for
-    a wall or an unloaded contact) and w_e = √k_c n_c, so that k_c n nᵀ = w wᵀ: the
-    mat-vec then streams w in entry order and gathers only the partners' v."""
-    c = entry_contact[e]
-    other[e] = b[c] if entry_sign[e] > 0 else a[c]
-    sk = math.sqrt(k[c])
-    w[e, 0] = sk * normal[c, 0]
-    w[e, 1] = sk * normal[c, 1]
-    w[e, 2] = sk * normal[c, 2]
+@njit(cache=True, parallel=True)
+def _contact_weights(normal, k):
+    """w_c = √k_c n_c (m, 3) of every contact, so that k_c n nᵀ = w wᵀ: one row per contact,
+    shared by its two entries (24 B per contact instead of 48 per pair of entries)."""
+    m = k.shape[0]
+    w = np.empty((m, 3))
+    for c in prange(m):
+        sk = math.sqrt(k[c])
+        w[c, 0] = sk * normal[c, 0]
+        w[c, 1] = sk * normal[c, 1]
+        w[c, 2] = sk * normal[c, 2]
+    return w
 
 
 @njit(cache=True, inline="always")
@@ -154,13 +155,20 @@ def _bubble_mu_of(offsets, entry_contact, k, i, mu, z_star):
     return mu * (1.0 + max(0, z_star - z))
 
 
+#: where the 3 × 3 symmetric block-Jacobi inverse D_b⁻¹ keeps entry (i, j) in its 6 values
+#: per bubble: 00, 01, 02, 11, 12, 22
+_SYM = ((0, 1, 2), (1, 3, 4), (2, 4, 5))
+
+
 @njit(cache=True, inline="always")
-def _invert_block(offsets, w, mu_i, i, inv):
-    """inv[i] = (μ_i I + Σ_{e∈i} w_e w_eᵀ)⁻¹, the diagonal block of K + M (adjugate / det)."""
+def _invert_block(offsets, entry_contact, w, mu_i, i, inv):
+    """inv[i] = (μ_i I + Σ_{e∈i} w_c w_cᵀ)⁻¹, c = c(e), the diagonal block of K + M
+    (adjugate / det), its 6 distinct values in the order of _SYM."""
     d00 = d11 = d22 = mu_i
     d01 = d02 = d12 = 0.0
     for e in range(offsets[i], offsets[i + 1]):
-        w0, w1, w2 = w[e, 0], w[e, 1], w[e, 2]
+        c = entry_contact[e]
+        w0, w1, w2 = w[c, 0], w[c, 1], w[c, 2]
         d00 += w0 * w0
         d11 += w1 * w1
         d22 += w2 * w2
@@ -175,33 +183,36 @@ def _invert_block(offsets, w, mu_i, i, inv):
     c22 = d00 * d11 - d01 * d01
     det = d00 * c00 + d01 * c01 + d02 * c02
     s = 1.0 / det
-    inv[i, 0, 0] = c00 * s
-    inv[i, 0, 1] = inv[i, 1, 0] = c01 * s
-    inv[i, 0, 2] = inv[i, 2, 0] = c02 * s
-    inv[i, 1, 1] = c11 * s
-    inv[i, 1, 2] = inv[i, 2, 1] = c12 * s
-    inv[i, 2, 2] = c22 * s
+    inv[i, 0] = c00 * s
+    inv[i, 1] = c01 * s
+    inv[i, 2] = c02 * s
+    inv[i, 3] = c11 * s
+    inv[i, 4] = c12 * s
+    inv[i, 5] = c22 * s
 
 
 @njit(cache=True, parallel=True)
 def _build_blocks(offsets, a, b, entry_contact, entry_sign, normal, k, mu, z_star):
-    """Everything P needs from one configuration, in one parallel pass over the bubbles:
-    (other, w) per entry (:func:`_entry_weights`), μ_b per bubble (:func:`_bubble_mu_of`)
-    and, with μ > 0, the (N, 3, 3) block-Jacobi inverses (:func:`_invert_block`; an empty
-    (0, 3, 3) array when μ = 0: nothing is loaded). Each bubble's entries are its own
-    (the CSR), so the bubbles are independent."""
+    """Everything P needs from one configuration: w per contact (:func:`_contact_weights`),
+    then in one parallel pass over the bubbles each entry's partner o(e) (b on a's side, a
+    on b's side, −1 for a wall), μ_b per bubble (:func:`_bubble_mu_of`) and, with μ > 0,
+    the block-Jacobi inverses (N, 6) (:func:`_invert_block`; an empty (0, 6) array when
+    μ = 0: nothing is loaded). Each bubble's entries are its own (the CSR), so the bubbles
+    are independent. The mat-vec streams ``other`` in entry order and gathers w and the
+    partners' v."""
     nb = offsets.shape[0] - 1
     ne = entry_contact.shape[0]
+    w = _contact_weights(normal, k)
     other = np.empty(ne, dtype=np.int32)
-    w = np.empty((ne, 3))
     mub = np.empty(nb)
-    inv = np.empty((nb if mu > 0.0 else 0, 3, 3))
+    inv = np.empty((nb if mu > 0.0 else 0, 6))
     for i in prange(nb):
         for e in range(offsets[i], offsets[i + 1]):
-            _entry_weights(e, a, b, entry_contact, entry_sign, normal, k, other, w)
+            c = entry_contact[e]
+            other[e] = b[c] if entry_sign[e] > 0 else a[c]
         mub[i] = _bubble_mu_of(offsets, entry_contact, k, i, mu, z_star)
         if mu > 0.0:
-            _invert_block(offsets, w, mub[i], i, inv)
+            _invert_block(offsets, entry_contact, w, mub[i], i, inv)
     return other, w, mub, inv
 
 
@@ -230,13 +241,13 @@ def _relative_normal(w0, w1, w2, j, v0, v1, v2, p):
 
 
 @njit(cache=True, parallel=True)
-def _matvec_dot(offsets, other, w, mu, p, q, p2, q2, two):
+def _matvec_dot(offsets, entry_contact, other, w, mu, p, q, p2, q2, two):
     """q = (K + M) p and p · q (and, with ``two``, q2 = (K + M) p2 and p2 · q2: both
     right-hand sides of one L-BFGS step share the pass over the contact lists), in one
     parallel pass over NCHUNK blocks of bubbles; p, q, p2, q2 (N, 3), ``mu`` (N,) the
-    diagonal of M. Row i: μ_i v_i +
-    Σ_{e∈i} w_e (w_e · (v_i − v_{o(e)})) (a wall: w_e (w_e · v_i)), summed by one thread
-    in entry order, so q does not depend on the thread count nor on ``two``."""
+    diagonal of M, w (m, 3) per contact. Row i: μ_i v_i +
+    Σ_{e∈i} w_c (w_c · (v_i − v_{o(e)})), c = c(e) (a wall: w_c (w_c · v_i)), summed by one
+    thread in entry order, so q does not depend on the thread count nor on ``two``."""
     nb = offsets.shape[0] - 1
     part = np.zeros(NCHUNK)
     part2 = np.zeros(NCHUNK)
@@ -255,7 +266,8 @@ def _matvec_dot(offsets, other, w, mu, p, q, p2, q2, two):
                 z1 = mu[i] * u1
                 z2 = mu[i] * u2
             for e in range(offsets[i], offsets[i + 1]):
-                w0, w1, w2 = w[e, 0], w[e, 1], w[e, 2]
+                c = entry_contact[e]
+                w0, w1, w2 = w[c, 0], w[c, 1], w[c, 2]
                 j = other[e]
                 d = _relative_normal(w0, w1, w2, j, v0, v1, v2, p)
                 y0 += d * w0
@@ -291,7 +303,8 @@ def _step_rows(inv, alpha, p, q, x, r, z, lo, hi):
             r[i, d] -= alpha * q[i, d]
         r0, r1, r2 = r[i, 0], r[i, 1], r[i, 2]
         for d in range(3):
-            zd = inv[i, d, 0] * r0 + inv[i, d, 1] * r1 + inv[i, d, 2] * r2
+            s0, s1, s2 = _SYM[d]
+            zd = inv[i, s0] * r0 + inv[i, s1] * r1 + inv[i, s2] * r2
             z[i, d] = zd
             rr += r[i, d] * r[i, d]
             rz += zd * r[i, d]
@@ -335,7 +348,7 @@ def _cg_next(rr, r0, rz_new, rz, rtol):
 
 
 @njit(cache=True)
-def stiffness_pcg(offsets, other, w, mu, inv, rhs, rhs2, rtol, maxiter):
+def stiffness_pcg(offsets, entry_contact, other, w, mu, inv, rhs, rhs2, rtol, maxiter):
     """x ≈ (K + M)⁻¹ rhs (and x2 for ``rhs2``, unless it is None) by block-Jacobi PCG
     from 0, each stopped at |r| ≤ rtol |rhs| (rhs, x: (N, 3)). Returns (x, iterations,
     x2, iterations2). Three parallel passes per iteration (the mat-vec with p·q; the
@@ -370,9 +383,10 @@ def stiffness_pcg(offsets, other, w, mu, inv, rhs, rhs2, rtol, maxiter):
         if not (run1 or run2):
             break
         if run1:
-            pq, pq2 = _matvec_dot(offsets, other, w, mu, p, q, p2, q2, run2)
+            pq, pq2 = _matvec_dot(offsets, entry_contact, other, w, mu, p, q, p2, q2, run2)
         else:
-            pq2, _unused = _matvec_dot(offsets, other, w, mu, p2, q2, p, q, False)
+            pq2, _unused = _matvec_dot(offsets, entry_contact, other, w, mu, p2, q2, p, q,
+                                       False)
         alpha = rz / pq if run1 else 0.0
         alpha2 = rz2 / pq2 if run2 else 0.0
         if run1:
@@ -413,9 +427,10 @@ class StiffnessPreconditioner:
         k = np.ascontiguousarray(k, dtype=np.float64)
         loaded = k > 0.0
         self.mu = mu_fraction * float(k[loaded].mean()) if loaded.any() else 0.0
+        self.entry_contact = np.ascontiguousarray(entry_contact)
         self.other, self.w, self.mu_bubble, inv = _build_blocks(
             self.offsets, np.ascontiguousarray(a), np.ascontiguousarray(b),
-            np.ascontiguousarray(entry_contact), np.ascontiguousarray(entry_sign),
+            self.entry_contact, np.ascontiguousarray(entry_sign),
             np.ascontiguousarray(normal, dtype=np.float64), k, self.mu, int(mu_coordination))
         self.inv = inv if self.mu > 0.0 else None
         self.rtol = float(rtol)
@@ -427,13 +442,18 @@ class StiffnessPreconditioner:
         """False when no contact is loaded (nothing to precondition: P = I then)."""
         return self.inv is not None
 
+    def block_inverse(self, bubble: int) -> np.ndarray:
+        """D_b⁻¹ (3, 3) of ``bubble``: the CG's block-Jacobi inverse of the diagonal block
+        μ_b I + Σ_c k_c n nᵀ of K + M (1/γ), unpacked from its 6 stored values."""
+        return self.inv[int(bubble)][np.asarray(_SYM)]
+
     def apply(self, v) -> np.ndarray:
         """P v for v of shape (N, 3) or (3N,), in that shape."""
         if not self.active:
             return np.array(v, dtype=np.float64)
-        x, its, _x2, _its2 = stiffness_pcg(self.offsets, self.other, self.w, self.mu_bubble,
-                                           self.inv, self._rhs(v), None, self.rtol,
-                                           self.maxiter)
+        x, its, _x2, _its2 = stiffness_pcg(self.offsets, self.entry_contact, self.other,
+                                           self.w, self.mu_bubble, self.inv, self._rhs(v),
+                                           None, self.rtol, self.maxiter)
         self.iterations += int(its)
         return x.reshape(np.shape(v))
 
@@ -442,9 +462,9 @@ class StiffnessPreconditioner:
         same bits as :meth:`apply` alone."""
         if not self.active:
             return np.array(v, dtype=np.float64), np.array(v2, dtype=np.float64)
-        x, its, x2, its2 = stiffness_pcg(self.offsets, self.other, self.w, self.mu_bubble,
-                                         self.inv, self._rhs(v), self._rhs(v2), self.rtol,
-                                         self.maxiter)
+        x, its, x2, its2 = stiffness_pcg(self.offsets, self.entry_contact, self.other,
+                                         self.w, self.mu_bubble, self.inv, self._rhs(v),
+                                         self._rhs(v2), self.rtol, self.maxiter)
         self.iterations += int(its) + int(its2)
         return x.reshape(np.shape(v)), x2.reshape(np.shape(v2))
 
@@ -456,8 +476,8 @@ class StiffnessPreconditioner:
         """(K + M) v, for tests."""
         vv = self._rhs(v)
         y = np.empty_like(vv)
-        _matvec_dot(self.offsets, self.other, self.w, self.mu_bubble, vv, y, vv, y,
-                    False)                       # the CG's own kernel
+        _matvec_dot(self.offsets, self.entry_contact, self.other, self.w, self.mu_bubble, vv,
+                    y, vv, y, False)                       # the CG's own kernel
         return y.reshape(np.shape(v))
 
 
