@@ -429,13 +429,17 @@ class InnerProblem:
 
 
 def solve_contact_forces(problem: InnerProblem, F0=None, *, tol: float | None = None,
-                         maxiter: int = 200, cg_rtol: float = 1e-10) -> InnerSolution:
+                         maxiter: int = 200, cg_rtol: float = 1e-10,
+                         overwrite_f0: bool = False) -> InnerSolution:
     """All contact forces of a packing at fixed centroids (Morse-Witten, docs/engine.md).
 
     ``F0`` warm start (m,) in γR0 (default zeros). ``tol``: projected-gradient tolerance,
     a length in R0 (default 1e-13 · max R). ``maxiter`` Newton iterations at most;
-    ``cg_rtol`` the smallest relative CG residual of a Newton step. Returns the forces, x
-    of every entry and the energies (:class:`InnerSolution`).
+    ``cg_rtol`` the smallest relative CG residual of a Newton step; ``overwrite_f0``: the
+    solve may iterate in F0 itself (a float64 (m,) array the caller does not read again,
+    such as a warm start built for this solve), instead of in a copy of it (one array of m
+    fewer at the solve's peak). Returns the forces, x of every entry and the energies
+    (:class:`InnerSolution`).
 
     Raises ModelValidityError (naming the bubble and its global contact indices) when no
     solution exists within the model, ContactGeometryError when two loaded contacts of one
@@ -444,7 +448,12 @@ def solve_contact_forces(problem: InnerProblem, F0=None, *, tol: float | None = 
     """
     p = problem
     m = p.n_contacts
-    F = np.zeros(m) if F0 is None else np.array(F0, dtype=np.float64).reshape(m)
+    if F0 is None:
+        F = np.zeros(m)
+    elif overwrite_f0:
+        F = np.ascontiguousarray(F0, dtype=np.float64).reshape(m)
+    else:
+        F = np.array(F0, dtype=np.float64).reshape(m)
     F[~np.isfinite(F)] = 0.0
     if tol is None:
         tol = 1e-13 * (float(p.radii.max()) if p.radii.size else 1.0)

@@ -220,16 +220,21 @@ def _loaded_sides(table):
     contact twice, a wall once). ``src`` orders the sides by bubble (stable: within a
     bubble, a-sides first, each in row order); bubble ``bubbles[g]`` holds the sides
     src[starts[g]:starts[g + 1]]."""
-    rows = np.flatnonzero(np.asarray(table.force) > 0.0)
-    pair = rows[np.asarray(table.b)[rows] >= 0]
+    a, b = np.asarray(table.a), np.asarray(table.b)
+    largest = max(a.shape[0], int(np.max(a, initial=-1)) + 1, int(np.max(b, initial=-1)) + 1)
+    index = np.int32 if largest < 2**31 - 1 else np.int64   # rows and bubbles in 4 bytes
+    rows = np.flatnonzero(np.asarray(table.force) > 0.0).astype(index)
+    pair = rows[b[rows] >= 0]
+    bubble = np.concatenate([a[rows], b[pair]]).astype(index)
+    n_a = rows.shape[0]
     side_row = np.concatenate([rows, pair])
-    bubble = np.concatenate([np.asarray(table.a)[rows], np.asarray(table.b)[pair]])
-    src = np.argsort(bubble, kind="stable")
+    del rows, pair
+    src = np.argsort(bubble, kind="stable").astype(index)
     bubble = bubble[src]
     starts = np.zeros(1, np.int64)
     if bubble.size:
         starts = np.concatenate([[0], np.flatnonzero(np.diff(bubble)) + 1, [bubble.size]])
-    return src, side_row, rows.shape[0], starts, bubble[starts[:-1]]
+    return src, side_row, n_a, starts, bubble[starts[:-1]]
 
 
 def _side_arrays(table, sides, side_row, n_a):

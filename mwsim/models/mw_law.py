@@ -58,7 +58,7 @@ class MorseWittenLaw(ContactLaw):
         problem = InnerProblem(graph.radii, graph.offsets, graph.entry_contact, None, cs.gap,
                                contact_normal=cs.normal, entry_sign=graph.entry_sign,
                                c_ent=graph.c_ent, entry_bubble=graph.entry_bubble)
-        sol = solve_contact_forces(problem, warm(), tol=tol)
+        sol = solve_contact_forces(problem, warm(), tol=tol, overwrite_f0=True)
         return LawSolution(sol.forces, sol.x_entries, sol.bubble_energy, sol.energy,
                            state=problem, iterations=sol.iterations,
                            bulge=self.bulge(graph.offsets, graph.entry_contact, sol.forces))
