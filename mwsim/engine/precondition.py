@@ -131,7 +131,7 @@ def mw_contact_stiffness(a, b, radii, F):
     return k
 
 
-@njit(cache=True, parallel=True)
+@njit(parallel=True)  # not cached (docs/numba-cache.md)
 def _contact_weights(normal, k):
     """w_c = √k_c n_c (m, 3) of every contact, so that k_c n nᵀ = w wᵀ: one row per contact,
     shared by its two entries (24 B per contact instead of 48 per pair of entries)."""
