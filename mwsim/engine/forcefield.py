@@ -260,8 +260,9 @@ class ForceField:
         self.last_inner_tol = self.inner_tol
         self.body = scene.body_forces()
         self.margin = float(self.law.contact_margin)
-        self.nl = NeighbourList(scene.box, cutoff=float(self.law.neighbour_cutoff),
-                                skin=self.skin, method=neighbours)
+        self._nl = NeighbourList(scene.box, cutoff=float(self.law.neighbour_cutoff),
+                                 skin=self.skin, method=neighbours)
+        self._follow = None               # (origin, skin) of a list to build on first use
         self._prev_keys = np.empty(0, np.int64)
         self._prev_F = np.empty(0)
         self._prev_gap = None             # gaps of the last evaluation (force predictor)
@@ -275,6 +276,29 @@ class ForceField:
         self.inner_iterations = 0
         self._wpts = np.ascontiguousarray(scene.walls.points, np.float64).reshape(-1, 3)
         self._wnrm = np.ascontiguousarray(scene.walls.normals, np.float64).reshape(-1, 3)
+
+    @property
+    def nl(self) -> NeighbourList:
+        """The neighbour list of the next evaluation; the one :meth:`follow_list` named is
+        built here, on first use."""
+        if self._follow is not None:
+            origin, skin = self._follow
+            self._follow = None
+            old = self._nl
+            self._nl = NeighbourList(self.scene.box, cutoff=old.cutoff, skin=skin,
+                                     method=self.neighbours)
+            self._nl.rebuild_at(origin, self.scene.radii, old.n_builds)
+        return self._nl
+
+    @nl.setter
+    def nl(self, value: NeighbourList) -> None:
+        self._follow = None
+        self._nl = value
+
+    def _list_origin(self):
+        """Origin (N, 3) R0 of the next evaluation's list (None: none built yet), without
+        building a list :meth:`follow_list` named."""
+        return self._follow[0] if self._follow is not None else self._nl.origin
 
     def seed_warm_start(self, a, b, wall, shift, forces, *, margin=None, inner_tol=None):
         """Warm-start the next evaluation from known contact forces (a restart).
@@ -334,13 +358,15 @@ class ForceField:
             float(self.margin), self._reach, float(self._last_residual), self._next_tol,
             self._prev_keys, self._prev_F, self._prev_gap,
             None if src is None else np.asarray(src[1]), 0 if src is None else int(src[2]),
-            (0, 0) if src is None else tuple(int(v) for v in src[0]), float(self.nl.cutoff),
-            self.nl.origin, int(self.nl.n_builds), int(self._nl_generation))
+            (0, 0) if src is None else tuple(int(v) for v in src[0]), float(self._nl.cutoff),
+            self._list_origin(), int(self._nl.n_builds), int(self._nl_generation))
 
     def restart_state(self) -> ForceFieldState:
-        """The state before the last evaluation (the current one before any): restored by
+        """The state before the last evaluation (the current one before any, and after
+        :meth:`follow_list`: the state the next evaluation starts from): restored by
         :meth:`restore`, evaluating the last positions again reproduces that evaluation bit
-        for bit. What a trajectory frame stores with the positions it was evaluated at."""
+        for bit. What a trajectory frame stores with the positions it was evaluated at
+        (here, or on the fused pairwise kernels' list that :meth:`follow_list` named)."""
         return self._state_before if self._state_before is not None else self._state()
 
     def restore(self, state: ForceFieldState) -> None:
@@ -370,26 +396,29 @@ class ForceField:
 
     def follow_list(self, origin, skin: float) -> None:
         """Take the next evaluations' candidates from a neighbour list built at ``origin``
-        (N, 3) R0 with Verlet skin ``skin`` (R0): the list of relax's fused pairwise FIRE
-        stage, whose origin a trajectory frame then stores as this force field's
+        (N, 3) R0 with Verlet skin ``skin`` (R0): the list of relax's fused pairwise
+        stages, whose origin a trajectory frame then stores as this force field's
         (:attr:`ForceFieldState.list_origin`), so that a run resumed from the frame builds
-        its fused list where the uninterrupted run had it. Nothing is rebuilt when the
-        list already is that one; the build count carries on."""
-        nl = self.nl
-        if (nl.origin is not None and nl.skin == float(skin) and nl.origin.shape == origin.shape
-                and np.array_equal(nl.origin, origin)):
+        its fused list where the uninterrupted run had it. The list is built at the next
+        evaluation that needs it (a frame written from the fused kernels' own state builds
+        none); nothing is rebuilt when the list already is that one; the build count carries
+        on. :meth:`restart_state` gives from here on the state the next evaluation starts
+        from (the configuration of a fused frame was evaluated on that list, not here)."""
+        self._state_before = None
+        skin = float(skin)
+        here, here_skin = (self._follow if self._follow is not None
+                           else (self._nl.origin, self._nl.skin))
+        if (here is not None and here_skin == skin and here.shape == np.shape(origin)
+                and np.array_equal(here, origin)):
             return
-        builds = nl.n_builds
-        self.nl = NeighbourList(self.scene.box, cutoff=nl.cutoff, skin=float(skin),
-                                method=self.neighbours)
-        self.nl.rebuild_at(np.asarray(origin, np.float64), self.scene.radii, builds)
+        self._follow = (np.array(origin, dtype=np.float64), skin)
 
     # -- contacts ------------------------------------------------------------
     def _find(self, positions, margin, reach=None):
         """ContactSet of gaps below the threshold (numba kernel over the neighbour-list
         candidates; ``reach`` per bubble, see geometry.contact_table._gap_threshold)."""
         sc = self.scene
-        if margin > self.nl.cutoff:
+        if margin > self._nl.cutoff:
             self.nl = NeighbourList(sc.box, cutoff=1.5 * margin, skin=self.skin,
                                     method=self.neighbours)
             self._nl_generation += 1

@@ -17,11 +17,13 @@ and update fused in one numba loop that returns to Python only to rebuild the ne
 (or to call the observer every ``every`` steps). ``info``: n_builds, build_steps, energy
 (γR0²), threads, method.
 ``FusedFire(state, radii, box, law, ...)``: that loop advanced ``advance(steps)`` at a
-time (relax's FIRE stage under a pairwise law).
+time (relax's FIRE stage under a pairwise law); ``loaded_contacts()``: the loaded contacts
+where it stopped, from its own list (a trajectory frame, no rebuild and no second
+evaluation of the forces).
 ``FusedPairwiseForces(radii, box, law, walls=None, body_forces=None, skin=PAIRWISE_SKIN,
 method="auto", chunks=None)``: the same list and pair kernel as a force function
 ``forces(positions) -> (F, U)`` (for L-BFGS: relax's ``prerelax`` stage and its L-BFGS
-stage under a pairwise law).
+stage under a pairwise law); ``loaded_contacts(positions)`` likewise on its current list.
 ``pairwise_force_fn(radii, box, law, walls=None, body_forces=None, skin=PAIRWISE_SKIN,
 method="auto")``: the obvious reference force function (find_contacts + PairwiseLaw), for
 ``fire_relax``.
@@ -42,6 +44,7 @@ holds the body forces alone, so its forces are the same bit for bit on any threa
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import get_num_threads, njit, prange, set_num_threads
@@ -55,14 +58,17 @@ from mwsim.geometry.neighbours import PAIRWISE_SKIN
 from mwsim.geometry.walls import as_walls, check_positions_radii
 from mwsim.models.pairwise import PairwiseLaw, pair_law
 
-__all__ = ["FusedFire", "FusedPairwiseForces", "PAIR_CHUNKS", "PAIRWISE_SKIN",
-           "fire_relax_pairwise", "pairwise_force_fn"]
+__all__ = ["FusedFire", "FusedPairwiseForces", "LoadedContacts", "PAIR_CHUNKS",
+           "PAIRWISE_SKIN", "fire_relax_pairwise", "pairwise_force_fn"]
 
 #: status codes of the fused loop (:func:`_fire_pairwise_loop`)
 _CONVERGED = 0        # max_i |F_i| < force_tol
 _MAXSTEPS = 1         # the step budget of this call is used up (a pause or the end)
 _REBUILD = 2          # a bubble moved more than skin/2: the list must be rebuilt
 _NONFINITE = -1       # a force is not finite (Σ_i |F_i|² is not)
+
+#: the record of an evaluation that records nothing (:func:`_fire_pairwise_loop`)
+_NO_RECORD = np.empty((0, 2))
 
 #: pair chunks of :class:`FusedPairwiseForces` (a fixed number, not the thread count, so the
 #: forces are the same bit for bit on any number of threads)
@@ -135,8 +141,12 @@ def pairwise_force_fn(radii, box, law, walls=None, body_forces=None, skin=PAIRWI
 # the pair kernel
 # ---------------------------------------------------------------------------
 @njit(cache=True)
-def _add_pair_forces(x, radii, pi, pj, svec, law, p0, p1, lo, hi, F):
-    """Add the forces of candidate pairs lo:hi to F (a on −, b on +); return their energy."""
+def _add_pair_forces(x, radii, pi, pj, svec, law, p0, p1, lo, hi, F, rec=None):
+    """Add the forces of candidate pairs lo:hi to F (a on −, b on +); return their energy.
+
+    ``rec`` (m, 2) or None: also record each candidate's force magnitude F_c (γR0; 0 where
+    its bubbles do not overlap) and centre distance d (R0), the loaded contacts of a
+    trajectory frame (:func:`_loaded_rows`). None compiles the loop without the stores."""
     U = 0.0
     for c in range(lo, hi):
         i = pi[c]
@@ -157,6 +167,11 @@ def _add_pair_forces(x, radii, pi, pj, svec, law, p0, p1, lo, hi, F):
             F[j, 0] += g * d0
             F[j, 1] += g * d1
             F[j, 2] += g * d2
+            if rec is not None:
+                rec[c, 0] = fc
+                rec[c, 1] = d
+        elif rec is not None:
+            rec[c, 0] = 0.0
     return U
 
 
@@ -194,7 +209,8 @@ def _start_chunk(Ft, body, t):
 
 
 @njit(cache=True, parallel=True)
-def _pair_forces(x, radii, pi, pj, svec, law, p0, p1, wpts, wnrm, body, bounds, Fbuf, Ubuf):
+def _pair_forces(x, radii, pi, pj, svec, law, p0, p1, wpts, wnrm, body, bounds, Fbuf, Ubuf,
+                 rec=None):
     """Fbuf[0] ← body + pair forces + wall forces (γR0); returns the energy U (γR0²).
 
     Chunk t = 0 … T−1 (T = len(bounds) − 1) adds the candidate pairs bounds[t]:bounds[t+1]
@@ -203,7 +219,9 @@ def _pair_forces(x, radii, pi, pj, svec, law, p0, p1, wpts, wnrm, body, bounds, 
     walls last. The chunks run in parallel (one parallel region per call: FIRE calls this at
     every step, and each region costs a synchronisation of the threads); the sums depend on
     ``bounds`` only, not on the thread count. T = 1 is the serial loop (no parallel region).
-    Ubuf (T,) receives the chunks' energies.
+    Ubuf (T,) receives the chunks' energies. ``rec``: see :func:`_add_pair_forces` (each
+    candidate is recorded by its own chunk, so the record, like the forces, does not depend
+    on the thread count).
     """
     n = x.shape[0]
     nchunk = bounds.shape[0] - 1
@@ -212,12 +230,12 @@ def _pair_forces(x, radii, pi, pj, svec, law, p0, p1, wpts, wnrm, body, bounds, 
         # checks from the serial loop (the one-thread benchmark's speed)
         _start_chunk(Fbuf[0], body, 0)
         Ubuf[0] = _add_pair_forces(x, radii, pi, pj, svec, law, p0, p1, 0, pi.shape[0],
-                                   Fbuf[0])
+                                   Fbuf[0], rec)
     else:
         for t in prange(nchunk):
             _start_chunk(Fbuf[t], body, t)
             Ubuf[t] = _add_pair_forces(x, radii, pi, pj, svec, law, p0, p1, bounds[t],
-                                       bounds[t + 1], Fbuf[t])
+                                       bounds[t + 1], Fbuf[t], rec)
         for i in range(n):
             for k in range(3):
                 s = Fbuf[0, i, k]
@@ -229,6 +247,105 @@ def _pair_forces(x, radii, pi, pj, svec, law, p0, p1, wpts, wnrm, body, bounds, 
         U += Ubuf[t]
     U += _add_wall_forces(x, radii, law, p0, p1, wpts, wnrm, Fbuf[0])
     return U
+
+
+@njit(cache=True)
+def _loaded_rows(rec, x, radii, pi, pj, svec, shifts, perm, law, p0, p1, xc, rc, wpts, wnrm):
+    """The loaded contacts (F_c > 0) of a configuration the pair kernel evaluated with a
+    record ``rec`` (:func:`_add_pair_forces`: F_c and d of each candidate), in the general
+    contact table's order and numbering (mwsim.geometry.contact_table: pairs in candidate
+    order, then the walls by bubble and wall).
+
+    x, radii: the slot copies the kernel ran on, (pi, pj, svec) its list in slots, shifts
+    the candidates' periodic images, perm slot → bubble; xc, rc: positions and radii in
+    the caller's numbering (the walls, found here). Returns a, b (−1: a wall), wall (−1: a
+    pair), shift (int64), normal (unit, a → b, or minus the wall's normal), distance d and
+    gap δ (R0), force F (γR0), x_a and x_b: d/σ − 1 on both sides of a pair (σ = R_a +
+    R_b), d/R_a − 1 and 0 at a wall (the pairwise laws' contact displacement,
+    mwsim.models.pairwise_law), each value computed as the general table computes it.
+    """
+    m = pi.shape[0]
+    n = xc.shape[0]
+    nw = wpts.shape[0]
+    k = 0
+    for c in range(m):
+        if rec[c, 0] > 0.0:
+            k += 1
+    Fw = np.zeros(n * nw)
+    for i in range(n):
+        for w in range(nw):
+            dist = ((xc[i, 0] - wpts[w, 0]) * wnrm[w, 0] + (xc[i, 1] - wpts[w, 1]) * wnrm[w, 1]
+                    + (xc[i, 2] - wpts[w, 2]) * wnrm[w, 2])
+            if dist < rc[i]:
+                Fw[i * nw + w] = pair_law(law, p0, p1, dist, rc[i], rc[i])[0]
+                if Fw[i * nw + w] > 0.0:
+                    k += 1
+    a = np.empty(k, np.int64)
+    b = np.empty(k, np.int64)
+    wall = np.empty(k, np.int64)
+    shift = np.zeros((k, 3), np.int64)
+    normal = np.empty((k, 3))
+    distance = np.empty(k)
+    gap = np.empty(k)
+    force = np.empty(k)
+    xa = np.empty(k)
+    xb = np.empty(k)
+    r = 0
+    for c in range(m):
+        if not rec[c, 0] > 0.0:
+            continue
+        i = pi[c]
+        j = pj[c]
+        d = rec[c, 1]
+        a[r] = perm[i]
+        b[r] = perm[j]
+        wall[r] = -1
+        for q in range(3):
+            shift[r, q] = shifts[c, q]
+            normal[r, q] = (x[j, q] + svec[c, q] - x[i, q]) / d
+        distance[r] = d
+        gap[r] = d - radii[i] - radii[j]
+        force[r] = rec[c, 0]
+        xa[r] = d / (radii[i] + radii[j]) - 1.0
+        xb[r] = xa[r]
+        r += 1
+    for i in range(n):
+        for w in range(nw):
+            if not Fw[i * nw + w] > 0.0:
+                continue
+            dist = ((xc[i, 0] - wpts[w, 0]) * wnrm[w, 0] + (xc[i, 1] - wpts[w, 1]) * wnrm[w, 1]
+                    + (xc[i, 2] - wpts[w, 2]) * wnrm[w, 2])
+            a[r] = i
+            b[r] = -1
+            wall[r] = w
+            normal[r, 0] = -wnrm[w, 0]
+            normal[r, 1] = -wnrm[w, 1]
+            normal[r, 2] = -wnrm[w, 2]
+            distance[r] = dist
+            gap[r] = dist - rc[i]
+            force[r] = Fw[i * nw + w]
+            xa[r] = dist / rc[i] - 1.0
+            xb[r] = 0.0
+            r += 1
+    return a, b, wall, shift, normal, distance, gap, force, xa, xb
+
+
+class LoadedContacts(NamedTuple):
+    """The loaded contacts (F_c > 0) of one configuration on a fused list, in the general
+    contact table's order and the caller's numbering (:func:`_loaded_rows`): a, b (−1:
+    a wall), wall (−1: a pair), shift (m, 3) int64; normal (m, 3) unit a → b; distance d
+    and gap δ (R0); force F (γR0); x_a, x_b (d/σ − 1; 0 on a wall's side)."""
+
+    a: np.ndarray
+    b: np.ndarray
+    wall: np.ndarray
+    shift: np.ndarray
+    normal: np.ndarray
+    distance: np.ndarray
+    gap: np.ndarray
+    force: np.ndarray
+    x_a: np.ndarray
+    x_b: np.ndarray
 
 
 def _chunk_bounds(m, nchunk):
@@ -292,6 +409,7 @@ class _PairBuilder:
         self.method_used = ("cells" if possible and (method == "cells" or (
             method == "auto" and n >= nb.BRUTE_BELOW)) else "brute")
         self.work = nb.CellWork()
+        self.shifts = np.empty((0, 3), np.int64)    # periodic image of each pair's b
         self.svec = np.empty((0, 3))
         self.qi = np.empty(0, np.int64)
         self.qj = np.empty(0, np.int64)
@@ -314,6 +432,7 @@ class _PairBuilder:
             self.svec = np.empty((cap, 3))
             self.qi = np.empty(cap, np.int64)
             self.qj = np.empty(cap, np.int64)
+        self.shifts = sh
         svec = self.svec[:m]
         if self.box.is_triclinic:
             np.matmul(sh, self.box.edges, out=svec)     # image s at s·edges (tilted box)
@@ -399,6 +518,26 @@ class FusedPairwiseForces:
         else:
             self._bounds = np.concatenate(([0], _chunk_bounds(pi.shape[0], self._chunks)))
 
+    def loaded_contacts(self, positions) -> "LoadedContacts | None":
+        """The loaded contacts at ``positions`` (N, 3) R0 on the current list (no rebuild,
+        which would move the next rebuild and change the run), as the pair kernel would
+        sum them; None where the list does not cover ``positions`` (none built yet, or a
+        bubble farther than skin/2 from its origin)."""
+        x = np.ascontiguousarray(positions, dtype=np.float64)
+        if self._ref is None or nb._moved_more_than(x, self._ref, self._half_skin):
+            return None
+        perm, pi, pj, svec = self._list
+        xs = np.empty_like(x)
+        _gather_rows(x, perm, xs)
+        law, p0, p1 = self._law
+        rec = np.empty((pi.shape[0], 2))
+        _pair_forces(xs, self._rs, pi, pj, svec, law, p0, p1, self._wpts, self._wnrm,
+                     self._bs, self._bounds, np.empty_like(self._Fbuf),
+                     np.empty_like(self._Ubuf), rec)
+        return LoadedContacts(*_loaded_rows(
+            rec, xs, self._rs, pi, pj, svec, self._builder.shifts, perm, law, p0, p1, x,
+            self.radii, self._wpts, self._wnrm))
+
     def __call__(self, positions):
         x = np.ascontiguousarray(positions, dtype=np.float64)
         if self._ref is None or nb._moved_more_than(x, self._ref, self._half_skin):
@@ -422,23 +561,32 @@ class FusedPairwiseForces:
 def _fire_pairwise_loop(x, v, ref, half_skin, radii, pi, pj, svec, law, p0, p1, wpts, wnrm,
                         body, bounds, Fbuf, Ubuf, dt, alpha, npos, dt_max, max_step, n_min,
                         f_inc, f_dec, alpha_start, f_alpha, tol, max_steps, hist, ehist,
-                        fresh, U):
+                        fresh, U, rec):
     """Fused FIRE: up to max_steps updates; stops at convergence or when the list needs a rebuild.
 
     Forces by :func:`_pair_forces` (chunks ``bounds``, result in Fbuf[0]); hist/ehist receive
     the residual (γR0) / energy (γR0²) of each force evaluation. ``fresh``: Fbuf[0] already
     holds the forces at x on this list, with energy ``U`` (a pause that ended with an
-    evaluation): they are used as they are, not evaluated again. Returns (status, steps
-    taken, evaluations, dt, α, n₊, U of the last evaluation); after _CONVERGED and
-    _MAXSTEPS, Fbuf[0] holds the forces at the final x.
+    evaluation): they are used as they are, not evaluated again. ``rec`` (m, 2), or (0, 2)
+    for none: the evaluation after the last of the max_steps updates (where a pause ends)
+    records its candidates' forces and distances there (:func:`_add_pair_forces`), from
+    which a trajectory frame takes its contacts. Returns (status, steps taken, evaluations,
+    dt, α, n₊, U of the last evaluation, whether the last evaluation was recorded); after
+    _CONVERGED and _MAXSTEPS, Fbuf[0] holds the forces at the final x.
     """
     steps = 0
     evals = 0
+    recorded = False
     F = Fbuf[0]
     while True:
         if not fresh:
-            U = _pair_forces(x, radii, pi, pj, svec, law, p0, p1, wpts, wnrm, body, bounds,
-                             Fbuf, Ubuf)
+            if steps == max_steps and rec.shape[0] > 0:
+                U = _pair_forces(x, radii, pi, pj, svec, law, p0, p1, wpts, wnrm, body,
+                                 bounds, Fbuf, Ubuf, rec)
+                recorded = True
+            else:
+                U = _pair_forces(x, radii, pi, pj, svec, law, p0, p1, wpts, wnrm, body,
+                                 bounds, Fbuf, Ubuf)
         P, vv, ff, fmax2 = _fire_scalars(F, v)
         res = math.sqrt(fmax2)
         if not fresh:
@@ -447,17 +595,17 @@ def _fire_pairwise_loop(x, v, ref, half_skin, radii, pi, pj, svec, law, p0, p1, 
             evals += 1
         fresh = False
         if not math.isfinite(ff):
-            return _NONFINITE, steps, evals, dt, alpha, npos, U
+            return _NONFINITE, steps, evals, dt, alpha, npos, U, recorded
         if res < tol:
-            return _CONVERGED, steps, evals, dt, alpha, npos, U
+            return _CONVERGED, steps, evals, dt, alpha, npos, U, recorded
         if steps >= max_steps:
-            return _MAXSTEPS, steps, evals, dt, alpha, npos, U
+            return _MAXSTEPS, steps, evals, dt, alpha, npos, U, recorded
         dt, alpha, npos, moved = _fire_step(x, v, F, P, vv, ff, dt, alpha, npos, dt_max,
                                             max_step, n_min, f_inc, f_dec, alpha_start, f_alpha,
                                             ref, half_skin)
         steps += 1
         if moved:
-            return _REBUILD, steps, evals, dt, alpha, npos, U
+            return _REBUILD, steps, evals, dt, alpha, npos, U, recorded
 
 
 def _check_skin_and_threads(skin, threads):
@@ -538,6 +686,8 @@ class FusedFire:
         self._rs = np.empty(n)
         self._origin = _resumed_origin(st.list_origin, st.positions, self.skin)
         self._list = None
+        self._rec = np.empty((0, 2))        # record of a frame's evaluation (grown on demand)
+        self._rec_eval = -1                 # the evaluation it records (−1: none)
 
     @property
     def converged(self) -> bool:
@@ -553,6 +703,11 @@ class FusedFire:
     def energy(self) -> float:
         """The energy (γR0²) at the current positions."""
         return float(self._ehist[self._evals - 1])
+
+    @property
+    def evaluations(self) -> int:
+        """Force evaluations so far (each at positions of its own)."""
+        return self._evals
 
     @property
     def history(self) -> np.ndarray:
@@ -591,10 +746,18 @@ class FusedFire:
             self._hist = np.concatenate([self._hist, np.empty(grow)])
             self._ehist = np.concatenate([self._ehist, np.empty(grow)])
 
-    def advance(self, steps: int) -> int:
+    def _record(self, m: int) -> np.ndarray:
+        """The record buffer (m, 2) of a list of m candidates."""
+        if self._rec.shape[0] < m:
+            self._rec = np.empty((int(1.25 * m) + 16, 2))
+        return self._rec[:m]
+
+    def advance(self, steps: int, record: bool = False) -> int:
         """Up to ``steps`` FIRE updates (fewer at convergence); returns those taken. The
-        forces are evaluated at the positions it returns at (``residual``, ``energy``).
-        Raises ConvergenceError on non-finite forces."""
+        forces are evaluated at the positions it returns at (``residual``, ``energy``);
+        ``record``: that evaluation also records its contacts, which
+        :meth:`loaded_contacts` then reads without evaluating anything again (a trajectory
+        frame at that step). Raises ConvergenceError on non-finite forces."""
         st = self.state
         taken = 0
         dt_max, max_step, n_min, f_inc, f_dec, alpha_start, f_alpha = self._pars
@@ -605,18 +768,23 @@ class FusedFire:
             self._room()
             budget = min(steps - taken, self._hist.shape[0] - self._evals - 1)
             perm, pi, pj, svec = self._list
-            status, k, e, dt, alpha, npos, U = _fire_pairwise_loop(
+            # only the evaluation where this call ends is recorded (budget = what is left)
+            rec = (self._record(pi.shape[0]) if record and budget == steps - taken
+                   else _NO_RECORD)
+            status, k, e, dt, alpha, npos, U, recorded = _fire_pairwise_loop(
                 self._xs, self._vs, self._refs, 0.5 * self.skin, self._rs, pi, pj, svec, law,
                 p0, p1, self._wpts, self._wnrm, self._bs, self._bounds, self._Fbuf,
                 self._Ubuf, float(st.dt), float(st.alpha), int(st.n_since_negative), dt_max,
                 max_step, n_min, f_inc, f_dec, alpha_start, f_alpha, self.force_tol, budget,
-                self._hist[self._evals:], self._ehist[self._evals:], self._fresh, self._U)
+                self._hist[self._evals:], self._ehist[self._evals:], self._fresh, self._U, rec)
             _scatter_rows(self._xs, perm, st.positions)
             _scatter_rows(self._vs, perm, st.velocities)
             taken += k
             st.step += k
             st.dt, st.alpha, st.n_since_negative = dt, alpha, npos
             self._evals += e
+            if recorded:
+                self._rec_eval = self._evals
             self._status, self._U = status, U
             self._fresh = status in (_CONVERGED, _MAXSTEPS)
             if status == _NONFINITE:
@@ -630,6 +798,25 @@ class FusedFire:
         F = np.empty_like(self.state.positions)
         _scatter_rows(self._Fbuf[0], self._list[0], F)
         return F
+
+    def loaded_contacts(self) -> LoadedContacts:
+        """The loaded contacts at the current positions (after :meth:`advance`), on the
+        list whose pairs the last evaluation summed (no rebuild; from that evaluation's
+        record after ``advance(..., record=True)``): :class:`LoadedContacts`, what a
+        trajectory frame stores."""
+        perm, pi, pj, svec = self._list
+        law, p0, p1 = self._law
+        rec = self._record(pi.shape[0])
+        if self._rec_eval != self._evals:
+            # not recorded (a frame where the run converged): the pair kernel once more,
+            # into buffers of its own, records it
+            _pair_forces(self._xs, self._rs, pi, pj, svec, law, p0, p1, self._wpts,
+                         self._wnrm, self._bs, self._bounds, np.empty_like(self._Fbuf),
+                         np.empty_like(self._Ubuf), rec)
+            self._rec_eval = self._evals
+        return LoadedContacts(*_loaded_rows(
+            rec, self._xs, self._rs, pi, pj, svec, self.builder.shifts, perm, law, p0, p1,
+            self.state.positions, self._rad, self._wpts, self._wnrm))
 
 
 def fire_relax_pairwise(positions, radii, box, law, walls=None, body_forces=None,
