@@ -128,14 +128,31 @@ def _frame_from(step, state, ev, residual, scene, ff, lbfgs_steps=0):
     ``lbfgs_steps`` taken before FIRE took over (docs/trajectories.md, "--resume")."""
     from mwsim.io.h5md import Frame
 
-    contacts, maxf = _loaded_contacts(ev, scene.radii)
+    contacts, maxf, pressure = _frame_contacts_of(ev, scene)
     restart = {"step": step, "margin": ff.margin, "inner_tol": ff.last_inner_tol,
                **ff.restart_state().as_record(), **_stage_record(state, lbfgs_steps)}
     return Frame(step=int(step), positions=ev.positions.copy(), contacts=contacts,
                  observables={"energy": float(ev.energy), "residual": float(residual),
-                              "pressure": scene_pressure(scene, ev.contacts, ev.forces),
-                              "max_force": maxf},
+                              "pressure": pressure, "max_force": maxf},
                  restart=restart)
+
+
+def _frame_contacts_of(ev, scene):
+    """(the frame's contact arrays, the largest f = F/R over both sides, the pressure) of
+    an evaluation: from the loaded contacts that a fused pairwise stage recorded on its own
+    list where ``ev`` gives them (``loaded_contacts``), else from the evaluation's contact
+    table."""
+    loaded_of = getattr(ev, "loaded_contacts", None)
+    if loaded_of is None:
+        contacts, maxf = _loaded_contacts(ev, scene.radii)
+        return contacts, maxf, scene_pressure(scene, ev.contacts, ev.forces)
+    c = loaded_of(scene)
+    pair = c.b >= 0
+    maxf = max(float(np.max(c.force / scene.radii[c.a], initial=0.0)),
+               float(np.max(c.force[pair] / scene.radii[c.b[pair]], initial=0.0)))
+    contacts = {"a": c.a, "b": c.b, "wall": c.wall, "shift": c.shift, "force": c.force,
+                "x_a": c.x_a, "x_b": c.x_b, "gap": c.gap}
+    return contacts, maxf, scene_pressure(scene, c, c.force)
 
 
 def _loaded_contacts(ev, radii):

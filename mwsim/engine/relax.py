@@ -568,19 +568,47 @@ FUSED_CHUNKS = 8
 
 
 class _FrameEvaluation:
-    """The force field's Evaluation at a fused-FIRE frame, made on first use: a frame
-    observer that writes no trajectory (a progress bar) costs no evaluation."""
+    """The Evaluation at a frame of a fused pairwise stage, from the fused kernels' own
+    state at that step: ``positions`` (R0), ``energy`` (γR0²) and ``residual`` (γR0) as the
+    step computed them, and :meth:`loaded_contacts`, the loaded contacts that step's
+    evaluation recorded on the stage's list (no list rebuild and no second evaluation of
+    the forces; a frame observer that writes no trajectory, a progress bar, reads none).
+    Any other attribute is the force field's Evaluation on that list
+    (:meth:`ForceField.follow_list`), made on first use.
 
-    def __init__(self, make):
+    ``loaded``: a callable giving the :class:`mwsim.engine.fused_pairwise.LoadedContacts`
+    of that configuration, or None once the stage has moved on (they then come from the
+    force field's Evaluation)."""
+
+    def __init__(self, positions, energy, residual, loaded, make):
+        self.positions = positions
+        self.energy = float(energy)
+        self.residual = float(residual)
+        self._loaded = loaded
         self._make = make
         self._ev = None
+
+    def loaded_contacts(self, scene):
+        """The loaded contacts (LoadedContacts: the rows and values of
+        :func:`mwsim.engine.results.contact_table` of the force field's Evaluation)."""
+        from mwsim.engine.fused_pairwise import LoadedContacts
+
+        loaded = self._loaded()
+        if loaded is not None:
+            return loaded
+        t = contact_table(scene, self._evaluation())
+        return LoadedContacts(t.a, t.b, t.wall, t.shift, t.normal, t.distance, t.gap,
+                              t.force, t.x_a, t.x_b)
+
+    def _evaluation(self) -> Evaluation:
+        if self._ev is None:
+            self._ev = self._make()
+        return self._ev
 
     def __getattr__(self, name):
         if name.startswith("_"):
             raise AttributeError(name)
-        if self._ev is None:
-            self._ev = self._make()
-        return getattr(self._ev, name)
+        return getattr(self._evaluation(), name)
 
 
 class _FusedFireStage:
@@ -588,9 +616,10 @@ class _FusedFireStage:
     (:class:`mwsim.engine.fused_pairwise.FusedFire`: neighbour list, pair forces of
     ``pair_law`` and the FIRE update in one numba loop), stopping only where relax has
     something to do: every ``every`` steps for the observers, every ``log_every`` for the
-    log line. A frame's Evaluation comes from the force field on the fused list
-    (:meth:`ForceField.follow_list`), so a trajectory frame stores that list's origin and
-    a run resumed from it (``resumed``) builds its list there: it retraces the
+    log line. A frame comes from the fused run's own state (:class:`_FrameEvaluation`: the
+    contacts its evaluation at that step recorded), and the force field follows the fused
+    list (:meth:`ForceField.follow_list`), so a trajectory frame stores that list's origin
+    and a run resumed from it (``resumed``) builds its list there: it retraces the
     uninterrupted run bit for bit."""
 
     def __init__(self, scene, law, ff, params, every, log_every, observer, frame_observer):
@@ -602,13 +631,20 @@ class _FusedFireStage:
         self.observer, self.frame_observer = observer, frame_observer
         self.origin = None
 
-    def _frame_evaluation(self, positions, origin):
-        positions = positions.copy()
+    def _frame_evaluation(self, run):
+        """The frame's :class:`_FrameEvaluation` at the step ``run`` (the FusedFire) stopped
+        at; the force field follows the run's list, which the frame's restart state names."""
+        st = run.state
+        positions, origin, evaluations = st.positions.copy(), st.list_origin, run.evaluations
+        self.ff.follow_list(origin, self.skin)
+
+        def loaded():
+            return run.loaded_contacts() if run.evaluations == evaluations else None
 
         def make():
             self.ff.follow_list(origin, self.skin)
             return self.ff.evaluate(positions)
-        return _FrameEvaluation(make)
+        return _FrameEvaluation(positions, run.energy, run.residual, loaded, make)
 
     def _observe(self, run):
         st = run.state
@@ -621,8 +657,7 @@ class _FusedFireStage:
         if self.observer is not None:
             self.observer(step, st.positions, run.residual)
         if self.frame_observer is not None:
-            self.frame_observer(step, st, self._frame_evaluation(st.positions, st.list_origin),
-                                run.residual)
+            self.frame_observer(step, st, self._frame_evaluation(run), run.residual)
 
     def run(self, state, force_tol, max_steps, resumed):
         """FIRE from ``state`` to max|r| < ``force_tol`` (γR0) or ``max_steps`` steps; a
@@ -639,8 +674,10 @@ class _FusedFireStage:
                         force_tol, self.params, self.skin, fused_chunks(), self.ff.neighbours,
                         fixed_body_chunk=True, max_steps=max_steps)
         pause = self.observer is not None or self.frame_observer is not None
+        frames = self.frame_observer is not None
         steps = 0
-        run.advance(0)                          # the forces at the start
+        # the forces at the start (recorded where a frame is written there)
+        run.advance(0, record=frames and int(run.state.step) % self.every == 0)
         while True:
             self._observe(run)
             if run.converged or steps >= max_steps:
@@ -649,7 +686,8 @@ class _FusedFireStage:
             budget = min(max_steps - steps, self.log_every - step % self.log_every)
             if pause:
                 budget = min(budget, self.every - step % self.every)
-            steps += run.advance(budget)
+            # a pause at a frame records the contacts of its evaluation for the frame
+            steps += run.advance(budget, record=frames and (step + budget) % self.every == 0)
         self.origin = run.state.list_origin
         return FireResult(state=run.state, converged=run.converged, residual=run.residual,
                           steps=steps, history=run.history, energies=run.energies,
@@ -727,9 +765,9 @@ def _lbfgs_restart(method, fire_state, lbfgs_state, lbfgs_steps):
 class _FusedLbfgsForces:
     """The force function of relax's L-BFGS stage under a pairwise law: the fused pairwise
     forces (:class:`mwsim.engine.fused_pairwise.FusedPairwiseForces`, the chunks of
-    :func:`fused_chunks`) instead of the force field's evaluation. Frames take their
-    Evaluation from the force field on this list (:meth:`ForceField.follow_list`), which a
-    frame then stores; a resumed stage (``resumed``) builds its list at the restored force
+    :func:`fused_chunks`) instead of the force field's evaluation. Frames take their loaded
+    contacts from this list, which the force field follows (:meth:`ForceField.follow_list`)
+    and a frame then stores; a resumed stage (``resumed``) builds its list at the restored force
     field's origin, so it sums its pairs as the uninterrupted run did."""
 
     def __init__(self, scene, law, ff, positions, resumed):
@@ -753,15 +791,24 @@ class _FusedLbfgsForces:
     def __call__(self, x):
         return self.forces(x)
 
-    def frame_evaluation(self, positions):
-        """The force field's Evaluation at ``positions`` on this list, made on first use."""
+    def frame_evaluation(self, positions, energy, residual):
+        """The frame's :class:`_FrameEvaluation` at ``positions`` (R0; ``energy`` γR0²,
+        ``residual`` γR0, the stage's own): its loaded contacts found on this list (one
+        pass of the pair kernel, no rebuild), the force field's Evaluation on it made on
+        first use. The force field follows this list, which the frame's restart state
+        names."""
         positions = np.array(positions, dtype=np.float64)
-        origin = self.origin
+        origin, builds = self.origin, self.forces.n_builds
+        self.ff.follow_list(origin, self.skin)
+
+        def loaded():
+            return (self.forces.loaded_contacts(positions)
+                    if self.forces.n_builds == builds else None)
 
         def make():
             self.ff.follow_list(origin, self.skin)
             return self.ff.evaluate(positions)
-        return _FrameEvaluation(make)
+        return _FrameEvaluation(positions, energy, residual, loaded, make)
 
 
 def _lbfgs_stage(force_fn, lstate, lparams, force_tol, max_steps, log_every, every,
@@ -789,7 +836,8 @@ def _lbfgs_stage(force_fn, lstate, lparams, force_tol, max_steps, log_every, eve
             if observer is not None:
                 observer(step, x, residual)
             if frame_observer is not None:
-                ev = last["ev"] if fused is None else fused.frame_evaluation(x)
+                ev = (last["ev"] if fused is None
+                      else fused.frame_evaluation(x, energy, residual))
                 frame_observer(step, lstate, ev, residual)
 
     return lbfgs_relax(force_fn, lstate.positions, lparams, force_tol=force_tol,
