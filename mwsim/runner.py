@@ -147,12 +147,9 @@ def _frame_contacts_of(ev, scene):
         contacts, maxf = _loaded_contacts(ev, scene.radii)
         return contacts, maxf, scene_pressure(scene, ev.contacts, ev.forces)
     c = loaded_of(scene)
-    pair = c.b >= 0
-    maxf = max(float(np.max(c.force / scene.radii[c.a], initial=0.0)),
-               float(np.max(c.force[pair] / scene.radii[c.b[pair]], initial=0.0)))
     contacts = {"a": c.a, "b": c.b, "wall": c.wall, "shift": c.shift, "force": c.force,
                 "x_a": c.x_a, "x_b": c.x_b, "gap": c.gap}
-    return contacts, maxf, scene_pressure(scene, c, c.force)
+    return contacts, float(c.max_f), scene_pressure(scene, c, c.force)
 
 
 def _loaded_contacts(ev, radii):

@@ -262,7 +262,8 @@ def _loaded_rows(rec, x, radii, pi, pj, svec, shifts, perm, law, p0, p1, xc, rc,
     pair), shift (int64), normal (unit, a → b, or minus the wall's normal), distance d and
     gap δ (R0), force F (γR0), x_a and x_b: d/σ − 1 on both sides of a pair (σ = R_a +
     R_b), d/R_a − 1 and 0 at a wall (the pairwise laws' contact displacement,
-    mwsim.models.pairwise_law), each value computed as the general table computes it.
+    mwsim.models.pairwise_law), each value computed as the general table computes it (the
+    normal to round-off), and the largest f = F/R over both sides (0 without contacts).
     """
     m = pi.shape[0]
     n = xc.shape[0]
@@ -290,24 +291,28 @@ def _loaded_rows(rec, x, radii, pi, pj, svec, shifts, perm, law, p0, p1, xc, rc,
     force = np.empty(k)
     xa = np.empty(k)
     xb = np.empty(k)
+    fmax = 0.0
     r = 0
     for c in range(m):
         if not rec[c, 0] > 0.0:
             continue
         i = pi[c]
         j = pj[c]
+        fc = rec[c, 0]
         d = rec[c, 1]
+        inv = 1.0 / d
         a[r] = perm[i]
         b[r] = perm[j]
         wall[r] = -1
         for q in range(3):
             shift[r, q] = shifts[c, q]
-            normal[r, q] = (x[j, q] + svec[c, q] - x[i, q]) / d
+            normal[r, q] = (x[j, q] + svec[c, q] - x[i, q]) * inv
         distance[r] = d
         gap[r] = d - radii[i] - radii[j]
-        force[r] = rec[c, 0]
+        force[r] = fc
         xa[r] = d / (radii[i] + radii[j]) - 1.0
         xb[r] = xa[r]
+        fmax = max(fmax, fc / radii[i], fc / radii[j])
         r += 1
     for i in range(n):
         for w in range(nw):
@@ -326,15 +331,17 @@ def _loaded_rows(rec, x, radii, pi, pj, svec, shifts, perm, law, p0, p1, xc, rc,
             force[r] = Fw[i * nw + w]
             xa[r] = dist / rc[i] - 1.0
             xb[r] = 0.0
+            fmax = max(fmax, force[r] / rc[i])
             r += 1
-    return a, b, wall, shift, normal, distance, gap, force, xa, xb
+    return a, b, wall, shift, normal, distance, gap, force, xa, xb, fmax
 
 
 class LoadedContacts(NamedTuple):
     """The loaded contacts (F_c > 0) of one configuration on a fused list, in the general
     contact table's order and the caller's numbering (:func:`_loaded_rows`): a, b (−1:
     a wall), wall (−1: a pair), shift (m, 3) int64; normal (m, 3) unit a → b; distance d
-    and gap δ (R0); force F (γR0); x_a, x_b (d/σ − 1; 0 on a wall's side)."""
+    and gap δ (R0); force F (γR0); x_a, x_b (d/σ − 1; 0 on a wall's side); max_f, the
+    largest f = F/R over both sides (γ; 0 without contacts)."""
 
     a: np.ndarray
     b: np.ndarray
@@ -346,6 +353,7 @@ class LoadedContacts(NamedTuple):
     force: np.ndarray
     x_a: np.ndarray
     x_b: np.ndarray
+    max_f: float
 
 
 def _chunk_bounds(m, nchunk):
