@@ -149,7 +149,7 @@ def _frame_contacts_of(ev, scene):
     c = loaded_of(scene)
     contacts = {"a": c.a, "b": c.b, "wall": c.wall, "shift": c.shift, "force": c.force,
                 "x_a": c.x_a, "x_b": c.x_b, "gap": c.gap}
-    return contacts, float(c.max_f), scene_pressure(scene, c, c.force)
+    return contacts, float(c.max_f), scene_pressure(scene, c, c.force, virial=c.virial)
 
 
 def _loaded_contacts(ev, radii):
@@ -212,11 +212,15 @@ def _restart_options(frame, method, ff) -> dict:
     return {"fire_state": fire_state, "lbfgs_steps": int(lbfgs_steps) if lbfgs_steps else None}
 
 
-def scene_pressure(scene, contacts, forces) -> float | None:
-    """Pressure in γ/R0 (module docstring): 3D virial, monolayer in-plane virial, or None."""
+def scene_pressure(scene, contacts, forces, virial=None) -> float | None:
+    """Pressure in γ/R0 (module docstring): 3D virial, monolayer in-plane virial, or None.
+    ``virial``: Σ_c F_c d_c (γR0²) where already summed (a fused frame's)."""
     box = scene.box
-    if box.volume is not None:
-        return float(np.sum(forces * contacts.distance) / (3.0 * box.volume))
+    volume = box.volume
+    if volume is not None:
+        if virial is None:
+            virial = np.sum(forces * contacts.distance)
+        return float(virial / (3.0 * volume))
     walls = scene.walls
     if (walls is not None and len(walls) == 2 and set(walls.names) == {"bottom", "top"}
             and bool(box.periodic[0]) and bool(box.periodic[1])):

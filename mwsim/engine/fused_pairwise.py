@@ -263,7 +263,8 @@ def _loaded_rows(rec, x, radii, pi, pj, svec, shifts, perm, law, p0, p1, xc, rc,
     gap δ (R0), force F (γR0), x_a and x_b: d/σ − 1 on both sides of a pair (σ = R_a +
     R_b), d/R_a − 1 and 0 at a wall (the pairwise laws' contact displacement,
     mwsim.models.pairwise_law), each value computed as the general table computes it (the
-    normal to round-off), and the largest f = F/R over both sides (0 without contacts).
+    normal to round-off), the largest f = F/R over both sides (0 without contacts) and the
+    virial Σ_c F_c d_c (γR0²).
     """
     m = pi.shape[0]
     n = xc.shape[0]
@@ -292,6 +293,7 @@ def _loaded_rows(rec, x, radii, pi, pj, svec, shifts, perm, law, p0, p1, xc, rc,
     xa = np.empty(k)
     xb = np.empty(k)
     fmax = 0.0
+    virial = 0.0
     r = 0
     for c in range(m):
         if not rec[c, 0] > 0.0:
@@ -313,6 +315,7 @@ def _loaded_rows(rec, x, radii, pi, pj, svec, shifts, perm, law, p0, p1, xc, rc,
         xa[r] = d / (radii[i] + radii[j]) - 1.0
         xb[r] = xa[r]
         fmax = max(fmax, fc / radii[i], fc / radii[j])
+        virial += fc * d
         r += 1
     for i in range(n):
         for w in range(nw):
@@ -332,8 +335,9 @@ def _loaded_rows(rec, x, radii, pi, pj, svec, shifts, perm, law, p0, p1, xc, rc,
             xa[r] = dist / rc[i] - 1.0
             xb[r] = 0.0
             fmax = max(fmax, force[r] / rc[i])
+            virial += force[r] * dist
             r += 1
-    return a, b, wall, shift, normal, distance, gap, force, xa, xb, fmax
+    return a, b, wall, shift, normal, distance, gap, force, xa, xb, fmax, virial
 
 
 class LoadedContacts(NamedTuple):
@@ -341,7 +345,7 @@ class LoadedContacts(NamedTuple):
     contact table's order and the caller's numbering (:func:`_loaded_rows`): a, b (−1:
     a wall), wall (−1: a pair), shift (m, 3) int64; normal (m, 3) unit a → b; distance d
     and gap δ (R0); force F (γR0); x_a, x_b (d/σ − 1; 0 on a wall's side); max_f, the
-    largest f = F/R over both sides (γ; 0 without contacts)."""
+    largest f = F/R over both sides (γ; 0 without contacts); virial Σ_c F_c d_c (γR0²)."""
 
     a: np.ndarray
     b: np.ndarray
@@ -354,6 +358,7 @@ class LoadedContacts(NamedTuple):
     x_a: np.ndarray
     x_b: np.ndarray
     max_f: float
+    virial: float
 
 
 def _chunk_bounds(m, nchunk):

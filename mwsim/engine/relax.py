@@ -599,7 +599,8 @@ class _FrameEvaluation:
         t = contact_table(scene, self._evaluation())
         return LoadedContacts(t.a, t.b, t.wall, t.shift, t.normal, t.distance, t.gap,
                               t.force, t.x_a, t.x_b,
-                              max(float(t.f_a.max(initial=0.0)), float(t.f_b.max(initial=0.0))))
+                              max(float(t.f_a.max(initial=0.0)), float(t.f_b.max(initial=0.0))),
+                              float(np.sum(t.force * t.distance)))
 
     def _evaluation(self) -> Evaluation:
         if self._ev is None:
