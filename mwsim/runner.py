@@ -133,14 +133,28 @@ def _frame_from(step, state, ev, residual, scene, ff, lbfgs_steps=0):
     ``lbfgs_steps`` taken before FIRE took over (docs/trajectories.md, "--resume")."""
     from mwsim.io.h5md import Frame
 
-    contacts, maxf = _loaded_contacts(ev, scene.radii)
+    contacts, maxf, pressure = _frame_contacts_of(ev, scene)
     restart = {"step": step, "margin": ff.margin, "inner_tol": ff.last_inner_tol,
                **ff.restart_state().as_record(), **_stage_record(state, lbfgs_steps)}
     return Frame(step=int(step), positions=ev.positions.copy(), contacts=contacts,
                  observables={"energy": float(ev.energy), "residual": float(residual),
-                              "pressure": scene_pressure(scene, ev.contacts, ev.forces),
-                              "max_force": maxf},
+                              "pressure": pressure, "max_force": maxf},
                  restart=restart)
+
+
+def _frame_contacts_of(ev, scene):
+    """(the frame's contact arrays, the largest f = F/R over both sides, the pressure) of
+    an evaluation: from the loaded contacts that a fused pairwise stage recorded on its own
+    list where ``ev`` gives them (``loaded_contacts``), else from the evaluation's contact
+    table."""
+    loaded_of = getattr(ev, "loaded_contacts", None)
+    if loaded_of is None:
+        contacts, maxf = _loaded_contacts(ev, scene.radii)
+        return contacts, maxf, scene_pressure(scene, ev.contacts, ev.forces)
+    c = loaded_of(scene)
+    contacts = {"a": c.a, "b": c.b, "wall": c.wall, "shift": c.shift, "force": c.force,
+                "x_a": c.x_a, "x_b": c.x_b, "gap": c.gap}
+    return contacts, float(c.max_f), scene_pressure(scene, c, c.force, virial=c.virial)
 
 
 def _loaded_contacts(ev, radii):
@@ -203,11 +217,15 @@ def _restart_options(frame, method, ff) -> dict:
     return {"fire_state": fire_state, "lbfgs_steps": int(lbfgs_steps) if lbfgs_steps else None}
 
 
-def scene_pressure(scene, contacts, forces) -> float | None:
-    """Pressure in γ/R0 (module docstring): 3D virial, monolayer in-plane virial, or None."""
+def scene_pressure(scene, contacts, forces, virial=None) -> float | None:
+    """Pressure in γ/R0 (module docstring): 3D virial, monolayer in-plane virial, or None.
+    ``virial``: Σ_c F_c d_c (γR0²) where already summed (a fused frame's)."""
     box = scene.box
-    if box.volume is not None:
-        return float(np.sum(forces * contacts.distance) / (3.0 * box.volume))
+    volume = box.volume
+    if volume is not None:
+        if virial is None:
+            virial = np.sum(forces * contacts.distance)
+        return float(virial / (3.0 * volume))
     walls = scene.walls
     if (walls is not None and len(walls) == 2 and set(walls.names) == {"bottom", "top"}
             and bool(box.periodic[0]) and bool(box.periodic[1])):
