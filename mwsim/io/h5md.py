@@ -424,6 +424,7 @@ class TrajectoryWriter:
         self.histogram_edges = None if histogram_edges is None else \
             np.asarray(histogram_edges, dtype=float).ravel()
         self.f = None
+        self._handles = {}      # path → (dataset id, dtype): :meth:`_dataset`
         self.frames = 0
         self.lock = TrajectoryLock(self.path).acquire() if lock is True else (lock or None)
         try:
@@ -519,14 +520,34 @@ class TrajectoryWriter:
         self.series_rows = 0
         self.states = 0
 
-    @staticmethod
-    def _append(ds, value):
-        k = ds.shape[0]
-        value = np.asarray(value)
-        m = 1 if value.ndim == len(ds.shape) - 1 else value.shape[0]
-        ds.resize((k + m, *ds.shape[1:]))
-        ds[k:k + m] = value
-        ds.flush()
+    def _dataset(self, path):
+        """(the low-level dataset id, its dtype) of the dataset at ``path``, opened once:
+        looking a dataset up by path costs more than appending a frame's row to it."""
+        found = self._handles.get(path)
+        if found is None:
+            dsid = self.f[path].id
+            found = self._handles[path] = (dsid, dsid.dtype)
+        return found
+
+    def _append(self, path, value) -> None:
+        """Append ``value`` to the dataset at ``path``: one row (its shape the dataset's
+        row shape) or rows along its first axis (possibly none); the dataset is then
+        flushed (module docstring: a frame's data reaches the file before its counter).
+        HDF5's low-level calls: the high-level indexing costs several times the write
+        for rows this small."""
+        import h5py
+
+        dsid, dtype = self._dataset(path)
+        shape = dsid.shape
+        value = np.ascontiguousarray(value, dtype=dtype)
+        m = 1 if value.ndim == len(shape) - 1 else value.shape[0]
+        if m:
+            rows = (m, *shape[1:])
+            dsid.set_extent((shape[0] + m, *shape[1:]))
+            space = dsid.get_space()
+            space.select_hyperslab((shape[0],) + (0,) * (len(shape) - 1), rows)
+            dsid.write(h5py.h5s.create_simple(rows), space, value.reshape(rows))
+        dsid.flush()
 
     def append(self, frame: Frame) -> None:
         """Write one frame and flush it; the frame counts once ``/h5md`` frames is updated.
@@ -560,68 +581,56 @@ class TrajectoryWriter:
             return 0
 
     def _write(self, frame: Frame) -> None:
-        f = self.f
         t = float(frame.step if frame.time is None else frame.time)
         pos = np.asarray(frame.positions, dtype=float).reshape(self.n, 3)
-        self._append(f["particles/bubbles/position/value"], pos)
-        self._append(f["particles/bubbles/position/step"], frame.step)
-        self._append(f["particles/bubbles/position/time"], t)
-        edges = f["particles/bubbles/box/edges"]
+        put = self._append
+        put("particles/bubbles/position/value", pos)
+        put("particles/bubbles/position/step", frame.step)
+        put("particles/bubbles/position/time", t)
         box = self.box_matrix if frame.box is None else frame.box
-        self._append(edges["value"], np.asarray(box, dtype=float).reshape(3, 3))
-        self._append(edges["step"], frame.step)
-        self._append(edges["time"], t)
+        put("particles/bubbles/box/edges/value", np.asarray(box, dtype=float).reshape(3, 3))
+        put("particles/bubbles/box/edges/step", frame.step)
+        put("particles/bubbles/box/edges/time", t)
         for name in OBSERVABLES:
             v = frame.observables.get(name)
-            g = f["observables"][name]
             ok = v is not None and np.isfinite(v)
-            self._append(g["value"], float(v) if ok else 0.0)
-            self._append(g["valid"], 1 if ok else 0)
-            self._append(g["step"], frame.step)
-            self._append(g["time"], t)
-        c = f["contacts"]
+            put(f"observables/{name}/value", float(v) if ok else 0.0)
+            put(f"observables/{name}/valid", 1 if ok else 0)
+            put(f"observables/{name}/step", frame.step)
+            put(f"observables/{name}/time", t)
         m = len(frame.contacts["a"]) if frame.contacts else 0
         for name, (dt, tail) in CONTACT_FIELDS.items():
             vals = np.asarray(frame.contacts[name] if m else np.zeros((0, *tail)), dtype=dt)
-            vals = vals.reshape(m, *tail)
-            ds = c[name]
-            ds.resize((self.contact_rows + m, *tail))
-            ds[self.contact_rows:self.contact_rows + m] = vals
-            ds.flush()
-        self._append(c["start"], self.contact_rows)
-        self._append(c["count"], m)
+            put(f"contacts/{name}", vals.reshape(m, *tail))
+        put("contacts/start", self.contact_rows)
+        put("contacts/count", m)
         self.contact_rows += m
         if self.series:
             self._write_series(frame.series)
-        r = f["restart"]
         vel = frame.restart.get("velocities")
-        self._append(r["velocities"], np.zeros((self.n, 3)) if vel is None else
-                     np.asarray(vel, dtype=float).reshape(self.n, 3))
-        self._append_restart_arrays(r, frame.restart)
+        put("restart/velocities", np.zeros((self.n, 3)) if vel is None else
+            np.asarray(vel, dtype=float).reshape(self.n, 3))
+        self._append_restart_arrays(frame.restart)
         for name, dt in RESTART_SCALARS.items():
             value = frame.restart.get(name)
             if value is None:
                 value = frame.step if name == "step" else 0
                 if name == "kind":      # a frame without a stage's state is no restart
                     value = RESTART_KINDS["fire" if vel is not None else "none"]
-            self._append(r[name], np.asarray(value, dtype=dt))
-        f["h5md"].attrs["frames"] = self.frames + 1
-        f.flush()
+            put(f"restart/{name}", np.asarray(value, dtype=dt))
+        self.f["h5md"].attrs["frames"] = self.frames + 1
+        self.f.flush()
         self.frames += 1
 
     def _write_series(self, rows) -> None:
         """The frame's /series rows (``rows``: SERIES_FIELDS arrays, or None: none), then
         their start and count."""
-        g = self.f["series"]
         m = 0 if not rows else len(rows["step"])
         for name, (dt, tail) in SERIES_FIELDS.items():
             vals = np.asarray(rows[name] if m else np.zeros((0, *tail)), dtype=dt)
-            ds = g[name]
-            ds.resize((self.series_rows + m, *tail))
-            ds[self.series_rows:] = vals.reshape(m, *tail)
-            ds.flush()
-        self._append(g["start"], self.series_rows)
-        self._append(g["count"], m)
+            self._append(f"series/{name}", vals.reshape(m, *tail))
+        self._append("series/start", self.series_rows)
+        self._append("series/count", m)
         self.series_rows += m
 
     def append_state(self, step: int, observables: dict, histogram_counts) -> None:
@@ -645,35 +654,30 @@ class TrajectoryWriter:
             f"its complete frames are kept", self.path, self.frames, not closed, reason)
 
     def _write_state(self, step: int, observables: dict, histogram_counts) -> None:
-        g = self.f["observables/states"]
         counts = np.asarray(histogram_counts, dtype=np.int64).ravel()
         if counts.size != self.histogram_edges.size - 1:
             raise ValueError(f"force histogram of {counts.size} bins, the file's edges "
                              f"have {self.histogram_edges.size - 1}")
         values = {name: observables.get(name) for name in STATE_OBSERVABLES}
         for name, v in values.items():
-            self._append(g[name]["value"], np.nan if v is None else float(v))
-        self._append(g["force_histogram/value"], counts)
+            self._append(f"observables/states/{name}/value", np.nan if v is None else float(v))
+        self._append("observables/states/force_histogram/value", counts)
         for name in (*STATE_OBSERVABLES, "force_histogram"):
-            self._append(g[name]["step"], step)
-            self._append(g[name]["time"], float(step))
-        g.attrs["states"] = self.states + 1
+            self._append(f"observables/states/{name}/step", step)
+            self._append(f"observables/states/{name}/time", float(step))
+        self.f["observables/states"].attrs["states"] = self.states + 1
         self.f.flush()
         self.states += 1
 
-    def _append_restart_arrays(self, r, restart: dict) -> None:
+    def _append_restart_arrays(self, restart: dict) -> None:
         """The frame's RESTART_ARRAYS, each appended flat, then their lengths (one row)."""
         counts = []
         for name, dt in RESTART_ARRAYS.items():
             value = restart.get(name)
             vals = np.zeros(0, dt) if value is None else np.asarray(value, dtype=dt).ravel()
-            ds = r["arrays"][name]
-            k = ds.shape[0]
-            ds.resize((k + vals.shape[0],))
-            ds[k:] = vals
-            ds.flush()
+            self._append(f"restart/arrays/{name}", vals)
             counts.append(vals.shape[0])
-        self._append(r["array_count"], np.asarray(counts, np.int64))
+        self._append("restart/array_count", np.asarray(counts, np.int64))
 
     def close(self):
         """Close the file (the frames already appended stay complete) and release the
@@ -681,6 +685,7 @@ class TrajectoryWriter:
         try:
             if self.f:
                 f, self.f = self.f, None
+                self._handles = {}
                 f.close()
         finally:
             if self.lock is not None:
