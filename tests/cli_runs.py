@@ -1,6 +1,7 @@
 """Shared by the tests that run ``mwsim``: a small capillary-train scenario with frequent
-frames, the command line as a subprocess, a trajectory's complete frame count, and
-``mwsim run --json`` in this process, interrupted after a number of frames."""
+frames, a small sheared-flow scenario, the command line as a subprocess, a trajectory's
+complete frame count, and ``mwsim run --json`` in this process, interrupted after a number
+of frames."""
 
 import contextlib
 import io
@@ -28,6 +29,33 @@ method = "fire"
 force_tol = 1e-10
 [output]
 every = 5
+"""
+
+
+def flow_scenario(rates, window, step=None, model="harmonic"):
+    """``[protocol] kind = "flow"`` of 8 bidisperse bubbles at φ = 0.75 under overdamped
+    dynamics: one state per shear rate, averaged over the strain window; ``step`` is the
+    AQS strain step of the quasi-static yield stress (absent: the protocol's default)."""
+    step_line = "" if step is None else f"step = {step}\n"
+    return f"""
+[scene]
+kind = "periodic"
+[bubbles]
+count = 8
+radii = [1.0, 1.4]
+[packing]
+seed = 2
+[model]
+name = "{model}"
+[protocol]
+kind = "flow"
+gas_fraction = [0.75]
+shear_rate = {list(rates)}
+strain = {list(window)}
+{step_line}[dynamics]
+drag = 1.0
+every = 10
+tolerance = 1e-4
 """
 
 

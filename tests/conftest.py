@@ -15,3 +15,17 @@ def peers_section_tiny(tmp_path_factory):
     t0 = time.perf_counter()
     section = peers.peers_section((64,), (0,), (1,), workdir=work)
     return dict(section, section_seconds=time.perf_counter() - t0)
+
+
+@pytest.fixture(scope="module")
+def one_numba_thread():
+    """numba on one thread for a module's tests. Scenes of a few hundred bubbles or fewer
+    gain nothing from threads: a step lasts microseconds, and on a shared machine a second
+    thread that waits for a core makes every parallel region wait for it. Results do not
+    depend on the thread count beyond the last bits."""
+    import numba
+
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    yield
+    numba.set_num_threads(before)

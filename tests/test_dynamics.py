@@ -4,7 +4,6 @@ Morse-Witten equation, terminal velocities, and static relaxations of the same s
 
 import math
 
-import numba
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -18,14 +17,7 @@ from mwsim.models.morse_witten import s_inverse
 from mwsim.scenes import builders
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_numba_thread():
-    """Two- and three-bubble scenes gain nothing from threads; on a shared machine the
-    thread pool's wake-ups cost more than the kernels."""
-    before = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
 
 #: both time steps (mwsim.dynamics.integrator.SCHEMES) against the same closed forms

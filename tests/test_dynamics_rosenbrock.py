@@ -2,7 +2,6 @@
 linearised equations of motion, its Jacobian ∂F/∂r taken by central finite differences
 of the engine's residual forces (not from the law's analytic Jacobian)."""
 
-import numba
 import numpy as np
 import pytest
 
@@ -12,12 +11,7 @@ from mwsim.engine.forcefield import ForceField
 from mwsim.scenes import builders
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_numba_thread():
-    before = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
 
 def _fd_jacobian(scene, law, x, free, eps=1e-6):

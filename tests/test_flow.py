@@ -8,11 +8,11 @@ import json
 import math
 import pathlib
 
-import numba
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from cli_runs import flow_scenario
 from mwsim.dynamics import flow
 from mwsim.dynamics.shear_flow import (herschel_bulkley, herschel_bulkley_fit, lees_edwards_box,
                                  time_average)
@@ -25,14 +25,7 @@ from mwsim.models import get_law
 SCEN = pathlib.Path(__file__).parents[1] / "scenarios"
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_numba_thread():
-    """Scenes of a few bubbles gain nothing from threads; on a shared machine the thread
-    pool's wake-ups cost more than the kernels."""
-    before = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
 
 def _recorder():
@@ -292,26 +285,7 @@ def test_lees_edwards_box_tilt_is_rate_times_time_times_height_mod_the_flip():
 
 
 # -- mwsim run ------------------------------------------------------------------------
-SCENARIO = """
-[scene]
-kind = "periodic"
-[bubbles]
-count = 8
-radii = [1.0, 1.4]
-[packing]
-seed = 2
-[model]
-name = "harmonic"
-[protocol]
-kind = "flow"
-gas_fraction = [0.75]
-shear_rate = [0.1, 0.2, 0.4]
-strain = [0.2, 0.6]
-[dynamics]
-drag = 1.0
-every = 10
-tolerance = 1e-4
-"""
+SCENARIO = flow_scenario((0.1, 0.2, 0.4), (0.2, 0.6))
 
 
 def run_json(tmp_path, capsys, text, *extra):

@@ -21,49 +21,22 @@ Physics of the resumed file, independent of the engine:
 import shutil
 
 import h5py
-import numba
 import numpy as np
 import pytest
 
 import mwsim.dynamics.flow_run as flow_run
 import mwsim.dynamics.shear_flow as shear_flow
-from cli_runs import run_stopping
+from cli_runs import flow_scenario, run_stopping
 from mwsim.io.h5md import frame_box, read_frame, read_static, truncate_copy
 
 RATES, WINDOW = (0.2, 0.4), (0.1, 0.3)
-SCENARIO = f"""
-[scene]
-kind = "periodic"
-[bubbles]
-count = 8
-radii = [1.0, 1.4]
-[packing]
-seed = 2
-[model]
-name = "harmonic"
-[protocol]
-kind = "flow"
-gas_fraction = [0.75]
-shear_rate = {list(RATES)}
-strain = {list(WINDOW)}
-step = 0.1
-[dynamics]
-drag = 1.0
-every = 10
-tolerance = 1e-4
-"""
-MW = SCENARIO.replace('name = "harmonic"', 'name = "morse-witten"').replace("step = 0.1\n", "")
+SCENARIO = flow_scenario(RATES, WINDOW, step=0.1)
+MW = flow_scenario(RATES, WINDOW, model="morse-witten")
 STATE_KEYS = ("shear_rate", "strain", "stress", "stress_error", "pressure", "pressure_error",
               "z", "time", "steps", "rejected_steps")
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_numba_thread():
-    """Scenes of a few bubbles gain nothing from threads."""
-    before = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
 
 def write(folder, text=SCENARIO):

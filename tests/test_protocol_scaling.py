@@ -75,21 +75,7 @@ pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def one_thread():
-    """numba on one thread while the packings are made: at N = 256 a step lasts a few
-    microseconds, and a second thread that has to wait for a core makes every parallel
-    region wait for it (ten times slower on a busy machine); the results do not depend on
-    the thread count beyond the last bits."""
-    import numba
-
-    before = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(before)
-
-
-@pytest.fixture(scope="module")
-def jammed(one_thread):
+def jammed(one_numba_thread):
     return [jammed_packing(seed) for seed in SEEDS]
 
 
