@@ -19,7 +19,7 @@ References, each independent of the engine:
   C, and its O(ε²) error are below; 1e-6 is seen).
 * near jamming (O'Hern et al., PRE 68, 011306 (2003)): G falls toward φ_J far faster than
   K in one small packing (marked slow); the exponents of the seed average are
-  docs/moduli/scaling.py's.
+  tests/test_moduli_scaling.py's.
 """
 
 import json
@@ -361,15 +361,15 @@ def test_bad_moduli_input_exits_2_naming_table_key_value(tmp_path, capsys, chang
     assert named in err
 
 
-# -- near jamming (the seed average is docs/moduli/scaling.py) -----------------------
+# -- near jamming (the seed average: tests/test_moduli_scaling.py) --------------------
 
 @pytest.mark.slow
 def test_shear_modulus_vanishes_faster_than_bulk_modulus_near_jamming():
     # O'Hern et al., PRE 68, 011306 (2003), harmonic: G ∝ Δφ^(1/2), K ∝ Δφ^0. One small
     # packing (N = 64) from Δφ = 1e-3 to 1e-1: a qualitative check that G falls toward
     # φ_J far faster than K (its exponents, 0.42 and 0.15, carry the finite-size and
-    # path scatter of one packing); the exponents within 10 % are the seed average of
-    # docs/moduli/scaling.py
+    # path scatter of one packing); the exponents of the seed average are
+    # tests/test_moduli_scaling.py's
     from mwsim.protocols import jamming
     from mwsim.protocols.scaling import above_jamming, power_law_exponent
 

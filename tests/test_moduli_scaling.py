@@ -1,0 +1,124 @@
+"""Elastic moduli near jamming: G ∝ Δφ^(1/2) while K ∝ Δφ^0 (O'Hern, Silbert, Liu and
+Nagel, PRE 68, 011306 (2003), harmonic contacts), averaged over packings.
+
+The exponents need packings of N = 1000 (at N ≤ 256 the window Δφ N² ≥ 100 where G is
+not dominated by its finite-size part spans little more than a decade, and one packing's
+G scatters by a factor of several within it), about a minute each: too long to compute
+in the suite. docs/moduli/scaling.py computes them (ten packings, seeds 2-11) and stores
+every packing's φ_J, Δφ, G, K and its nonlinear columns in docs/moduli/scaling_N1000.json;
+this module checks
+
+* the stored seed averages against the reference: the G exponent over Δφ N² ≥ 100
+  (0.56 ± 0.03, the standard error by resampling the packings) within 15 % of 1/2, and G
+  against the pressure of the same packings (0.54 ± 0.02) within 10 % of 1/2 (G ∝ Π^(1/2)
+  for harmonic contacts, Π ∝ Δφ); K tending to a constant at jamming (below);
+* that the stored data are what the code computes now: one stored N = 256 packing
+  (docs/moduli/scaling_N256.json) recomputed by the same function, its jamming point to
+  the bracket and its moduli to 1e-6 (the same arithmetic in another process; a change
+  of the protocols, the relaxation or the moduli moves them by far more).
+
+Against Δφ both G and Π rise faster than their leading order over these two decades (Π's
+exponent on the same packings is 1.05), the next order in Δφ^(1/2); in the ratio G/Π^(1/2)
+the corrections largely cancel. K: K ∝ Δφ^0 is the limit at jamming; K itself rises by the
+next order (from 0.17 to 0.27 γ/R0 over Δφ = 3e-4 … 3e-2, a fitted exponent of 0.10 over
+the two decades). Checked: the local exponent falls toward φ_J (0.06 over the decade
+nearest jamming, 0.15 over the one above it), while G's stays near 1/2.
+"""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+DOCS = Path(__file__).resolve().parents[1] / "docs" / "moduli"
+#: G is fitted where Δφ N² ≥ this (docs/moduli/scaling.py, fixed before its runs)
+G_FIT_SCALE = 100.0
+
+
+def stored(n):
+    return json.loads((DOCS / f"scaling_N{n}.json").read_text())
+
+
+def linear_mean(runs, name):
+    """The mean of ``name`` over the packings at each Δφ, states whose strained response
+    stayed nonlinear left out (mwsim.protocols.moduli names their columns)."""
+    values = np.array([r[name] for r in runs])
+    linear = np.array([[not cols for cols in r["nonlinear"]] for r in runs])
+    assert linear.sum(axis=0).min() >= len(runs) - 2        # a few such states at most
+    return np.array([values[linear[:, i], i].mean() for i in range(values.shape[1])])
+
+
+def slope(x, y):
+    """The least-squares exponent of y ∝ x^a (log-log)."""
+    return float(np.polyfit(np.log(x), np.log(y), 1)[0])
+
+
+@pytest.fixture(scope="module")
+def runs():
+    data = stored(1000)
+    assert len(data) >= 10 and all(r["n"] == 1000 for r in data)
+    dphi = np.array([r["dphi"] for r in data])
+    np.testing.assert_allclose(dphi, np.broadcast_to(dphi[0], dphi.shape), rtol=1e-9)
+    return data
+
+
+def test_shear_modulus_vanishes_as_the_square_root_of_the_distance_to_jamming(runs):
+    # the fit over two decades of Δφ lies above 1/2 by the next order, as Π's does on the
+    # same packings (its exponent 1.05 against 1, docs/compression/scaling_N1000.json):
+    # 0.56 ± 0.03 over the ten packings, so 15 % here; G against Π, whose own corrections
+    # cancel in the ratio, follows Π^(1/2) within 10 %
+    dphi = np.array(runs[0]["dphi"])
+    window = dphi * 1000 ** 2 >= G_FIT_SCALE
+    assert window.sum() >= 8                   # two decades
+    G = linear_mean(runs, "G")
+    assert slope(dphi[window], G[window]) == pytest.approx(0.5, rel=0.15)
+    pressure = same_packings_pressure(runs)
+    assert slope(pressure[window], G[window]) == pytest.approx(0.5, rel=0.10)
+
+
+def same_packings_pressure(runs):
+    """Π (γ/R0) of the same packings at the same Δφ, averaged over them, from
+    docs/compression/scaling_N1000.json (the compression figure's run: the same seeds and
+    protocol, the same φ_J to the last bit)."""
+    comp = {r["seed"]: r for r in json.loads(
+        (DOCS.parent / "compression" / "scaling_N1000.json").read_text())}
+    rows = []
+    for r in runs:
+        c = comp[r["seed"]]
+        assert c["phi_j"] == r["phi_j"]
+        at = [int(np.argmin(np.abs(np.array(c["dphi"]) - x))) for x in r["dphi"]]
+        np.testing.assert_allclose(np.array(c["dphi"])[at], r["dphi"], rtol=1e-9)
+        rows.append(np.array(c["pressure"])[at])
+    return np.mean(rows, axis=0)
+
+
+def test_bulk_modulus_tends_to_a_constant_at_jamming(runs):
+    dphi = np.array(runs[0]["dphi"])
+    K, G = linear_mean(runs, "K"), linear_mean(runs, "G")
+    near, far = dphi <= 10 * dphi[0] * (1 + 1e-9), dphi >= dphi[-1] / 10 * (1 - 1e-9)
+    assert near.sum() >= 4 and far.sum() >= 4
+    k_near, k_far = slope(dphi[near], K[near]), slope(dphi[far], K[far])
+    assert 0 <= k_near < 0.1 and k_near < k_far
+    assert slope(dphi[near], G[near]) > 4 * k_near                # G vanishes, K does not
+
+
+def _scaling_script():
+    spec = importlib.util.spec_from_file_location("moduli_scaling", DOCS / "scaling.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.slow
+def test_stored_packings_are_what_the_code_computes(one_numba_thread):
+    script = _scaling_script()
+    ref = stored(256)[0]
+    new = script.one_packing(256, ref["seed"])
+    assert new["phi_j"] == pytest.approx(ref["phi_j"], abs=1e-5)     # the jamming bracket
+    np.testing.assert_allclose(new["dphi"], ref["dphi"], rtol=1e-6)
+    for name in ("G", "K"):
+        np.testing.assert_allclose(new[name], ref[name], rtol=1e-6,
+                                   atol=1e-6 * np.abs(ref[name]).max())
+    assert new["nonlinear"] == ref["nonlinear"]
