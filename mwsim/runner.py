@@ -357,8 +357,8 @@ def _run_locked(scenario, path, lock, *, every, resume, progress, model, max_ste
         bar.update_to(step, f"residual {residual:.2e} → {solver['force_tol']:.0e}")
         if isinstance(state, LbfgsState):
             stage["lbfgs"] = state          # live: its steps count on to the stage's end
-        elif stage["lbfgs"] is not None:
-            stage["lbfgs_steps"] = stage["lbfgs"].steps
+        elif stage["lbfgs"] is not None:      # L-BFGS began at step 0: its steps in all
+            stage["lbfgs_steps"] = stage["lbfgs"].step
             stage["lbfgs"] = None           # the stage is over: its (s, y) pairs are not kept
         if writer is not None:
             writer.append(_frame_from(step, state, ev, residual, scene, ff,

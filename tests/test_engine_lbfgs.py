@@ -151,11 +151,14 @@ def test_trains_reach_the_newton_equilibrium(tilt):
             assert r.axial_length[n] / 2 == pytest.approx(sol.L_B_over_2R0, abs=1e-9)
 
 
-def test_stall_hands_over_to_fire(packing):
+def test_stall_hands_over_to_the_preconditioner_then_to_fire(packing):
+    # patience 1: the plain stage stalls, then the preconditioned one, then FIRE converges
     r = relax(packing, "harmonic", method="lbfgs", lbfgs=LbfgsParams(patience=1))
     assert r.converged and r.residual < 1e-10, r.reason
-    assert r.info["lbfgs_steps"] >= 1 and r.info["fire_steps"] > 0
+    assert r.info["lbfgs_steps"] >= 2 and r.info["fire_steps"] > 0
+    assert r.info["lbfgs_precon_iterations"] > 0
     assert "L-BFGS steps and" in r.reason
+    assert r.iterations == r.info["lbfgs_steps"] + r.info["fire_steps"]
 
 
 def test_no_solution_past_the_fcc_turning_point_is_reported():

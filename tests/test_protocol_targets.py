@@ -55,14 +55,14 @@ def test_bidisperse_harmonic_jamming_point():
 
 
 
-def test_a_relaxation_that_stalls_unpreconditioned_is_retried_preconditioned():
+def test_a_relaxation_that_stalls_unpreconditioned_goes_on_preconditioned():
     """tests/data/jamming_stall_N1000.npz: the harmonic bidisperse packing of
     random_packing(1000, 0.66, mixture=([1.0, 1.4], [0.5, 0.5]), seed=8), as the jamming
     search maps it to φ = 0.6490625, just above its φ_J ≈ 0.64893 (Π ≈ 3e-5 γ/R0). There
-    plain L-BFGS stalls near 2e-9 γR0 and FIRE after it stays above force_tol = 1e-10
-    within the step budget; the protocols' preconditioned retry
-    (mwsim.protocols.quasistatic.preconditioned_retry) reaches it, each bubble in
-    balance to force_tol, still jammed."""
+    plain L-BFGS stalls near 2e-9 γR0, and FIRE after it stays above force_tol = 1e-10
+    within the step budget; relax goes on from the stall with the contact-stiffness
+    preconditioner, without spending FIRE's budget first, and reaches it: each bubble in
+    balance to force_tol, still jammed. The protocols' relaxation is relax's."""
     from mwsim.engine.state import Scene
     from mwsim.geometry import Box
     from mwsim.models import get_law
@@ -73,7 +73,9 @@ def test_a_relaxation_that_stalls_unpreconditioned_is_retried_preconditioned():
                   r0=1.0)
     law = get_law("harmonic").for_scene(scene)
     res = relax_warm(scene, law, protocol_options(max_steps=12_000))
-    assert res.converged and res.info["lbfgs_precon_iterations"] > 0    # the retry's result
+    assert res.converged, res.reason
+    assert res.info["lbfgs_precon_iterations"] > 0 and res.info["fire_steps"] == 0
+    assert "with the preconditioner, after" in res.reason
     assert np.linalg.norm(res.residual_forces, axis=1).max() < 1e-10
     assert res.pressure > 10 * JAMMED_PRESSURE
 

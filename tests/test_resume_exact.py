@@ -175,3 +175,40 @@ def test_a_file_without_the_new_restart_data_still_resumes(tmp_path, monkeypatch
     done = run_scenario(sc, trajectory=old, resume=True)
     assert done.error is None and done.result.iterations == ref.result.iterations
     np.testing.assert_allclose(done.result.positions, ref.result.positions, rtol=0, atol=1e-8)
+
+
+def test_resume_in_the_preconditioned_stage_after_a_stall_is_exact(tmp_path, monkeypatch):
+    """A harmonic L-BFGS run whose plain stage is made to stall (patience 3 steps) goes on
+    with the contact-stiffness preconditioner from the stalled point; frames then record
+    the preconditioned stage. Killed three frames into that stage and resumed, the run
+    retraces the uninterrupted one: the same steps, reason and final positions, the plain
+    stage not run again."""
+    import dataclasses
+
+    from mwsim.models.law import ContactLaw
+
+    lbfgs_params = ContactLaw.lbfgs_params
+    monkeypatch.setattr(ContactLaw, "lbfgs_params",
+                        lambda self: dataclasses.replace(lbfgs_params(self), patience=3))
+    sc = scenario(tmp_path, "harmonic", "lbfgs", 130, relaxed=False, every=1,
+                  max_steps=4000)
+    ref = run_scenario(sc, trajectory=str(tmp_path / "ref.h5"))
+    n_ref = read_static(str(tmp_path / "ref.h5"))["frames"]
+    flags = [read_frame(str(tmp_path / "ref.h5"), i).restart.get("lbfgs_preconditioned")
+             for i in range(n_ref)]
+    first = flags.index(1)          # the preconditioned stage's first frame
+    assert first > 0 and not any(flags[:first]) and all(flags[first:first + 4])
+    assert ref.result.info["lbfgs_precon_iterations"] > 0
+    # patience 3 stalls the preconditioned stage too: FIRE ends the run, and its frames
+    # carry the L-BFGS steps of both stages
+    assert "L-BFGS steps and" in ref.result.reason and ref.result.info["fire_steps"] > 0
+    part = str(tmp_path / "part.h5")
+    with monkeypatch.context() as m:
+        killed_after(m, first + 3)
+        with pytest.raises(Killed):
+            run_scenario(sc, trajectory=part)
+    done = run_scenario(sc, trajectory=part, resume=True)
+    assert done.error is None, done.error
+    assert_same_run(tmp_path, ref, done, n_ref, part)
+    assert done.result.info["lbfgs_steps"] == ref.result.info["lbfgs_steps"]
+    assert done.result.info["fire_steps"] == ref.result.info["fire_steps"]

@@ -248,7 +248,9 @@ class LbfgsState:
     (γR0) and the stage step it was reached at (the stall test); ``low_energy``,
     ``low_step``: likewise for the energy (γR0², None without one); ``cap_scale``,
     ``cap_until``: the step cap's reduction after a recovery and the stage step it lasts
-    to; ``resets``, ``recoveries``, ``evaluations``, ``precon_iterations``: counts. The
+    to; ``resets``, ``recoveries``, ``evaluations``, ``precon_iterations``: counts;
+    ``preconditioned``: the stage is the preconditioned one that follows a stalled plain
+    stage (:func:`mwsim.engine.relax.relax`; a restart must know which stage it is). The
     residual and energy at ``positions`` are not held: a restart evaluates them again
     (the same bits, given the force field restored to its ``restart_state`` of that
     point). :func:`lbfgs_relax` keeps the state it is given up to date, in place.
@@ -268,6 +270,7 @@ class LbfgsState:
     recoveries: int = 0
     evaluations: int = 0
     precon_iterations: int = 0
+    preconditioned: bool = False
 
     @classmethod
     def start(cls, positions, params: LbfgsParams | None = None, step: int = 0) -> "LbfgsState":
@@ -291,7 +294,8 @@ class LbfgsState:
     RECORD_SCALARS = ("lbfgs_count", "lbfgs_head", "lbfgs_steps", "lbfgs_best",
                       "lbfgs_best_step", "lbfgs_low_energy", "lbfgs_low_step",
                       "lbfgs_cap_scale", "lbfgs_cap_until", "lbfgs_resets",
-                      "lbfgs_recoveries", "lbfgs_evaluations", "lbfgs_precon_iterations")
+                      "lbfgs_recoveries", "lbfgs_evaluations", "lbfgs_precon_iterations",
+                      "lbfgs_preconditioned")
 
     def as_record(self) -> dict:
         """Flat arrays and scalars (``RECORD_ARRAYS``, ``RECORD_SCALARS``; positions and
@@ -307,11 +311,13 @@ class LbfgsState:
                 "lbfgs_cap_until": int(self.cap_until), "lbfgs_resets": int(self.resets),
                 "lbfgs_recoveries": int(self.recoveries),
                 "lbfgs_evaluations": int(self.evaluations),
-                "lbfgs_precon_iterations": int(self.precon_iterations)}
+                "lbfgs_precon_iterations": int(self.precon_iterations),
+                "lbfgs_preconditioned": int(self.preconditioned)}
 
     @classmethod
     def from_record(cls, positions, step: int, record: dict) -> "LbfgsState":
-        """The state :meth:`as_record` wrote, at the frame's ``positions`` and ``step``."""
+        """The state :meth:`as_record` wrote, at the frame's ``positions`` and ``step``
+        (a record without ``lbfgs_preconditioned``, from an older file: a plain stage)."""
         x = np.array(positions, dtype=np.float64)
         rho = np.array(record["lbfgs_rho"], np.float64)
         m = rho.shape[0]
@@ -326,7 +332,8 @@ class LbfgsState:
                    int(record["lbfgs_low_step"]), float(record["lbfgs_cap_scale"]),
                    int(record["lbfgs_cap_until"]), int(record["lbfgs_resets"]),
                    int(record["lbfgs_recoveries"]), int(record["lbfgs_evaluations"]),
-                   int(record["lbfgs_precon_iterations"]))
+                   int(record["lbfgs_precon_iterations"]),
+                   bool(record.get("lbfgs_preconditioned") or 0))
 
 
 def lbfgs_relax(force_fn, positions, params: LbfgsParams | None = None, *,

@@ -142,8 +142,10 @@ def relax(scene: Scene, model="morse-witten", options: RelaxOptions | None = Non
         (γR0, default 1e-3), then Newton; when Newton does not converge quadratically, FIRE
         resumes to a 100× tighter stage and Newton is tried again (at most ``max_newton``
         iterations in all). "lbfgs": L-BFGS on the radial residual
-        (:mod:`mwsim.engine.lbfgs`) to ``force_tol``; if it stalls, FIRE goes on from where
-        it stopped. For MW packings "lbfgs" is the fastest (docs/engine.md).
+        (:mod:`mwsim.engine.lbfgs`) to ``force_tol``; if it stalls without the
+        contact-stiffness preconditioner (a pairwise law's default), a preconditioned
+        stage goes on from where it stopped, and if that stalls, FIRE. For MW packings
+        "lbfgs" is the fastest (docs/engine.md).
     max_steps : FIRE + L-BFGS step budget (default 100 000); ``max_newton`` Newton iterations.
     fire : mwsim.engine.fire.FireParams (default: the law's, ``ContactLaw.fire_params``).
     lbfgs : mwsim.engine.lbfgs.LbfgsParams (default: the law's, ``ContactLaw.lbfgs_params``).
@@ -421,22 +423,19 @@ def _relax(scene: Scene, law, opts: "RelaxOptions", observer, warn: bool,
         resumed_lbfgs = lbfgs_state is not None
         if lbfgs_state is None:
             lbfgs_state = LbfgsState.start(state.positions, lparams, int(state.step))
-        fused_forces = (_FusedLbfgsForces(scene, law, ff, lbfgs_state.positions,
-                                          resumed_lbfgs)
-                        if _runs_fused(law, method, scene) and not lparams.precondition
-                        else None)
+        elif lbfgs_state.preconditioned:
+            fire_steps = 0      # the steps before a preconditioned stage are plain L-BFGS's
         state = positions = start = None     # the stage runs on lbfgs_state's copy (peak memory)
-        lr = _lbfgs_stage(fused_forces or force_fn, lbfgs_state, lparams, force_tol,
-                          max_steps, log_every, every, observer, frame_observer, last, ff,
-                          fused_forces)
-        final_list = fused_forces
+        lr, final_list = _lbfgs_stages(scene, law, ff, lbfgs_state, resumed_lbfgs, lparams,
+                                       force_fn, force_tol, max_steps, log_every, every,
+                                       observer, frame_observer, last)
         history.extend(lr.history)
-        lbfgs_steps = lbfgs_state.steps     # one budget (max_steps) for L-BFGS and FIRE
-        iterations = int(lbfgs_state.step)
+        lbfgs_steps = lr.steps              # one budget (max_steps) for L-BFGS and FIRE
+        iterations = lr.steps
         lbfgs_recoveries = lr.recoveries
         lbfgs_precon = lr.precon_iterations
         positions = lr.positions
-        state = FireState.start(lr.positions, params, int(lbfgs_state.step))
+        state = FireState.start(lr.positions, params, lr.steps)
         if lr.converged:
             converged = True
             reason = lr.reason
@@ -813,6 +812,68 @@ class _FusedLbfgsForces:
             self.ff.follow_list(origin, self.skin)
             return self.ff.evaluate(positions)
         return _FrameEvaluation(positions, energy, residual, loaded, make)
+
+
+@dataclass
+class _LbfgsStages:
+    """What relax's L-BFGS stages leave together: the last stage's positions, outcome and
+    reason, the residual history of both, ``steps`` the L-BFGS steps in all (the run's
+    step number at the end), and the counts summed over the stages."""
+
+    positions: np.ndarray
+    converged: bool
+    reason: str
+    history: list
+    steps: int
+    recoveries: int
+    precon_iterations: int
+
+
+def _lbfgs_stages(scene, law, ff, lbfgs_state, resumed, lparams, force_fn, force_tol,
+                  max_steps, log_every, every, observer, frame_observer, last):
+    """relax's L-BFGS from ``lbfgs_state`` (fresh, or a restart: ``resumed``): the stage
+    as configured (``lparams``); where that stage stops unconverged without the
+    contact-stiffness preconditioner and steps are left, a preconditioned stage goes on
+    from its last point, in the same state object and memory (emptied; peak memory)
+    (docs/engine.md, "The stiffness preconditioner").
+
+    Just above jamming the stiffness of a packing spans many decades (floppy modes,
+    contacts of vanishing overlap): plain L-BFGS, and FIRE after it, can stall some way
+    above force_tol there, where the preconditioned iteration, close to Newton's,
+    converges. It costs a few times more per step, so it is the fallback rather than a
+    pairwise law's first stage. A restart of the preconditioned stage
+    (``lbfgs_state.preconditioned``) continues it. Returns (:class:`_LbfgsStages`, the
+    fused force list that ran last or None)."""
+    st = lbfgs_state
+    first = 0 if st.preconditioned else int(st.step) - int(st.steps)   # L-BFGS's first step
+    plain = fused = None
+    if not st.preconditioned:
+        if _runs_fused(law, "lbfgs", scene) and not lparams.precondition:
+            fused = _FusedLbfgsForces(scene, law, ff, st.positions, resumed)
+        plain = _lbfgs_stage(fused or force_fn, st, lparams, force_tol, max_steps,
+                             log_every, every, observer, frame_observer, last, ff, fused)
+        if plain.converged or lparams.precondition or int(st.step) >= max_steps:
+            return _LbfgsStages(plain.positions, plain.converged, plain.reason,
+                                list(plain.history), int(st.step) - first,
+                                plain.recoveries, plain.precon_iterations), fused
+        log.info("%s; preconditioned L-BFGS goes on from there", plain.reason)
+        if fused is not None and fused.origin is not None:
+            ff.follow_list(fused.origin, fused.skin)    # the same list with frames or without
+        st.memory.reset()
+        fresh = LbfgsState(st.positions, int(st.step), st.memory, preconditioned=True)
+        for field in dataclasses.fields(LbfgsState):
+            setattr(st, field.name, getattr(fresh, field.name))
+    pre = _lbfgs_stage(force_fn, st, dataclasses.replace(lparams, precondition=True),
+                       force_tol, max_steps, log_every, every, observer, frame_observer,
+                       last, ff)
+    before = int(st.step) - int(st.steps) - first
+    history = ([] if plain is None else list(plain.history)) + list(pre.history[1:])
+    return _LbfgsStages(
+        pre.positions, pre.converged,
+        f"{pre.reason} with the preconditioner, after {before} L-BFGS steps without it",
+        history, int(st.step) - first,
+        pre.recoveries + (plain.recoveries if plain is not None else 0),
+        pre.precon_iterations), None
 
 
 def _lbfgs_stage(force_fn, lstate, lparams, force_tol, max_steps, log_every, every,

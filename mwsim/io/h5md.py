@@ -62,7 +62,9 @@ Layout (H5MD 1.1 where it has a place for the data, documented extensions elsewh
       lbfgs_* (T,)             the L-BFGS state: lbfgs_count, lbfgs_head, lbfgs_steps (in
                                a FIRE frame: the L-BFGS steps before FIRE took over),
                                lbfgs_best, lbfgs_best_step, lbfgs_low_energy (NaN: none),
-                               lbfgs_low_step, lbfgs_cap_scale, lbfgs_cap_until, counters
+                               lbfgs_low_step, lbfgs_cap_scale, lbfgs_cap_until, counters,
+                               lbfgs_preconditioned (1: the preconditioned stage after
+                               a stall)
       arrays/<name> (flat)     one run per frame, lengths in array_count (T, K) (attr
                                names: the K names in order): ff_keys, ff_forces, ff_gaps,
                                ff_source (previous contact table), ff_reach (N,),
@@ -139,7 +141,7 @@ RESTART_SCALARS = {"dt": "f8", "alpha": "f8", "n_since_negative": "i8", "step": 
                    "lbfgs_best": "f8", "lbfgs_best_step": "i8", "lbfgs_low_energy": "f8",
                    "lbfgs_low_step": "i8", "lbfgs_cap_scale": "f8", "lbfgs_cap_until": "i8",
                    "lbfgs_resets": "i8", "lbfgs_recoveries": "i8", "lbfgs_evaluations": "i8",
-                   "lbfgs_precon_iterations": "i8",
+                   "lbfgs_precon_iterations": "i8", "lbfgs_preconditioned": "i8",
                    # a [dynamics] frame (mwsim.dynamics.run): the rejected steps so far
                    "rejected_steps": "i8"}
 #: restart arrays of varying length, one flat run per frame (lengths in restart/array_count)

@@ -15,7 +15,6 @@ relaxations per state, warm-started from it).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -73,33 +72,14 @@ def gas_fraction_steps(kind: str, gas_fraction, step) -> np.ndarray:
 
 def relax_warm(scene, law, options: RelaxOptions, previous=None):
     """``relax(scene, law, options)``, an iterative law's solve warm-started from the
-    contact forces of ``previous`` (a RelaxResult of the state before, or None); where it
-    does not converge, :func:`preconditioned_retry` goes on from where it ended."""
+    contact forces of ``previous`` (a RelaxResult of the state before, or None)."""
     ff = None
     if previous is not None and law.warm_start:
         ff = ForceField(scene, law, neighbours=options.neighbours,
                         inner_tol=options.inner_tol, adaptive_inner=True)
         t = previous.contacts
         ff.seed_warm_start(t.a, t.b, t.wall, t.shift, t.force)
-    res = relax(scene, law, options.replace(force_field=ff))
-    return res if res.converged else preconditioned_retry(res, law, options)
-
-
-def preconditioned_retry(res, law, options: RelaxOptions):
-    """A relaxation ``res`` that did not converge, continued from its last positions by
-    L-BFGS with the contact-stiffness preconditioner (mwsim.engine.precondition), for a
-    law whose L-BFGS runs without it (the pairwise laws); ``res`` itself otherwise.
-
-    Just above jamming the stiffness of a packing spans many decades (floppy modes, contacts
-    of vanishing overlap): plain L-BFGS and FIRE can stall some way above force_tol there,
-    where the preconditioned iteration, close to Newton's, converges. It costs a few times
-    more per step, so it is the fallback rather than the protocols' first try."""
-    lparams = options.lbfgs or law.lbfgs_params()
-    if lparams.precondition or options.method not in ("lbfgs", "auto"):
-        return res
-    retry = relax(res.scene, law, options.replace(method="lbfgs", force_field=None,
-                                                  lbfgs=dataclasses.replace(lparams, precondition=True)))
-    return retry if retry.converged else res
+    return relax(scene, law, options.replace(force_field=ff))
 
 
 def _no_solution(exc, phi, last, law) -> Stopped:
