@@ -126,6 +126,50 @@ def frame_contacts(table) -> dict:
             "force": table.force, "x_a": table.x_a, "x_b": table.x_b, "gap": table.gap}
 
 
+#: ``[output] every = "auto"`` (the default of a relaxation): the frames' share of the run
+FRAME_SHARE = 0.02
+#: ... and the outer iterations between the points where a frame may be written
+AUTO_EVERY = 10
+
+
+class FrameThrottle:
+    """When a relaxation's next frame is due under ``[output] every = "auto"``: once the
+    time since the last frame was written is at least (1 − FRAME_SHARE)/FRAME_SHARE times
+    what writing it took, so that frames take at most FRAME_SHARE of the run whatever the
+    scene's size and the law's cost per step (a frame is bytes on disk, megabytes for a
+    large packing; a pairwise step is microseconds). The first frame is always due; the
+    final one is written whatever the throttle says. ``clock``: seconds (injectable for
+    tests)."""
+
+    def __init__(self, share: float = FRAME_SHARE, clock=time.perf_counter):
+        self.ratio = (1.0 - share) / share
+        self.clock = clock
+        self.next_due = None            # clock time of the next due frame; None: now
+        self.frames = 0
+
+    def due(self) -> bool:
+        return self.next_due is None or self.clock() >= self.next_due
+
+    def wrote(self, seconds: float) -> None:
+        """A frame was written, taking ``seconds``. The first frame's time is not a
+        frame's cost (it also lays out the file and loads the writer's code): the second
+        is due at the next point, and from there each frame's own time sets the wait."""
+        self.frames += 1
+        wait = 0.0 if self.frames == 1 else self.ratio * max(float(seconds), 0.0)
+        self.next_due = self.clock() + wait
+
+
+def frame_interval(scenario, every=None):
+    """(outer iterations between frame points, a FrameThrottle or None) of a relaxation:
+    ``every`` (``--every``) or ``[output] every`` as written gives a fixed interval;
+    absent or "auto", frames every AUTO_EVERY iterations at most, as the throttle lets
+    them (docs/scenarios.md, ``[output]``)."""
+    written = every if every is not None else scenario.config.get("output", {}).get("every")
+    if written is None or written == "auto":
+        return AUTO_EVERY, FrameThrottle()
+    return int(written), None
+
+
 def _frame_from(step, state, ev, residual, scene, ff, lbfgs_steps=0):
     """A trajectory frame (mwsim.io.h5md.Frame) of one evaluation, with its restart data:
     the stage's state (``state``: FireState, LbfgsState, or None at the end), the force
@@ -312,7 +356,7 @@ def _run_locked(scenario, path, lock, *, every, resume, progress, model, max_ste
     cfg = scenario.config
     solver = cfg["solver"]
     every_given = every
-    every = int(every or cfg.get("output", {}).get("every", 10))
+    every, throttle = frame_interval(scenario, every)
     t0 = time.perf_counter()
     try:
         scene = build_scene(scenario)
@@ -360,9 +404,12 @@ def _run_locked(scenario, path, lock, *, every, resume, progress, model, max_ste
         elif stage["lbfgs"] is not None:      # L-BFGS began at step 0: its steps in all
             stage["lbfgs_steps"] = stage["lbfgs"].step
             stage["lbfgs"] = None           # the stage is over: its (s, y) pairs are not kept
-        if writer is not None:
+        if writer is not None and (state is None or throttle is None or throttle.due()):
+            started = time.perf_counter()
             writer.append(_frame_from(step, state, ev, residual, scene, ff,
                                       stage["lbfgs_steps"]))
+            if throttle is not None:
+                throttle.wrote(time.perf_counter() - started)
         last_step[0] = int(step)
 
     error = None

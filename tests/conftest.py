@@ -17,6 +17,15 @@ def peers_section_tiny(tmp_path_factory):
     return dict(section, section_seconds=time.perf_counter() - t0)
 
 
+@pytest.fixture(scope="session")
+def frames_section_tiny(tmp_path_factory):
+    """The benchmark's frames section at N = 64, one start: every method through
+    `mwsim run` with the default frames and without, each run a process of its own.
+    Shared by the section's own tests and the report's."""
+    from mwsim.bench import frames
+    return frames.frames_section((64,), (0,), workdir=tmp_path_factory.mktemp("frames"))
+
+
 @pytest.fixture(scope="module")
 def one_numba_thread():
     """numba on one thread for a module's tests. Scenes of a few hundred bubbles or fewer

@@ -26,12 +26,14 @@ TINY = dict(tols=(1e-3, 1e-9), repeats=2, pair_sizes=(64, 128), mw_sizes=(32, 64
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory, peers_section_tiny):
-    """The tiny report; its peers section is the one tests/test_bench_peers.py checks (one
-    start instead of TINY's two: each of its runs is a process of its own)."""
-    sections = tuple(s for s in report.SECTIONS if s != "peers")
+def tiny(tmp_path_factory, peers_section_tiny, frames_section_tiny):
+    """The tiny report; its peers and frames sections are the ones
+    tests/test_bench_peers.py and tests/test_bench_frames.py check (one start instead of
+    TINY's two: each of their runs is a process of its own)."""
+    sections = tuple(s for s in report.SECTIONS if s not in ("peers", "frames"))
     data = report.run_bench(quick=True, progress=False, sections=sections, **TINY)
     data["peers"] = peers_section_tiny
+    data["frames"] = frames_section_tiny
     out = tmp_path_factory.mktemp("bench")
     paths = report.write_report(data, out)
     return data, paths, out

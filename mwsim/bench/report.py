@@ -74,6 +74,7 @@ from mwsim.bench.measure import (  # noqa: F401  (re-exported)
     yardstick,
 )
 from mwsim.bench import dynamics as _dynamics
+from mwsim.bench import frames as _frames
 from mwsim.bench import shear as _shear
 from mwsim.bench.compression import compression
 from mwsim.bench.lammps import lammps_available  # noqa: F401  (re-exported)
@@ -87,7 +88,8 @@ from mwsim.progress import Progress
 OWN_TEXT = {"shear": ("Athermal quasi-static shear under Morse-Witten (target)",
                       _shear.markdown),
             "dynamics": ("Overdamped dynamics: bubble-steps per second per law",
-                         _dynamics.markdown)}
+                         _dynamics.markdown),
+            "frames": ("Trajectory frames on the user's path (target)", _frames.markdown)}
 #: every section, in the order of the report
 SECTIONS = MEASURE_SECTIONS + tuple(OWN_TEXT)
 
@@ -107,7 +109,9 @@ SECTIONS = MEASURE_SECTIONS + tuple(OWN_TEXT)
 #: starts, each a shear of tens of minutes on a 2-core machine, so that the section's
 #: median has a spread without taking most of the report's hours); ``dynamics_sizes``,
 #: ``dynamics_starts``, ``dynamics_duration`` (τ), ``dynamics_threads``: those of the
-#: dynamics section (mwsim.bench.dynamics). Both default to one thread: on a machine
+#: dynamics section (mwsim.bench.dynamics); ``frames_sizes``: the sizes of the frames
+#: section (mwsim.bench.frames, over the seeds of ``starts``, one thread). Both default to
+#: one thread: on a machine
 #: shared with other processes a second numba thread waits for a descheduled one in every
 #: parallel region (docs/performance.md).
 QUICK = dict(pair_sizes=(128, 512, 1024, 4096), mw_sizes=(64, 128, 512, 1024, 4096),
@@ -118,7 +122,7 @@ QUICK = dict(pair_sizes=(128, 512, 1024, 4096), mw_sizes=(64, 128, 512, 1024, 40
              compression_sizes=(64,), compression_step=0.01, compression_threads=2,
              shear_sizes=(64,), shear_strain=0.01, shear_starts=2, shear_threads=1,
              dynamics_sizes=(64, 128), dynamics_starts=2, dynamics_duration=0.5,
-             dynamics_threads=1)
+             dynamics_threads=1, frames_sizes=(1024,))
 FULL = dict(pair_sizes=(100, 316, 1000, 3162, 10_000, 31_623, 100_000),
             mw_sizes=(100, 316, 1000, 3162, 16_384, 131_072),
             pair_full_max=16_384, mw_full_max=16_384, pair_steps=100, mw_steps=10,
@@ -129,12 +133,12 @@ FULL = dict(pair_sizes=(100, 316, 1000, 3162, 10_000, 31_623, 100_000),
             compression_step=0.0025, compression_threads=2,
             shear_sizes=(1000,), shear_strain=1.0, shear_starts=3, shear_threads=1,
             dynamics_sizes=(64, 256, 1000), dynamics_starts=3, dynamics_duration=2.0,
-            dynamics_threads=1)
+            dynamics_threads=1, frames_sizes=(4096,))
 #: the order the sections run in: the peers section first (subprocesses only, on a machine
 #: no other section has warmed); the yardstick's one-thread relaxations are kept
 #: (mwsim.bench.yardstick.relaxed_yardstick) and are the MW scaling rows' starts
-RUN_ORDER = ("peers", "speed_error", "yardstick", "scaling", "mw_target", "compression",
-             "shear", "dynamics", "model_error", "evolver")
+RUN_ORDER = ("peers", "frames", "speed_error", "yardstick", "scaling", "mw_target",
+             "compression", "shear", "dynamics", "model_error", "evolver")
 
 
 def bench_config(quick: bool = True, **overrides) -> dict:
@@ -182,7 +186,8 @@ def run_bench(quick: bool = True, progress: bool = True, **overrides) -> dict:
                   if "compression" in secs else 0)
                + (len(cfg["shear_sizes"]) * cfg["shear_starts"] if "shear" in secs else 0)
                + (sum(len(_dynamics.laws_at(n)) for n in cfg["dynamics_sizes"])
-                  * cfg["dynamics_starts"] if "dynamics" in secs else 0))
+                  * cfg["dynamics_starts"] if "dynamics" in secs else 0)
+               + (len(cfg["frames_sizes"]) * cfg["starts"] if "frames" in secs else 0))
     bar = Progress(progress, n_tasks, unit="task", leave=True)
     rep = int(cfg["repeats"])
     t_start = time.perf_counter()
@@ -215,6 +220,9 @@ def run_bench(quick: bool = True, progress: bool = True, **overrides) -> dict:
                                                        cfg["dynamics_duration"],
                                                        cfg["dynamics_threads"],
                                                        progress=bar.step),
+        "frames": lambda: _frames.frames_section(cfg["frames_sizes"],
+                                                 tuple(range(cfg["starts"])),
+                                                 progress=bar.step),
         "model_error": lambda: model_error(train_count=cfg["train_count"],
                                            packing_count=cfg["packing_count"],
                                            progress=bar.step),

@@ -99,6 +99,9 @@ def register(sub):
                         "quick, 2 full)")
     p.add_argument("--dynamics-threads", type=int, default=None,
                    help="numba threads of the dynamics section (default 1)")
+    p.add_argument("--frames-sizes", default=None,
+                   help="comma-separated N of the frames section (default 1024 quick, 4096 "
+                        "full)")
     p.add_argument("--quiet", "--no-progress", dest="no_progress", action="store_true",
                    help="no progress bar on stderr")
     p.set_defaults(func=main)
@@ -134,7 +137,7 @@ def main(args) -> int:
     if args.mw_sizes is not None:
         over["mw_sizes"] = _ints(args.mw_sizes, "--mw-sizes")
     for flag in ("yardstick_sizes", "peer_sizes", "peer_threads", "mw_target_sizes",
-                 "compression_sizes", "shear_sizes", "dynamics_sizes"):
+                 "compression_sizes", "shear_sizes", "dynamics_sizes", "frames_sizes"):
         text = getattr(args, flag)
         if text is not None:
             values = _ints(text, "--" + flag.replace("_", "-"))

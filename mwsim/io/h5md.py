@@ -73,7 +73,7 @@ Layout (H5MD 1.1 where it has a place for the data, documented extensions elsewh
     /parameters                attrs scenario (the TOML text), mwsim_version, model,
                                box_edges (3,) (the box when the file was created), ...
 
-Frames are appended to chunked, resizable datasets and flushed one by one with HDF5's
+Frames are appended to chunked, resizable datasets and flushed frame by frame with HDF5's
 single-writer/multiple-reader (SWMR) mode, whose ordered metadata writes keep the file
 readable if the writer is killed (kill -9) mid-frame. ``/h5md`` attr ``frames`` is
 written last in each frame: a frame is complete when its index is below it. A file that
@@ -533,10 +533,10 @@ class TrajectoryWriter:
 
     def _append(self, path, value) -> None:
         """Append ``value`` to the dataset at ``path``: one row (its shape the dataset's
-        row shape) or rows along its first axis (possibly none); the dataset is then
-        flushed (module docstring: a frame's data reaches the file before its counter).
-        HDF5's low-level calls: the high-level indexing costs several times the write
-        for rows this small."""
+        row shape) or rows along its first axis (possibly none). Not flushed: the frame or
+        state is flushed whole before its counter (module docstring). HDF5's low-level
+        calls: the high-level indexing costs several times the write for rows this
+        small."""
         import h5py
 
         dsid, dtype = self._dataset(path)
@@ -549,7 +549,6 @@ class TrajectoryWriter:
             space = dsid.get_space()
             space.select_hyperslab((shape[0],) + (0,) * (len(shape) - 1), rows)
             dsid.write(h5py.h5s.create_simple(rows), space, value.reshape(rows))
-        dsid.flush()
 
     def append(self, frame: Frame) -> None:
         """Write one frame and flush it; the frame counts once ``/h5md`` frames is updated.
@@ -620,6 +619,7 @@ class TrajectoryWriter:
                 if name == "kind":      # a frame without a stage's state is no restart
                     value = RESTART_KINDS["fire" if vel is not None else "none"]
             put(f"restart/{name}", np.asarray(value, dtype=dt))
+        self.f.flush()                  # the frame's data reaches the file before its counter
         self.f["h5md"].attrs["frames"] = self.frames + 1
         self.f.flush()
         self.frames += 1
@@ -667,6 +667,7 @@ class TrajectoryWriter:
         for name in (*STATE_OBSERVABLES, "force_histogram"):
             self._append(f"observables/states/{name}/step", step)
             self._append(f"observables/states/{name}/time", float(step))
+        self.f.flush()                  # the state's row reaches the file before its counter
         self.f["observables/states"].attrs["states"] = self.states + 1
         self.f.flush()
         self.states += 1

@@ -84,11 +84,13 @@ def protocol_json(protocol: ProtocolResult) -> dict:
 
 
 def _state_every(scenario, every) -> int:
-    """States per frame: ``--every``, else ``[output] every`` as written, else 1."""
+    """States per frame: ``--every``, else ``[output] every`` as written, else (absent or
+    "auto") 1."""
     if every:
         return int(every)
     written = tomllib.loads(scenario.text).get("output", {}) if scenario.text else {}
-    return int(written.get("every", 1))
+    value = written.get("every", "auto")
+    return 1 if value == "auto" else int(value)
 
 
 def _frame(index, state, law):

@@ -32,7 +32,8 @@ class Key:
     """One key of a table: type, default, constraint and its documentation."""
 
     # "int" | "float" | "bool" | "str" | "vec3" | "ints" | "floats3" | "floats" | "rates"
-    # ("rates": one number or a list of them, read as a list)
+    # | "int_auto" ("rates": one number or a list of them, read as a list; "int_auto": an
+    # integer or the string "auto")
     type: str
     doc: str
     default: Any = None
@@ -93,8 +94,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "output": {
         "trajectory": Key("str", "H5MD trajectory file; a relative path resolves against the current directory"),
-        "every": Key("int", "frame interval (outer iterations; with [protocol]: states, 1 "
-                     "unless given)", default=10, min=1),
+        "every": Key("int_auto", "frame interval (outer iterations; with [protocol]: "
+                     "states, 1 unless given); \"auto\" (a relaxation's default): frames "
+                     "as often as writing them takes at most 2 % of the run", min=1),
     },
     "lattice": {
         "type": Key("str", "lattice", choices=("sc", "bcc", "fcc", "square", "hexagonal")),
@@ -308,7 +310,13 @@ def _coerce(source, table, name, key: Key, value):
         if not isinstance(value, bool):
             raise _err(source, table, name, value, "must be true or false")
         return value
-    if t == "int":
+    if t == "int_auto":
+        if value == "auto":
+            return value
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise _err(source, table, name, value, 'must be an integer or "auto"')
+        _check_number(source, table, name, key, value)
+    elif t == "int":
         if isinstance(value, bool) or not isinstance(value, int):
             raise _err(source, table, name, value, "must be an integer")
     elif t == "float":
