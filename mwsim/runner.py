@@ -127,7 +127,7 @@ def frame_contacts(table) -> dict:
 
 
 #: ``[output] every = "auto"`` (the default of a relaxation): the frames' share of the run
-FRAME_SHARE = 0.02
+FRAME_SHARE = 0.01
 #: ... and the outer iterations between the points where a frame may be written
 AUTO_EVERY = 10
 

@@ -6,7 +6,7 @@ uninterrupted run."""
 import numpy as np
 import pytest
 
-
+from cli_runs import SCENARIO as TRAIN
 from mwsim.io.h5md import read_frame, read_static
 from mwsim.runner import AUTO_EVERY, FrameThrottle, frame_interval, run_scenario
 from mwsim.scenes.schema import ScenarioError, load, loads
@@ -44,22 +44,8 @@ def test_throttle_keeps_the_frames_share_of_the_time():
     assert written / clock.t == pytest.approx(0.02, rel=0.01)
 
 
-SCENARIO = """
-[scene]
-kind = "capillary_train"
-[bubbles]
-count = 6
-[capillary]
-confinement = 0.93
-tilt_deg = 60.0
-[gravity]
-bond = 0.03
-[model]
-name = "morse-witten"
-[solver]
-method = "fire"
-force_tol = 1e-10
-"""
+#: the shared 6-bubble train (tests/cli_runs.py) without its [output] table
+SCENARIO = TRAIN[:TRAIN.index("[output]")]
 
 
 def test_every_is_auto_unless_given(tmp_path):

@@ -136,7 +136,7 @@ def markdown(sec: dict) -> str:
         "\nEach method of the section against LAMMPS on the yardstick start, through "
         "`mwsim run FILE --json --quiet` in a process of its own, once without a "
         "trajectory and once with `-o` and the default frames (`[output] every = "
-        "\"auto\"`: a frame once the time since the last is 49 times what writing it "
+        "\"auto\"`: a frame once the time since the last is 99 times what writing it "
         f"took), in alternating order; {sec['threads']} numba thread(s), numba's cache "
         "warm. Overhead: the run's own wall time with frames over that without, minus 1; "
         "medians over the starts ± 1.2533 s/√n. Same run: both runs took the same steps "

@@ -96,7 +96,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "trajectory": Key("str", "H5MD trajectory file; a relative path resolves against the current directory"),
         "every": Key("int_auto", "frame interval (outer iterations; with [protocol]: "
                      "states, 1 unless given); \"auto\" (a relaxation's default): frames "
-                     "as often as writing them takes at most 2 % of the run", min=1),
+                     "as often as writing them takes at most 1 % of the run", min=1),
     },
     "lattice": {
         "type": Key("str", "lattice", choices=("sc", "bcc", "fcc", "square", "hexagonal")),
