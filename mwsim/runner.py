@@ -144,8 +144,7 @@ class FrameThrottle:
     def __init__(self, share: float = FRAME_SHARE, clock=time.perf_counter):
         self.ratio = (1.0 - share) / share
         self.clock = clock
-        self.next_due = None            # clock time of the next due frame; None: now
-        self.frames = 0
+        self.next_due = None            # clock time of the next due frame; None: no frame yet
 
     def due(self) -> bool:
         return self.next_due is None or self.clock() >= self.next_due
@@ -154,9 +153,8 @@ class FrameThrottle:
         """A frame was written, taking ``seconds``. The first frame's time is not a
         frame's cost (it also lays out the file and loads the writer's code): the second
         is due at the next point, and from there each frame's own time sets the wait."""
-        self.frames += 1
-        wait = 0.0 if self.frames == 1 else self.ratio * max(float(seconds), 0.0)
-        self.next_due = self.clock() + wait
+        first = self.next_due is None
+        self.next_due = self.clock() + (0.0 if first else self.ratio * max(float(seconds), 0.0))
 
 
 def frame_interval(scenario, every=None):

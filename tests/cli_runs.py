@@ -76,6 +76,13 @@ def frames(path):
         return 0
 
 
+def read_frames(path):
+    """Every complete frame of the trajectory at ``path`` (mwsim.io.h5md.Frame)."""
+    from mwsim.io.h5md import read_frame
+
+    return [read_frame(str(path), i) for i in range(read_static(str(path))["frames"])]
+
+
 def run_stopping(folder, module, *extra, stop_after=None, monkeypatch=None):
     """(exit status, --json object) of ``mwsim run s.toml -o t.h5 --json --quiet`` in
     ``folder``, in this process; ``stop_after``: Ctrl-C once that many frames are written

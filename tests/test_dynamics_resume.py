@@ -26,8 +26,8 @@ import numpy as np
 import pytest
 
 import mwsim.dynamics.run as dynamics_run
-from cli_runs import run_stopping
-from mwsim.io.h5md import read_frame, read_static, truncate_copy
+from cli_runs import read_frames, run_stopping
+from mwsim.io.h5md import read_static, truncate_copy
 
 BOND, DRAG, K, RELEASE = 0.05, 1.0, 1.0, 1.0
 COLUMN = f"""
@@ -80,16 +80,11 @@ def run(folder, *extra, stop_after=None, monkeypatch=None):
                         monkeypatch=monkeypatch)
 
 
-def frames(path):
-    n = read_static(path)["frames"]
-    return [read_frame(path, i) for i in range(n)]
-
-
 def assert_same_run(again, full, folder, full_folder):
     for key in ("time", "steps", "rejected_steps", "residual", "converged"):
         assert again[key] == full[key]
     assert [b["position"] for b in again["bubbles"]] == [b["position"] for b in full["bubbles"]]
-    mine, theirs = frames(str(folder / "t.h5")), frames(str(full_folder / "t.h5"))
+    mine, theirs = read_frames(folder / "t.h5"), read_frames(full_folder / "t.h5")
     assert [f.step for f in mine] == [f.step for f in theirs]
     assert [f.time for f in mine] == [f.time for f in theirs]       # the time axis goes on
     for a, b in zip(mine, theirs):
@@ -125,7 +120,7 @@ def test_column_with_held_bubbles_resumes_bit_for_bit(column_run, tmp_path, monk
     fb = 4.0 * math.pi / 3.0 * BOND
     sigma, ell0 = 2.0, 1.7
     ell_star = sigma + fb * sigma ** 2 / K
-    early = [f for f in frames(str(folder / "t.h5")) if f.time <= RELEASE]
+    early = [f for f in read_frames(folder / "t.h5") if f.time <= RELEASE]
     assert len(early) > 4
     for f in early:
         np.testing.assert_array_equal(f.positions[:2, 2], [0.0, 1.7])   # held
@@ -145,7 +140,7 @@ def test_morse_witten_pair_resumes_bit_for_bit(tmp_path, monkeypatch, scheme):
     assert code == 0
     folder, again = interrupted_and_resumed(text, PAIR_CSV, tmp_path, monkeypatch, 2)
     assert_same_run(again, full, folder, full_folder)
-    for f in frames(str(folder / "t.h5")):
+    for f in read_frames(folder / "t.h5"):
         assert f.positions[:, 0].mean() == pytest.approx(0.95, abs=1e-12)
 
 
@@ -164,7 +159,7 @@ def test_a_file_with_only_its_first_frame_starts_again(tmp_path):
     assert code == 0
     assert_same_run(again, full, folder, full_folder)
     v = 4.0 * math.pi / 3.0 * BOND / DRAG
-    for f in frames(str(folder / "t.h5")):
+    for f in read_frames(folder / "t.h5"):
         np.testing.assert_allclose(f.positions[0], [0.0, 0.0, v * f.time], atol=1e-12)
 
 

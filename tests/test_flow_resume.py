@@ -26,8 +26,8 @@ import pytest
 
 import mwsim.dynamics.flow_run as flow_run
 import mwsim.dynamics.shear_flow as shear_flow
-from cli_runs import flow_scenario, run_stopping
-from mwsim.io.h5md import frame_box, read_frame, read_static, truncate_copy
+from cli_runs import flow_scenario, read_frames, run_stopping
+from mwsim.io.h5md import frame_box, read_static, truncate_copy
 
 RATES, WINDOW = (0.2, 0.4), (0.1, 0.3)
 SCENARIO = flow_scenario(RATES, WINDOW, step=0.1)
@@ -53,8 +53,7 @@ def run(folder, *extra, stop_after=None, monkeypatch=None):
 
 
 def frames(folder):
-    path = str(folder / "t.h5")
-    return [read_frame(path, i) for i in range(read_static(path)["frames"])]
+    return read_frames(folder / "t.h5")
 
 
 def nothing_computed_again(monkeypatch):

@@ -19,16 +19,14 @@ starts. The target: at most FRAMES_TARGET (a few per cent) for every method.
 
 from __future__ import annotations
 
-import json
 import os
-import subprocess
 import time
 from pathlib import Path
 
 import numpy as np
 
 from mwsim.bench.compression import stats
-from mwsim.bench.peers import METHODS, MWSIM_COMMAND, _mwsim_env, write_scenarios
+from mwsim.bench.peers import METHODS, run_mwsim, write_scenarios
 from mwsim.errors import InputError
 
 #: the frames' share of a run that the target allows
@@ -36,22 +34,9 @@ FRAMES_TARGET = 0.05
 
 
 def run_once(toml, threads: int, trajectory: str | None) -> dict:
-    """``mwsim run`` of ``toml`` in its own process, with ``-o trajectory`` or none:
-    {"wall_s", "steps", "positions"}."""
-    cmd = [*MWSIM_COMMAND, "run", str(toml), "--json", "--quiet"]
-    if trajectory:
-        cmd += ["-o", str(trajectory), "--force"]
-    out = subprocess.run(cmd, env=_mwsim_env(threads), capture_output=True, text=True,
-                         cwd=str(Path(toml).parent))
-    try:
-        js = json.loads(out.stdout)
-    except ValueError:
-        tail = " | ".join((out.stdout + out.stderr).strip().splitlines()[-5:])
-        raise RuntimeError(f"mwsim run {toml} exited {out.returncode}: {tail}") from None
-    if "error" in js:
-        raise RuntimeError(f"mwsim run {toml}: {js['error']}")
-    return {"wall_s": float(js["wall_s"]), "steps": int(js["iterations"]),
-            "positions": np.array([b["position"] for b in js["bubbles"]], dtype=float)}
+    """``mwsim run`` of ``toml`` in its own process (:func:`mwsim.bench.peers.run_mwsim`),
+    with ``-o trajectory`` or none."""
+    return run_mwsim(toml, threads, args=("-o", trajectory, "--force") if trajectory else ())
 
 
 def one_start(method: str, toml, seed: int, threads: int, work: Path) -> dict:

@@ -169,12 +169,13 @@ MWSIM_COMMAND = (sys.executable, "-c", "import sys; from mwsim.cli import main; 
                                        "sys.exit(main())")
 
 
-def run_mwsim(toml_path, threads: int = 1, timeout: float | None = None) -> dict:
-    """``mwsim run FILE --json --quiet`` in a subprocess on ``threads`` numba threads:
-    ``seconds`` its wall time (time to solution, process start included), ``wall_s`` the
-    run's own time, ``steps`` (iterations), converged, residual (γR0), the final positions
-    and radii (R0) and, for the harmonic law, their energy (:func:`harmonic_energy`)."""
-    cmd = [*MWSIM_COMMAND, "run", str(toml_path), "--json", "--quiet"]
+def run_mwsim(toml_path, threads: int = 1, timeout: float | None = None, args=()) -> dict:
+    """``mwsim run FILE --json --quiet [args]`` in a subprocess on ``threads`` numba
+    threads: ``seconds`` its wall time (time to solution, process start included),
+    ``wall_s`` the run's own time, ``steps`` (iterations), converged, residual (γR0), the
+    final positions and radii (R0) and, for the harmonic law, their energy
+    (:func:`harmonic_energy`)."""
+    cmd = [*MWSIM_COMMAND, "run", str(toml_path), "--json", "--quiet", *map(str, args)]
     t0 = time.perf_counter()
     out = subprocess.run(cmd, env=_mwsim_env(threads), capture_output=True, text=True,
                          timeout=timeout, cwd=str(Path(toml_path).parent))

@@ -281,6 +281,15 @@ class LbfgsState:
             raise InputError(f"positions must have shape (N, 3), got {x.shape}")
         return cls(x, int(step), _Memory(int(params.memory), 3 * x.shape[0]))
 
+    def begin_preconditioned_stage(self) -> None:
+        """Turn this state, in place, into a fresh preconditioned stage at its current
+        point and step: the memory emptied (its arrays reused: no second set of pairs is
+        held), the counters and the stall test started again."""
+        self.memory.reset()
+        fresh = LbfgsState(self.positions, int(self.step), self.memory, preconditioned=True)
+        for field in dataclasses.fields(LbfgsState):
+            setattr(self, field.name, getattr(fresh, field.name))
+
     def copy(self) -> "LbfgsState":
         """An independent copy (the memory's arrays copied too)."""
         m = self.memory

@@ -859,10 +859,7 @@ def _lbfgs_stages(scene, law, ff, lbfgs_state, resumed, lparams, force_fn, force
         log.info("%s; preconditioned L-BFGS goes on from there", plain.reason)
         if fused is not None and fused.origin is not None:
             ff.follow_list(fused.origin, fused.skin)    # the same list with frames or without
-        st.memory.reset()
-        fresh = LbfgsState(st.positions, int(st.step), st.memory, preconditioned=True)
-        for field in dataclasses.fields(LbfgsState):
-            setattr(st, field.name, getattr(fresh, field.name))
+        st.begin_preconditioned_stage()
     pre = _lbfgs_stage(force_fn, st, dataclasses.replace(lparams, precondition=True),
                        force_tol, max_steps, log_every, every, observer, frame_observer,
                        last, ff)

@@ -37,7 +37,6 @@ next relaxation (:class:`mwsim.protocols.shear.ShearResume`). Ctrl-C raises
 from __future__ import annotations
 
 import time
-import tomllib
 from dataclasses import replace
 from types import SimpleNamespace
 
@@ -88,9 +87,8 @@ def _state_every(scenario, every) -> int:
     "auto") 1."""
     if every:
         return int(every)
-    written = tomllib.loads(scenario.text).get("output", {}) if scenario.text else {}
-    value = written.get("every", "auto")
-    return 1 if value == "auto" else int(value)
+    value = scenario.config.get("output", {}).get("every")
+    return 1 if value in (None, "auto") else int(value)
 
 
 def _frame(index, state, law):
