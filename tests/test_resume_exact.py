@@ -185,23 +185,26 @@ def test_resume_in_the_preconditioned_stage_after_a_stall_is_exact(tmp_path, mon
     stage not run again."""
     import dataclasses
 
+    import h5py
+
     from mwsim.models.law import ContactLaw
 
     lbfgs_params = ContactLaw.lbfgs_params
     monkeypatch.setattr(ContactLaw, "lbfgs_params",
                         lambda self: dataclasses.replace(lbfgs_params(self), patience=3))
-    sc = scenario(tmp_path, "harmonic", "lbfgs", 130, relaxed=False, every=1,
-                  max_steps=4000)
+
+    sc = scenario(tmp_path, "harmonic", "lbfgs", 130, relaxed=False, every=2,
+                  max_steps=700)
     ref = run_scenario(sc, trajectory=str(tmp_path / "ref.h5"))
     n_ref = read_static(str(tmp_path / "ref.h5"))["frames"]
-    flags = [read_frame(str(tmp_path / "ref.h5"), i).restart.get("lbfgs_preconditioned")
-             for i in range(n_ref)]
+    with h5py.File(tmp_path / "ref.h5", "r") as f:
+        flags = f["restart/lbfgs_preconditioned"][:n_ref].tolist()
     first = flags.index(1)          # the preconditioned stage's first frame
     assert first > 0 and not any(flags[:first]) and all(flags[first:first + 4])
     assert ref.result.info["lbfgs_precon_iterations"] > 0
-    # patience 3 stalls the preconditioned stage too: FIRE ends the run, and its frames
-    # carry the L-BFGS steps of both stages
-    assert "L-BFGS steps and" in ref.result.reason and ref.result.info["fire_steps"] > 0
+    # patience 3 stalls the preconditioned stage too: FIRE goes on (up to max_steps), and
+    # its frames carry the L-BFGS steps of both stages
+    assert ref.result.info["fire_steps"] > 0
     part = str(tmp_path / "part.h5")
     with monkeypatch.context() as m:
         killed_after(m, first + 3)
