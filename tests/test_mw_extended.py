@@ -292,6 +292,9 @@ def test_mwsim_run_json(tmp_path, capsys):
     assert js["converged"] is True
     forces = [c["force"] for c in js["bubbles"][0]["contacts"]]
     assert forces == pytest.approx([plate_force(-0.1)] * 2, rel=1e-3)
+    # the margin to the loss of definiteness, 1 − f/f_e with f_e ≈ 3.43 between plates
+    # (tests/test_mw_extended_validity.py derives the edge)
+    assert 0.9 < js["validity"]["definiteness_margin"] < 1 - plate_force(-0.1) / 3.5
 
 
 @pytest.mark.parametrize("phi, pi_se", [(0.79, 0.07), (0.81, 0.13), (0.83, 0.20), (0.85, 0.28)])

@@ -24,6 +24,8 @@ The definiteness margin of a bubble is 1 − 1/τ* = 1 − exp(4π λ_max(∇²�
 (f_valid = Λ exp(4π μ_min(G) − 1), mwsim.theory.lattices.validity_limit).
 :func:`with_definiteness` adds the worst bubble's margin to a report and warns below
 DEFINITE_MARGIN_WARN (docs/morse-witten.md, "The margin to the loss of definiteness").
+Another concave law passes its own margins of a stack of bubbles (the extended law: 1 −
+1/τ*, its τ* found numerically, mwsim.models.mw_extended.definiteness_margins).
 """
 
 from __future__ import annotations
@@ -259,10 +261,18 @@ def bubble_entries(table) -> dict:
             for b, lo, hi in zip(bubbles, starts[:-1], starts[1:])}
 
 
-def _worst_of_size(table, k, src, side_row, n_a, starts, bubbles):
+def morse_witten_margins(f, directions) -> np.ndarray:
+    """The definiteness margins 1 − exp(4π λ_max(∇²Φ_b)) of a stack of bubbles (f (nb, k)
+    > 0, directions (nb, k, 3); module docstring)."""
+    return -np.expm1(4.0 * np.pi * _largest_eigenvalues(f, directions))
+
+
+def _worst_of_size(table, k, src, side_row, n_a, starts, bubbles,
+                   margins_of=morse_witten_margins):
     """(margin, bubble, contact rows, f) of the bubble with the smallest definiteness
-    margin among those with k loaded sides (the first such bubble on ties), its
-    λ_max(∇²Φ_b) computed in batches of DEFINITE_BATCH / k² bubbles; None without any."""
+    margin among those with k loaded sides (the first such bubble on ties), the margins
+    (``margins_of`` a stack of bubbles) computed in batches of DEFINITE_BATCH / k² bubbles;
+    None without any."""
     groups = np.flatnonzero(np.diff(starts) == k)
     if groups.size == 0:
         return None
@@ -272,7 +282,7 @@ def _worst_of_size(table, k, src, side_row, n_a, starts, bubbles):
         g = groups[lo:lo + batch]
         sides = src[starts[g][:, None] + np.arange(k)]
         _row, f, n = _side_arrays(table, sides, side_row, n_a)
-        margins = -np.expm1(4.0 * np.pi * _largest_eigenvalues(f, n))
+        margins = margins_of(f, n)
         i = int(np.argmin(margins))
         if margins[i] < best_margin or best_group < 0:
             best_margin, best_group = float(margins[i]), int(g[i])
@@ -282,15 +292,19 @@ def _worst_of_size(table, k, src, side_row, n_a, starts, bubbles):
 
 
 def with_definiteness(report: ValidityReport, table, *, warn: bool = True,
-                      where: str = "result") -> ValidityReport:
+                      where: str = "result", margins_of=morse_witten_margins,
+                      law_name: str = "Morse-Witten") -> ValidityReport:
     """``report`` with the smallest definiteness margin over the bubbles of ``table`` (a
     result's ContactTable), and a ValidityWarning naming the bubble, its contacts and the
     margin when it is below DEFINITE_MARGIN_WARN. Bubbles with the same number k of
-    loaded contacts are taken together (one (n, k, k) eigenvalue problem per batch)."""
+    loaded contacts are taken together (one (n, k, k) eigenvalue problem per batch).
+    ``margins_of`` gives the margins of a stack of bubbles (f (nb, k), directions
+    (nb, k, 3)) under the law named ``law_name``: Morse-Witten's by default, another
+    concave law's its own (mwsim.models.mw_extended.definiteness_margins)."""
     worst, bubble, rows, f_worst = 1.0, -1, (), np.zeros(0)
     grouped = _loaded_sides(table)
     for k in np.unique(np.diff(grouped[3])).tolist():
-        found = _worst_of_size(table, int(k), *grouped)
+        found = _worst_of_size(table, int(k), *grouped, margins_of=margins_of)
         if found is None:
             continue
         margin, b, r, f = found
@@ -305,22 +319,25 @@ def with_definiteness(report: ValidityReport, table, *, warn: bool = True,
             f"{where}: bubble {bubble} is close to the loss of definiteness of ∇²Φ_b "
             f"(contacts {rows}, f = {np.array2string(f_worst, precision=4)}): definiteness "
             f"margin {worst:.3g} < {DEFINITE_MARGIN_WARN:g}, its forces can grow by only "
-            f"{100 * worst / max(1.0 - worst, 1e-300):.3g}% before the Morse-Witten law has "
+            f"{100 * worst / max(1.0 - worst, 1e-300):.3g}% before the {law_name} law has "
             f"no solution", ValidityWarning, stacklevel=3)
     return rep
 
 
-def no_solution_error(bubble: int, why: str, contacts, f, directions) -> ModelValidityError:
+def no_solution_error(bubble: int, why: str, contacts, f, directions, *,
+                      edge_of=edge_of_definiteness,
+                      law_name: str = "Morse-Witten") -> ModelValidityError:
     """ModelValidityError for a bubble without a solution within the model: names the
     bubble and its loaded ``contacts`` and reports the last solvable forces of that load
-    pattern, f scaled back to the loss of definiteness of ∇²Φ_b (:func:`edge_of_definiteness`;
-    for an equal-force lattice the turning force, mwsim.theory.lattices.turning_force),
-    not the values an iterate reached past it."""
+    pattern, f scaled back to the loss of definiteness of ∇²Φ_b (``edge_of``: by default
+    Morse-Witten's :func:`edge_of_definiteness`, for an equal-force lattice the turning
+    force, mwsim.theory.lattices.turning_force), not the values an iterate reached past
+    it."""
     f = np.asarray(f, dtype=np.float64)
     contacts = tuple(int(c) for c in contacts)
-    edge = edge_of_definiteness(f, directions)
+    edge = edge_of(f, directions)
     return ModelValidityError(
-        f"bubble {bubble}: the Morse-Witten law has no solution here: {why} (contacts "
+        f"bubble {bubble}: the {law_name} law has no solution here: {why} (contacts "
         f"{contacts}); the last solvable forces of this load are f = "
         f"{np.array2string(edge, precision=4)} (γR_b), where ∇²Φ_b stops being negative "
         f"definite: the scene is pressed past that point", bubble=int(bubble),

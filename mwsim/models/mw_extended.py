@@ -312,3 +312,107 @@ def solve_bubble(normals, x, f0=None, *, tol: float = 1e-12, maxiter: int = 100)
         f = ft
     raise ConvergenceError(f"extended Morse-Witten bubble solve did not converge in {maxiter} "
                            f"iterations")
+
+
+# ---------------------------------------------------------------------------
+# the edge of definiteness, for stacks of bubbles
+# ---------------------------------------------------------------------------
+
+#: the load searched for the loss of definiteness: the largest contact force (γR) of a
+#: bubble scaled up to it. With equal forces ∇²Φ stays negative definite up to f ≈ 3.4
+#: (plates), 4.2 (cube and bcc) and 4.9 (fcc), far past the law's range F_VALID_EXT.
+EDGE_SEARCH_F = 20.0
+#: the smallest load searched, the largest contact force (γR) of a bubble scaled down to
+#: it: there the logarithm of the self-term dominates and ∇²Φ is negative definite
+#: (contacts closer than MIN_CONTACT_ANGLE_DEG apart are refused before)
+EDGE_SEARCH_F_MIN = 1e-3
+#: geometric grid points of the scan for the first crossing, and bisection steps on ln τ
+#: after it (relative precision of τ* about 2^−40 of the grid spacing)
+EDGE_SCAN_POINTS = 24
+EDGE_BISECTIONS = 40
+
+
+def hessian_stack(f, directions) -> np.ndarray:
+    """∇²Φ (1/γ) of a stack of bubbles with k loaded contacts each: f (nb, k) > 0 (γR),
+    directions (nb, k, 3) unit vectors. The same matrix as :func:`hessian`, in numpy:
+    ∇²Φ_ii = (s + s₂ + s₃)'(f_i) − 2 Σ_{j≠i} D_ij f_j, ∇²Φ_ij = −G_ij − 2 D_ij (f_i + f_j)
+    (docs/mw-extended.md, "The law")."""
+    f = np.asarray(f, dtype=np.float64)
+    n = np.asarray(directions, dtype=np.float64)
+    k = f.shape[1]
+    c = np.clip(np.einsum("bid,bjd->bij", n, n), -1.0, 1.0)
+    off = ~np.eye(k, dtype=bool)
+    c = np.where(off, c, 0.0)                          # the diagonal is filled below
+    Gm = np.where(off, green_cos(c), 0.0)
+    Dm = np.where(off, disk_coupling_cos(c), 0.0)
+    H = -Gm - 2.0 * Dm * (f[:, :, None] + f[:, None, :])
+    L = np.log(f / LAMBDA)
+    l8 = L - 5.0 / 6.0
+    self_prime = ((L + 1.0) / (4.0 * PI) - f * (6.0 * l8 + 16.5) / SIXTEEN_PI2
+                  + f * f * (33.0 * l8 + 75.5) / SIXTYFOUR_PI3)
+    diag = self_prime - 2.0 * np.einsum("bij,bj->bi", Dm, f)
+    idx = np.arange(k)
+    H[:, idx, idx] = diag
+    return H
+
+
+def _definite(f, directions, tau) -> np.ndarray:
+    """Whether ∇²Φ(τ_b f_b) is negative definite, per bubble b (tau (nb,))."""
+    H = hessian_stack(f * tau[:, None], directions)
+    return np.linalg.eigvalsh(H)[:, -1] < 0.0
+
+
+def edge_factors(f, directions) -> np.ndarray:
+    """τ* per bubble: the factor by which its forces f (nb, k) > 0 (γR), in their pattern,
+    can be scaled before ∇²Φ stops being negative definite (its first loss of
+    definiteness from small loads: a geometric scan of τ over max f·τ = EDGE_SEARCH_F_MIN
+    … EDGE_SEARCH_F, then bisection on ln τ). τ* < 1: the bubble is past its edge;
+    np.inf: definite over the whole search (its edge lies beyond EDGE_SEARCH_F)."""
+    f = np.asarray(f, dtype=np.float64)
+    directions = np.asarray(directions, dtype=np.float64)
+    nb = f.shape[0]
+    lo_ln = np.log(EDGE_SEARCH_F_MIN / f.max(axis=1))
+    hi_ln = np.log(EDGE_SEARCH_F / f.max(axis=1))
+    grid = lo_ln[:, None] + (hi_ln - lo_ln)[:, None] * np.linspace(0.0, 1.0, EDGE_SCAN_POINTS)
+    found = np.zeros(nb, dtype=bool)
+    below, above = lo_ln.copy(), hi_ln.copy()
+    for g in range(EDGE_SCAN_POINTS):
+        todo = ~found
+        if not todo.any():
+            break
+        definite = _definite(f[todo], directions[todo], np.exp(grid[todo, g]))
+        rows = np.flatnonzero(todo)
+        crossed = rows[~definite]
+        above[crossed] = grid[crossed, g]
+        below[crossed] = grid[crossed, max(g - 1, 0)]
+        found[crossed] = True
+    tau = np.full(nb, np.inf)
+    if found.any():
+        rows = np.flatnonzero(found)
+        lo, hi = below[rows], above[rows]
+        for _ in range(EDGE_BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            definite = _definite(f[rows], directions[rows], np.exp(mid))
+            lo = np.where(definite, mid, lo)
+            hi = np.where(definite, hi, mid)
+        tau[rows] = np.exp(0.5 * (lo + hi))
+    return tau
+
+
+def definiteness_margins(f, directions) -> np.ndarray:
+    """1 − 1/τ* per bubble (:func:`edge_factors`): 0 on the loss of definiteness of ∇²Φ,
+    negative past it, the fraction of the load to spare before it otherwise (as MW's
+    margin, mwsim.engine.validity); 1 − max f/EDGE_SEARCH_F, a lower bound, for a bubble
+    definite over the whole search."""
+    f = np.asarray(f, dtype=np.float64)
+    tau = edge_factors(f, directions)
+    tau = np.where(np.isfinite(tau), tau, EDGE_SEARCH_F / f.max(axis=1))
+    return 1.0 - 1.0 / tau
+
+
+def edge_forces(f, directions) -> np.ndarray:
+    """The forces τ* f (γR) of one bubble (f (k,), directions (k, 3)) scaled to its loss of
+    definiteness: the largest load of this pattern with a solution."""
+    f = np.asarray(f, dtype=np.float64)
+    tau = edge_factors(f[None], np.reshape(directions, (1, -1, 3)))[0]
+    return f * tau

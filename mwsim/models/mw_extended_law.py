@@ -366,19 +366,28 @@ class ExtendedProblem:
                                  np.ascontiguousarray(use), sh)
         return sh, int(first)
 
-    def contacts_of(self, bubble: int) -> tuple[int, ...]:
-        """Global indices of the loaded contacts of ``bubble``."""
-        ents = self.entry_contact[self.offsets[bubble]:self.offsets[bubble + 1]]
-        return tuple(sorted({int(c) for c in ents if self.forces[c] > 0.0}))
-
     def no_solution(self, bubble: int, why: str) -> ModelValidityError:
-        """ModelValidityError naming ``bubble``, its loaded contacts and their f = F/R."""
-        contacts = self.contacts_of(bubble)
-        f = self.forces[list(contacts)] / self.radii[bubble] if contacts else np.zeros(0)
-        return ModelValidityError(
-            f"bubble {bubble}: {why} (contacts {contacts}, f = "
-            f"{np.array2string(f, precision=4)}): the extended Morse-Witten law has no "
-            f"solution here", bubble=bubble, contacts=contacts)
+        """ModelValidityError naming ``bubble`` and its loaded contacts, with the last
+        solvable forces of their load pattern (scaled to the loss of definiteness of
+        ∇²Φ_b, mwsim.models.mw_extended.edge_forces), not the iterate's. A bubble none of
+        whose contacts is loaded yet (its restarts ran away) is given the pattern of its
+        overlaps, f ∝ −δ on the contacts that overlap."""
+        from mwsim.engine.validity import no_solution_error
+        from mwsim.models.mw_extended import edge_forces
+
+        lo, hi = int(self.offsets[bubble]), int(self.offsets[bubble + 1])
+        load = self.forces
+        entries = [e for e in range(lo, hi) if load[self.entry_contact[e]] > 0.0]
+        if not entries:
+            load = np.maximum(-self.gaps, 0.0)
+            entries = [e for e in range(lo, hi) if load[self.entry_contact[e]] > 0.0]
+        if not entries:
+            return ModelValidityError(f"bubble {bubble}: {why}: the extended Morse-Witten "
+                                      f"law has no solution here", bubble=bubble)
+        contacts = [int(self.entry_contact[e]) for e in entries]
+        f = load[contacts] / self.radii[bubble]
+        return no_solution_error(bubble, why, contacts, f, self.dirs[entries],
+                                 edge_of=edge_forces, law_name="extended Morse-Witten")
 
     def solve(self, F0=None, tol: float | None = None, maxiter: int = 200) -> int:
         """Forces maximising Π* from the warm start F0 (into ``forces``); returns the
@@ -588,6 +597,16 @@ class ExtendedMorseWittenLaw(ContactLaw):
         """r(pole)/R = 1 − Σ_j f_j [G(θ_j) + f_j D(θ_j)] (mwsim.models.mw_extended)."""
         from mwsim.models.mw_extended import free_surface
         return float(free_surface(directions, f, np.reshape(pole, (1, 3)))[0])
+
+    def definiteness(self, report, table, *, warn: bool = True, where: str = "result"):
+        """``report`` with each bubble's margin to the loss of definiteness of its ∇²Φ_b,
+        1 − 1/τ* (mwsim.models.mw_extended.definiteness_margins), and a ValidityWarning
+        below DEFINITE_MARGIN_WARN (mwsim.engine.validity.with_definiteness)."""
+        from mwsim.engine.validity import with_definiteness
+        from mwsim.models.mw_extended import definiteness_margins
+        return with_definiteness(report, table, warn=warn, where=where,
+                                 margins_of=definiteness_margins,
+                                 law_name="extended Morse-Witten")
 
     def validity_meaning(self) -> str:
         """The extended law's own range."""
