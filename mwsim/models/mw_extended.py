@@ -326,10 +326,12 @@ EDGE_SEARCH_F = 20.0
 #: it: there the logarithm of the self-term dominates and ∇²Φ is negative definite
 #: (contacts closer than MIN_CONTACT_ANGLE_DEG apart are refused before)
 EDGE_SEARCH_F_MIN = 1e-3
-#: geometric grid points of the scan for the first crossing, and bisection steps on ln τ
-#: after it (relative precision of τ* about 2^−40 of the grid spacing)
-EDGE_SCAN_POINTS = 24
-EDGE_BISECTIONS = 40
+#: points of the geometric scan for the first crossing on each side of the present load,
+#: and the iterations of the regula falsi (Illinois) on λ_max(ln τ) that refine it
+EDGE_SCAN_POINTS = 8
+EDGE_REFINE_STEPS = 30
+#: the refinement stops once the bracket on ln τ is this narrow
+EDGE_LN_TOL = 1e-11
 
 
 def hessian_stack(f, directions) -> np.ndarray:
@@ -338,65 +340,95 @@ def hessian_stack(f, directions) -> np.ndarray:
     ∇²Φ_ii = (s + s₂ + s₃)'(f_i) − 2 Σ_{j≠i} D_ij f_j, ∇²Φ_ij = −G_ij − 2 D_ij (f_i + f_j)
     (docs/mw-extended.md, "The law")."""
     f = np.asarray(f, dtype=np.float64)
+    Gm, Dm = _coupling_stack(directions)
+    return _hessian_from(f, Gm, Dm)
+
+
+def _coupling_stack(directions):
+    """(G, D) (nb, k, k) of a stack of bubbles' unit directions, zero diagonals."""
     n = np.asarray(directions, dtype=np.float64)
-    k = f.shape[1]
-    c = np.clip(np.einsum("bid,bjd->bij", n, n), -1.0, 1.0)
+    k = n.shape[1]
     off = ~np.eye(k, dtype=bool)
-    c = np.where(off, c, 0.0)                          # the diagonal is filled below
-    Gm = np.where(off, green_cos(c), 0.0)
-    Dm = np.where(off, disk_coupling_cos(c), 0.0)
+    c = np.where(off, np.clip(np.einsum("bid,bjd->bij", n, n), -1.0, 1.0), 0.0)
+    return np.where(off, green_cos(c), 0.0), np.where(off, disk_coupling_cos(c), 0.0)
+
+
+def _hessian_from(f, Gm, Dm):
+    k = f.shape[1]
     H = -Gm - 2.0 * Dm * (f[:, :, None] + f[:, None, :])
     L = np.log(f / LAMBDA)
     l8 = L - 5.0 / 6.0
     self_prime = ((L + 1.0) / (4.0 * PI) - f * (6.0 * l8 + 16.5) / SIXTEEN_PI2
                   + f * f * (33.0 * l8 + 75.5) / SIXTYFOUR_PI3)
-    diag = self_prime - 2.0 * np.einsum("bij,bj->bi", Dm, f)
     idx = np.arange(k)
-    H[:, idx, idx] = diag
+    H[:, idx, idx] = self_prime - 2.0 * np.einsum("bij,bj->bi", Dm, f)
     return H
-
-
-def _definite(f, directions, tau) -> np.ndarray:
-    """Whether ∇²Φ(τ_b f_b) is negative definite, per bubble b (tau (nb,))."""
-    H = hessian_stack(f * tau[:, None], directions)
-    return np.linalg.eigvalsh(H)[:, -1] < 0.0
 
 
 def edge_factors(f, directions) -> np.ndarray:
     """τ* per bubble: the factor by which its forces f (nb, k) > 0 (γR), in their pattern,
-    can be scaled before ∇²Φ stops being negative definite (its first loss of
-    definiteness from small loads: a geometric scan of τ over max f·τ = EDGE_SEARCH_F_MIN
-    … EDGE_SEARCH_F, then bisection on ln τ). τ* < 1: the bubble is past its edge;
-    np.inf: definite over the whole search (its edge lies beyond EDGE_SEARCH_F)."""
+    can be scaled before ∇²Φ stops being negative definite: the first loss of
+    definiteness above the present load when ∇²Φ(f) is definite, the last one below it
+    otherwise (a geometric scan of τ toward max f·τ = EDGE_SEARCH_F, or down toward
+    EDGE_SEARCH_F_MIN, then a regula falsi on λ_max(ln τ)). τ* < 1: the bubble is past its
+    edge; np.inf: definite up to EDGE_SEARCH_F (its edge lies beyond)."""
     f = np.asarray(f, dtype=np.float64)
-    directions = np.asarray(directions, dtype=np.float64)
+    Gm, Dm = _coupling_stack(directions)
+
+    def lam(rows, ln_tau):
+        H = _hessian_from(f[rows] * np.exp(ln_tau)[:, None], Gm[rows], Dm[rows])
+        return np.linalg.eigvalsh(H)[:, -1]
+
     nb = f.shape[0]
-    lo_ln = np.log(EDGE_SEARCH_F_MIN / f.max(axis=1))
-    hi_ln = np.log(EDGE_SEARCH_F / f.max(axis=1))
-    grid = lo_ln[:, None] + (hi_ln - lo_ln)[:, None] * np.linspace(0.0, 1.0, EDGE_SCAN_POINTS)
-    found = np.zeros(nb, dtype=bool)
-    below, above = lo_ln.copy(), hi_ln.copy()
-    for g in range(EDGE_SCAN_POINTS):
-        todo = ~found
-        if not todo.any():
+    fmax = f.max(axis=1)
+    everyone = np.arange(nb)
+    lam1 = lam(everyone, np.zeros(nb))
+    up = lam1 < 0.0
+    # scan away from τ = 1: upward for definite bubbles, downward for the others
+    end = np.where(up, np.log(EDGE_SEARCH_F / fmax), np.log(EDGE_SEARCH_F_MIN / fmax))
+    a, la = np.zeros(nb), lam1.copy()                 # the last point on the start's side
+    b, lb = np.full(nb, np.nan), np.full(nb, np.nan)  # the first point past the crossing
+    open_ = np.ones(nb, dtype=bool)
+    for t in np.linspace(0.0, 1.0, EDGE_SCAN_POINTS + 1)[1:]:
+        rows = np.flatnonzero(open_)
+        if rows.size == 0:
             break
-        definite = _definite(f[todo], directions[todo], np.exp(grid[todo, g]))
-        rows = np.flatnonzero(todo)
-        crossed = rows[~definite]
-        above[crossed] = grid[crossed, g]
-        below[crossed] = grid[crossed, max(g - 1, 0)]
-        found[crossed] = True
+        x = t * end[rows]
+        v = lam(rows, x)
+        crossed = (v < 0.0) != up[rows]
+        hit, miss = rows[crossed], rows[~crossed]
+        b[hit], lb[hit] = x[crossed], v[crossed]
+        open_[hit] = False
+        a[miss], la[miss] = x[~crossed], v[~crossed]
     tau = np.full(nb, np.inf)
-    if found.any():
-        rows = np.flatnonzero(found)
-        lo, hi = below[rows], above[rows]
-        for _ in range(EDGE_BISECTIONS):
-            mid = 0.5 * (lo + hi)
-            definite = _definite(f[rows], directions[rows], np.exp(mid))
-            lo = np.where(definite, mid, lo)
-            hi = np.where(definite, hi, mid)
-        tau[rows] = np.exp(0.5 * (lo + hi))
+    tau[open_ & ~up] = EDGE_SEARCH_F_MIN / fmax[open_ & ~up]    # not definite down to it
+    rows = np.flatnonzero(~open_)
+    if rows.size:
+        tau[rows] = np.exp(_refine_root(lambda r, x: lam(rows[r], x), a[rows], la[rows],
+                                        b[rows], lb[rows]))
     return tau
+
+
+def _refine_root(lam, a, la, b, lb):
+    """The zero of λ between a and b (la, lb of opposite signs) per row, by the Illinois
+    variant of the regula falsi (b the newest point; the end kept again has its value
+    halved); returns the end of the final bracket on the definite side (λ < 0), so that
+    the forces it gives have a solution."""
+    a, la, b, lb = a.copy(), la.copy(), b.copy(), lb.copy()
+    for _ in range(EDGE_REFINE_STEPS):
+        todo = np.flatnonzero(np.abs(b - a) > EDGE_LN_TOL)
+        if todo.size == 0:
+            break
+        A, B, LA, LB = a[todo], b[todo], la[todo], lb[todo]
+        x = (A * LB - B * LA) / (LB - LA)
+        inside = np.isfinite(x) & ((x - A) * (x - B) < 0.0)
+        x = np.where(inside, x, 0.5 * (A + B))
+        v = lam(todo, x)
+        cross = (v < 0.0) != (LB < 0.0)                # the zero lies between b and x
+        a[todo] = np.where(cross, B, A)
+        la[todo] = np.where(cross, LB, 0.5 * LA)
+        b[todo], lb[todo] = x, v
+    return np.where(la < 0.0, a, b)
 
 
 def definiteness_margins(f, directions) -> np.ndarray:
