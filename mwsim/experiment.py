@@ -12,7 +12,10 @@ draws, over the theory:
   simulated L_B/2R0 — "simulated" in the figures;
 * the Bo → 0 Morse-Witten curve (eq. XBF4) with its wall force (eq. XCf3), and the
   effective two-body curve (eq. masonlaw) — "theory";
-* the Appendix A lines (gravity, for each train's Bo and β) — "theory, Appendix A".
+* the Appendix A lines (gravity, for each train's Bo and β) — "theory, Appendix A";
+* the same unit cell under the extended law past MW's small-deformation limit
+  (docs/mw-extended.md, :mod:`mwsim.theory.capillary_extended`) — "mw-extended", beside
+  MW's curves: where the two part, the experiment's larger forces tell them apart.
 
 Each capillary width gives R0 = W_C/(2c) and Bo = Δρ g R0²/γ (Δρ = 998.2 kg/m³, water at
 20 °C, gas density neglected as in the paper). The paper's two examples are kept exactly:
@@ -40,6 +43,9 @@ TILTS_DEG = (0.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0)
 #: (W_C/2R0, W_C in mm): the paper's confinements; 1.0 and 0.91 are its two examples
 CAPILLARIES = ((1.0, 0.775), (0.93, 0.90), (0.91, 1.0), (0.83, 0.80))
 SAFETY = 0.9
+#: the extended law's curves (docs/mw-extended.md) are drawn up to this film force (γR0),
+#: past MW's turning point at every confinement, where the law still has solutions
+EXTENDED_F_MAX = 1.6
 
 
 @dataclass
@@ -215,6 +221,7 @@ def draw_force_length(results: list[TrainResult]):
 
     from mwsim.theory.capillary import (axial_length, two_body_prediction, validity_limit,
                                         wall_force)
+    from mwsim.theory.capillary_extended import unit_cell as extended_unit_cell
 
     confs = sorted({r.spec.confinement for r in results}, reverse=True)
     ncol = 2 if len(confs) > 1 else 1
@@ -233,6 +240,10 @@ def draw_force_length(results: list[TrainResult]):
         ok = fb <= 2.5
         tb = two_body_prediction(fb[ok], c)
         ax.plot(np.asarray(tb.L_B_over_2R0), fb[ok], "r--", lw=1.2, label="two-body theory f_B")
+        fx = np.linspace(1e-4, EXTENDED_F_MAX, 120)
+        Lx, fCx = extended_unit_cell(fx, c)
+        ax.plot(Lx, fx, "-", color="C0", lw=1.4, label="mw-extended f_B")
+        ax.plot(Lx, fCx, "-", color="C9", lw=1.1, label="mw-extended f_C")
         for r in (r for r in results if r.spec.confinement == c):
             color = cmap(r.spec.tilt_deg / 30.0)
             valid = r.f_paper <= 1.0

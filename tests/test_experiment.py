@@ -150,3 +150,39 @@ def test_force_length_figure_draws_the_points_off_the_bo0_curve_by_gravity(two_e
             np.testing.assert_allclose(np.interp(f, fr, Lr) - L, gravity, rtol=0, atol=5e-5)
     finally:
         plt.close(fig)
+
+
+def test_force_length_figure_draws_the_extended_law_beside_morse_witten(two_examples):
+    """Each panel's "mw-extended" curves are the unit cell under the extended law: at
+    plotted points, the law solved at those planes (walls at W_C/2R0, films at L_B/2R0;
+    mwsim.models.mw_extended.solve_bubble) gives the plotted film and wall forces. They
+    leave MW's curve at the larger forces, where MW over-predicts Surface Evolver."""
+    import matplotlib.pyplot as plt
+
+    from mwsim.models import mw_extended as ext
+    from mwsim.theory.capillary import axial_length
+    from mwsim.theory.capillary_extended import CELL_NORMALS
+
+    fig = ex.draw_force_length(two_examples)
+    try:
+        panels = 0
+        for ax in fig.axes:
+            lines = {ln.get_label(): ln for ln in ax.get_lines()}
+            if "mw-extended f_B" not in lines:
+                continue
+            c = float(ax.get_title().split("=")[1])
+            L, fb = (np.asarray(v, float) for v in lines["mw-extended f_B"].get_data())
+            Lc, fc = (np.asarray(v, float) for v in lines["mw-extended f_C"].get_data())
+            np.testing.assert_array_equal(L, Lc)
+            for i in (5, 60, 110):
+                forces = ext.solve_bubble(CELL_NORMALS, [c - 1.0] * 4 + [L[i] - 1.0] * 2)
+                assert forces[4] == pytest.approx(fb[i], rel=1e-7)
+                assert forces[0] == pytest.approx(fc[i], rel=1e-7, abs=1e-12)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                apart = [abs(np.interp(f, fb, L) - axial_length(f, c)) for f in (fb[5], 0.9)]
+            assert apart[1] > 3 * apart[0] and apart[1] > 5e-3
+            panels += 1
+        assert panels == 2
+    finally:
+        plt.close(fig)

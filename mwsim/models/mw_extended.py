@@ -305,8 +305,15 @@ def solve_bubble(normals, x, f0=None, *, tol: float = 1e-12, maxiter: int = 100)
         t = 1.0
         for _ls in range(60):
             ft = np.maximum(f + t * d, 0.0)
-            if psi(ft) >= val + 1e-4 * g @ (ft - f):
+            val_t = psi(ft)
+            if val_t >= val + 1e-4 * g @ (ft - f):
                 break
+            if t == 1.0 and val_t >= val - 1e-15 * (1.0 + abs(val)):
+                # near the maximum Φ − f·x changes below its round-off: a full Newton
+                # step that halves the projected gradient is taken as it is
+                g_t = xs - x
+                if np.abs(np.where(ft > 0.0, g_t, np.maximum(g_t, 0.0))).max() <= 0.5 * np.abs(pg).max():
+                    break
             t *= 0.5
         f_prev = f
         f = ft
