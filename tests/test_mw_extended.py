@@ -381,3 +381,39 @@ def test_newton_direction_solves_its_system_dense_and_sparse():
         L.DENSE_NEWTON = limit
     for d in (dense, sparse):
         np.testing.assert_allclose(-H @ d, g, atol=1e-10 * np.abs(g).max())
+
+
+def test_newton_jacobian_carries_the_turning_directions():
+    """Off symmetry the pair directions between a bubble's contacts turn with the centres,
+    and G(θ_ij), D(θ_ij) with them: J = ∂r/∂X against central differences of the residual
+    of a small packing under the law (every entry, to 1e-6 of the largest), where leaving
+    those terms out is off by far more."""
+    import scipy.sparse as sp
+
+    from mwsim.engine.forcefield import ForceField
+    from mwsim.engine.newton import _force_map, coupled_jacobian
+    from mwsim.scenes.builders import random_packing
+
+    scene = random_packing(12, 0.78, 0.1, seed=5)
+    start = relax(scene, "two-body", force_tol=1e-9)
+    law = get_law("mw-extended")
+    ff = ForceField(start.scene, law)
+    x0 = relax(start.scene, law, force_tol=1e-6, method="fire").positions
+    ev = ff.evaluate(x0)
+    J = law.dense_jacobian(ev, scene.n_bubbles)
+    h = 1e-6
+    num = np.empty_like(J)
+    for j in range(J.shape[1]):
+        dx = np.zeros(x0.size)
+        dx[j] = h
+        rp = ff.evaluate(x0 + dx.reshape(x0.shape))
+        rm = ff.evaluate(x0 - dx.reshape(x0.shape))
+        loaded = [int(np.count_nonzero(e.forces > 0)) for e in (rp, rm, ev)]
+        assert loaded[0] == loaded[1] == loaded[2]           # the same loaded contacts
+        num[:, j] = (rp.net.ravel() - rm.net.ravel()) / (2 * h)
+    scale = np.abs(num).max()
+    np.testing.assert_allclose(J, num, atol=1e-6 * scale)
+    fixed = coupled_jacobian(ev, scene.n_bubbles, law.contact_coupling(ev)).toarray()
+    assert np.abs(fixed - num).max() > 1e-3 * scale
+    assert sp.issparse(law.gap_turning(ev, scene.n_bubbles))
+    assert _force_map(ev, scene.n_bubbles).shape[1] == len(ev.contacts)

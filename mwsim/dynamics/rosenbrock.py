@@ -194,14 +194,15 @@ class StageMatrix:
 
 def law_jacobian(ev, n: int):
     """∂F/∂r (3N × 3N, scipy sparse, γ) of a law without an inner solve: the pairwise
-    Jacobian, or A K Aᵀ + turning terms from the law's contact coupling
+    Jacobian, or A K (Aᵀ − T) + turning terms from the law's contact coupling
     (:mod:`mwsim.engine.newton`)."""
     from mwsim.engine.newton import coupled_jacobian, pairwise_jacobian
     from mwsim.models.pairwise_law import PairwiseContactLaw
 
     if isinstance(ev.law, PairwiseContactLaw):
         return pairwise_jacobian(ev, n).tocsr()
-    return coupled_jacobian(ev, n, ev.law.contact_coupling(ev)).tocsr()
+    return coupled_jacobian(ev, n, ev.law.contact_coupling(ev),
+                            gap_turning=ev.law.gap_turning(ev, n)).tocsr()
 
 
 def ros2_step(evaluate, rate, x: np.ndarray, t: float, ev, k1_explicit: np.ndarray,

@@ -29,13 +29,13 @@ is re-found at every trial point.
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
 
 from mwsim.engine.inner import green_blocks, _hessian_blocks
+from mwsim.models.morse_witten import green_dcos
 
 log = logging.getLogger("mwsim.engine")
 
@@ -57,16 +57,6 @@ def single_threaded_blas():
         from threadpoolctl import ThreadpoolController
         _BLAS["ctl"] = ThreadpoolController()
     return _BLAS["ctl"].limit(limits=1, user_api="blas")
-
-
-@njit(cache=True)
-def green_dcos(c):
-    """dG/d(cos θ) = −(1/4π)[4/3 + ln((1 − c)/2) − c/(1 − c)] (derivative of eq. green)."""
-    if c > 1.0 - 1e-12:
-        c = 1.0 - 1e-12
-    if c < -1.0:
-        c = -1.0
-    return -(4.0 / 3.0 + math.log(0.5 * (1.0 - c)) - c / (1.0 - c)) / (4.0 * math.pi)
 
 
 @njit(cache=True)
@@ -288,18 +278,22 @@ def _force_map(ev, n_bubbles: int):
                          shape=(3 * n_bubbles, m))
 
 
-def coupled_jacobian(ev, n_bubbles: int, coupling, mu: float = 0.0):
+def coupled_jacobian(ev, n_bubbles: int, coupling, mu: float = 0.0, gap_turning=None):
     """Sparse J − μI = ∂r/∂X − μI for a law with contact coupling K = ∂F/∂d (m × m):
-    J = A K Aᵀ + D, A = ∂r/∂F (:func:`_force_map`), D the terms of the pair directions
-    turning, −(F/d)(I − u uᵀ) per bubble pair (the same as :func:`pairwise_jacobian` with
-    K diagonal)."""
+    J = A K (Aᵀ − T) + D, A = ∂r/∂F (:func:`_force_map`), D the terms of the pair
+    directions turning, −(F/d)(I − u uᵀ) per bubble pair (the same as
+    :func:`pairwise_jacobian` with K diagonal), and T (``gap_turning``, m × 3N, or None)
+    the change of the law's contact displacements with the angles between a bubble's
+    contacts at fixed forces (ContactLaw.gap_turning): from g = Σ R x − δ = 0,
+    dF = K (dδ − T dX)."""
     import scipy.sparse as sp
 
     A = _force_map(ev, n_bubbles)
     K = sp.csr_matrix(coupling)
     zero = np.zeros(len(ev.contacts))
     turning = pairwise_jacobian(ev, n_bubbles, mu, stiffness=zero)
-    return (A @ K @ A.T + turning).tocsc()
+    gaps = A.T if gap_turning is None else A.T - sp.csr_matrix(gap_turning)
+    return (A @ (K @ gaps) + turning).tocsc()
 
 
 def _solve_sparse_or_dense(M, rhs):
@@ -313,10 +307,11 @@ def _solve_sparse_or_dense(M, rhs):
     return spsolve(M, rhs)
 
 
-def coupled_newton_step(ev, n_bubbles: int, coupling, mu: float) -> np.ndarray:
+def coupled_newton_step(ev, n_bubbles: int, coupling, mu: float,
+                        gap_turning=None) -> np.ndarray:
     """dX (N, 3) solving (J − μI) dX = −r with J from the contact coupling
     (:func:`coupled_jacobian`)."""
-    M = coupled_jacobian(ev, n_bubbles, coupling, mu)
+    M = coupled_jacobian(ev, n_bubbles, coupling, mu, gap_turning)
     return np.asarray(_solve_sparse_or_dense(M, -ev.net.ravel())).reshape(n_bubbles, 3)
 
 

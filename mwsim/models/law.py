@@ -249,15 +249,24 @@ class ContactLaw(ABC):
         raise NotImplementedError(f"model {self.name!r} gives no contact coupling: "
                                   f"Newton is not available for it")
 
+    def gap_turning(self, ev, n_bubbles: int):
+        """T = ∂(Σ_e R_b x_e)/∂X at fixed forces (m × 3N, scipy sparse, or None): how the
+        contact displacements a many-body law gives change as the directions between a
+        bubble's contacts turn (its coupling depends on the angles θ_ij). None for laws
+        whose force depends on the distance alone."""
+        return None
+
     def newton_step(self, ev, n_bubbles: int, mu: float, cache: dict | None = None):
         """dX (N, 3) solving (J − μI) dX = −r at ``ev`` (J = ∂r/∂X, mwsim.engine.newton)."""
         from mwsim.engine.newton import coupled_newton_step
-        return coupled_newton_step(ev, n_bubbles, self.contact_coupling(ev), mu)
+        return coupled_newton_step(ev, n_bubbles, self.contact_coupling(ev), mu,
+                                   gap_turning=self.gap_turning(ev, n_bubbles))
 
     def dense_jacobian(self, ev, n_bubbles: int) -> np.ndarray:
         """J = ∂r/∂X (3N × 3N, dense; tests and small scenes)."""
         from mwsim.engine.newton import coupled_jacobian
-        return coupled_jacobian(ev, n_bubbles, self.contact_coupling(ev)).toarray()
+        return coupled_jacobian(ev, n_bubbles, self.contact_coupling(ev),
+                                gap_turning=self.gap_turning(ev, n_bubbles)).toarray()
 
     # -- results -------------------------------------------------------------
     def free_pole(self, directions, f, pole) -> float:

@@ -130,6 +130,17 @@ def green_cos(c):
     return -(0.5 + 4.0 * c / 3.0 + c * math.log(0.5 * (1.0 - c))) / (4.0 * PI)
 
 
+@njit(cache=True)
+def green_dcos(c):
+    """dG/d(cos θ) = −(1/4π)[4/3 + ln((1 − c)/2) − c/(1 − c)] (derivative of eq. green;
+    c clipped below 1 − 1e-12, where it diverges)."""
+    if c > 1.0 - 1e-12:
+        c = 1.0 - 1e-12
+    if c < -1.0:
+        c = -1.0
+    return -(4.0 / 3.0 + math.log(0.5 * (1.0 - c)) - c / (1.0 - c)) / (4.0 * math.pi)
+
+
 def green(theta):
     """Green's function G(θ) of eq. green; θ in radians. G(π/2) = −1/8π, G(π) = 5/24π."""
     return green_cos(np.cos(theta))

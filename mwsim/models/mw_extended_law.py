@@ -36,7 +36,7 @@ from mwsim.errors import ContactGeometryError, ConvergenceError, ModelValidityEr
 from mwsim.geometry.contact_table import MIN_MARGIN, bubble_loads
 from mwsim.models.law import ContactGraph, ContactLaw, LawSolution
 from mwsim.models.linalg import cholesky_in_place, next_shift
-from mwsim.models.morse_witten import F_RUNAWAY, MIN_CONTACT_ANGLE_DEG, s_prime
+from mwsim.models.morse_witten import F_RUNAWAY, MIN_CONTACT_ANGLE_DEG, green_dcos, s_prime
 from mwsim.models.mw_extended import (BULGE_PER_FORCE, F_VALID_EXT, bubble_terms,
                                       coupling_matrices, s2_prime, s3_prime)
 
@@ -259,6 +259,56 @@ def _closest_loaded_pair(offsets, entry_contact, dirs, F):
 # ---------------------------------------------------------------------------
 # the inner solve
 # ---------------------------------------------------------------------------
+
+@njit(cache=True)
+def _gap_turning_triplets(offsets, entry_contact, entry_bubble, dirs, partner, dist, radii, F):
+    """COO triplets (contact row, coordinate column, value) of T = ∂(Σ_e R_b x_e)/∂X at
+    fixed forces: for loaded entries i ≠ j of bubble b, ∂x_i/∂c_ij = −[G'(c) f_j +
+    D'(c)(2 f_i f_j + f_j²)] (f = F/R_b, c = cos θ_ij; D' = [−2G' + 3/4π]/16π), times
+    ∂c_ij/∂X: (u_j − c u_i)/d_i on a moving partner of i (the pair direction turns,
+    (I − u uᵀ)/d), the opposite on bubble b itself; likewise for j. Walls and a bubble's
+    own image keep their direction."""
+    cap = 0
+    for b in range(offsets.shape[0] - 1):
+        k = offsets[b + 1] - offsets[b]
+        cap += 12 * k * k
+    rows = np.empty(cap, dtype=np.int64)
+    cols = np.empty(cap, dtype=np.int64)
+    vals = np.empty(cap)
+    n = 0
+    for b in range(offsets.shape[0] - 1):
+        R = radii[b]
+        for ei in range(offsets[b], offsets[b + 1]):
+            ci = entry_contact[ei]
+            if F[ci] <= 0.0:
+                continue
+            fi = F[ci] / R
+            for ej in range(offsets[b], offsets[b + 1]):
+                cj = entry_contact[ej]
+                if ej == ei or F[cj] <= 0.0:
+                    continue
+                fj = F[cj] / R
+                c = (dirs[ei, 0] * dirs[ej, 0] + dirs[ei, 1] * dirs[ej, 1]
+                     + dirs[ei, 2] * dirs[ej, 2])
+                g1 = green_dcos(c)
+                d1 = (-2.0 * g1 + 3.0 / (4.0 * math.pi)) / (16.0 * math.pi)
+                coef = -R * (g1 * fj + d1 * (2.0 * fi * fj + fj * fj))
+                for e, o, p in ((ei, ej, partner[ei]), (ej, ei, partner[ej])):
+                    if p < 0 or p == b:
+                        continue
+                    w = coef / dist[e]
+                    for q in range(3):
+                        v = w * (dirs[o, q] - c * dirs[e, q])
+                        rows[n] = ci
+                        cols[n] = 3 * p + q
+                        vals[n] = v
+                        n += 1
+                        rows[n] = ci
+                        cols[n] = 3 * b + q
+                        vals[n] = -v
+                        n += 1
+    return rows[:n], cols[:n], vals[:n]
+
 
 def _projected_gradient(F, g) -> float:
     """max |P g| over the contacts: g where F > 0, its positive part where F = 0 (the KKT
@@ -592,6 +642,20 @@ class ExtendedMorseWittenLaw(ContactLaw):
     def contact_coupling(self, ev):
         """∂F/∂d = H_AA⁻¹ at fixed directions (dense over the loaded contacts)."""
         return ev.state.coupling()
+
+    def gap_turning(self, ev, n_bubbles: int):
+        """T = ∂(Σ_e R_b x_e)/∂X at fixed forces (m × 3N): G(θ_ij) and D(θ_ij) change as
+        the pair directions between a bubble's loaded contacts turn
+        (:func:`_gap_turning_triplets`), so Newton's Jacobian is exact off symmetry."""
+        import scipy.sparse as sp
+
+        from mwsim.engine.newton import _partners
+
+        p = ev.state
+        partner, dist = _partners(ev)
+        rows, cols, vals = _gap_turning_triplets(p.offsets, p.entry_contact, p.entry_bubble,
+                                                 p.dirs, partner, dist, p.radii, p.forces)
+        return sp.csr_matrix((vals, (rows, cols)), shape=(p.m, 3 * n_bubbles))
 
     def free_pole(self, directions, f, pole) -> float:
         """r(pole)/R = 1 − Σ_j f_j [G(θ_j) + f_j D(θ_j)] (mwsim.models.mw_extended)."""
