@@ -42,6 +42,16 @@ from mwsim.protocols.scaling import above_jamming, power_law_exponent  # noqa: E
 from mwsim.scenes.builders import random_packing  # noqa: E402
 
 EXCESS = np.logspace(-3.5, -1.5, 9)
+#: from this size on, the states sit half a decade nearer jamming: the window Δφ N² ≥
+#: G_FIT_SCALE reaches Δφ = 6e-6 at N = 4096, and G's next order in Δφ is smaller
+#: there (Δφ = 1e-4 … 1e-2, Δφ N² ≥ 1700)
+NEAR_FROM_N = 4096
+EXCESS_NEAR = np.logspace(-4.0, -2.0, 9)
+
+
+def excess(n):
+    """The distances to jamming Δφ of the states of a packing of ``n`` bubbles."""
+    return EXCESS_NEAR if n >= NEAR_FROM_N else EXCESS
 #: G is fitted where Δφ N² ≥ this
 G_FIT_SCALE = 100.0
 
@@ -62,7 +72,7 @@ def one_packing(n, seed):
     scene = random_packing(n, 0.66, mixture=([1.0, 1.4], [0.5, 0.5]), seed=seed)
     run = jamming(scene, "harmonic", gas_fraction=(0.66, 0.60), step=0.01, width=1e-5)
     phi_j = run.jamming["gas_fraction"]
-    states = above_jamming(run, "harmonic", EXCESS).states
+    states = above_jamming(run, "harmonic", excess(n)).states
     m = [elastic_constants(s.result, s.result.law) for s in states]
     dphi = np.array([s.gas_fraction for s in states]) - phi_j
     print(f"seed {seed}: φ_J = {phi_j:.5f}; Δφ, G, K: "
@@ -112,7 +122,8 @@ def figure(n, runs):
     figure; scaling_N<N>.png otherwise); returns (G exponent, K exponent) of the seed
     averages."""
     G_mean, K_mean = linear_means(runs, "G"), linear_means(runs, "K")
-    a_G, a_K = exponents(n, EXCESS, G_mean, K_mean)
+    dphi = excess(n)
+    a_G, a_K = exponents(n, dphi, G_mean, K_mean)
     fig, ax = plt.subplots(figsize=(5.5, 4))
     for r in runs:
         dphi, G, K = np.array(r["dphi"]), np.array(r["G"]), np.array(r["K"])
@@ -121,10 +132,10 @@ def figure(n, runs):
         ax.loglog(dphi[ok], G[ok], "o", ms=3, color="C0", alpha=0.4)
         ax.loglog(dphi[~linear], np.abs(G[~linear]), "x", ms=5, color="C3")
         ax.loglog(dphi, K, "s", ms=3, color="C1", alpha=0.4)
-    ax.loglog(EXCESS, G_mean, "-", color="C0", label=f"G (isotropic), mean: exponent {a_G:.2f}")
-    ax.loglog(EXCESS, K_mean, "-", color="C1", label=f"K, mean: exponent {a_K:.2f}")
-    ax.loglog(EXCESS, 0.2 * EXCESS ** 0.5, "k--", label="∝ Δφ^½")
-    ax.axvspan(G_FIT_SCALE / n ** 2, EXCESS[-1], color="0.92", zorder=0)
+    ax.loglog(dphi, G_mean, "-", color="C0", label=f"G (isotropic), mean: exponent {a_G:.2f}")
+    ax.loglog(dphi, K_mean, "-", color="C1", label=f"K, mean: exponent {a_K:.2f}")
+    ax.loglog(dphi, 0.2 * dphi ** 0.5, "k--", label="∝ Δφ^½")
+    ax.axvspan(max(G_FIT_SCALE / n ** 2, dphi[0]), dphi[-1], color="0.92", zorder=0)
     ax.set(xlabel="φ − φ_J", ylabel="modulus (γ/R0)",
            title=f"harmonic, N = {n}, {len(runs)} packings")
     ax.legend(fontsize=8)

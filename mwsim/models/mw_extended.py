@@ -361,6 +361,7 @@ def _coupling_stack(directions):
 
 
 def _hessian_from(f, Gm, Dm):
+    """∇²Φ of :func:`hessian_stack` from the forces and the stack's coupling matrices."""
     k = f.shape[1]
     H = -Gm - 2.0 * Dm * (f[:, :, None] + f[:, None, :])
     L = np.log(f / LAMBDA)
