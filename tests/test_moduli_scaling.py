@@ -8,6 +8,9 @@ in the suite. docs/moduli/scaling.py computes them (ten packings, seeds 2-11) an
 every packing's φ_J, Δφ, G, K and its nonlinear columns in docs/moduli/scaling_N1000.json;
 this module checks
 
+* at N = 4096 (docs/moduli/scaling_N4096.json, five packings, Δφ = 1e-4 … 1e-2), the G
+  exponent of the seed averages within 10 % of 1/2 (0.52 ± 0.02) and K's below a fifth
+  of it, flattening toward φ_J;
 * the stored seed averages against the reference: the G exponent over Δφ N² ≥ 100
   (0.56 ± 0.03, the standard error by resampling the packings) within 15 % of 1/2, and G
   against the pressure of the same packings (0.54 ± 0.02) within 10 % of 1/2 (G ∝ Π^(1/2)
@@ -102,6 +105,39 @@ def test_bulk_modulus_tends_to_a_constant_at_jamming(runs):
     k_near, k_far = slope(dphi[near], K[near]), slope(dphi[far], K[far])
     assert 0 <= k_near < 0.1 and k_near < k_far
     assert slope(dphi[near], G[near]) > 4 * k_near                # G vanishes, K does not
+
+
+@pytest.fixture(scope="module")
+def runs_4096():
+    data = stored(4096)
+    assert len(data) >= 5 and all(r["n"] == 4096 for r in data)
+    dphi = np.array([r["dphi"] for r in data])
+    np.testing.assert_allclose(dphi, np.broadcast_to(dphi[0], dphi.shape), rtol=1e-9)
+    assert dphi[0][0] * 4096 ** 2 >= 10 * G_FIT_SCALE        # far from the finite-size part
+    return data
+
+
+def test_shear_modulus_exponent_at_4096_bubbles_is_one_half_within_10_percent(runs_4096):
+    """At N = 4096 the states sit half a decade nearer jamming (Δφ = 1e-4 … 1e-2, all in
+    the window Δφ N² ≥ 100), where G's next order is smaller: the exponent of the seed
+    averages is within 10 % of 1/2, and K's stays below a fifth of G's. A packing this
+    large rearranges inside ±ε more often near φ_J (the strain of its first
+    rearrangement falls with N): the fit takes the states where at least half of the
+    packings stayed linear."""
+    dphi = np.array(runs_4096[0]["dphi"])
+    values = {name: np.array([r[name] for r in runs_4096]) for name in ("G", "K")}
+    linear = np.array([[not cols for cols in r["nonlinear"]] for r in runs_4096])
+    kept = linear.sum(axis=0) >= len(runs_4096) / 2
+    assert kept.sum() >= 8 and kept[-1]                    # over 1.75 decades at least
+    G, K = ([values[name][linear[:, i], i].mean() for i in np.flatnonzero(kept)]
+            for name in ("G", "K"))
+    dphi = dphi[kept]
+    a_G, a_K = slope(dphi, G), slope(dphi, K)
+    assert a_G == pytest.approx(0.5, rel=0.10)
+    assert 0 <= a_K < 0.2 * a_G
+    K = np.array(K)
+    near, far = dphi <= 10 * dphi[0] * (1 + 1e-9), dphi >= dphi[-1] / 10 * (1 - 1e-9)
+    assert slope(dphi[near], K[near]) < slope(dphi[far], K[far])    # K flattens toward φ_J
 
 
 def _scaling_script():

@@ -17,8 +17,9 @@ Each packing's numbers are stored in docs/moduli/scaling_N<N>.json (one entry pe
 seeds already there are not recomputed; tests/test_moduli_scaling.py checks the
 exponents of the stored seed averages and recomputes one N = 256 packing), so the figure
 can be redrawn without recomputing (``--plot``). The packings run in parallel processes,
-one numba thread each; one N = 1000 packing takes a few minutes of one core, N = 256
-about 15 s.
+one numba thread each; one N = 1000 packing takes a few minutes of one core, N = 4096
+about ten, N = 256 about 15 s. A packing whose jamming run stops unconverged has no φ_J:
+the script reports it and stores nothing for it.
 
 Usage: python docs/moduli/scaling.py [N] [seed ...]  (default N = 1000, seeds 2-7)
        python docs/moduli/scaling.py --plot [N]       (redraw from the JSON)
@@ -36,6 +37,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from mwsim.errors import InputError  # noqa: E402
 from mwsim.protocols import jamming  # noqa: E402
 from mwsim.protocols.moduli import elastic_constants  # noqa: E402
 from mwsim.protocols.scaling import above_jamming, power_law_exponent  # noqa: E402
@@ -62,7 +64,8 @@ def data_path(n):
 
 def one_packing(n, seed):
     """The stored numbers of one packing above its own φ_J: φ_J, Δφ, and per state G, K
-    (γ/R0) and the Voigt columns that stayed nonlinear (mwsim.protocols.moduli)."""
+    (γ/R0) and the Voigt columns that stayed nonlinear (mwsim.protocols.moduli); None
+    when its jamming run found no φ_J."""
     import time
 
     import numba
@@ -71,8 +74,13 @@ def one_packing(n, seed):
     t0 = time.perf_counter()
     scene = random_packing(n, 0.66, mixture=([1.0, 1.4], [0.5, 0.5]), seed=seed)
     run = jamming(scene, "harmonic", gas_fraction=(0.66, 0.60), step=0.01, width=1e-5)
+    try:
+        states = above_jamming(run, "harmonic", excess(n)).states
+    except InputError as exc:
+        print(f"seed {seed}: not stored, {exc}: the run stopped ({run.stopped.reason} at "
+              f"φ = {run.stopped.gas_fraction})", flush=True)
+        return None
     phi_j = run.jamming["gas_fraction"]
-    states = above_jamming(run, "harmonic", excess(n)).states
     m = [elastic_constants(s.result, s.result.law) for s in states]
     dphi = np.array([s.gas_fraction for s in states]) - phi_j
     print(f"seed {seed}: φ_J = {phi_j:.5f}; Δφ, G, K: "
@@ -96,6 +104,8 @@ def compute(n, seeds):
     if todo:
         with ProcessPoolExecutor(min(len(todo), os.cpu_count() or 1)) as pool:
             for r in pool.map(one_packing, [n] * len(todo), todo):
+                if r is None:
+                    continue
                 runs.append(r)
                 runs.sort(key=lambda r: r["seed"])
                 data_path(n).write_text(json.dumps(runs, indent=1) + "\n")
