@@ -2,15 +2,22 @@
 
     mwsim evolver export SCENE -o bubble.fe [--full]
     mwsim evolver run SCENE [--levels N] [--json] [--full] [--eps EPS] [--timeout S]
+    mwsim evolver cell KIND [--x X | --gap G --spacing S | --confinement W [--period P]]
+                            [run options] [--export FILE.fe]
 
 SCENE is a scenario TOML file of one of the single-bubble forms (capillary unit cell,
-isolated bubble in a capillary, bubble between plates, bubble in a cuboid cell).
+isolated bubble in a capillary, bubble between plates, bubble in a cuboid cell). KIND is a
+cell of mwsim.evolver.cells: plates, cube, fcc, bcc (contact displacement --x), square,
+hexagonal (monolayers: --gap, --spacing), capillary (--confinement W_C/2R0, --period L_B/R0;
+no period: the isolated bubble).
 """
 
 from __future__ import annotations
 
 import json
 import sys
+
+from mwsim.evolver.cells import KIND_PARAMETERS as KIND_OPTIONS
 
 
 def register(subparsers) -> None:
@@ -30,6 +37,33 @@ def register(subparsers) -> None:
     ex.set_defaults(func=_export)
     ru = sub.add_parser("run", help="run the refinement schedule and report forces")
     ru.add_argument("scene", help="scenario TOML file")
+    _add_run_options(ru)
+    ru.set_defaults(func=_run)
+    ce = sub.add_parser("cell", help="run (or export) a symmetric cell: plates, capillary, "
+                                     "cube, fcc, bcc, square or hexagonal monolayer",
+                        description="One bubble in a symmetric cell of mwsim.evolver.cells, "
+                                    "run like `evolver run` (docs/evolver.md).")
+    ce.add_argument("kind", metavar="KIND", choices=list(KIND_OPTIONS),
+                    help=f"cell kind: {', '.join(KIND_OPTIONS)}")
+    ce.add_argument("--x", type=float, default=None,
+                    help="contact displacement x = d − 1 of each plane (R0; plates, cube, "
+                         "fcc, bcc; plates: gap 2(1 + x))")
+    ce.add_argument("--gap", type=float, default=None, help="monolayers: plate gap (R0)")
+    ce.add_argument("--spacing", type=float, default=None,
+                    help="monolayers: lattice spacing, nearest-neighbour distance (R0)")
+    ce.add_argument("--confinement", type=float, default=None,
+                    help="capillary: W_C/2R0, the walls' distance from the axis (R0)")
+    ce.add_argument("--period", type=float, default=None,
+                    help="capillary: L_B/R0, films with the neighbours at ±period/2 "
+                         "(absent: an isolated bubble in the capillary)")
+    ce.add_argument("--export", default=None, metavar="FILE.fe",
+                    help="write the Evolver datafile instead of running it")
+    _add_run_options(ce)
+    ce.set_defaults(func=_cell)
+    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+
+
+def _add_run_options(ru) -> None:
     ru.add_argument("--levels", type=int, default=2,
                     help="last refinement level (16·4^L facets per octant; default 2)")
     ru.add_argument("--json", action="store_true", help="print one JSON object")
@@ -41,8 +75,6 @@ def register(subparsers) -> None:
     ru.add_argument("--timeout", type=float, default=None, help="seconds before giving up")
     ru.add_argument("--evolver", default=None,
                     help="Evolver binary (default $MWSIM_EVOLVER, evolver, evolver-nox-d)")
-    ru.set_defaults(func=_run)
-    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 
 def _export(args) -> int:
@@ -57,9 +89,63 @@ def _export(args) -> int:
 
 
 def _run(args) -> int:
-    from mwsim.evolver import cell_from_scenario, format_result, run_cell
+    from mwsim.evolver import cell_from_scenario
 
-    cell = cell_from_scenario(args.scene)
+    return _run_and_report(cell_from_scenario(args.scene), args)
+
+
+def cell_from_options(args):
+    """The cell of ``mwsim evolver cell KIND`` from its options; InputError names the
+    option, its value and what is allowed."""
+    from mwsim.errors import InputError
+    from mwsim.evolver import cell_of_kind
+
+    options = KIND_OPTIONS[args.kind]
+    for name in ("x", "gap", "spacing", "confinement", "period"):
+        value = getattr(args, name)
+        if value is not None and name not in options:
+            raise InputError(f"--{name} {value:g} does not apply to {args.kind}: allowed "
+                             f"{', '.join('--' + o for o in options)}")
+    missing = [f"--{o}" for o in options if o != "period" and getattr(args, o) is None]
+    if missing:
+        raise InputError(f"{args.kind} needs {' and '.join(missing)} "
+                         f"({_OPTION_MEANING[options[0]]})")
+    try:
+        return cell_of_kind(args.kind, **{o: getattr(args, o) for o in options})
+    except InputError as exc:
+        raise InputError(f"--{_option_of(str(exc), options)}: {exc}") from None
+
+
+_OPTION_MEANING = {"x": "contact displacement of each plane, R0",
+                   "gap": "plate gap and lattice spacing, R0",
+                   "confinement": "W_C/2R0, and L_B/R0 for a unit cell"}
+
+
+def _option_of(message: str, options) -> str:
+    """The option a constructor's message is about (it names its parameter ``name = ``)."""
+    for o in options:
+        if f"{o} = " in message:
+            return o
+    return options[0]
+
+
+def _cell(args) -> int:
+    from mwsim.evolver import write_datafile
+
+    cell = cell_from_options(args)
+    if args.export:
+        write_datafile(cell, args.export, octant=not args.full)
+        print(f"wrote {args.export}: {cell.label}, planes "
+              f"{', '.join(p.name for p in cell.planes)}; open it with "
+              f"`evolver {args.export}` and type mw_run({args.levels}) to run levels "
+              f"0..{args.levels}")
+        return 0
+    return _run_and_report(cell, args)
+
+
+def _run_and_report(cell, args) -> int:
+    from mwsim.evolver import format_result, run_cell
+
     def progress(line):
         parts = line.split()
         if parts[1] == "level":

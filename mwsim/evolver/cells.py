@@ -1,5 +1,5 @@
-r"""Symmetric one-bubble cells beyond the scenario forms: the cube, the fcc and bcc
-Wigner-Seitz cells, and square and hexagonal monolayer cells between plates.
+r"""Symmetric one-bubble cells: the bubble between plates, the capillary cells, the cube,
+the fcc and bcc Wigner-Seitz cells, and square and hexagonal monolayer cells between plates.
 
 Each cell is one bubble (R0 = 1, volume 4π/3) confined by planes ``n·r ≤ d``: solid walls,
 or the flat mid-planes of the films with the bubble's periodic images (zero contact angle,
@@ -15,6 +15,10 @@ their agreement is a check of the mesh.
 Contact displacement x = d − 1 of each plane (R0), as in eq. interactionlaw. Lattice
 geometry (nearest-neighbour distance D = 2(1 + x)):
 
+* plates: two walls at ±(1 + x), gap 2(1 + x);
+* capillary: four walls at ±confinement (W_C/2R0) along x and y; a unit cell adds the films
+  with the neighbours at ±period/2 along z (period L_B/R0, eq. XB), without them the bubble
+  is isolated in the capillary;
 * cube: six walls at 1 + x (a simple-cubic cell, z = 6);
 * fcc: the rhombic dodecahedron, 12 faces with normals (±1, ±1, 0)/√2 and permutations, at
   D/2 = 1 + x; cubic cell edge a = √2 D;
@@ -43,6 +47,14 @@ SQRT3 = math.sqrt(3.0)
 BCC_DIVISIONS = 8
 
 
+#: cell kinds of :func:`cell_of_kind` (``mwsim evolver cell KIND``) and their parameters
+KIND_PARAMETERS = {"plates": ("x",), "cube": ("x",), "fcc": ("x",), "bcc": ("x",),
+                   "square": ("gap", "spacing"), "hexagonal": ("gap", "spacing"),
+                   "capillary": ("confinement", "period")}
+#: parameters that may be left out (capillary without period: the isolated bubble)
+OPTIONAL_PARAMETERS = {"period"}
+
+
 def _displacement(x: float) -> float:
     x = float(x)
     if not (math.isfinite(x) and -0.5 < x < 0.5):
@@ -55,6 +67,40 @@ def _length(name: str, value: float) -> float:
     if not (math.isfinite(value) and value > 0.0):
         raise InputError(f"{name} = {value!r}: allowed a finite length > 0 (R0)")
     return value
+
+
+def plate_planes(gap: float) -> list[Plane]:
+    """The two plates ``top``/``bottom`` at ±gap/2 along z (one group, ``plates``)."""
+    half = _length("gap", gap) / 2.0
+    return [Plane("top", (0.0, 0.0, 1.0), half, "plates"),
+            Plane("bottom", (0.0, 0.0, -1.0), half, "plates")]
+
+
+def plates_cell(x: float) -> EvolverCell:
+    """One bubble between two plates at ±(1 + x): gap 2(1 + x) (R0)."""
+    d = 1.0 + _displacement(x)
+    return EvolverCell("plates", tuple(plate_planes(2.0 * d)), label=f"plates, x = {x:g}")
+
+
+def capillary_cell(confinement: float, period: float | None = None) -> EvolverCell:
+    """One bubble in a square capillary of half-width *confinement* = W_C/2R0: walls
+    ``+x -x +y -y`` (one group, ``walls``); with *period* = L_B/R0 a unit cell of the
+    train, films ``film+z``/``film-z`` with the neighbours at ±period/2 (group ``films z``,
+    x_B = L_B/2R0 − 1, eq. XB); without it the bubble is isolated (free along z)."""
+    half = _length("confinement", confinement)
+    planes = [Plane("+x", (1.0, 0.0, 0.0), half, "walls"),
+              Plane("-x", (-1.0, 0.0, 0.0), half, "walls"),
+              Plane("+y", (0.0, 1.0, 0.0), half, "walls"),
+              Plane("-y", (0.0, -1.0, 0.0), half, "walls")]
+    if period is None:
+        return EvolverCell("isolated_capillary", tuple(planes),
+                           label=f"isolated capillary, W_C/2R0 = {half:g}")
+    length = _length("period", period)
+    planes += [Plane("film+z", (0.0, 0.0, 1.0), length / 2.0, "films z", "film"),
+               Plane("film-z", (0.0, 0.0, -1.0), length / 2.0, "films z", "film")]
+    return EvolverCell("capillary_unit_cell", tuple(planes),
+                       label=f"capillary unit cell, W_C/2R0 = {half:g}, "
+                             f"L_B/2R0 = {length / 2.0:g}")
 
 
 def _axis_planes(distance: float, prefix: str, kind: str, axes=(0, 1, 2)) -> list[Plane]:
@@ -131,3 +177,29 @@ def hexagonal_monolayer_cell(gap: float, spacing: float) -> EvolverCell:
         planes.append(Plane(f"film{60 * k}", (c, s, 0.0), spacing / 2.0, group, "film"))
     return EvolverCell("hexagonal_monolayer", tuple(planes),
                        label=f"hexagonal monolayer, gap = {gap:g}, spacing = {spacing:g}")
+
+
+def cell_of_kind(kind: str, **params) -> EvolverCell:
+    """The cell *kind* (a key of KIND_PARAMETERS) with its parameters (R0): ``x`` for
+    plates, cube, fcc and bcc; ``gap`` and ``spacing`` for the square and hexagonal
+    monolayers; ``confinement`` (W_C/2R0) and optionally ``period`` (L_B/R0) for the
+    capillary. A parameter that is None counts as absent. InputError names the kind, the
+    parameter, its value and what is allowed."""
+    if kind not in KIND_PARAMETERS:
+        raise InputError(f"cell kind {kind!r}: allowed {', '.join(KIND_PARAMETERS)}")
+    allowed = KIND_PARAMETERS[kind]
+    given = {k: v for k, v in params.items() if v is not None}
+    for name in given:
+        if name not in allowed:
+            raise InputError(f"{kind}: {name} = {given[name]!r} does not apply: allowed "
+                             f"{', '.join(allowed)}")
+    for name in allowed:
+        if name not in given and name not in OPTIONAL_PARAMETERS:
+            raise InputError(f"{kind}: {name} is missing: {kind} needs {' and '.join(allowed)}")
+    builders = {"plates": plates_cell, "cube": cube_cell, "fcc": fcc_cell, "bcc": bcc_cell,
+                "square": square_monolayer_cell, "hexagonal": hexagonal_monolayer_cell,
+                "capillary": capillary_cell}
+    try:
+        return builders[kind](**given)
+    except InputError as exc:
+        raise InputError(f"{kind}: {exc}") from None

@@ -191,6 +191,8 @@ def _radius(data, src):
 
 
 def _capillary_cell(data, src, base):
+    from mwsim.evolver.cells import capillary_cell
+
     bubbles = data.get("bubbles", {})
     count = bubbles.get("count")
     if count != 1:
@@ -207,20 +209,15 @@ def _capillary_cell(data, src, base):
     if cap.get("end_cap", False) is not False:
         raise _err(src, "capillary", "end_cap", cap["end_cap"],
                    "allowed: false or absent (no gravity here, so a cap carries no force)")
-    planes = [*_axis_pair("+x", "-x", 0, half, "walls x"),
-              *_axis_pair("+y", "-y", 1, half, "walls y")]
-    kind = "isolated_capillary"
+    period = None
     if "period" in cap:
         period = _number(src, "capillary", "period", cap["period"]) / r
-        planes += _axis_pair("film+z", "film-z", 2, period / 2.0, "films z", "film")
-        kind = "capillary_unit_cell"
-    # the four walls of the square capillary are one symmetry group
-    planes = [Plane(p.name, p.normal, p.distance, "walls" if p.kind == "wall" else p.group,
-                    p.kind) for p in planes]
-    return EvolverCell(kind, tuple(planes))
+    return capillary_cell(half, period)
 
 
 def _plates_cell(data, src, base):
+    from mwsim.evolver.cells import plate_planes
+
     r = _radius(data, src)
     lat = data.get("lattice")
     if not isinstance(lat, dict):
@@ -234,8 +231,7 @@ def _plates_cell(data, src, base):
     spacing = _number(src, "lattice", "spacing", lat.get("spacing")) / r
     plates = data.get("plates", {})
     gap = _number(src, "plates", "gap", plates.get("gap")) / r
-    planes = [Plane("top", (0.0, 0.0, 1.0), gap / 2.0, "plates"),
-              Plane("bottom", (0.0, 0.0, -1.0), gap / 2.0, "plates")]
+    planes = plate_planes(gap)
     # lateral reach of the bubble between the plates: about the radius of the cylinder of
     # the same volume and height gap (at least R0), with a 25 % margin for the rounded rim
     reach = 1.25 * max(1.0, math.sqrt(BUBBLE_VOLUME / (math.pi * gap)))
