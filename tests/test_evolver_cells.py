@@ -10,8 +10,10 @@ closed form x = (f/4π) ln(e² f/8π), the crystals' x = s(f) − f ΣG of mwsim
 within the model error (≈ 0.21 f on converged meshes, docs/evolver.md) plus the mesh error.
 """
 
+import json
 import math
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -204,3 +206,107 @@ def test_octant_datafile_attaches_only_the_planes_that_bound_the_octant(make):
     for line in vertices:
         ids = set(line.split("constraints ")[1].split(","))
         assert bounding <= ids and ids - bounding <= {str(len(cell.planes) + a) for a in (1, 2, 3)}
+
+
+# --------------------------------------------------------------------------- mwsim evolver cell
+
+def _cell_cli(argv, capsys):
+    from mwsim.cli import main
+
+    rc = main(["evolver", "cell", *argv])
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def _declared_planes(text):
+    """(normal, distance) of each one-sided constraint of a datafile, read from its text."""
+    params = dict(line.split()[1:4:2] for line in text.splitlines()
+                  if line.startswith("parameter mw_d"))
+    planes = []
+    lines = text.splitlines()
+    for k, line in enumerate(lines):
+        if "nonpositive" in line:
+            lhs, rhs = lines[k + 1].removeprefix("formula: ").split(" = ")
+            normal = [float(t.split(")")[0]) for t in lhs.split("(")[1:]]
+            planes.append((normal, float(params[rhs])))
+    return planes
+
+
+@pytest.mark.parametrize("argv,volume", [
+    (["plates", "--x", "-0.1"], None),
+    (["cube", "--x", "-0.05"], 1.9**3),
+    (["fcc", "--x", "-0.02"], (2.0 * 0.98 * math.sqrt(2.0))**3 / 4.0),
+    (["bcc", "--x", "-0.03"], (2.0 * 0.97 * 2.0 / math.sqrt(3.0))**3 / 2.0),
+    (["square", "--gap", "1.8", "--spacing", "2.1"], 1.8 * 2.1**2),
+    (["hexagonal", "--gap", "1.8", "--spacing", "2.1"], 1.8 * math.sqrt(3.0) / 2.0 * 2.1**2),
+    (["capillary", "--confinement", "0.91", "--period", "1.78"], (2 * 0.91)**2 * 1.78),
+    (["capillary", "--confinement", "0.91"], None),
+])
+def test_cell_command_exports_the_cell_of_its_options(tmp_path, capsys, argv, volume):
+    """The exported datafile's planes bound the cell of the options: the volume per bubble
+    of the lattice (half-space intersection of the planes read back from the file), the
+    plates at ±(1 + x), the capillary walls at ±W_C/2R0 (open along z without a period)."""
+    fe = tmp_path / "cell.fe"
+    rc, out, _ = _cell_cli([*argv, "--export", str(fe)], capsys)
+    assert rc == 0 and str(fe) in out
+    planes = _declared_planes(fe.read_text())
+    if volume is not None:
+        halfspaces = np.array([[*n, -d] for n, d in planes])
+        hull = ConvexHull(HalfspaceIntersection(halfspaces, np.zeros(3)).intersections)
+        assert hull.volume == pytest.approx(volume, rel=1e-9)
+    elif argv[0] == "plates":
+        assert sorted((tuple(n), d) for n, d in planes) == [((0.0, 0.0, -1.0), 0.9),
+                                                             ((0.0, 0.0, 1.0), 0.9)]
+    else:
+        assert len(planes) == 4 and all(n[2] == 0.0 and d == 0.91 for n, d in planes)
+
+
+def test_capillary_cell_command_writes_the_datafile_of_the_scenario_form(tmp_path, capsys):
+    """--confinement W_C/2R0 and --period L_B/R0 mean what the scenario form's keys mean."""
+    from mwsim.evolver import cell_from_scenario, write_datafile
+
+    fe = tmp_path / "cell.fe"
+    assert _cell_cli(["capillary", "--confinement", "0.95", "--period", "1.9", "--export",
+                      str(fe)], capsys)[0] == 0
+    scene = cell_from_scenario(Path(__file__).resolve().parents[1] / "scenarios"
+                               / "evolver_capillary_cell.toml")
+    body = fe.read_text().split("\n", 2)[2]             # past the label and source lines
+    assert body == write_datafile(scene).split("\n", 2)[2]
+
+
+@pytest.mark.parametrize("argv,words", [
+    (["cube"], ["--x", "missing", "cube"]),
+    (["cube", "--x", "-0.05", "--gap", "1.9"], ["--gap", "1.9", "cube", "--x"]),
+    (["fcc", "--x", "0.7"], ["--x", "0.7", "< x < 0.5"]),
+    (["square", "--gap", "1.9"], ["--spacing", "missing"]),
+    (["hexagonal", "--gap", "1.9", "--spacing", "-1"], ["--spacing", "-1", "> 0"]),
+    (["capillary", "--period", "1.9"], ["--confinement", "missing"]),
+    (["capillary", "--confinement", "0", "--period", "1.9"], ["--confinement", "0", "> 0"]),
+    (["plates", "--x", "-0.1", "--levels", "9"], ["levels", "9", "0..6"]),
+])
+def test_bad_cell_options_exit_2_naming_option_value_and_allowed(capsys, argv, words):
+    rc, _, err = _cell_cli(argv, capsys)
+    assert rc == 2
+    for w in words:
+        assert w in err, (w, err)
+
+
+@pytest.mark.parametrize("argv", [["dodecahedron", "--x", "0.1"], ["plates", "--x", "abc"]])
+def test_cell_command_usage_errors_exit_2(capsys, argv):
+    with pytest.raises(SystemExit) as exc:
+        _cell_cli(argv, capsys)
+    assert exc.value.code == 2
+
+
+def test_cell_command_runs_plates_and_matches_morse_witten_at_small_force(evolver, capsys):
+    """Levels 0–1 of the plates at x = −0.05 as JSON: the volume 4π/3 at both levels, and
+    the force against MW's closed form x = (f/4π) ln(f/8π) within MW's model error
+    −0.21 f (docs/evolver.md) plus the level-1 mesh error (≈ 1 %, bounded here by 2 %)."""
+    rc, out, _ = _cell_cli(["plates", "--x", "-0.05", "--levels", "1", "--json"], capsys)
+    assert rc == 0
+    data = json.loads(out)
+    assert [lev["volume"] for lev in data["levels"]] == pytest.approx([BUBBLE_VOLUME] * 2,
+                                                                      rel=1e-8)
+    f_mw = brentq(lambda f: f / (4 * math.pi) * math.log(f / (8 * math.pi)) + 0.05, 1e-9, 1.0)
+    f_se = data["levels"][-1]["planes"][0]["force_vw"]
+    assert abs((f_mw - f_se) / f_se + 0.21 * f_se) <= 0.02

@@ -108,7 +108,8 @@ def cell_from_options(args):
                              f"{', '.join('--' + o for o in options)}")
     missing = [f"--{o}" for o in options if o != "period" and getattr(args, o) is None]
     if missing:
-        raise InputError(f"{args.kind} needs {' and '.join(missing)} "
+        needed = " and ".join(f"--{o}" for o in options if o != "period")
+        raise InputError(f"{' and '.join(missing)} missing: {args.kind} needs {needed} "
                          f"({_OPTION_MEANING[options[0]]})")
     try:
         return cell_of_kind(args.kind, **{o: getattr(args, o) for o in options})
