@@ -12,13 +12,16 @@ failure with its message, not dropped.
 
 The grids. Forces in γR0; f the largest contact force of the bubble.
 
-* plates, x = gap/2 − 1 from −0.01 to −0.35: f ≈ 0.017 to ≈ 1.6 (MW's x = (f/4π) ln(f/8π)
-  gives f ≈ 1.5 at x ≈ −0.34); the MW error is ≈ −0.21 f at small f.
-* cube, x from −0.01 to −0.16: the cube's volume (2(1 + x))³ reaches 4π/3 at x ≈ −0.194,
-  where the force diverges; MW has its turning point at f = 8π/e³ ≈ 1.25 (x ≈ −0.099).
-* fcc, x from −0.005 to −0.08: the rhombic dodecahedron holds the bubble down to
-  x ≈ −0.095 (φ = 1); MW's lattice law turns at f ≈ 0.56 (x ≈ −0.05, φ ≈ 0.849).
-* bcc, x from −0.01 to −0.10 (the truncated octahedron is full at x ≈ −0.121); the 6
+* plates, x = gap/2 − 1 from −0.01 to −0.3: f ≈ 0.017 to ≈ 1.6; the MW error is
+  ≈ −0.21 f at small f, and MW's x(f) = (f/4π) ln(f/8π) has no turning point there.
+* cube, x from −0.01 to −0.12: the cube's volume (2(1 + x))³ reaches 4π/3 at x ≈ −0.194,
+  where the force diverges; MW turns at f = 8π/e³ ≈ 1.25 (x ≈ −0.099), SE goes on. Past
+  x ≈ −0.12 the bubble fills the cube's corners and a level-3 run takes longer than the
+  timeout, so the grid ends there (f ≈ 1).
+* fcc, x from −0.005 to −0.06: the rhombic dodecahedron is full at x ≈ −0.095 (φ = 1); MW's
+  lattice law turns at f ≈ 0.56 (x ≈ −0.05, φ ≈ 0.849), the cross-check of Höhler and
+  Cohen-Addad reaches φ = 0.85 (x ≈ −0.045).
+* bcc, x from −0.01 to −0.08 (the truncated octahedron is full at x ≈ −0.121); the 6
   square faces touch only at strong compression.
 * square and hexagonal monolayers: gap from 1.95 to 1.40 at spacing 2.0 (the films with
   the images at x = 0, loaded through the coupling of the contacts), and spacing from
@@ -28,12 +31,14 @@ The grids. Forces in γR0; f the largest contact force of the bubble.
   L_B/2R0 = W_C/2R0 (a cube: walls and films carry equal forces).
 
 Level 3 (8192 facets of the whole bubble; bcc level 2 of 8 divisions, the same count) in
-about 20–120 s per point on one core; the whole sweep in about an hour with ``-j 1``.
+about 10–300 s per point on one core (a point still running after DEFAULT_TIMEOUT counts
+as no shape found); the whole sweep in about an hour and a quarter with ``-j 1``.
 Points already in the JSON are not recomputed; ``-j N`` runs N points in parallel
 processes (each Evolver run is one process).
 
-Usage: python docs/evolver/cells.py [-j N] [--timeout S]   (compute the missing points)
-       python docs/evolver/cells.py --plot                 (redraw the figure from the JSON)
+Usage: python docs/evolver/cells.py [-j N] [--timeout S] [--budget S]   (compute the
+           missing points; no new point is started after --budget seconds)
+       python docs/evolver/cells.py --plot   (redraw the figure from the JSON)
 """
 
 import argparse
@@ -101,25 +106,27 @@ def levels_of(point):
     return LEVELS.get(point["kind"], DEFAULT_LEVELS)
 
 
-def command(point):
-    """The command line that computes *point* alone."""
+def command(point, levels=None):
+    """The command line that computes *point* alone (at its own levels by default)."""
     opts = " ".join(f"--{k} {v:g}" for k, v in parameters(point).items())
-    return f"mwsim evolver cell {point['kind']} {opts} --levels {levels_of(point)} --json"
+    levels = levels_of(point) if levels is None else levels
+    return f"mwsim evolver cell {point['kind']} {opts} --levels {levels} --json"
 
 
-def one_point(point, timeout=DEFAULT_TIMEOUT):
-    """Run Evolver on *point*: the stored record (see the module docstring)."""
+def one_point(point, timeout=DEFAULT_TIMEOUT, levels=None):
+    """Run Evolver on *point*: the stored record (see the module docstring); *levels*
+    overrides the point's finest level (a check recomputes the first levels of a point)."""
     from mwsim.errors import ConvergenceError
     from mwsim.evolver import EvolverFailed, cell_of_kind, extrapolated_force, group_force
     from mwsim.evolver import run_cell
 
     cell = cell_of_kind(point["kind"], **parameters(point))
-    levels = levels_of(point)
+    levels = levels_of(point) if levels is None else levels
     record = {"id": point_id(point), "kind": point["kind"], "parameters": parameters(point),
               "cell": cell.kind, "label": cell.label, "levels": levels,
               "planes": [{"name": p.name, "normal": list(p.normal), "distance": p.distance,
                           "group": p.group, "kind": p.kind} for p in cell.planes],
-              "command": command(point)}
+              "command": command(point, levels)}
     t0 = time.perf_counter()
     try:
         result = run_cell(cell, levels=levels, timeout=timeout)
