@@ -1,5 +1,7 @@
 """Surface Evolver cells beyond the scenario forms: the cube, the fcc and bcc Wigner-Seitz
-cells, square and hexagonal monolayers between plates (mwsim.evolver.cells).
+cells, square and hexagonal monolayers between plates (mwsim.evolver.cells), and the
+command ``mwsim evolver cell`` (each kind exported with the planes of its cell, bad options
+refused with exit 2, the plates run at levels 0–1 against Morse-Witten).
 
 Without Evolver: each cell's planes bound the polyhedron of the lattice (its faces and its
 volume per bubble, computed by half-space intersection). With Evolver (skipped when absent,

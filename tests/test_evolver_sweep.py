@@ -6,8 +6,9 @@ docs/evolver/cells.py), checked against physics that does not come from the code
   with SE's F_∞ within MW's small-f model error 0.21 f relative (docs/evolver.md) plus 2δF;
 * symmetry: contacts equivalent by a rotation the octant mesh does not enforce (the cube's
   three axes, fcc's three face orientations, bcc's square faces, the monolayers' in-plane
-  films) carry equal forces within 2δF, and so do the walls and the films of the capillary
-  unit cell at W_C/2R0 = L_B/2R0 (a cube);
+  films) carry equal forces within twice the mesh error of their difference,
+  2(δF_a² + δF_b²)^½, and so do the walls and the films of the capillary unit cell at
+  W_C/2R0 = L_B/2R0 (a cube);
 * F(x) increases monotonically with the compression along every series;
 * the stored commands reproduce the stored planes, and one cheap stored point recomputed
   with Evolver (skipped when absent, a failure under CI=true) gives the stored forces to
@@ -15,6 +16,7 @@ docs/evolver/cells.py), checked against physics that does not come from the code
 """
 
 import importlib.util
+import itertools
 import json
 import math
 import os
@@ -112,8 +114,14 @@ def test_contacts_equivalent_by_an_unenforced_rotation_carry_equal_forces(kind):
     assert _ok(kind)
     for r in _ok(kind):
         groups = [r["groups"][g] for g in EQUIVALENT[kind]]
-        forces = [g["F_inf"] for g in groups]
-        assert max(forces) - min(forces) <= 2.0 * max(g["dF"] for g in groups), r["id"]
+        for a, b in itertools.combinations(groups, 2):
+            assert abs(a["F_inf"] - b["F_inf"]) <= _twice_the_error_of_the_difference(a, b), \
+                r["id"]
+
+
+def _twice_the_error_of_the_difference(a, b):
+    """2δ of F_a − F_b, the two extrapolations' mesh errors δF_a and δF_b independent."""
+    return 2.0 * math.hypot(a["dF"], b["dF"])
 
 
 def test_capillary_cell_with_equal_walls_and_period_is_a_cube():
@@ -124,7 +132,8 @@ def test_capillary_cell_with_equal_walls_and_period_is_a_cube():
     for r in cubes:
         walls, films = r["groups"]["walls"], r["groups"]["films z"]
         assert walls["F_inf"] > 0.1
-        assert abs(walls["F_inf"] - films["F_inf"]) <= 2.0 * max(walls["dF"], films["dF"])
+        assert abs(walls["F_inf"] - films["F_inf"]) <= _twice_the_error_of_the_difference(
+            walls, films)
 
 
 def _series():

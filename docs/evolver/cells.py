@@ -308,12 +308,12 @@ def draw(records, path):
             curve = _mw_curve([p for p in s if _abscissa(p)[1] is not None])
             done = [byid[point_id(p)] for p in s if point_id(p) in byid]
             ok = [r for r in done if r["status"] == "ok"]
-            groups = list(ok[0]["groups"]) if ok else []
+            groups = list(dict.fromkeys(g for r in ok for g in r["groups"]))
             for g in groups:
                 colour = colours[k % len(colours)]
                 k += 1
                 pts = [(_abscissa({"kind": kind, **r["parameters"]})[1], r["groups"][g])
-                       for r in ok]
+                       for r in ok if g in r["groups"]]
                 free = [(a, v) for a, v in pts if a is None]
                 pts = [(a, v) for a, v in pts if a is not None]
                 name = f"{label}: {g}" if label else g
@@ -334,7 +334,8 @@ def draw(records, path):
         ax.set_title(f"{title} (lines: MW; dashed: SE found no shape)", fontsize=9)
         ax.set_xlabel(xlabel)
         ax.set_ylabel("force / γR0")
-        ax.legend(fontsize=6)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=6)
     ax = axes.flat[-1]
     markers = dict(zip([p[1] for p in PANELS], "osD^vPX"))
     for r in records:
