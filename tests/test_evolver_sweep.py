@@ -7,7 +7,8 @@ docs/evolver/cells.py), checked against physics that does not come from the code
 * symmetry: contacts equivalent by a rotation the octant mesh does not enforce (the cube's
   three axes, fcc's three face orientations, bcc's square faces, the monolayers' in-plane
   films) carry equal forces within twice the mesh error of their difference,
-  2(δF_a² + δF_b²)^½, and so do the walls and the films of the capillary unit cell at
+  2(δ_a² + δ_b²)^½ (δ: δF, or the error of the levels before where F does not yet converge
+  monotonically), and so do the walls and the films of the capillary unit cell at
   W_C/2R0 = L_B/2R0 (a cube);
 * F(x) increases monotonically with the compression along every series;
 * the stored commands reproduce the stored planes, and one cheap stored point recomputed
@@ -26,6 +27,7 @@ from pathlib import Path
 import pytest
 from scipy.optimize import brentq
 
+from mwsim.evolver.run import MESH_ERROR_RATIO
 from mwsim.theory import lattices
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "evolver"
@@ -119,9 +121,19 @@ def test_contacts_equivalent_by_an_unenforced_rotation_carry_equal_forces(kind):
                 r["id"]
 
 
+def _mesh_error(group):
+    """Mesh error of a group's F_∞: the stored δF (from the last two levels), or, where the
+    force does not yet converge monotonically (the oblique films of the hexagonal and fcc
+    cells), the Richardson error of the two levels before, shrunk by one more level r, if
+    that is larger: δ = max(δF, |F_{L−1} − F_{L−2}|/(r(r − 1))), r = MESH_ERROR_RATIO."""
+    f = group["force"]
+    r = MESH_ERROR_RATIO
+    return max(group["dF"], abs(f[-2] - f[-3]) / (r * (r - 1.0)))
+
+
 def _twice_the_error_of_the_difference(a, b):
-    """2δ of F_a − F_b, the two extrapolations' mesh errors δF_a and δF_b independent."""
-    return 2.0 * math.hypot(a["dF"], b["dF"])
+    """2δ of F_a − F_b, the mesh errors of the two groups independent."""
+    return 2.0 * math.hypot(_mesh_error(a), _mesh_error(b))
 
 
 def test_capillary_cell_with_equal_walls_and_period_is_a_cube():
