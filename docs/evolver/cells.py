@@ -82,14 +82,22 @@ def _series():
     return out
 
 
+#: kinds whose strongly compressed points are slow (a bubble filling a polyhedron's
+#: corners): after their first SLOW_AFTER points they run last
+SLOW_KINDS = ("cube", "fcc", "bcc")
+SLOW_AFTER = 3
+
+
 def points():
     """All points, round-robin over the series so that a partial sweep covers every cell
-    from small deformation upwards."""
+    from small deformation upwards; the strongly compressed points of SLOW_KINDS last."""
     series = _series()
-    out = []
+    fast, slow = [], []
     for k in range(max(len(s) for s in series)):
-        out += [s[k] for s in series if k < len(s)]
-    return out
+        for s in series:
+            if k < len(s):
+                (slow if s[k]["kind"] in SLOW_KINDS and k >= SLOW_AFTER else fast).append(s[k])
+    return fast + slow
 
 
 def parameters(point):
