@@ -36,8 +36,9 @@ as no shape found); the whole sweep in about an hour and a quarter with ``-j 1``
 Points already in the JSON are not recomputed; ``-j N`` runs N points in parallel
 processes (each Evolver run is one process).
 
-Usage: python docs/evolver/cells.py [-j N] [--timeout S] [--budget S]   (compute the
-           missing points; no new point is started after --budget seconds)
+Usage: python docs/evolver/cells.py [-j N] [--timeout S] [--budget S] [--only ID ...]
+           (compute the missing points, or those whose id begins with one of the IDs, in
+           that order; no new point is started after --budget seconds)
        python docs/evolver/cells.py --plot   (redraw the figure from the JSON)
 """
 
@@ -187,11 +188,15 @@ def save(records):
     tmp.replace(DATA)
 
 
-def sweep(jobs, timeout, budget=None):
+def sweep(jobs, timeout, budget=None, only=None):
     """Compute every point not yet stored, *jobs* at a time, saving after each; no new point
-    is started once *budget* seconds (None: no limit) have passed."""
+    is started once *budget* seconds (None: no limit) have passed. *only*: ids (or id
+    beginnings) to compute, in that order (None: every point, in the order of points())."""
     records = load()
     todo = [p for p in points() if point_id(p) not in records]
+    if only:
+        todo = [p for prefix in only for p in todo if point_id(p).startswith(prefix)]
+        todo = list({point_id(p): p for p in todo}.values())
     print(f"{len(records)} points stored, {len(todo)} to compute", flush=True)
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=jobs) as pool:
@@ -217,10 +222,13 @@ def main(argv=None):
                     help="seconds per point before it counts as failed")
     ap.add_argument("--budget", type=float, default=None,
                     help="seconds after which no new point is started")
+    ap.add_argument("--only", nargs="+", default=None, metavar="ID",
+                    help="compute only the missing points whose id begins with one of these, "
+                         "in this order (e.g. 'plates' 'cube x=-0.1')")
     ap.add_argument("--plot", action="store_true", help="only redraw the figure")
     args = ap.parse_args(argv)
     if not args.plot:
-        sweep(args.jobs, args.timeout, args.budget)
+        sweep(args.jobs, args.timeout, args.budget, args.only)
     plot(load())
     return 0
 
