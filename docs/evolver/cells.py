@@ -347,7 +347,7 @@ def draw(records, path):
                 a = _abscissa({"kind": kind, **r["parameters"]})[1]
                 if r["status"] != "ok" and a is not None:
                     ax.axvline(a, color="k", ls="--", lw=0.8)
-        ax.set_title(f"{title} (lines: MW; dashed: SE found no shape)", fontsize=9)
+        ax.set_title(f"{title} (lines: MW; dashed: no SE shape within the timeout)", fontsize=9)
         ax.set_xlabel(xlabel)
         ax.set_ylabel("force / γR0")
         if ax.get_legend_handles_labels()[0]:

@@ -21,7 +21,7 @@ from mwsim.evolver.cells import KIND_PARAMETERS as KIND_OPTIONS
 
 
 def register(subparsers) -> None:
-    """Add the ``evolver`` subcommand (actions ``export``, ``run``) to *subparsers*."""
+    """Add the ``evolver`` subcommand (actions ``export``, ``run``, ``cell``) to *subparsers*."""
     p = subparsers.add_parser(
         "evolver", help="Surface Evolver cross-check of a single-bubble scene",
         description="Write or run a Surface Evolver datafile for one bubble confined by "
