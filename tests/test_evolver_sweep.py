@@ -7,8 +7,8 @@ docs/evolver/cells.py), checked against physics that does not come from the code
 * symmetry: contacts equivalent by a rotation the octant mesh does not enforce (the cube's
   three axes, fcc's three face orientations, bcc's square faces, the monolayers' in-plane
   films) carry equal forces within twice the mesh error of their difference,
-  2(δ_a² + δ_b²)^½ (δ: δF, or the error of the levels before where F does not yet converge
-  monotonically), and so do the walls and the films of the capillary unit cell at
+  2(δ_a² + δ_b²)^½ (δ: δF where F converges monotonically over the last three levels, the
+  larger of the last two level steps where it does not yet), and so do the walls and the films of the capillary unit cell at
   W_C/2R0 = L_B/2R0 (a cube);
 * F(x) increases monotonically with the compression along every series;
 * the stored commands reproduce the stored planes, and one cheap stored point recomputed
@@ -27,7 +27,6 @@ from pathlib import Path
 import pytest
 from scipy.optimize import brentq
 
-from mwsim.evolver.run import MESH_ERROR_RATIO
 from mwsim.theory import lattices
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "evolver"
@@ -122,13 +121,16 @@ def test_contacts_equivalent_by_an_unenforced_rotation_carry_equal_forces(kind):
 
 
 def _mesh_error(group):
-    """Mesh error of a group's F_∞: the stored δF (from the last two levels), or, where the
-    force does not yet converge monotonically (the oblique films of the hexagonal and fcc
-    cells), the Richardson error of the two levels before, shrunk by one more level r, if
-    that is larger: δ = max(δF, |F_{L−1} − F_{L−2}|/(r(r − 1))), r = MESH_ERROR_RATIO."""
+    """Mesh error of a group's F_∞. Where the force converges monotonically over the last
+    three levels (the asymptotic range Richardson's extrapolation assumes) the stored δF;
+    where the last two steps change sign the mesh is not yet in that range (the oblique
+    films of the hexagonal and fcc cells, the most compressed cube), and the error is
+    bounded only by the steps themselves: max(|F_L − F_{L−1}|, |F_{L−1} − F_{L−2}|)."""
     f = group["force"]
-    r = MESH_ERROR_RATIO
-    return max(group["dF"], abs(f[-2] - f[-3]) / (r * (r - 1.0)))
+    last, before = f[-1] - f[-2], f[-2] - f[-3]
+    if last * before >= 0.0:
+        return group["dF"]
+    return max(abs(last), abs(before))
 
 
 def _twice_the_error_of_the_difference(a, b):
