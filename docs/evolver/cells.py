@@ -44,7 +44,6 @@ Usage: python docs/evolver/cells.py [-j N] [--timeout S] [--budget S] [--only ID
 
 import argparse
 import json
-import math
 import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
