@@ -21,6 +21,7 @@ CONVENTIONS = {
     "evolver": set(),
     "evolver export": {"output"},
     "evolver run": {"json", "quiet"},
+    "evolver cell": {"json", "quiet"},
     "analyze": {"output", "json"},
     "render-experiment": {"output", "json"},
     "render": {"output"},
