@@ -11,6 +11,8 @@ docs/evolver/cells.py), checked against physics that does not come from the code
   larger of the last two level steps where it does not yet), and so do the walls and the films of the capillary unit cell at
   W_C/2R0 = L_B/2R0 (a cube);
 * F(x) increases monotonically with the compression along every series;
+* between plates, the exact plate solution (mwsim.models.mw_extended_plates) within twice
+  the mesh error plus 0.3 %;
 * the stored commands reproduce the stored planes, and one cheap stored point recomputed
   with Evolver (skipped when absent, a failure under CI=true) gives the stored forces to
   1e-6 relative at the same levels.
@@ -131,6 +133,23 @@ def _mesh_error(group):
     if last * before >= 0.0:
         return group["dF"]
     return max(abs(last), abs(before))
+
+
+def test_plates_against_the_exact_plate_solution():
+    """Between two plates the shape is known exactly (a constant-mean-curvature profile
+    meeting each plate tangentially, mwsim.models.mw_extended_plates.plate_force): every
+    stored plate point, up to f ≈ 1.6, lies within twice its mesh error plus 0.3 % of the
+    exact force. At x = −0.15 level 3 falls 2.8 % below level 2 (level 4, 0.52647, is again
+    within 0.03 % of the exact 0.52663): the mesh there is not in its asymptotic range, and
+    the error estimate says so."""
+    from mwsim.models.mw_extended_plates import plate_force
+
+    points = _ok("plates")
+    assert len(points) >= 6 and max(r["groups"]["plates"]["F_inf"] for r in points) > 1.5
+    for r in points:
+        g = r["groups"]["plates"]
+        exact = plate_force(r["parameters"]["x"])
+        assert abs(g["F_inf"] - exact) <= 2 * _mesh_error(g) + 3e-3 * exact, r["id"]
 
 
 def _twice_the_error_of_the_difference(a, b):
