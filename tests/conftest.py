@@ -38,3 +38,21 @@ def one_numba_thread():
     numba.set_num_threads(1)
     yield
     numba.set_num_threads(before)
+
+
+@pytest.fixture(scope="session")
+def evolver():
+    """The Surface Evolver binary (mwsim.evolver.find_evolver). Its tests skip visibly
+    where it is not installed, and fail under CI=true, where `.ci/install-system` has
+    installed it."""
+    import os
+
+    from mwsim.evolver import find_evolver
+    from mwsim.evolver.run import EvolverNotFound
+
+    try:
+        return find_evolver()
+    except EvolverNotFound as exc:
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(f"CI=true and Surface Evolver is missing: {exc}")
+        pytest.skip(str(exc))

@@ -14,7 +14,6 @@ within the model error (≈ 0.21 f on converged meshes, docs/evolver.md) plus th
 
 import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
@@ -24,9 +23,8 @@ from scipy.spatial import ConvexHull, HalfspaceIntersection
 
 from mwsim.errors import InputError
 from mwsim.evolver import (BUBBLE_VOLUME, bcc_cell, cube_cell, extrapolated_force, fcc_cell,
-                           find_evolver, group_force, hexagonal_monolayer_cell, initial_mesh,
-                           run_cell, square_monolayer_cell)
-from mwsim.evolver.run import EvolverNotFound
+                           group_force, hexagonal_monolayer_cell, initial_mesh, run_cell,
+                           square_monolayer_cell)
 from mwsim.theory import lattices
 
 
@@ -86,18 +84,6 @@ def test_bad_cell_arguments_raise(call):
 
 # --------------------------------------------------------------------------- with Evolver
 
-def _evolver():
-    try:
-        return find_evolver()
-    except EvolverNotFound as exc:
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail(f"CI=true and Surface Evolver is missing: {exc}")
-        pytest.skip(str(exc))
-
-
-@pytest.fixture(scope="module")
-def evolver():
-    return _evolver()
 
 
 @pytest.fixture(scope="module")

@@ -7,30 +7,16 @@ failure (.ci/install-system installs the Debian package evolver-nox).
 
 import json
 import math
-import os
 import subprocess
 from pathlib import Path
 
 import pytest
 
-from mwsim.evolver import BUBBLE_VOLUME, cell_from_scenario, find_evolver, run_cell
-from mwsim.evolver.run import EvolverNotFound
+from mwsim.evolver import BUBBLE_VOLUME, cell_from_scenario, run_cell
 
 SCEN = Path(__file__).resolve().parents[1] / "scenarios"
 
 
-def _evolver():
-    try:
-        return find_evolver()
-    except EvolverNotFound as exc:
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail(f"CI=true and Surface Evolver is missing: {exc}")
-        pytest.skip(str(exc))
-
-
-@pytest.fixture(scope="module")
-def evolver():
-    return _evolver()
 
 
 def plates(x):

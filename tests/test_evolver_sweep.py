@@ -22,7 +22,6 @@ import importlib.util
 import itertools
 import json
 import math
-import os
 import shlex
 from pathlib import Path
 
@@ -210,17 +209,6 @@ def _sweep_script():
     return module
 
 
-@pytest.fixture(scope="module")
-def evolver():
-    from mwsim.evolver import find_evolver
-    from mwsim.evolver.run import EvolverNotFound
-
-    try:
-        return find_evolver()
-    except EvolverNotFound as exc:
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail(f"CI=true and Surface Evolver is missing: {exc}")
-        pytest.skip(str(exc))
 
 
 def test_stored_point_is_what_the_code_computes(evolver):

@@ -58,13 +58,18 @@ def slope(x, y):
     return float(np.polyfit(np.log(x), np.log(y), 1)[0])
 
 
-@pytest.fixture(scope="module")
-def runs():
-    data = stored(1000)
-    assert len(data) >= 10 and all(r["n"] == 1000 for r in data)
+def same_states(n, at_least):
+    """The stored packings of size ``n`` (at least ``at_least``), all at the same Δφ."""
+    data = stored(n)
+    assert len(data) >= at_least and all(r["n"] == n for r in data)
     dphi = np.array([r["dphi"] for r in data])
     np.testing.assert_allclose(dphi, np.broadcast_to(dphi[0], dphi.shape), rtol=1e-9)
     return data
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return same_states(1000, 10)
 
 
 def test_shear_modulus_vanishes_as_the_square_root_of_the_distance_to_jamming(runs):
@@ -109,11 +114,8 @@ def test_bulk_modulus_tends_to_a_constant_at_jamming(runs):
 
 @pytest.fixture(scope="module")
 def runs_4096():
-    data = stored(4096)
-    assert len(data) >= 5 and all(r["n"] == 4096 for r in data)
-    dphi = np.array([r["dphi"] for r in data])
-    np.testing.assert_allclose(dphi, np.broadcast_to(dphi[0], dphi.shape), rtol=1e-9)
-    assert dphi[0][0] * 4096 ** 2 >= 10 * G_FIT_SCALE        # far from the finite-size part
+    data = same_states(4096, 5)
+    assert data[0]["dphi"][0] * 4096 ** 2 >= 10 * G_FIT_SCALE    # far from the finite size
     return data
 
 
