@@ -55,7 +55,8 @@ import numpy as np
 from numba import njit, vectorize
 
 from mwsim.errors import InputError
-from mwsim.models.morse_witten import LAMBDA, PI, _as_normals, check_contact_angles, green_cos
+from mwsim.models.morse_witten import (LAMBDA, PI, _as_normals, check_contact_angles, green_cos,
+                                       s_prime)
 
 #: 16π², the denominator of the order-f² terms
 SIXTEEN_PI2 = 16.0 * PI * PI
@@ -364,12 +365,9 @@ def _hessian_from(f, Gm, Dm):
     """∇²Φ of :func:`hessian_stack` from the forces and the stack's coupling matrices."""
     k = f.shape[1]
     H = -Gm - 2.0 * Dm * (f[:, :, None] + f[:, None, :])
-    L = np.log(f / LAMBDA)
-    l8 = L - 5.0 / 6.0
-    self_prime = ((L + 1.0) / (4.0 * PI) - f * (6.0 * l8 + 16.5) / SIXTEEN_PI2
-                  + f * f * (33.0 * l8 + 75.5) / SIXTYFOUR_PI3)
     idx = np.arange(k)
-    H[:, idx, idx] = self_prime - 2.0 * np.einsum("bij,bj->bi", Dm, f)
+    H[:, idx, idx] = (s_prime(f) + s2_prime(f) + s3_prime(f)
+                      - 2.0 * np.einsum("bij,bj->bi", Dm, f))
     return H
 
 

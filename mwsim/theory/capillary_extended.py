@@ -15,6 +15,7 @@ Units: forces γR0, lengths R0 (L_B/2R0 and W_C/2R0 dimensionless).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -32,18 +33,19 @@ def _forces(f_C: float, f_B: float) -> np.ndarray:
     return np.array([f_C] * 4 + [f_B] * 2)
 
 
-_COUPLING = []
+@functools.cache
+def _coupling():
+    """(G, D) of the cell's fixed directions (mwsim.models.mw_extended.coupling_matrices)."""
+    from mwsim.models.mw_extended import coupling_matrices
+    return coupling_matrices(CELL_NORMALS)
 
 
 def _displacements(f_C: float, f_B: float) -> np.ndarray:
-    """x = ∇Φ(f) of the cell's six contacts (mwsim.models.mw_extended.bubble_terms, the
-    coupling matrices of the fixed directions computed once)."""
-    from mwsim.models.mw_extended import bubble_terms, coupling_matrices
+    """x = ∇Φ(f) of the cell's six contacts (mwsim.models.mw_extended.bubble_terms)."""
+    from mwsim.models.mw_extended import bubble_terms
 
-    if not _COUPLING:
-        _COUPLING.extend(coupling_matrices(CELL_NORMALS))
     x = np.empty(6)
-    bubble_terms(_forces(f_C, f_B), _COUPLING[0], _COUPLING[1], x, np.empty((6, 6)))
+    bubble_terms(_forces(f_C, f_B), *_coupling(), x, np.empty((6, 6)))
     return x
 
 
