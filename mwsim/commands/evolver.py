@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import sys
 
-from mwsim.evolver.cells import KIND_PARAMETERS as KIND_OPTIONS
+from mwsim.evolver.cells import KIND_PARAMETERS as KIND_OPTIONS, OPTIONAL_PARAMETERS
 
 
 def register(subparsers) -> None:
@@ -106,9 +106,10 @@ def cell_from_options(args):
         if value is not None and name not in options:
             raise InputError(f"--{name} {value:g} does not apply to {args.kind}: allowed "
                              f"{', '.join('--' + o for o in options)}")
-    missing = [f"--{o}" for o in options if o != "period" and getattr(args, o) is None]
+    required = [o for o in options if o not in OPTIONAL_PARAMETERS]
+    missing = [f"--{o}" for o in required if getattr(args, o) is None]
     if missing:
-        needed = " and ".join(f"--{o}" for o in options if o != "period")
+        needed = " and ".join(f"--{o}" for o in required)
         raise InputError(f"{' and '.join(missing)} missing: {args.kind} needs {needed} "
                          f"({_OPTION_MEANING[options[0]]})")
     try:
