@@ -279,6 +279,19 @@ def scene_pressure(scene, contacts, forces, virial=None) -> float | None:
     return None
 
 
+def is_interrupt(exc: BaseException) -> bool:
+    """True for a Ctrl-C: a KeyboardInterrupt, or an exception it caused on its way out.
+    numba turns one raised while it loads a cached kernel into a SystemError whose cause
+    is the KeyboardInterrupt; that is still the user's Ctrl-C, not a crash."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
 class RunInterrupted(KeyboardInterrupt):
     """Ctrl-C during :func:`run_scenario`: how far the run got, for the one-line report.
 
@@ -429,7 +442,9 @@ def _run_locked(scenario, path, lock, *, every, resume, progress, model, max_ste
                 else "; run it again with --force once the disk has room")
         raise TrajectoryWriteError(f"{exc}{hint}", exc.path, exc.frames, exc.unclosed,
                                    exc.reason) from None
-    except KeyboardInterrupt:
+    except BaseException as exc:
+        if not is_interrupt(exc):
+            raise
         bar.close()
         frames = writer.frames if writer is not None else None
         if writer is not None:

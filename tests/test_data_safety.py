@@ -243,6 +243,38 @@ def test_ctrl_c_exits_130_with_one_line_saying_how_to_resume(tmp_path, scen):
 
 # --- --json: one object for every outcome ---------------------------------------------------
 
+def test_ctrl_c_that_numba_wraps_is_still_an_interrupt(tmp_path, scen, capsys, monkeypatch):
+    """A Ctrl-C that arrives while numba loads a cached kernel reaches the run as a
+    SystemError caused by the KeyboardInterrupt: it ends as an interrupt (exit 130, the
+    resume line, the complete frames kept), not as a crash."""
+    from mwsim.engine.forcefield import ForceField
+
+    evaluate = ForceField.evaluate
+    calls = [0]
+
+    def ctrl_c_inside_numba(self, positions):
+        calls[0] += 1
+        if calls[0] == 40:
+            try:
+                raise KeyboardInterrupt
+            except KeyboardInterrupt as exc:
+                raise SystemError("returned a result with an exception set") from exc
+        return evaluate(self, positions)
+    monkeypatch.setattr(ForceField, "evaluate", ctrl_c_inside_numba)
+    traj = tmp_path / "t.h5"
+    rc = main(["run", str(scen), "-o", str(traj), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 130, err
+    assert err.strip().startswith("mwsim run: interrupted at step ") and "--resume" in err
+    assert "Traceback" not in err and not os.path.exists(str(traj) + ".lock")
+
+    def not_an_interrupt(self, positions):
+        raise SystemError("a real crash")
+    monkeypatch.setattr(ForceField, "evaluate", not_an_interrupt)
+    with pytest.raises(SystemError, match="a real crash"):
+        main(["run", str(scen), "-o", str(tmp_path / "u.h5"), "--quiet"])
+
+
 def test_json_bad_input_prints_one_error_object(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
     bad.write_text(SCENARIO.replace("count = 6", "count = -1"))

@@ -69,7 +69,7 @@ def run_flow(scenario, path, lock, *, every=None, resume=False, progress=False, 
     from mwsim.dynamics.shear_flow import check_flow_scene, flow
     from mwsim.io.h5md import TrajectoryWriteError
     from mwsim.progress import Progress
-    from mwsim.runner import RunInterrupted, RunOutcome
+    from mwsim.runner import RunInterrupted, RunOutcome, is_interrupt
     from mwsim.scenes.scenario import build_scene, scenario_law
     from mwsim.scenes.schema import ScenarioError
 
@@ -123,7 +123,9 @@ def run_flow(scenario, path, lock, *, every=None, resume=False, progress=False, 
                 else "run it again with --force")
         raise TrajectoryWriteError(f"{exc}; {hint} once the disk has room", exc.path,
                                    exc.frames, exc.unclosed, exc.reason) from None
-    except KeyboardInterrupt:
+    except BaseException as exc:
+        if not is_interrupt(exc):
+            raise
         bar.close()
         frames = writer.frames if writer is not None else None
         if writer is not None:

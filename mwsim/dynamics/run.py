@@ -170,7 +170,7 @@ def run_dynamics(scenario, scene, law, force_field, path, lock, *, every=None,
     from mwsim.dynamics.integrator import StepStats
     from mwsim.io.h5md import TrajectoryWriteError
     from mwsim.progress import Progress
-    from mwsim.runner import RunInterrupted, RunOutcome
+    from mwsim.runner import RunInterrupted, RunOutcome, is_interrupt
 
     t0 = time.perf_counter() if t0 is None else t0
     dyn = dynamics_settings(scenario)
@@ -216,7 +216,9 @@ def run_dynamics(scenario, scene, law, force_field, path, lock, *, every=None,
                 else "run it again with --force")
         raise TrajectoryWriteError(f"{exc}; {hint} once the disk has room", exc.path,
                                    exc.frames, exc.unclosed, exc.reason) from None
-    except KeyboardInterrupt:
+    except BaseException as exc:
+        if not is_interrupt(exc):
+            raise
         bar.close()
         frames = writer.frames if writer is not None else None
         if writer is not None:

@@ -235,6 +235,7 @@ def run_protocol(scenario, path, lock, *, every=None, resume=False, progress=Fal
     from mwsim.io.h5md import TrajectoryWriter
     from mwsim.progress import Progress
     from mwsim.protocols.state import HISTOGRAM_EDGES
+    from mwsim.runner import is_interrupt
     from mwsim.scenes.scenario import build_scene, scenario_law
 
     cfg = scenario.config
@@ -301,7 +302,9 @@ def run_protocol(scenario, path, lock, *, every=None, resume=False, progress=Fal
             walk(start, law, targets[first:], options, kind=pr["kind"], previous=previous,
                  observer=observer, result=result, stop=targets[-1],
                  moduli=pr.get("moduli", False), moduli_strain=pr.get("moduli_strain"))
-    except KeyboardInterrupt:
+    except BaseException as exc:
+        if not is_interrupt(exc):
+            raise
         interrupted = True
     finally:
         bar.close()
