@@ -214,6 +214,28 @@ def test_relax_uses_it_for_morse_witten_and_converges():
     assert_each_bubble_balanced(plain, sc)
 
 
+def test_the_cg_tolerance_of_the_steps_is_a_parameter():
+    """LbfgsParams.precondition_rtol reaches the CG of every step: the same shaken fcc
+    cell relaxed with a tighter tolerance spends more CG iterations per L-BFGS step and
+    returns to the same lattice; a tolerance outside (0, 1) is refused."""
+    lattice = periodic_lattice("fcc", (2, 2, 2), 0.8)
+    rng = np.random.default_rng(3)
+    shaken = Scene(lattice.positions + rng.normal(0.0, 0.03, lattice.positions.shape),
+                   lattice.radii, box=lattice.box, r0=lattice.r0)
+    per_step = {}
+    for rtol in (0.2, 1e-4):
+        r = relax(shaken, "mw", method="lbfgs",
+                  lbfgs=LbfgsParams(max_step=0.02, precondition=True, precondition_rtol=rtol))
+        assert r.converged, r.reason
+        d = r.positions - lattice.positions
+        np.testing.assert_allclose(d - d.mean(axis=0), 0.0, atol=1e-9)
+        per_step[rtol] = r.info["lbfgs_precon_iterations"] / r.iterations
+    assert per_step[1e-4] > 1.5 * per_step[0.2]
+    for bad in (0.0, 1.0, -0.1, float("nan")):
+        with pytest.raises(InputError, match="precondition_rtol"):
+            LbfgsParams(precondition_rtol=bad)
+
+
 def test_with_and_without_it_a_shaken_crystal_returns_to_the_lattice():
     """A crystal has one minimum near it: an fcc cell (32 bubbles, φ = 0.8) shaken by
     0.03 R0 returns to the lattice (up to a common translation) with and without the

@@ -190,8 +190,11 @@ def test_resume_in_the_preconditioned_stage_after_a_stall_is_exact(tmp_path, mon
     from mwsim.models.law import ContactLaw
 
     lbfgs_params = ContactLaw.lbfgs_params
+    # a tight CG (1e-2) lets the preconditioned stage stall as well, so that FIRE follows
+    # it and the resumed run crosses both hand-overs
     monkeypatch.setattr(ContactLaw, "lbfgs_params",
-                        lambda self: dataclasses.replace(lbfgs_params(self), patience=3))
+                        lambda self: dataclasses.replace(lbfgs_params(self), patience=3,
+                                                         precondition_rtol=1e-2))
 
     sc = scenario(tmp_path, "harmonic", "lbfgs", 130, relaxed=False, every=2,
                   max_steps=700)

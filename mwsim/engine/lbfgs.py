@@ -52,6 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from mwsim.engine.precondition import CG_RTOL
 from mwsim.errors import InputError, ModelValidityError
 
 #: ModelValidityError recoveries (step taken back, cap divided by four) before re-raising
@@ -71,13 +72,16 @@ class LbfgsParams:
     contact-stiffness preconditioner P ≈ (K + M)⁻¹ of :mod:`mwsim.engine.precondition`
     (relax builds it at every step from the last evaluation), default False here; relax's
     default is True for morse-witten, False for the pairwise laws, whose evaluation costs
-    less than the preconditioner's CG (``ContactLaw.lbfgs_params``)."""
+    less than the preconditioner's CG (``ContactLaw.lbfgs_params``).   precondition_rtol :
+    the relative residual to which CG applies P, default CG_RTOL (0.2,
+    :mod:`mwsim.engine.precondition`)."""
 
     memory: int = 10
     max_step: float = 0.1
     first_step: float = 0.01
     patience: int = 2000
     precondition: bool = False
+    precondition_rtol: float = CG_RTOL
 
     def __post_init__(self):
         for name in ("memory", "patience"):
@@ -89,6 +93,9 @@ class LbfgsParams:
             if not (isinstance(v, (int, float, np.floating, np.integer)) and math.isfinite(v)
                     and v > 0):
                 raise InputError(f"LbfgsParams.{name} must be positive and finite, got {v!r}")
+        r = self.precondition_rtol
+        if not (isinstance(r, (int, float, np.floating, np.integer)) and 0 < r < 1):
+            raise InputError(f"LbfgsParams.precondition_rtol must lie in (0, 1), got {r!r}")
         if not isinstance(self.precondition, (bool, np.bool_)):
             raise InputError(f"LbfgsParams.precondition must be True or False, got "
                              f"{self.precondition!r}")

@@ -28,7 +28,7 @@ L-BFGS with a scalar H₀ crawls along; P amplifies them.
   bubble displacement stays under the cap, those few bubbles would set the step of all
   the others. ``mu_coordination=0`` is the uniform μ.
 * P is applied by block-Jacobi preconditioned conjugate gradients on K + M (SPD: μ_b > 0),
-  to a relative residual of CG_RTOL = 1e-2, matrix-free over the per-bubble contact
+  to a relative residual of CG_RTOL = 0.2, matrix-free over the per-bubble contact
   lists: y_b = μ_b v_b + Σ_{e ∈ b} k_e n_e (n_e · (v_b − v_{o(e)})), o(e) the partner
   bubble (none for a wall); each iteration is three parallel passes over NCHUNK fixed
   blocks of bubbles, the same bits for any thread count (:func:`stiffness_pcg`). A looser
@@ -61,9 +61,9 @@ from mwsim.models.morse_witten import LAMBDA, s_prime
 MU_FRACTION = 0.1
 #: μ_b = μ (1 + max(0, MU_COORDINATION − z_b)) for a bubble with z_b loaded contacts
 MU_COORDINATION = 6
-#: relative residual at which the CG application of P stops
-CG_RTOL = 1e-2
-#: CG iterations at most per application (the tolerance is met in ~10 at N = 1000)
+#: relative residual at which the CG application of P stops (module docstring)
+CG_RTOL = 0.2
+#: CG iterations at most per application
 CG_MAXITER = 200
 
 
@@ -496,11 +496,11 @@ def contact_stiffness(ev) -> np.ndarray:
     return ev.law.contact_stiffness(ev)
 
 
-def preconditioner_for(ev, k=None) -> StiffnessPreconditioner:
+def preconditioner_for(ev, k=None, rtol: float = CG_RTOL) -> StiffnessPreconditioner:
     """P at the configuration of Evaluation ``ev`` (``k``: its :func:`contact_stiffness`,
-    when the caller has it already)."""
+    when the caller has it already), applied by CG to the relative residual ``rtol``."""
     cs = ev.contacts
     if k is None:
         k = contact_stiffness(ev)
     return StiffnessPreconditioner(ev.offsets, ev.entry_contact, ev.entry_sign, cs.a, cs.b,
-                                   cs.normal, k)
+                                   cs.normal, k, rtol=rtol)

@@ -889,7 +889,7 @@ def _lbfgs_stage(force_fn, lstate, lparams, force_tol, max_steps, log_every, eve
             ev = last["ev"]
             k = ff.law.contact_stiffness(ev)
             ff.keep_stiffness(k)            # the next evaluation's predictor needs it too
-            return preconditioner_for(ev, k=k)
+            return preconditioner_for(ev, k=k, rtol=lparams.precondition_rtol)
 
     def lbfgs_observer(step, x, residual, energy):
         if step % log_every == 0:
