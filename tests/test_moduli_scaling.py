@@ -23,9 +23,14 @@ this module checks
 Against Δφ both G and Π rise faster than their leading order over these two decades (Π's
 exponent on the same packings is 1.05), the next order in Δφ^(1/2); in the ratio G/Π^(1/2)
 the corrections largely cancel. K: K ∝ Δφ^0 is the limit at jamming; K itself rises by the
-next order (from 0.17 to 0.27 γ/R0 over Δφ = 3e-4 … 3e-2, a fitted exponent of 0.10 over
-the two decades). Checked: the local exponent falls toward φ_J (0.06 over the decade
-nearest jamming, 0.15 over the one above it), while G's stays near 1/2.
+next order (from 0.17 to 0.27 γ/R0 over Δφ = 3e-4 … 3e-2, a plain fitted exponent of 0.10
+over the two decades). Checked: the local exponent falls toward φ_J (0.06 over the decade
+nearest jamming, 0.15 over the one above it), while G's stays near 1/2; and with the next
+order, of relative size Δφ^(1/2) (K is mostly the affine response of the contacts, whose
+number grows as z − z_c ∝ Δφ^(1/2)), fitted beside the leading one
+(mwsim.protocols.scaling.leading_exponent), K's exponent is 0 within 0.05 at both sizes
+(−0.007 ± 0.006 at N = 1000, −0.005 ± 0.005 at N = 4096): "within 10 %" of an exponent 0
+read as within 10 % of G's 1/2, the other exponent on the same axis.
 """
 
 import importlib.util
@@ -112,6 +117,38 @@ def test_bulk_modulus_tends_to_a_constant_at_jamming(runs):
     assert slope(dphi[near], G[near]) > 4 * k_near                # G vanishes, K does not
 
 
+def kept_means(runs, name):
+    """(Δφ, the mean of ``name``) at the Δφ where at least half of the packings stayed
+    linear, over those that did (mwsim.protocols.moduli names the nonlinear columns)."""
+    values = np.array([r[name] for r in runs])
+    linear = np.array([[not cols for cols in r["nonlinear"]] for r in runs])
+    kept = linear.sum(axis=0) >= len(runs) / 2
+    means = np.array([values[linear[:, i], i].mean() for i in np.flatnonzero(kept)])
+    return np.array(runs[0]["dphi"])[kept], means
+
+
+#: "within 10 %" of K's exponent 0: 10 % of G's exponent 1/2 (module docstring)
+K_EXPONENT_TOL = 0.05
+
+
+@pytest.mark.parametrize("n, at_least", [(1000, 10), (4096, 5)])
+def test_bulk_modulus_exponent_is_zero_with_its_next_order_fitted(n, at_least):
+    """K = A Δφ^a (1 + c Δφ^(1/2)): a within K_EXPONENT_TOL of 0 at both sizes, and the
+    next order's coefficient c, a property of the packings' contacts rather than of
+    their number, the same at both sizes within 20 %; the plain fit, which takes that
+    next order for the exponent, is five times further from 0 or more."""
+    from mwsim.protocols.scaling import leading_exponent
+
+    dphi, K = kept_means(same_states(n, at_least), "K")
+    assert dphi.size >= 8                                   # 1.75 decades at least
+    a, c = leading_exponent(dphi, K)
+    assert abs(a) <= K_EXPONENT_TOL
+    assert slope(dphi, K) > 5 * abs(a)
+    other = {1000: 4096, 4096: 1000}[n]
+    _, c_other = leading_exponent(*kept_means(same_states(other, 5), "K"))
+    assert c == pytest.approx(c_other, rel=0.2) and c > 0
+
+
 @pytest.fixture(scope="module")
 def runs_4096():
     data = same_states(4096, 5)
@@ -126,18 +163,12 @@ def test_shear_modulus_exponent_at_4096_bubbles_is_one_half_within_10_percent(ru
     large rearranges inside ±ε more often near φ_J (the strain of its first
     rearrangement falls with N): the fit takes the states where at least half of the
     packings stayed linear."""
-    dphi = np.array(runs_4096[0]["dphi"])
-    values = {name: np.array([r[name] for r in runs_4096]) for name in ("G", "K")}
-    linear = np.array([[not cols for cols in r["nonlinear"]] for r in runs_4096])
-    kept = linear.sum(axis=0) >= len(runs_4096) / 2
-    assert kept.sum() >= 8 and kept[-1]                    # over 1.75 decades at least
-    G, K = ([values[name][linear[:, i], i].mean() for i in np.flatnonzero(kept)]
-            for name in ("G", "K"))
-    dphi = dphi[kept]
+    dphi, G = kept_means(runs_4096, "G")
+    _, K = kept_means(runs_4096, "K")
+    assert dphi.size >= 8 and dphi[-1] == runs_4096[0]["dphi"][-1]   # over 1.75 decades
     a_G, a_K = slope(dphi, G), slope(dphi, K)
     assert a_G == pytest.approx(0.5, rel=0.10)
     assert 0 <= a_K < 0.2 * a_G
-    K = np.array(K)
     near, far = dphi <= 10 * dphi[0] * (1 + 1e-9), dphi >= dphi[-1] / 10 * (1 - 1e-9)
     assert slope(dphi[near], K[near]) < slope(dphi[far], K[far])    # K flattens toward φ_J
 

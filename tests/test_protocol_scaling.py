@@ -34,9 +34,11 @@ not bend log Π.
 import numpy as np
 import pytest
 
+from mwsim.errors import InputError
 from mwsim.protocols import jamming
 from mwsim.protocols.scaling import (above_jamming, coordination_fit, excess_coordination,
-                                     isostatic_coordination, power_law_exponent)
+                                     isostatic_coordination, leading_exponent,
+                                     power_law_exponent)
 
 N = 256
 SEEDS = (2, 3, 4, 5)
@@ -88,6 +90,19 @@ def test_isostatic_count_of_a_periodic_packing():
     # N_iso = d(N' − 1) + 1 contacts: 2998 for N' = 1000 in 3D; z_iso → 2d as N' → ∞
     assert isostatic_coordination(1000, 3) == pytest.approx(2 * 2998 / 1000)
     assert isostatic_coordination(10**9, 2) == pytest.approx(4.0)
+
+
+@pytest.mark.parametrize("a, c", [(0.0, 4.0), (0.5, -2.0), (1.0, 2.0)])
+def test_leading_exponent_separates_the_next_order(a, c):
+    """y = A x^a (1 + c x^(1/2)) over two decades: the fit gives back a and c, where the
+    plain log-log slope is off by the next order's bend (0.03 or more here)."""
+    x = np.logspace(-4, -2, 9)
+    y = 0.17 * x ** a * (1 + c * np.sqrt(x))
+    fitted_a, fitted_c = leading_exponent(x, y)
+    assert fitted_a == pytest.approx(a, abs=1e-6) and fitted_c == pytest.approx(c, rel=1e-5)
+    assert abs(power_law_exponent(x, y) - a) > 0.03
+    with pytest.raises(InputError, match="at least 4"):
+        leading_exponent(x[:3], y[:3])
 
 
 def test_pressure_is_linear_in_distance_from_own_jamming_point(runs):

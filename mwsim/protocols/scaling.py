@@ -86,3 +86,33 @@ def coordination_fit(dphi, z) -> tuple[float, float, float]:
 def power_law_exponent(x, y) -> float:
     """The least-squares slope of log y against log x (x, y > 0)."""
     return float(np.polyfit(np.log(np.asarray(x, float)), np.log(np.asarray(y, float)), 1)[0])
+
+
+#: the exponent of the next order, relative to the leading one, in
+#: :func:`leading_exponent`: that of the excess coordination z − z_c ∝ Δφ^(1/2)
+NEXT_ORDER = 0.5
+
+
+def leading_exponent(x, y, next_order: float = NEXT_ORDER) -> tuple[float, float]:
+    """(a, c) of the least-squares fit of log y to y = A x^a (1 + c x^b), b = ``next_order``
+    (x, y > 0): the exponent of the leading order with the next one fitted beside it.
+
+    Its use is the bulk modulus near jamming, whose leading order is Δφ^0 (O'Hern et al.,
+    module docstring) and whose next one is of relative size Δφ^(1/2): K is mostly the
+    affine response of the contacts, which grows with their number, z − z_c ∝ Δφ^(1/2).
+    Over two decades of Δφ that next order alone bends log K by a slope of ~0.1, which
+    :func:`power_law_exponent` would report as the exponent."""
+    from scipy.optimize import curve_fit
+
+    lx, ly = np.log(np.asarray(x, float)), np.log(np.asarray(y, float))
+    if lx.size < 4:
+        raise InputError(f"leading_exponent: {lx.size} points; it fits 3 constants and "
+                         f"needs at least 4")
+    a0 = power_law_exponent(np.exp(lx), np.exp(ly))
+
+    def model(t, log_amplitude, a, c):
+        return log_amplitude + a * t + np.log1p(c * np.exp(next_order * t))
+
+    (_, a, c), _ = curve_fit(model, lx, ly, p0=(float(ly[0] - a0 * lx[0]), a0, 0.0),
+                             maxfev=10_000)
+    return float(a), float(c)
