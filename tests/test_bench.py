@@ -448,3 +448,51 @@ def test_compression_times_the_users_protocol():
         assert s.gas_fraction == u.gas_fraction == r["gas_fraction"]
         assert s.pressure == u.pressure and s.iterations == u.iterations == r["iterations"]
     assert row["stopped"]["reason"] == user.stopped.reason == "end"
+
+
+def test_merge_replaces_the_sections_measured_and_keeps_the_others(tiny, compression_report):
+    """A report brought up to date section by section: the compression section of a
+    second run in place of the report's own, stamped with that run's machine; every
+    other section, and the header, exactly as they were."""
+    base, _paths, _out = tiny
+    new, _ = compression_report
+    merged = report.merge_reports(base, new)
+    for name in report.SECTIONS:
+        if name != "compression" and name in base:
+            assert merged[name] == base[name]
+    assert {k: v for k, v in merged["compression"].items() if k != "merged"} \
+        == new["compression"]
+    assert merged["compression"]["merged"] == {"machine": new["machine"],
+                                               "config": new["config"]}
+    assert (merged["machine"], merged["config"]) == (base["machine"], base["config"])
+    text = report.render_report(merged, {})
+    section = text[text.index("## A full Morse-Witten compression"):]
+    section = section[:section.index("\n## ", 1)]
+    assert f"run at {new['machine']['utc']} UTC" in section
+    assert text.count("Measured by a separate run") == 1
+    with pytest.raises(InputError, match="quick report and a full one"):
+        report.merge_reports({**base, "quick": False}, new)
+    with pytest.raises(InputError, match="none of the report's sections"):
+        report.merge_reports(base, {"quick": True, "machine": {}, "config": {}})
+
+
+def test_cli_merge_from_a_report_written_elsewhere(tiny, compression_report, tmp_path,
+                                                   capsys):
+    """`mwsim bench --merge-from FILE -o DIR` runs nothing and writes DIR's report with
+    FILE's sections in it; `--merge` with no report in DIR exits 2 before running."""
+    from mwsim.cli import main
+
+    base, _paths, _out = tiny
+    new, new_paths = compression_report
+    report.write_report(base, tmp_path)
+    assert main(["bench", "--merge-from", new_paths["json"], "-o", str(tmp_path)]) == 0
+    written = json.loads((tmp_path / "benchmarks-quick.json").read_text())
+    assert written["compression"]["merged"]["machine"] == new["machine"]
+    assert written["speed_error"] == base["speed_error"]
+    assert "Measured by a separate run" in (tmp_path / "benchmarks-quick.md").read_text()
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["bench", "--quick", "--merge", "--sections", "speed_error",
+                 "-o", str(empty)]) == 2
+    assert "no report to merge into" in capsys.readouterr().err
+    assert not any(empty.iterdir())

@@ -372,6 +372,18 @@ NOTES = """## How to read these figures
 """
 
 
+def merged_note(sec: dict) -> str:
+    """The line under a section measured by another run and merged into the report
+    (:func:`mwsim.bench.report.merge_reports`): that run's machine, time and threads; ""
+    for a section of the report's own run."""
+    m = (sec.get("merged") or {}).get("machine")
+    if not m:
+        return ""
+    return (f"\n_Measured by a separate run merged into this report: {m.get('cpu', '?')}, "
+            f"{m.get('cores', '?')} cores, numba {m.get('numba', '?')} on "
+            f"{m.get('numba_threads', '?')} thread(s), run at {m.get('utc', '?')} UTC._\n")
+
+
 def render_markdown(data: dict, figures: dict) -> str:
     """The report text; ``figures`` maps section → relative PNG path."""
     m = data["machine"]
@@ -407,6 +419,9 @@ def render_markdown(data: dict, figures: dict) -> str:
         if la:
             parts.append(f"_Section took {sec['section_seconds']:.1f} s; load average at its "
                          f"end {la[0]:.2f}._\n")
+        note = merged_note(sec)
+        if note:
+            parts.append(note.strip() + "\n")
     parts.append(NOTES)
     return "\n".join(parts)
 

@@ -47,6 +47,7 @@ from mwsim.bench.markdown import (  # noqa: F401  (re-exported)
     NOTES,
     _md_evolver,
     _md_mw_target,
+    merged_note,
     render_markdown,
 )
 from mwsim.bench.measure import (  # noqa: F401  (re-exported)
@@ -289,7 +290,7 @@ def _own_section(name: str, sec: dict) -> str:
     if la:
         text += (f"\n_Section took {sec['section_seconds']:.1f} s; load average at its end "
                  f"{la[0]:.2f}._\n")
-    return text
+    return text + merged_note(sec)
 
 
 def render_report(data: dict, figures: dict) -> str:
@@ -313,6 +314,52 @@ def report_stem(data: dict) -> str:
     from :func:`run_bench`), so that ``mwsim bench --quick -o docs`` leaves the committed
     full report (docs/benchmarks.md, .json, benchmarks/) as it is."""
     return QUICK_STEM if data.get("quick") else FULL_STEM
+
+
+def merge_reports(base: dict, new: dict) -> dict:
+    """``base`` (a report's data, as :func:`run_bench` returns it or ``benchmarks.json``
+    holds it) with the sections measured in ``new`` put in place of its own: each of them
+    carries ``merged``, the machine and configuration of the run that measured it, and
+    the report's header (``machine``, ``config``, ``total_seconds``) stays ``base``'s.
+    The other sections are kept as they are. So a report is brought up to date section by
+    section (``mwsim bench --sections … --merge``) without rerunning the hours of the
+    whole. InputError when one is quick and the other full (their sizes differ) or
+    ``new`` measured none of the sections."""
+    if bool(base.get("quick")) != bool(new.get("quick")):
+        raise InputError("--merge: a quick report and a full one measure different sizes; "
+                         "merge a quick run into benchmarks-quick.json and a full run into "
+                         "benchmarks.json")
+    measured = [n for n in SECTIONS if n in new]
+    if not measured:
+        raise InputError("--merge: the new run measured none of the report's sections "
+                         f"({', '.join(SECTIONS)})")
+    out = {k: v for k, v in base.items()}
+    stamp = {"machine": new.get("machine"), "config": new.get("config")}
+    for name in measured:
+        out[name] = dict(new[name], merged=stamp)
+    return _finite_json(out)
+
+
+def read_report(path) -> dict:
+    """The data of a report file (``benchmarks.json``); InputError naming the file when it
+    is missing or is no report."""
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise InputError(f"--merge: {p} does not exist: there is no report to merge into "
+                         f"(run without --merge first, or give its folder with -o)") from None
+    except (OSError, ValueError) as exc:
+        raise InputError(f"--merge: {p} is not a benchmark report ({exc})") from None
+    if not (isinstance(data, dict) and "machine" in data and "config" in data):
+        raise InputError(f"--merge: {p} is not a benchmark report (no machine or config)")
+    return data
+
+
+def report_paths(out_dir, quick: bool) -> dict:
+    """{"markdown", "json"}: where the report of a (``quick``) run lives under ``out_dir``."""
+    stem = QUICK_STEM if quick else FULL_STEM
+    return {"markdown": Path(out_dir) / f"{stem}.md", "json": Path(out_dir) / f"{stem}.json"}
 
 
 def write_report(data: dict, out_dir="docs") -> dict:

@@ -9,6 +9,12 @@ Writes ``benchmarks.md``, ``benchmarks.json`` and ``benchmarks/*.png`` into the 
 with ``--quick`` ``benchmarks-quick.md``, ``benchmarks-quick.json`` and
 ``benchmarks-quick/*.png``, so a quick run never replaces the full report
 (mwsim.bench.report.report_stem). Progress goes to stderr.
+
+``--merge`` puts the sections of this run into the report already in the output folder
+in place of its own and keeps the others (each merged section names the machine and time
+of the run that measured it): the report is brought up to date section by section.
+``--merge-from FILE`` merges the sections of a report written elsewhere (its
+``benchmarks.json``) without running anything (mwsim.bench.report.merge_reports).
 """
 
 from __future__ import annotations
@@ -102,6 +108,12 @@ def register(sub):
     p.add_argument("--frames-sizes", default=None,
                    help="comma-separated N of the frames section (default 1024 quick, 4096 "
                         "full)")
+    p.add_argument("--merge", action="store_true",
+                   help="put the sections of this run into the report already in the output "
+                        "folder, in place of its own, and keep its other sections")
+    p.add_argument("--merge-from", default=None, metavar="FILE",
+                   help="merge the sections of the report FILE (a benchmarks.json written "
+                        "elsewhere) into the report in the output folder; runs nothing")
     p.add_argument("--quiet", "--no-progress", dest="no_progress", action="store_true",
                    help="no progress bar on stderr")
     p.set_defaults(func=main)
@@ -112,12 +124,18 @@ def main(args) -> int:
     import math
     import os
 
-    from mwsim.bench.report import SECTIONS, run_bench, write_report
+    from mwsim.bench.report import (SECTIONS, merge_reports, read_report, report_paths,
+                                    run_bench, write_report)
 
     if os.path.exists(args.output) and not os.path.isdir(args.output):
         raise InputError(f"-o/--output {args.output!r} exists and is not a folder: give a "
                          f"folder for the report (benchmarks.md, benchmarks.json, "
                          f"benchmarks/*.png; with --quick benchmarks-quick.*)")
+    if args.merge_from is not None:
+        new = read_report(args.merge_from)
+        base = read_report(report_paths(args.output, bool(new.get("quick")))["json"])
+        return _written(write_report(merge_reports(base, new), args.output), new, SECTIONS)
+    base = read_report(report_paths(args.output, args.quick)["json"]) if args.merge else None
     over = {}
     if args.repeats is not None:
         if args.repeats < 1:
@@ -174,11 +192,17 @@ def main(args) -> int:
             raise InputError(f"--starts must be ≥ 1, got {args.starts}")
         over["starts"] = args.starts
     data = run_bench(quick=args.quick, progress=not args.no_progress, **over)
-    paths = write_report(data, args.output)
+    report = data if base is None else merge_reports(base, data)
+    return _written(write_report(report, args.output), data, SECTIONS)
+
+
+def _written(paths, data, sections) -> int:
+    """Print what was written and which of ``data``'s sections failed; the exit status
+    (1 when one did)."""
     print(f"wrote {paths['markdown']}, {paths['json']}")
     for f in paths["figures"].values():
         print(f"figure: {f}")
-    failed = [n for n in SECTIONS if isinstance(data.get(n), dict) and "error" in data[n]]
+    failed = [n for n in sections if isinstance(data.get(n), dict) and "error" in data[n]]
     for n in failed:
         print(f"section {n} failed: {data[n]['error']}")
     return 1 if failed else 0
