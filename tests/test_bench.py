@@ -496,3 +496,22 @@ def test_cli_merge_from_a_report_written_elsewhere(tiny, compression_report, tmp
                  "-o", str(empty)]) == 2
     assert "no report to merge into" in capsys.readouterr().err
     assert not any(empty.iterdir())
+
+
+def test_a_section_stored_by_an_older_mwsim_says_so_instead_of_failing(tiny, tmp_path):
+    """A merge keeps sections written by an older mwsim, whose data may lack a key the
+    report reads now: that section's text says which key and how to measure it again,
+    its figure is left out, and the rest of the report is written."""
+    import copy
+
+    base, _paths, _out = tiny
+    old = copy.deepcopy(base)
+    del old["mw_target"]["threads"]
+    del old["speed_error"]["rows"]
+    paths = report.write_report(old, tmp_path)
+    text = (tmp_path / "benchmarks-quick.md").read_text()
+    for name, key in (("mw_target", "threads"), ("speed_error", "rows")):
+        assert (f"lack '{key}'; measure it again with `mwsim bench --sections {name} "
+                f"--merge`") in text
+    assert "speed_error" not in paths["figures"] and "scaling" in paths["figures"]
+    assert text.count("Not rendered") == 2

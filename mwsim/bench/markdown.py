@@ -384,6 +384,23 @@ def merged_note(sec: dict) -> str:
             f"{m.get('numba_threads', '?')} thread(s), run at {m.get('utc', '?')} UTC._\n")
 
 
+def stale_note(name: str, exc: KeyError) -> str:
+    """The text of a section whose stored data lack a key the current report needs (data
+    written by an older mwsim, kept by a merge): what is missing and how to remeasure it."""
+    return (f"Not rendered: the stored data of this section were written by an older "
+            f"mwsim and lack {exc}; measure it again with `mwsim bench --sections {name} "
+            f"--merge`.")
+
+
+def section_text(name: str, sec: dict, fn) -> str:
+    """``fn(sec)``, the markdown of section ``name``, or :func:`stale_note` where the
+    stored data lack a key it reads."""
+    try:
+        return fn(sec)
+    except KeyError as exc:
+        return stale_note(name, exc)
+
+
 def render_markdown(data: dict, figures: dict) -> str:
     """The report text; ``figures`` maps section → relative PNG path."""
     m = data["machine"]
@@ -412,7 +429,7 @@ def render_markdown(data: dict, figures: dict) -> str:
         if "error" in sec:
             parts.append(f"Not measured: {sec['error']}\n")
             continue
-        parts.append(fn(sec) + "\n")
+        parts.append(section_text(name, sec, fn) + "\n")
         if name in figures:
             parts.append(f"![{title}]({figures[name]})\n")
         la = sec.get("load_average")

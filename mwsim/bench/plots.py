@@ -18,13 +18,18 @@ FIGURES = {"speed_error": "speed_error.png", "scaling": "scaling.png",
 
 def plot_figures(data: dict, fig_dir) -> dict:
     """Draw every section's figure of ``data`` into the folder ``fig_dir`` (which must
-    exist); returns {section: file name} of the figures written."""
+    exist); returns {section: file name} of the figures written. A section whose stored
+    data lack a key its figure reads (written by an older mwsim, kept by a merge) gets no
+    figure; its text says so (mwsim.bench.markdown.stale_note)."""
     written = {}
     for name, fname in FIGURES.items():
         sec = data.get(name)
         if not sec or "error" in sec or sec.get("skipped"):
             continue
-        _PLOTTERS[name](sec, Path(fig_dir) / fname)
+        try:
+            _PLOTTERS[name](sec, Path(fig_dir) / fname)
+        except KeyError:
+            continue
         written[name] = fname
     return written
 

@@ -49,6 +49,7 @@ from mwsim.bench.markdown import (  # noqa: F401  (re-exported)
     _md_mw_target,
     merged_note,
     render_markdown,
+    section_text,
 )
 from mwsim.bench.measure import (  # noqa: F401  (re-exported)
     CONFINEMENT,
@@ -285,7 +286,7 @@ def _own_section(name: str, sec: dict) -> str:
     title, fn = OWN_TEXT[name]
     if "error" in sec:
         return f"## {title}\n\nNot measured: {sec['error']}\n"
-    text = f"## {title}\n\n{fn(sec)}\n"
+    text = f"## {title}\n\n{section_text(name, sec, fn)}\n"
     la = sec.get("load_average")
     if la:
         text += (f"\n_Section took {sec['section_seconds']:.1f} s; load average at its end "
