@@ -470,6 +470,8 @@ def test_merge_replaces_the_sections_measured_and_keeps_the_others(tiny, compres
     section = section[:section.index("\n## ", 1)]
     assert f"run at {new['machine']['utc']} UTC" in section
     assert text.count("Measured by a separate run") == 1
+    failed = {**new, "compression": {"error": "RuntimeError: no"}}
+    assert report.merge_reports(base, failed)["compression"] == base["compression"]
     with pytest.raises(InputError, match="quick report and a full one"):
         report.merge_reports({**base, "quick": False}, new)
     with pytest.raises(InputError, match="none of the report's sections"):

@@ -374,14 +374,14 @@ NOTES = """## How to read these figures
 
 def merged_note(sec: dict) -> str:
     """The line under a section measured by another run and merged into the report
-    (:func:`mwsim.bench.report.merge_reports`): that run's machine, time and threads; ""
-    for a section of the report's own run."""
+    (:func:`mwsim.bench.report.merge_reports`): that run's machine and time (the threads
+    a section ran on are in its own text); "" for a section of the report's own run."""
     m = (sec.get("merged") or {}).get("machine")
     if not m:
         return ""
     return (f"\n_Measured by a separate run merged into this report: {m.get('cpu', '?')}, "
-            f"{m.get('cores', '?')} cores, numba {m.get('numba', '?')} on "
-            f"{m.get('numba_threads', '?')} thread(s), run at {m.get('utc', '?')} UTC._\n")
+            f"{m.get('cores', '?')} cores, Python {m.get('python', '?')}, numba "
+            f"{m.get('numba', '?')}, run at {m.get('utc', '?')} UTC._\n")
 
 
 def stale_note(name: str, exc: KeyError) -> str:

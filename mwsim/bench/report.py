@@ -322,10 +322,11 @@ def merge_reports(base: dict, new: dict) -> dict:
     holds it) with the sections measured in ``new`` put in place of its own: each of them
     carries ``merged``, the machine and configuration of the run that measured it, and
     the report's header (``machine``, ``config``, ``total_seconds``) stays ``base``'s.
-    The other sections are kept as they are. So a report is brought up to date section by
-    section (``mwsim bench --sections … --merge``) without rerunning the hours of the
-    whole. InputError when one is quick and the other full (their sizes differ) or
-    ``new`` measured none of the sections."""
+    The other sections are kept as they are, and so is a section that failed in ``new``
+    (its error is the run's to report, the stored figures stay). So a report is brought
+    up to date section by section (``mwsim bench --sections … --merge``) without rerunning
+    the hours of the whole. InputError when one is quick and the other full (their sizes
+    differ) or ``new`` measured none of the sections."""
     if bool(base.get("quick")) != bool(new.get("quick")):
         raise InputError("--merge: a quick report and a full one measure different sizes; "
                          "merge a quick run into benchmarks-quick.json and a full run into "
@@ -337,7 +338,8 @@ def merge_reports(base: dict, new: dict) -> dict:
     out = {k: v for k, v in base.items()}
     stamp = {"machine": new.get("machine"), "config": new.get("config")}
     for name in measured:
-        out[name] = dict(new[name], merged=stamp)
+        if "error" not in new[name] or name not in base:
+            out[name] = dict(new[name], merged=stamp)
     return _finite_json(out)
 
 
