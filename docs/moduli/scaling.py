@@ -40,7 +40,8 @@ import numpy as np  # noqa: E402
 from mwsim.errors import InputError  # noqa: E402
 from mwsim.protocols import jamming  # noqa: E402
 from mwsim.protocols.moduli import elastic_constants  # noqa: E402
-from mwsim.protocols.scaling import above_jamming, power_law_exponent  # noqa: E402
+from mwsim.protocols.scaling import (above_jamming, leading_exponent,  # noqa: E402
+                                     power_law_exponent)
 from mwsim.scenes.builders import random_packing  # noqa: E402
 
 EXCESS = np.logspace(-3.5, -1.5, 9)
@@ -143,7 +144,10 @@ def figure(n, runs):
         ax.loglog(dphi[~linear], np.abs(G[~linear]), "x", ms=5, color="C3")
         ax.loglog(dphi, K, "s", ms=3, color="C1", alpha=0.4)
     ax.loglog(dphi, G_mean, "-", color="C0", label=f"G (isotropic), mean: exponent {a_G:.2f}")
-    ax.loglog(dphi, K_mean, "-", color="C1", label=f"K, mean: exponent {a_K:.2f}")
+    a_K_lead, _ = leading_exponent(dphi, K_mean)
+    ax.loglog(dphi, K_mean, "-", color="C1",
+              label=f"K, mean: exponent {a_K:.2f} "
+                    f"({round(a_K_lead, 2) + 0.0:.2f} with its next order)")
     ax.loglog(dphi, 0.2 * dphi ** 0.5, "k--", label="∝ Δφ^½")
     ax.axvspan(max(G_FIT_SCALE / n ** 2, dphi[0]), dphi[-1], color="0.92", zorder=0)
     ax.set(xlabel="φ − φ_J", ylabel="modulus (γ/R0)",
@@ -152,7 +156,8 @@ def figure(n, runs):
     fig.tight_layout()
     out = Path(__file__).with_name("scaling.png" if n == 1000 else f"scaling_N{n}.png")
     fig.savefig(out, dpi=110)
-    print(f"G exponent {a_G:.3f} (Δφ ≥ {G_FIT_SCALE / n ** 2:.2g}), K exponent {a_K:.3f}, "
+    print(f"G exponent {a_G:.3f} (Δφ ≥ {G_FIT_SCALE / n ** 2:.2g}), K exponent {a_K:.3f} "
+          f"({a_K_lead:.3f} with its next order, mwsim.protocols.scaling.leading_exponent), "
           f"of the means over {len(runs)} seeds; wrote {out}")
     return a_G, a_K
 
