@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import sys
 
-from mwsim.evolver.cells import KIND_PARAMETERS as KIND_OPTIONS, OPTIONAL_PARAMETERS
+from mwsim.evolver.cells import KIND_PARAMETERS as KIND_OPTIONS
 
 
 def register(subparsers) -> None:
@@ -96,39 +96,15 @@ def _run(args) -> int:
 
 def cell_from_options(args):
     """The cell of ``mwsim evolver cell KIND`` from its options; InputError names the
-    option, its value and what is allowed."""
-    from mwsim.errors import InputError
+    option, its value and what is allowed (mwsim.evolver.cells.cell_of_kind)."""
     from mwsim.evolver import cell_of_kind
 
-    options = KIND_OPTIONS[args.kind]
-    for name in ("x", "gap", "spacing", "confinement", "period"):
-        value = getattr(args, name)
-        if value is not None and name not in options:
-            raise InputError(f"--{name} {value:g} does not apply to {args.kind}: allowed "
-                             f"{', '.join('--' + o for o in options)}")
-    required = [o for o in options if o not in OPTIONAL_PARAMETERS]
-    missing = [f"--{o}" for o in required if getattr(args, o) is None]
-    if missing:
-        needed = " and ".join(f"--{o}" for o in required)
-        raise InputError(f"{' and '.join(missing)} missing: {args.kind} needs {needed} "
-                         f"({_OPTION_MEANING[options[0]]})")
-    try:
-        return cell_of_kind(args.kind, **{o: getattr(args, o) for o in options})
-    except InputError as exc:
-        raise InputError(f"--{_option_of(str(exc), options)}: {exc}") from None
+    return cell_of_kind(args.kind, flag=lambda name: f"--{name}",
+                        **{o: getattr(args, o) for o in CELL_OPTIONS})
 
 
-_OPTION_MEANING = {"x": "contact displacement of each plane, R0",
-                   "gap": "plate gap and lattice spacing, R0",
-                   "confinement": "W_C/2R0, and L_B/R0 for a unit cell"}
-
-
-def _option_of(message: str, options) -> str:
-    """The option a constructor's message is about (it names its parameter ``name = ``)."""
-    for o in options:
-        if f"{o} = " in message:
-            return o
-    return options[0]
+#: the parameter options of ``mwsim evolver cell``, one per parameter of any kind
+CELL_OPTIONS = ("x", "gap", "spacing", "confinement", "period")
 
 
 def _cell(args) -> int:

@@ -53,6 +53,10 @@ KIND_PARAMETERS = {"plates": ("x",), "cube": ("x",), "fcc": ("x",), "bcc": ("x",
                    "capillary": ("confinement", "period")}
 #: parameters that may be left out (capillary without period: the isolated bubble)
 OPTIONAL_PARAMETERS = {"period"}
+#: what the parameters of a kind mean, keyed by its first one (the messages of cell_of_kind)
+PARAMETER_MEANING = {"x": "contact displacement of each plane, R0",
+                     "gap": "plate gap and lattice spacing, R0",
+                     "confinement": "W_C/2R0, and L_B/R0 for a unit cell"}
 
 
 def _displacement(x: float) -> float:
@@ -179,27 +183,33 @@ def hexagonal_monolayer_cell(gap: float, spacing: float) -> EvolverCell:
                        label=f"hexagonal monolayer, gap = {gap:g}, spacing = {spacing:g}")
 
 
-def cell_of_kind(kind: str, **params) -> EvolverCell:
+def cell_of_kind(kind: str, *, flag=str, **params) -> EvolverCell:
     """The cell *kind* (a key of KIND_PARAMETERS) with its parameters (R0): ``x`` for
     plates, cube, fcc and bcc; ``gap`` and ``spacing`` for the square and hexagonal
     monolayers; ``confinement`` (W_C/2R0) and optionally ``period`` (L_B/R0) for the
     capillary. A parameter that is None counts as absent. InputError names the kind, the
-    parameter, its value and what is allowed."""
+    parameter, its value and what is allowed; ``flag(name)`` is how a message names a
+    parameter (``mwsim evolver cell``: its option, ``--name``)."""
     if kind not in KIND_PARAMETERS:
         raise InputError(f"cell kind {kind!r}: allowed {', '.join(KIND_PARAMETERS)}")
     allowed = KIND_PARAMETERS[kind]
     given = {k: v for k, v in params.items() if v is not None}
     for name in given:
         if name not in allowed:
-            raise InputError(f"{kind}: {name} = {given[name]!r} does not apply: allowed "
-                             f"{', '.join(allowed)}")
-    for name in allowed:
-        if name not in given and name not in OPTIONAL_PARAMETERS:
-            raise InputError(f"{kind}: {name} is missing: {kind} needs {' and '.join(allowed)}")
+            raise InputError(f"{kind}: {flag(name)} = {given[name]!r} does not apply: "
+                             f"allowed {', '.join(flag(a) for a in allowed)}")
+    required = [a for a in allowed if a not in OPTIONAL_PARAMETERS]
+    missing = [flag(a) for a in required if a not in given]
+    if missing:
+        raise InputError(f"{kind}: {' and '.join(missing)} missing: {kind} needs "
+                         f"{' and '.join(flag(a) for a in required)} "
+                         f"({PARAMETER_MEANING[allowed[0]]})")
     builders = {"plates": plates_cell, "cube": cube_cell, "fcc": fcc_cell, "bcc": bcc_cell,
                 "square": square_monolayer_cell, "hexagonal": hexagonal_monolayer_cell,
                 "capillary": capillary_cell}
     try:
         return builders[kind](**given)
     except InputError as exc:
-        raise InputError(f"{kind}: {exc}") from None
+        # each builder's message names its parameter as ``name = value``
+        about = next((a for a in allowed if f"{a} = " in str(exc)), allowed[0])
+        raise InputError(f"{kind}: {flag(about)}: {exc}") from None
