@@ -335,7 +335,7 @@ def merge_reports(base: dict, new: dict) -> dict:
     if not measured:
         raise InputError("--merge: the new run measured none of the report's sections "
                          f"({', '.join(SECTIONS)})")
-    out = {k: v for k, v in base.items()}
+    out = dict(base)
     stamp = {"machine": new.get("machine"), "config": new.get("config")}
     for name in measured:
         if "error" not in new[name] or name not in base:

@@ -134,7 +134,7 @@ def main(args) -> int:
     if args.merge_from is not None:
         new = read_report(args.merge_from)
         base = read_report(report_paths(args.output, bool(new.get("quick")))["json"])
-        return _written(write_report(merge_reports(base, new), args.output), new, SECTIONS)
+        return _written(write_report(merge_reports(base, new), args.output), new)
     base = read_report(report_paths(args.output, args.quick)["json"]) if args.merge else None
     over = {}
     if args.repeats is not None:
@@ -193,16 +193,18 @@ def main(args) -> int:
         over["starts"] = args.starts
     data = run_bench(quick=args.quick, progress=not args.no_progress, **over)
     report = data if base is None else merge_reports(base, data)
-    return _written(write_report(report, args.output), data, SECTIONS)
+    return _written(write_report(report, args.output), data)
 
 
-def _written(paths, data, sections) -> int:
+def _written(paths, data) -> int:
     """Print what was written and which of ``data``'s sections failed; the exit status
     (1 when one did)."""
+    from mwsim.bench.report import SECTIONS
+
     print(f"wrote {paths['markdown']}, {paths['json']}")
     for f in paths["figures"].values():
         print(f"figure: {f}")
-    failed = [n for n in sections if isinstance(data.get(n), dict) and "error" in data[n]]
+    failed = [n for n in SECTIONS if isinstance(data.get(n), dict) and "error" in data[n]]
     for n in failed:
         print(f"section {n} failed: {data[n]['error']}")
     return 1 if failed else 0

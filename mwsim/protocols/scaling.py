@@ -108,7 +108,7 @@ def leading_exponent(x, y, next_order: float = NEXT_ORDER) -> tuple[float, float
     if lx.size < 4:
         raise InputError(f"leading_exponent: {lx.size} points; it fits 3 constants and "
                          f"needs at least 4")
-    a0 = power_law_exponent(np.exp(lx), np.exp(ly))
+    a0 = float(np.polyfit(lx, ly, 1)[0])          # the plain exponent, the fit's start
 
     def model(t, log_amplitude, a, c):
         return log_amplitude + a * t + np.log1p(c * np.exp(next_order * t))
