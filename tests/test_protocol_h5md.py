@@ -65,13 +65,13 @@ def test_every_state_has_a_row_equal_to_the_lattice_closed_form(fcc_run):
         assert obs["pressure"][row] == pytest.approx(pressure, abs=1e-6)
         assert obs["max_force"][row] == pytest.approx(f, abs=1e-6)
     assert np.all(obs["z"] == 12) and np.all(obs["z_nonrattler"] == 12)
-    assert np.all(obs["rattler_fraction"] == 0)
+    assert np.all(obs["rattler_fraction"] == 0) and np.all(obs["converged"] == 1)
     # the margin shrinks towards the turning point, inside the law's bound
     assert np.all((obs["margin"] > 0) & (obs["margin"] < 1))
     assert np.all(np.diff(obs["margin"]) < 0)
     for row, state in enumerate(out["states"]):     # the --json states are the file's
         for name in STATE_OBSERVABLES:
-            want = state["validity"]["margin"] if name == "margin" else state[name]
+            want = state["validity"]["margin"] if name == "margin" else float(state[name])
             assert obs[name][row] == pytest.approx(want, rel=1e-12)
 
 

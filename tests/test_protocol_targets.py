@@ -89,6 +89,7 @@ def test_run_reports_the_jamming_point(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert code == 0
     j = out["jamming"]
-    assert set(j) == {"gas_fraction", "uncertainty"} and 0.55 < j["gas_fraction"] < 0.72
+    assert set(j) == {"gas_fraction", "uncertainty", "undecided"}
+    assert 0.55 < j["gas_fraction"] < 0.72 and j["undecided"] == []
     assert out["stopped"]["reason"] == "jammed"
     assert out["stopped"]["gas_fraction"] == pytest.approx(j["gas_fraction"])

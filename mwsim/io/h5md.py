@@ -20,8 +20,10 @@ Layout (H5MD 1.1 where it has a place for the data, documented extensions elsewh
                                number of complete rows, written last in each row):
       <name>/{value (S,), step (S,), time (S,)}   STATE_OBSERVABLES: gas_fraction,
                                pressure (γ/R0), z, z_nonrattler, rattler_fraction,
-                               max_force, margin (NaN where undefined); step = time = the
-                               state's index in the protocol
+                               max_force, margin, converged (1 or 0; NaN where
+                               undefined, and converged NaN in files written before
+                               it was stored); step = time = the state's index in the
+                               protocol
       force_histogram/{value (S,B), step, time, edges (B+1,)}   counts of F/⟨F⟩ per
                                bin, and the bin edges (time-independent; inside the
                                element group, where H5MD readers such as MDAnalysis's,
@@ -124,9 +126,10 @@ OBSERVABLES = ("energy", "residual", "pressure", "max_force")
 SERIES_FIELDS = {"rate_index": ("i8", ()), "step": ("i8", ()), "time": ("f8", ()),
                  "stress": ("f8", (3, 3)), "z": ("f8", ())}
 #: the scalar observables of a protocol state, one row per state under /observables/states
-#: (gas fraction φ, Π in γ/R0, coordinations z, rattler fraction, largest f, validity margin)
+#: (gas fraction φ, Π in γ/R0, coordinations z, rattler fraction, largest f, validity
+#: margin, 1 where the state's relaxation converged and 0 where it did not)
 STATE_OBSERVABLES = ("gas_fraction", "pressure", "z", "z_nonrattler", "rattler_fraction",
-                     "max_force", "margin")
+                     "max_force", "margin", "converged")
 RESTART_SCALARS = {"dt": "f8", "alpha": "f8", "n_since_negative": "i8", "step": "i8",
                    "margin": "f8", "inner_tol": "f8",
                    # which stage the frame restarts (RESTART_KINDS), the force field's and
@@ -773,14 +776,16 @@ def complete_states(f) -> int:
         return 0
     g = f["observables/states"]
     lengths = [g[name][k].shape[0] for name in (*STATE_OBSERVABLES, "force_histogram")
-               for k in ("value", "step", "time")]
+               if name in g for k in ("value", "step", "time")]
     return min(int(g.attrs.get("states", 0)), *lengths)
 
 
 def read_observables(path) -> dict:
     """The protocol states of a trajectory (/observables/states), one entry per complete
     state: ``step`` (S,) the state's index, each of STATE_OBSERVABLES as (S,) floats (NaN
-    where undefined; gas_fraction φ, pressure Π in γ/R0, max_force f dimensionless) and
+    where undefined, and for a member the file lacks, as converged in files written before
+    it was stored; gas_fraction φ, pressure Π in γ/R0, max_force f dimensionless,
+    converged 1 or 0) and
     ``force_histogram`` {"edges" (B+1,), "counts" (S, B)} of F/⟨F⟩. An empty dict for a
     file that holds no protocol states."""
     with _open_read(path) as f:
@@ -789,7 +794,8 @@ def read_observables(path) -> dict:
         g = f["observables/states"]
         n = complete_states(f)
         out = {"step": g["gas_fraction/step"][:n]}
-        out.update({name: g[name]["value"][:n] for name in STATE_OBSERVABLES})
+        out.update({name: g[name]["value"][:n] if name in g else np.full(n, np.nan)
+                    for name in STATE_OBSERVABLES})
         out["force_histogram"] = {"edges": g["force_histogram/edges"][()],
                                   "counts": g["force_histogram/value"][:n]}
         return out

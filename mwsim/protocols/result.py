@@ -43,8 +43,9 @@ class Stopped:
 class ProtocolResult:
     """``kind`` ("compress", "decompress", "pressure", "jamming"), ``model`` (the law's
     name), ``states`` (list of :class:`mwsim.protocols.state.State`, in protocol order),
-    ``stopped`` (:class:`Stopped`), ``jamming`` ({"gas_fraction", "uncertainty"} for the
-    jamming kind, else None)."""
+    ``stopped`` (:class:`Stopped`), ``jamming`` ({"gas_fraction", "uncertainty",
+    "undecided"} for the jamming kind, :func:`mwsim.protocols.targets.jamming`; else
+    None)."""
 
     kind: str
     model: str

@@ -109,7 +109,8 @@ def state_row(state) -> dict:
     law's validity margin, None where the law reports none)."""
     return {"gas_fraction": state.gas_fraction, "pressure": state.pressure, "z": state.z,
             "z_nonrattler": state.z_nonrattler, "rattler_fraction": state.rattler_fraction,
-            "max_force": state.max_force, "margin": (state.validity or {}).get("margin")}
+            "max_force": state.max_force, "margin": (state.validity or {}).get("margin"),
+            "converged": float(state.converged)}
 
 
 def _frame_scene(scene, frame):
@@ -143,7 +144,10 @@ def _resumed(path, scenario, scene, law, options, lock, kind, moduli=False,
     for i in range(keep):
         frame = read_frame(path, i)
         at, previous = _frame_scene(scene, frame)
-        res = relax_warm(at, law, options, previous)
+        # a state whose relaxation did not converge is evaluated where it stopped
+        unconverged = not rows.get(int(frame.step), (None, None, True))[2]
+        res = relax_warm(at, law, options.replace(max_steps=0) if unconverged else options,
+                         previous)
         state = observe(res, res.scene, options.force_tol)
         if moduli:
             state.moduli = measured_moduli(res, law, options, moduli_strain)
@@ -181,21 +185,24 @@ def _shear_frame_keys(path, i, frame, at, scene, strains) -> set:
 
 
 def _state_rows(path) -> dict:
-    """{state index: (gas fraction, pressure)} of the rows of /observables/states, as the
-    run measured them."""
+    """{state index: (gas fraction, pressure, converged)} of the rows of
+    /observables/states, as the run measured them (converged True where a file of an
+    earlier version does not store it: those runs ended at a relaxation that did not
+    converge)."""
     from mwsim.io.h5md import read_observables
 
     obs = read_observables(path)
     if not obs:
         return {}
-    return {int(k): (float(g), float(p)) for k, g, p in
-            zip(obs["step"], obs["gas_fraction"], obs["pressure"])}
+    return {int(k): (float(g), float(p), bool(np.isnan(c) or c)) for k, g, p, c in
+            zip(obs["step"], obs["gas_fraction"], obs["pressure"], obs["converged"])}
 
 
 def _frames_to_keep(path, frames: int, kind: str, rows: dict) -> int:
     """The complete frames a resumed ``kind`` protocol keeps: all of them, or for the
     jamming kind those up to the last frame of a state the walk went on from (the first
-    state, or Π > JAMMED_PRESSURE in its row): the bisection continues from that one."""
+    state, or a converged one with Π > JAMMED_PRESSURE in its row): the bisection
+    continues from that one."""
     from mwsim.io.h5md import read_frame
     from mwsim.protocols.targets import JAMMED_PRESSURE
 
@@ -203,7 +210,8 @@ def _frames_to_keep(path, frames: int, kind: str, rows: dict) -> int:
         return frames
     for i in range(frames - 1, -1, -1):
         step = int(read_frame(path, i).step)
-        if step == 0 or rows.get(step, (None, 0.0))[1] > JAMMED_PRESSURE:
+        _, pressure, converged = rows.get(step, (None, 0.0, True))
+        if step == 0 or (converged and pressure > JAMMED_PRESSURE):
             return i + 1
     raise InputError(f"--resume: {path} holds no state the jamming protocol went on from")
 
@@ -211,7 +219,8 @@ def _frames_to_keep(path, frames: int, kind: str, rows: dict) -> int:
 def _target_resume(framed: dict, rows: dict, last: int, at, previous):
     """The Resume of a "pressure" or "jamming" protocol: one entry per state up to
     ``last`` (its re-evaluated State where it has a frame, else its row), each with the
-    gas fraction and pressure its row stores (those the protocol decided on)."""
+    gas fraction, pressure and convergence its row stores (those the protocol decided
+    on)."""
     from mwsim.protocols.packing import sauter_radius
     from mwsim.protocols.targets import Resume
 
@@ -221,9 +230,10 @@ def _target_resume(framed: dict, rows: dict, last: int, at, previous):
         if k not in rows:           # a file without state rows: the re-evaluated state
             entries.append(state)
             continue
-        phi, p = rows[k]
-        entries.append(SimpleNamespace(gas_fraction=phi, pressure=p) if state is None else
-                       replace(state, gas_fraction=phi, pressure=p,
+        phi, p, converged = rows[k]
+        entries.append(SimpleNamespace(gas_fraction=phi, pressure=p, converged=converged)
+                       if state is None else
+                       replace(state, gas_fraction=phi, pressure=p, converged=converged,
                                pressure_R32=p * sauter_radius(state.scene)))
     return Resume(entries, at, previous)
 

@@ -15,10 +15,21 @@ r"""Protocols toward a target: a packing at a given osmotic pressure, the jammin
   minimisation, as :func:`mwsim.scenes.builders.random_packing` does). Every relaxed
   state, of the steps and of the bisection, is kept.
 
+  Near φ_J the relaxation slows without bound (critical slowing down: the softest modes
+  of the packing lose their stiffness there), and in packings of a few thousand bubbles
+  a trial within ~1e-5 of φ_J can outlast the step budget. Such a trial is undecided:
+  it is kept as a state with ``converged`` false, its gas fraction listed in
+  ``jamming["undecided"]``, and it decides nothing. The bracket holds converged trials
+  only; in place of an undecided middle the search tries mid ∓ δ, δ = w/8, w/4 of the
+  bracket width w, and goes on from the first of them that converges. Where none does,
+  the search ends on the bracket it has (wider than ``width``), so that φ_J ±
+  uncertainty is always a bracket of two converged states, one jammed, one not.
+
 Both resume (``mwsim run --resume``, :class:`Resume`): the pressure kind continues from
 its last state with the targets after it; the jamming kind replays its decisions on the
-recorded gas fractions and pressures (each state says by Π > JAMMED_PRESSURE whether the
-walk went on from it, which rebuilds the bracket) and relaxes anew only after them.
+recorded gas fractions, pressures and convergence (each state says by Π > JAMMED_PRESSURE
+and ``converged`` whether the walk went on from it, which rebuilds the bracket) and
+relaxes anew only after them.
 
 Pressures γ/R0; gas fractions as in :mod:`mwsim.protocols.packing` (φ₂ for monolayers).
 """
@@ -59,10 +70,10 @@ class Resume:
     (``mwsim run --resume``, :mod:`mwsim.protocols.run`).
 
     ``states``: one entry per recorded state, in protocol order: a :class:`State` whose
-    ``gas_fraction`` and ``pressure`` (γ/R0) are those the interrupted run measured (the
-    rows of /observables/states), or, for a state written without a frame, any object
-    with just these two; the last entry has a frame and is a state the protocol went on
-    from. ``scene`` and ``previous``: that last state's packing and its contact forces as
+    ``gas_fraction``, ``pressure`` (γ/R0) and ``converged`` are those the interrupted run
+    measured (the rows of /observables/states), or, for a state written without a frame,
+    any object with just these three; the last entry has a frame and is a state the
+    protocol went on from. ``scene`` and ``previous``: that last state's packing and its contact forces as
     its frame stores them (``previous.contacts``: the warm start of what follows).
     """
 
@@ -84,8 +95,10 @@ class _Walker:
         self.replayed = {id(s) for s in self.replay}
         self.resume = resume
 
-    def trial(self, phi):
-        """The State at gas fraction ``phi`` from the last accepted state (not accepted)."""
+    def trial(self, phi, undecided_ok: bool = False):
+        """The State at gas fraction ``phi`` from the last accepted state (not accepted).
+        A relaxation that does not converge ends the protocol, unless ``undecided_ok``:
+        its State is then returned with ``converged`` false."""
         if self.replay:
             return self.replay.pop(0)
         if self.resume is not None:         # the recorded states are used up: go on live
@@ -95,7 +108,7 @@ class _Walker:
             res = relax_warm(rescaled(self.scene, phi), self.law, self.options, self.previous)
         except (ModelValidityError, ContactGeometryError) as exc:
             raise _Stop(_no_solution(exc, float(phi), self.out.last, self.law)) from None
-        if not res.converged:
+        if not (res.converged or undecided_ok):
             raise _Stop(_not_converged(res, float(phi), self.out.last))
         return observe(res, res.scene, self.options.force_tol)
 
@@ -245,10 +258,12 @@ def jamming(scene, model="harmonic", gas_fraction=(0.70, 0.55), step=0.01, *,
             options=None, observer=None, width=JAMMING_WIDTH, resume=None) -> ProtocolResult:
     """The jamming point of ``scene`` by decompression from ``gas_fraction[0]`` toward
     ``gas_fraction[1]`` (module docstring). ``result.jamming`` = {"gas_fraction": φ_J,
-    "uncertainty": half the final bracket}; both None when the packing is still jammed
+    "uncertainty": half the final bracket, "undecided": the gas fractions of the trials
+    that did not converge}; φ_J and its uncertainty None when the packing is still jammed
     at the stop value (``stopped.reason`` "end") or was not jammed at the start.
     ``resume``: a :class:`Resume` whose states the protocol's first trials replay (the
-    last a state the walk went on from: the first one, or one with Π > JAMMED_PRESSURE)."""
+    last a state the walk went on from: the first one, or a converged one with
+    Π > JAMMED_PRESSURE)."""
     check_protocol_scene(scene)
     start, stop = (float(v) for v in gas_fraction)
     _check_interval("jamming", gas_fraction, step)
@@ -258,37 +273,87 @@ def jamming(scene, model="harmonic", gas_fraction=(0.70, 0.55), step=0.01, *,
     law = get_law(model).for_scene(scene)
     opts = protocol_options(options)
     out = ProtocolResult("jamming", law.name)
-    out.jamming = {"gas_fraction": None, "uncertainty": None}
+    undecided = []
+    out.jamming = {"gas_fraction": None, "uncertainty": None, "undecided": undecided}
     walker = _Walker(scene, law, opts, out, observer, resume)
     try:
-        hi = _decompress_to_unjamming(walker, start, stop, step)
+        hi = _decompress_to_unjamming(walker, start, stop, step, undecided)
         if hi is None:
             return out
         jammed, lo = hi
         while jammed.gas_fraction - lo > width:
-            mid = 0.5 * (jammed.gas_fraction + lo)
-            s = walker.trial(mid)
-            if s.pressure > JAMMED_PRESSURE:
+            s = _decided_trial(walker, lo, jammed.gas_fraction, undecided)
+            if s is None:
+                break
+            if _is_jammed(s):
                 walker.accept(s)
                 jammed = s
             else:
                 walker.record(s)
-                lo = mid
+                lo = s.gas_fraction
     except _Stop as stopped:
         out.stopped = stopped.stopped
         return out
     phi_j = 0.5 * (jammed.gas_fraction + lo)
-    out.jamming = {"gas_fraction": phi_j, "uncertainty": 0.5 * (jammed.gas_fraction - lo)}
+    uncertainty = 0.5 * (jammed.gas_fraction - lo)
+    out.jamming.update(gas_fraction=phi_j, uncertainty=uncertainty)
     out.stopped = Stopped("jammed", phi_j, None, (), jammed.validity["margin"],
-                          f"jamming point φ_J = {phi_j:.5f} ± "
-                          f"{out.jamming['uncertainty']:.1e} (Π ≤ {JAMMED_PRESSURE:g} γ/R0 "
-                          f"below it)")
+                          f"jamming point φ_J = {phi_j:.5f} ± {uncertainty:.1e} (Π ≤ "
+                          f"{JAMMED_PRESSURE:g} γ/R0 below it){_undecided_note(undecided)}")
     return out
 
 
-def _decompress_to_unjamming(walker, start, stop, step):
+#: the first probes beside an undecided middle lie this fraction of the bracket from it
+PROBE_FRACTION = 1 / 8
+
+
+def _is_jammed(state) -> bool:
+    return state.pressure > JAMMED_PRESSURE
+
+
+def _converged(state) -> bool:
+    """Whether a trial (a State, or a replayed row without the flag: converged) converged."""
+    return bool(getattr(state, "converged", True))
+
+
+def _bracket_probes(lo, hi):
+    """The trials for one bisection step of the bracket (lo, hi): its middle, then
+    mid ∓ δ for δ = PROBE_FRACTION w, doubling while inside the bracket."""
+    mid, w = 0.5 * (lo + hi), hi - lo
+    yield mid
+    delta = PROBE_FRACTION * w
+    while delta < 0.5 * w:
+        yield mid - delta
+        yield mid + delta
+        delta *= 2.0
+
+
+def _decided_trial(walker, lo, hi, undecided):
+    """The first converged trial of :func:`_bracket_probes` (lo, hi), or None when none
+    converges; each undecided trial is recorded and its gas fraction appended to
+    ``undecided``."""
+    for phi in _bracket_probes(lo, hi):
+        s = walker.trial(phi, undecided_ok=True)
+        if _converged(s):
+            return s
+        walker.record(s)
+        undecided.append(float(s.gas_fraction))
+    return None
+
+
+def _undecided_note(undecided) -> str:
+    if not undecided:
+        return ""
+    return (f"; {len(undecided)} trial(s) near it did not converge within the step budget "
+            f"(critical slowing down) and decided nothing: "
+            f"{', '.join(f'{phi:.6f}' for phi in undecided)}")
+
+
+def _decompress_to_unjamming(walker, start, stop, step, undecided):
     """Decompress from ``start`` by ``step``: (the last jammed state, the first unjammed
-    gas fraction), or None with ``stopped`` set (not jammed at start, or still at stop)."""
+    gas fraction), or None with ``stopped`` set (not jammed at start, or still at stop).
+    The start must converge; a step that does not is recorded, listed in ``undecided``,
+    and the decompression goes on from the state before it."""
     out = walker.out
     state = walker.trial(start)
     walker.accept(state)
@@ -297,16 +362,22 @@ def _decompress_to_unjamming(walker, start, stop, step):
                               f"not jammed at the start gas fraction {start:g} (Π = "
                               f"{state.pressure:.3g} γ/R0): start from a denser packing")
         return None
-    phi = start
+    phi, s = start, state
     while phi > stop:
         phi = max(stop, phi - step)
-        s = walker.trial(phi)
-        if s.pressure <= JAMMED_PRESSURE:
+        s = walker.trial(phi, undecided_ok=True)
+        if not _converged(s):
             walker.record(s)
-            return state, phi
+            undecided.append(float(s.gas_fraction))
+            continue
+        if not _is_jammed(s):
+            walker.record(s)
+            return state, s.gas_fraction
         walker.accept(s)
         state = s
-    out.stopped = Stopped("end", stop, None, (), state.validity["margin"],
-                          f"still jammed at the stop gas fraction {stop:g} (Π = "
-                          f"{state.pressure:.3g} γ/R0)")
+    at_stop = (f"still jammed at the stop gas fraction {stop:g} (Π = {state.pressure:.3g} "
+               f"γ/R0)" if _converged(s) else
+               f"the relaxation at the stop gas fraction {stop:g} did not converge "
+               f"(last jammed state at {state.gas_fraction:g}, Π = {state.pressure:.3g} γ/R0)")
+    out.stopped = Stopped("end", stop, None, (), state.validity["margin"], at_stop)
     return None
