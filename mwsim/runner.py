@@ -8,9 +8,11 @@
      "method": the method that ran ("fire", "lbfgs", "newton"),
      "method_requested": [solver] method as written (default "auto"),
      "validity": {"max_force": float, "contacts_above_1": int, "bound": float,
-                  "margin": float, ...},
+                  "margin": float, ..., "model_error": float | null,
+                  "model_error_uncalibrated": int},
      "bubbles": [{"id": int, "position": [x, y, z], "radius": float, "axial_length": float,
-                  "contacts": [{"with": id | "wall:<name>", "force": float, "x": float}]}]}
+                  "contacts": [{"with": id | "wall:<name>", "force": float, "x": float,
+                                "model_error": float | null}]}]}
 
 Units: positions, radii and axial lengths in the scene's length unit (R0, or the unit of
 ``[units] length``); ``force`` is f = F/(γR) in units of γR of the bubble it is listed
@@ -20,6 +22,10 @@ the in-plane mean of the virial stress, Σ_{bubble pairs} F_c d_∥,c / (2 A h) 
 cell area, h the plate gap, d_∥ the in-plane part of the centre distance); null elsewhere.
 Every contact is listed under both of its bubbles (a self-image contact twice under its
 bubble, once per side). ``axial_length`` is null outside capillary scenes.
+``model_error`` is the contact's estimated relative force error against Surface Evolver
+for the bubble it is listed under (:mod:`mwsim.models.model_error`, docs/model-error.md;
+null for the harmonic and Hertz laws and beyond the calibrated range), and under
+``validity`` the scene's largest, with the contact sides beyond that range.
 
 Every outcome prints one such object. Without a result (bad input, a trajectory that
 cannot be written, no solution of the model, Ctrl-C) it holds ``"error"`` (the message),
@@ -509,16 +515,24 @@ def _catch_sigint() -> _SigintCatch:
     return _SigintCatch()
 
 
-def _per_side(table, radii):
-    """(bubble, partner-label, f, x) rows: every contact under both of its bubbles."""
+def _per_side(table, errors=None):
+    """(bubble, partner-label, f, x, model error) rows: every contact under both of its
+    bubbles; ``errors``: the (side a, side b) estimates of
+    :func:`mwsim.models.model_error.contact_model_errors` (None: no error model)."""
     rows = []
+    ea, eb = errors if errors is not None else (None, None)
+
+    def err(e, c):
+        return None if e is None else _finite(e[c])
+
     for c in range(len(table)):
         a, b = int(table.a[c]), int(table.b[c])
         if b < 0:
-            rows.append((a, f"wall:{table.wall_name[c]}", float(table.f_a[c]), float(table.x_a[c])))
+            rows.append((a, f"wall:{table.wall_name[c]}", float(table.f_a[c]),
+                         float(table.x_a[c]), err(ea, c)))
         else:
-            rows.append((a, b, float(table.f_a[c]), float(table.x_a[c])))
-            rows.append((b, a, float(table.f_b[c]), float(table.x_b[c])))
+            rows.append((a, b, float(table.f_a[c]), float(table.x_a[c]), err(ea, c)))
+            rows.append((b, a, float(table.f_b[c]), float(table.x_b[c]), err(eb, c)))
     return rows
 
 
@@ -541,13 +555,18 @@ def _result_json(outcome: RunOutcome) -> dict:
         out = error_json(outcome.error, getattr(outcome.law, "validity_bound", None))
         out["model"] = outcome.model
         return out
+    from mwsim.models.model_error import contact_model_errors
+
+    n = res.positions.shape[0]
     per = {}
-    for bubble, partner, f, x in _per_side(res.contacts, res.radii):
-        per.setdefault(bubble, []).append({"with": partner, "force": f, "x": x})
+    errors = contact_model_errors(res.law, res.contacts, n)
+    for bubble, partner, f, x, e in _per_side(res.contacts, errors):
+        per.setdefault(bubble, []).append({"with": partner, "force": f, "x": x,
+                                           "model_error": e})
     L = res.axial_length
     pressure = scene_pressure(outcome.scene, _ContactView(res.contacts), res.contacts.force)
     bubbles = []
-    for i in range(res.positions.shape[0]):
+    for i in range(n):
         bubbles.append({"id": i, "position": [float(v) * scale for v in res.positions[i]],
                         "radius": float(res.radii[i]) * scale,
                         "axial_length": None if L is None else float(L[i]) * scale,
@@ -581,7 +600,8 @@ def error_json(message: str, bound: float | None = None) -> dict:
                          "bound": None if bound is None else float(bound), "margin": None,
                          "max_overlap": None, "overlap_bound": None,
                          "definiteness_margin": None, "definiteness_bubble": None,
-                         "definiteness_contacts": []},
+                         "definiteness_contacts": [], "model_error": None,
+                         "model_error_uncalibrated": 0},
             "bubbles": [], "error": message}
 
 

@@ -115,6 +115,13 @@ def test_speed_error_converges_to_the_closed_form(tiny):
         assert rows[-1]["err_force"] < 1e-8
     cell = [r for r in sec["rows"] if r["count"] == 1]
     assert all(r["err_L_B"] < 1e-12 for r in cell)   # L_B is the period in the unit cell
+    # the model's error beside it: the MW estimate of the cell's geometry class (4 walls,
+    # 2 films) at the closed form's largest f, which no force_tol changes
+    from mwsim.models.model_error import estimate
+    f_max = max(sec["closed_form"]["f_B"], sec["closed_form"]["f_C"])
+    want = float(estimate("morse-witten", 6, f_max))
+    for r in sec["rows"]:
+        assert r["model_error"] == pytest.approx(want, rel=1e-12)
 
 
 def test_model_error_sections(tiny):

@@ -284,7 +284,8 @@ def test_json_bad_input_prints_one_error_object(tmp_path, capsys):
     # the same keys as a result's validity object (tests/test_scenarios_run.py), all empty
     assert set(js["validity"]) == {"max_force", "contacts_above_1", "bound", "margin",
                                    "max_overlap", "overlap_bound", "definiteness_margin",
-                                   "definiteness_bubble", "definiteness_contacts"}
+                                   "definiteness_bubble", "definiteness_contacts",
+                                   "model_error", "model_error_uncalibrated"}
     with pytest.raises(SystemExit) as exc:                              # a usage error
         main(["run", str(bad), "--json", "--every", "x"])
     assert exc.value.code == 2 and "error" in json.loads(capsys.readouterr().out)
@@ -300,7 +301,8 @@ def test_validity_is_an_object_when_the_model_has_no_solution(scen):
     assert js["validity"] == {"max_force": None, "contacts_above_1": 0, "bound": None,
                               "margin": None, "max_overlap": None,
                               "overlap_bound": None, "definiteness_margin": None,
-                              "definiteness_bubble": None, "definiteness_contacts": []}
+                              "definiteness_bubble": None, "definiteness_contacts": [],
+                              "model_error": None, "model_error_uncalibrated": 0}
     assert js["error"] == "ModelValidityError: no solution"
 
 

@@ -250,11 +250,12 @@ def test_json_contract_keys_and_no_nan(tmp_path, capsys):
     assert {"converged", "residual", "iterations", "pressure", "validity", "bubbles"} <= set(js)
     assert set(js["validity"]) == {"max_force", "contacts_above_1", "bound", "margin",
                                    "max_overlap", "overlap_bound", "definiteness_margin",
-                                   "definiteness_bubble", "definiteness_contacts"}
+                                   "definiteness_bubble", "definiteness_contacts",
+                                   "model_error", "model_error_uncalibrated"}
     assert js["validity"]["margin"] == pytest.approx(1 - js["validity"]["max_force"] / js["validity"]["bound"])
     b = js["bubbles"][0]
     assert {"id", "position", "radius", "axial_length", "contacts"} <= set(b)
-    assert {"with", "force", "x"} == set(b["contacts"][0])
+    assert {"with", "force", "x", "model_error"} == set(b["contacts"][0])
     assert js["pressure"] is None and js["converged"] is True
 
 

@@ -33,20 +33,26 @@ def _g(v, fmt=".2e"):
 
 def _md_speed(sec):
     lines = ["| scene | method | force_tol | wall s (mean ± sd) | iterations | residual | "
-             "err f_B | err f_C | err L_B | converged |", "|" + "---|" * 10]
+             "err f_B | err f_C | err L_B | model error | converged |", "|" + "---|" * 11]
     for r in sec["rows"]:
         scene = "unit cell" if r["count"] == 1 else f"train of {r['count']}"
+        model = r.get("model_error")
         lines.append(f"| {scene} | {r['method']} | {r['force_tol']:.0e} | "
                      f"{_pm(r['seconds'], r['seconds_std'])} | {r['iterations']} | "
                      f"{_g(r['residual'])} | {_g(r['err_f_B'])} | {_g(r['err_f_C'])} | "
-                     f"{_g(r['err_L_B'])} | {r['converged']} |")
+                     f"{_g(r['err_L_B'])} | "
+                     f"{'—' if model is None else f'{100 * model:.1f} %'} | "
+                     f"{r['converged']} |")
     cf = sec["closed_form"]
     return (f"Scene: W_C/2R0 = {sec['confinement']}, period L_B = {sec['period']} R0, Bo = 0; "
             f"centres moved by up to 0.01 R0 (seed 1) before relaxing. Closed form (eqs. "
             f"XBF4, XCf3): f_B = {cf['f_B']:.10f}, f_C = {cf['f_C']:.10f} γR0. Errors are the "
             f"largest over contacts (forces, γR0) and bubbles (L_B, R0). In the unit cell "
             f"L_B is the period itself (the bubble touches its own image), so its L_B error "
-            f"is 0 by construction.\n\n" + "\n".join(lines))
+            f"is 0 by construction. The model error is the largest estimated relative "
+            f"force error of a contact of the relaxed scene against Surface Evolver "
+            f"(docs/model-error.md): the solver's errors above fall with force_tol, the "
+            f"model's does not.\n\n" + "\n".join(lines))
 
 
 def _growth_text(g):

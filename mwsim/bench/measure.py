@@ -181,7 +181,9 @@ def capillary_errors(res, f_B: float, f_C: float, period: float) -> dict:
 def speed_error(tols=DEFAULT_TOLS, repeats: int = 3, *, counts=(1, 4),
                 methods=SPEED_METHODS, confinement: float = CONFINEMENT,
                 period: float = PERIOD, progress=None) -> dict:
-    """Wall time and error against the closed form for each (scene, method, force_tol).
+    """Wall time and error against the closed form for each (scene, method, force_tol),
+    and the model's error beside the solver's: the largest estimated relative force error
+    of a contact against Surface Evolver (``model_error``, mwsim.models.model_error).
 
     Scenes: ``count`` = 1 is the paper's unit cell (its L_B is the period itself, so its
     L_B error is zero by construction and the force errors are the test), larger counts a
@@ -210,6 +212,7 @@ def speed_error(tols=DEFAULT_TOLS, repeats: int = 3, *, counts=(1, 4),
                        "converged": bool(res.converged), "residual": float(res.residual),
                        "iterations": int(res.iterations)}
                 row.update(capillary_errors(res, f_B, f_C, period))
+                row["model_error"] = res.validity.model_error
                 rows.append(row)
                 if progress:
                     progress(f"speed/error N={count} {method} {tol:g}")

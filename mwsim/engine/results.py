@@ -14,6 +14,7 @@ import numpy as np
 from mwsim.engine.forcefield import Evaluation
 from mwsim.engine.state import Scene
 from mwsim.engine.validity import ValidityReport
+from mwsim.models.model_error import with_model_error
 
 @dataclass
 class ContactTable:
@@ -188,7 +189,8 @@ def table_validity(scene: Scene, table: ContactTable, law, warn: bool) -> Validi
     rb = np.where(table.b >= 0, scene.radii[np.maximum(table.b, 0)], np.nan)
     where = f"relax ({law.name})"
     report = law.validity(table.force, scene.radii[table.a], rb, warn=warn, where=where)
-    return law.definiteness(report, table, warn=warn, where=where)
+    report = law.definiteness(report, table, warn=warn, where=where)
+    return with_model_error(report, table, law, scene.n_bubbles, warn=warn, where=where)
 
 
 def in_scene_numbering(res: RelaxResult, scene: Scene, order, back, law,

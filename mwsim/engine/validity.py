@@ -53,7 +53,10 @@ class ValidityReport:
     (None likewise); definite_margin: the smallest definiteness margin 1 − exp(4π
     λ_max(∇²Φ_b)) over the bubbles (module docstring; None for laws without ∇²Φ),
     definite_bubble: its bubble (−1 if none), definite_contacts: that bubble's loaded
-    contacts, indices in the result's contact table."""
+    contacts, indices in the result's contact table; model_error: the largest estimated
+    relative force error of a contact against Surface Evolver (None for a law without an
+    error model; :mod:`mwsim.models.model_error`), model_error_uncalibrated: the loaded
+    contact sides beyond that model's calibrated range."""
 
     n_above: int
     worst: float
@@ -64,6 +67,8 @@ class ValidityReport:
     definite_margin: float | None = None
     definite_bubble: int = -1
     definite_contacts: tuple = ()
+    model_error: float | None = None
+    model_error_uncalibrated: int = 0
 
     @property
     def ok(self) -> bool:
@@ -88,7 +93,8 @@ class ValidityReport:
         bound, margin, max_overlap and overlap_bound (null where the law has no overlap
         bound), definiteness_margin, definiteness_bubble and definiteness_contacts (the
         worst bubble's margin to the loss of definiteness of ∇²Φ_b, null / [] where the
-        law has none; the bubble null without loaded contacts)."""
+        law has none; the bubble null without loaded contacts), model_error and
+        model_error_uncalibrated."""
         named = self.definite_margin is not None and self.definite_bubble >= 0
         return {"max_force": float(self.worst), "contacts_above_1": int(self.n_above),
                 "bound": float(self.bound), "margin": float(self.margin),
@@ -96,7 +102,9 @@ class ValidityReport:
                 "overlap_bound": _float_or_none(self.overlap_bound),
                 "definiteness_margin": _float_or_none(self.definite_margin),
                 "definiteness_bubble": int(self.definite_bubble) if named else None,
-                "definiteness_contacts": [int(c) for c in self.definite_contacts]}
+                "definiteness_contacts": [int(c) for c in self.definite_contacts],
+                "model_error": _float_or_none(self.model_error),
+                "model_error_uncalibrated": int(self.model_error_uncalibrated)}
 
     def __str__(self) -> str:
         overlap = ("" if self.overlap_bound is None else

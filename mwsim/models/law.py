@@ -298,6 +298,11 @@ class ContactLaw(ABC):
                 f"(f < {self.validity_bound:g}) in which the Morse-Witten and pairwise "
                 f"pictures are compared")
 
+    def error_model_name(self) -> str | None:
+        """The name of the law's error model against Surface Evolver
+        (:mod:`mwsim.models.model_error`), None for a law that is not a model of bubbles."""
+        return None
+
     # -- solver defaults -----------------------------------------------------
     def fire_params(self):
         """FireParams relax uses for this law unless given (step cap ``max_step``)."""

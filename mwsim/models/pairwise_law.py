@@ -183,6 +183,10 @@ class TwoBodyLaw(PairwiseContactLaw):
         """PairwiseLaw("two-body", z) (z = 6 while unset)."""
         return PairwiseLaw("two-body", z=6 if self.z is None else self.z)
 
+    def error_model_name(self) -> str:
+        """The table of :mod:`mwsim.models.model_error` for this law's z."""
+        return f"two-body z={self.kernel_law().z}"
+
     def overlap_of_force(self, forces, sigma, rbar) -> np.ndarray:
         """ξ with f(−ξ) = F/R̄ (eq. masonlaw, :func:`mwsim.models.pairwise.two_body_force`),
         by bisection on ξ ∈ [0, 1) (f rises with ξ), vectorised over the contacts (the
