@@ -1,7 +1,7 @@
 """Prints the table of docs/mw-extended.md, "Against the Surface Evolver sweep": the relative
 error of Morse-Witten and of the extended law against the stored SE forces
-(docs/evolver/cells.json), each law solved at SE's own planes (mwsim.models.morse_witten
-and mwsim.models.mw_extended.solve_bubble: forces from the plane displacements x = d − 1).
+(docs/evolver/cells.json), each law solved at SE's own planes (the residuals of
+mwsim.models.model_error: forces from the plane displacements x = d − 1).
 
 Per cell kind and force range, the median and the largest |error| over the plane groups
 that carry at least 5 % of their bubble's largest force, and how many points the law has
@@ -13,51 +13,30 @@ Usage: python docs/evolver/laws_against_se.py
 """
 
 import json
-import warnings
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 
-from mwsim.models import morse_witten as mw
-from mwsim.models import mw_extended as ext
-from mwsim.models.mw_extended_plates import plate_force
+from mwsim.models.model_error import residuals
 
 DATA = Path(__file__).with_name("cells.json")
 #: the force ranges (γR0) of the table
 RANGES = ((0.0, 0.3), (0.3, 1.5))
-LAWS = {"MW": lambda n, x: mw.solve_bubble(n, x, warn=False).forces,
-        "mw-extended": ext.solve_bubble}
+#: the table's columns: its name of each law of mwsim.models.model_error
+LAWS = {"MW": "morse-witten", "mw-extended": "mw-extended"}
 
 
 def errors():
-    """{(kind, range index, law): [relative errors or None where no solution]}."""
+    """{(kind, range index, law): [relative errors or None where no solution]}, from the
+    residuals of mwsim.models.model_error (plane groups of 5 % or more of their bubble's
+    largest force), by the group's own force."""
     out = defaultdict(list)
-    for p in json.loads(DATA.read_text())["points"]:
-        if p["status"] != "ok":
-            continue
-        n = np.array([pl["normal"] for pl in p["planes"]])
-        x = np.array([pl["distance"] - 1.0 for pl in p["planes"]])
-        names = [pl["group"] for pl in p["planes"]]
-        solved = {}
-        for law, solve in LAWS.items():
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                try:
-                    solved[law] = solve(n, x)
-                except Exception:            # no solution (or no convergence) there
-                    solved[law] = None
-        fmax = max(g["F_inf"] for g in p["groups"].values())
-        for group, g in p["groups"].items():
-            ref = plate_force(p["parameters"]["x"]) if p["kind"] == "plates" else g["F_inf"]
-            if g["F_inf"] < 0.05 * fmax:
-                continue
-            k = next((i for i, (lo, hi) in enumerate(RANGES) if lo < ref <= hi), None)
-            if k is None:
-                continue
-            i = names.index(group)
-            for law, f in solved.items():
-                out[p["kind"], k, law].append(None if f is None else f[i] / ref - 1.0)
+    names = {v: k for k, v in LAWS.items()}
+    for r in residuals(json.loads(DATA.read_text())["points"]):
+        k = next((i for i, (lo, hi) in enumerate(RANGES) if lo < r["f"] <= hi), None)
+        if r["law"] in names and k is not None:
+            out[r["kind"], k, names[r["law"]]].append(r["error"])
     return out
 
 
