@@ -17,21 +17,19 @@ must decide nothing from them:
 """
 
 import contextlib
-import io
-import json
 import shutil
 
 import numpy as np
 import pytest
 
 import mwsim.protocols.targets as targets
-from mwsim.cli import main
 from mwsim.io.h5md import read_observables, truncate_copy
 from mwsim.protocols import jamming
 from mwsim.protocols.packing import gas_fraction
 from mwsim.protocols.targets import JAMMED_PRESSURE
 from mwsim.scenes.builders import random_packing
 from protocol_scenes import bidisperse_harmonic
+from test_protocol_resume_targets import run_json
 
 #: too few steps for a jammed trial of this packing to converge (it takes hundreds)
 SHORT_BUDGET = 3
@@ -101,14 +99,6 @@ def test_undecided_trials_decide_nothing(reference, band):
     # no converged trial lies inside the band, so the bracket is at least the band;
     # the probes beside undecided middles keep it within a few bands
     assert band <= err <= 3 * band
-
-
-def run_json(folder, *extra):
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
-        code = main(["run", str(folder / "s.toml"), "-o", str(folder / "t.h5"), "--json",
-                     "--quiet", *extra])
-    return code, json.loads(buf.getvalue())
 
 
 BAND = 3e-4
