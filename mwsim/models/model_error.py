@@ -21,9 +21,10 @@ of its bubble's class at the first calibration point at or above the bubble's la
 an upper estimate, where the error grows with the deformation, of the relative error of
 its force as far as the sweep's geometries represent it (plane groups below
 WEAK_FRACTION of their bubble's largest force are left out, SE resolving them only to
-several per cent; the estimate of a contact that weak is its bubble's). A bubble beyond the class's
-last point the law solves has none (NaN; None in JSON): the scene is then outside the
-law's calibrated range (:func:`scene_model_error` counts such contact sides).
+several per cent; the estimate of a contact that weak is its bubble's). A bubble beyond
+the class's last point the law solves has none (NaN; None in JSON): the scene is then
+outside the law's calibrated range (:func:`scene_model_error` counts such contact
+sides).
 
 Laws without a model of bubbles (harmonic, Hertz) have no error model
 (:meth:`mwsim.models.law.ContactLaw.error_model_name` None). The two-body law's table

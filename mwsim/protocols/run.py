@@ -187,7 +187,7 @@ def _shear_frame_keys(path, i, frame, at, scene, strains) -> set:
 def _state_rows(path) -> dict:
     """{state index: (gas fraction, pressure, converged)} of the rows of
     /observables/states, as the run measured them (converged True where a file of an
-    earlier version does not store it: those runs ended at a relaxation that did not
+    earlier version does not store it: those runs recorded no state that did not
     converge)."""
     from mwsim.io.h5md import read_observables
 

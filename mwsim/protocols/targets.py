@@ -73,8 +73,9 @@ class Resume:
     ``gas_fraction``, ``pressure`` (γ/R0) and ``converged`` are those the interrupted run
     measured (the rows of /observables/states), or, for a state written without a frame,
     any object with just these three; the last entry has a frame and is a state the
-    protocol went on from. ``scene`` and ``previous``: that last state's packing and its contact forces as
-    its frame stores them (``previous.contacts``: the warm start of what follows).
+    protocol went on from. ``scene`` and ``previous``: that last state's packing and its
+    contact forces as its frame stores them (``previous.contacts``: the warm start of
+    what follows).
     """
 
     states: list
@@ -378,6 +379,7 @@ def _decompress_to_unjamming(walker, start, stop, step, undecided):
     at_stop = (f"still jammed at the stop gas fraction {stop:g} (Π = {state.pressure:.3g} "
                f"γ/R0)" if _converged(s) else
                f"the relaxation at the stop gas fraction {stop:g} did not converge "
-               f"(last jammed state at {state.gas_fraction:g}, Π = {state.pressure:.3g} γ/R0)")
+               f"(last jammed state at {state.gas_fraction:g}, Π = {state.pressure:.3g} "
+               f"γ/R0)")
     out.stopped = Stopped("end", stop, None, (), state.validity["margin"], at_stop)
     return None
