@@ -8,8 +8,8 @@ in the suite. docs/moduli/scaling.py computes them (ten packings, seeds 2-11) an
 every packing's φ_J, Δφ, G, K and its nonlinear columns in docs/moduli/scaling_N1000.json;
 this module checks
 
-* at N = 4096 (docs/moduli/scaling_N4096.json, five packings, Δφ = 1e-4 … 1e-2), the G
-  exponent of the seed averages within 10 % of 1/2 (0.52 ± 0.02) and K's below a fifth
+* at N = 4096 (docs/moduli/scaling_N4096.json, ten packings, Δφ = 1e-4 … 1e-2), the G
+  exponent of the seed averages within 10 % of 1/2 (0.54 ± 0.02) and K's below a fifth
   of it, flattening toward φ_J;
 * the stored seed averages against the reference: the G exponent over Δφ N² ≥ 100
   (0.56 ± 0.03, the standard error by resampling the packings) within 15 % of 1/2, and G
@@ -29,7 +29,7 @@ nearest jamming, 0.15 over the one above it), while G's stays near 1/2; and with
 order, of relative size Δφ^(1/2) (K is mostly the affine response of the contacts, whose
 number grows as z − z_c ∝ Δφ^(1/2)), fitted beside the leading one
 (mwsim.protocols.scaling.leading_exponent), K's exponent is 0 within 0.05 at both sizes
-(−0.007 ± 0.006 at N = 1000, −0.005 ± 0.005 at N = 4096): "within 10 %" of an exponent 0
+(−0.007 ± 0.006 at N = 1000, −0.002 ± 0.005 at N = 4096): "within 10 %" of an exponent 0
 read as within 10 % of G's 1/2, the other exponent on the same axis.
 """
 

@@ -283,15 +283,16 @@ def jamming(scene, model="harmonic", gas_fraction=(0.70, 0.55), step=0.01, *,
             return out
         jammed, lo = hi
         while jammed.gas_fraction - lo > width:
-            s = _decided_trial(walker, lo, jammed.gas_fraction, undecided)
-            if s is None:
+            decided = _decided_trial(walker, lo, jammed.gas_fraction, undecided)
+            if decided is None:
                 break
+            s, phi = decided
             if _is_jammed(s):
                 walker.accept(s)
                 jammed = s
             else:
                 walker.record(s)
-                lo = s.gas_fraction
+                lo = phi
     except _Stop as stopped:
         out.stopped = stopped.stopped
         return out
@@ -330,13 +331,13 @@ def _bracket_probes(lo, hi):
 
 
 def _decided_trial(walker, lo, hi, undecided):
-    """The first converged trial of :func:`_bracket_probes` (lo, hi), or None when none
-    converges; each undecided trial is recorded and its gas fraction appended to
-    ``undecided``."""
+    """(the first converged trial of :func:`_bracket_probes` (lo, hi), the gas fraction
+    it was asked at), or None when none converges; each undecided trial is recorded and
+    its gas fraction appended to ``undecided``."""
     for phi in _bracket_probes(lo, hi):
         s = walker.trial(phi, undecided_ok=True)
         if _converged(s):
-            return s
+            return s, phi
         walker.record(s)
         undecided.append(float(s.gas_fraction))
     return None
@@ -373,7 +374,7 @@ def _decompress_to_unjamming(walker, start, stop, step, undecided):
             continue
         if not _is_jammed(s):
             walker.record(s)
-            return state, s.gas_fraction
+            return state, phi
         walker.accept(s)
         state = s
     at_stop = (f"still jammed at the stop gas fraction {stop:g} (Π = {state.pressure:.3g} "
