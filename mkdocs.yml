@@ -61,6 +61,7 @@ nav:
       - Parameter sweeps: sweeps.md
       - Capillary photographs: analysis.md
       - Surface Evolver cross-check: evolver.md
+      - The model error of a result: model-error.md
   - Theory:
       - Overview and units: theory.md
       - The Morse-Witten law: morse-witten.md
