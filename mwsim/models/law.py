@@ -300,8 +300,11 @@ class ContactLaw(ABC):
 
     def error_model_name(self) -> str | None:
         """The name of the law's error model against Surface Evolver
-        (:mod:`mwsim.models.model_error`), None for a law that is not a model of bubbles."""
-        return None
+        (:mod:`mwsim.models.model_error`): its own name where the shipped table has one,
+        None otherwise (a law that is not a model of bubbles: harmonic, Hertz)."""
+        from mwsim.models.model_error import law_table
+
+        return self.name if law_table(self.name) is not None else None
 
     # -- solver defaults -----------------------------------------------------
     def fire_params(self):

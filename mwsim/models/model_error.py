@@ -57,7 +57,18 @@ TABLE = Path(__file__).with_name("model_error.json")
 
 def geometry_class(n_loaded: int) -> str:
     """The class name of a bubble with ``n_loaded`` loaded contacts (CLASSES)."""
-    return next(name for name, lo, hi in CLASSES if lo <= n_loaded <= hi)
+    return CLASSES[int(_class_index(np.asarray(n_loaded)))][0]
+
+
+def _class_index(n_loaded: np.ndarray) -> np.ndarray:
+    """Index into CLASSES of each bubble's number of loaded contacts."""
+    highs = np.array([hi for _, _, hi in CLASSES[:-1]])
+    return np.searchsorted(highs, n_loaded, side="left")
+
+
+def law_table(name: str | None) -> dict | None:
+    """The shipped table of the error model ``name`` ({class: cell}), None without one."""
+    return shipped_table()["laws"].get(name) if name else None
 
 
 def _solvers() -> dict:
@@ -81,7 +92,7 @@ def residuals(points) -> list[dict]:
     no solution at the point's planes) and SE's δF/F."""
     from mwsim.models.mw_extended_plates import plate_force
 
-    rows = []
+    rows, solvers = [], _solvers()
     for p in points:
         if p["status"] != "ok":
             continue
@@ -94,7 +105,7 @@ def residuals(points) -> list[dict]:
         refs = {g: exact if exact is not None else p["groups"][g]["F_inf"] for g in loaded}
         f_max = max(refs.values())
         resolved = sorted(g for g in loaded if refs[g] >= WEAK_FRACTION * f_max)
-        for law, solve in _solvers().items():
+        for law, solve in solvers.items():
             forces = _solved(solve, normals, x)
             for g in resolved:
                 ref, i = refs[g], names.index(g)
@@ -127,8 +138,7 @@ def calibrate(points) -> dict:
     for r in residuals(points):
         cell = by.setdefault(r["law"], {}).setdefault(r["class"], {})
         if r["error"] is None:
-            cell.setdefault("unsolved", 0)
-            cell["unsolved"] += 1
+            cell["unsolved"] = cell.get("unsolved", 0) + 1
             continue
         value = max(abs(r["error"]), SE_UNCERTAINTY_FACTOR * r["se"])
         cell.setdefault("points", {}).setdefault(r["f_max"], []).append(value)
@@ -159,7 +169,7 @@ def estimate(law_name: str | None, n_loaded: int, f_max) -> np.ndarray | float |
     ``law_name``: the estimate at the first calibration point of the bubble's class at or
     above ``f_max`` (module docstring); NaN beyond the class's last point, None for a
     name without a table."""
-    table = shipped_table()["laws"].get(law_name) if law_name else None
+    table = law_table(law_name)
     if table is None:
         return None
     cell = table[geometry_class(int(n_loaded))]
@@ -173,19 +183,12 @@ def _at_or_above(cell, f_max: np.ndarray):
     return values[np.searchsorted(points, f_max, side="left")]
 
 
-def _class_index(n_loaded: np.ndarray) -> np.ndarray:
-    """Index into CLASSES of each bubble's number of loaded contacts."""
-    highs = np.array([hi for _, _, hi in CLASSES[:-1]])
-    return np.searchsorted(highs, n_loaded, side="left")
-
-
 def contact_model_errors(law, table, n_bubbles: int):
     """((m,), (m,)) estimated relative errors of the contacts of a result's contact
     ``table`` on side a and side b (NaN where there is none: beyond the calibrated
     range, an unloaded contact, or the wall side); None for a law without an error
     model."""
-    name = law.error_model_name() if law is not None else None
-    cells = shipped_table()["laws"].get(name) if name else None
+    cells = law_table(law.error_model_name()) if law is not None else None
     if cells is None:
         return None
     a, b = np.asarray(table.a), np.asarray(table.b)

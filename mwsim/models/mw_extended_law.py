@@ -601,10 +601,6 @@ class ExtendedMorseWittenLaw(ContactLaw):
     validity_bound = F_VALID_EXT
     max_step = 0.02
 
-    def error_model_name(self) -> str:
-        """The law's own table of :mod:`mwsim.models.model_error`."""
-        return self.name
-
     @property
     def neighbour_cutoff(self) -> float:
         """Neighbour-list reach beyond R_a + R_b covering the free-surface bulge (R0)."""

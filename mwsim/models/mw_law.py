@@ -44,10 +44,6 @@ class MorseWittenLaw(ContactLaw):
     #: a step larger than the MW range of x would jump outside the model's validity
     max_step = 0.02
 
-    def error_model_name(self) -> str:
-        """The law's own table of :mod:`mwsim.models.model_error`."""
-        return self.name
-
     @property
     def neighbour_cutoff(self) -> float:
         """Neighbour-list reach beyond R_a + R_b covering the free-surface bulge (R0)."""

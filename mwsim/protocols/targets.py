@@ -313,11 +313,6 @@ def _is_jammed(state) -> bool:
     return state.pressure > JAMMED_PRESSURE
 
 
-def _converged(state) -> bool:
-    """Whether a trial (a State, or a replayed row without the flag: converged) converged."""
-    return bool(getattr(state, "converged", True))
-
-
 def _bracket_probes(lo, hi):
     """The trials for one bisection step of the bracket (lo, hi): its middle, then
     mid ∓ δ for δ = PROBE_FRACTION w, doubling while inside the bracket."""
@@ -336,7 +331,7 @@ def _decided_trial(walker, lo, hi, undecided):
     its gas fraction appended to ``undecided``."""
     for phi in _bracket_probes(lo, hi):
         s = walker.trial(phi, undecided_ok=True)
-        if _converged(s):
+        if s.converged:
             return s, phi
         walker.record(s)
         undecided.append(float(s.gas_fraction))
@@ -368,7 +363,7 @@ def _decompress_to_unjamming(walker, start, stop, step, undecided):
     while phi > stop:
         phi = max(stop, phi - step)
         s = walker.trial(phi, undecided_ok=True)
-        if not _converged(s):
+        if not s.converged:
             walker.record(s)
             undecided.append(float(s.gas_fraction))
             continue
@@ -378,7 +373,7 @@ def _decompress_to_unjamming(walker, start, stop, step, undecided):
         walker.accept(s)
         state = s
     at_stop = (f"still jammed at the stop gas fraction {stop:g} (Π = {state.pressure:.3g} "
-               f"γ/R0)" if _converged(s) else
+               f"γ/R0)" if s.converged else
                f"the relaxation at the stop gas fraction {stop:g} did not converge "
                f"(last jammed state at {state.gas_fraction:g}, Π = {state.pressure:.3g} "
                f"γ/R0)")
