@@ -22,7 +22,8 @@ TINY = dict(tols=(1e-3, 1e-9), repeats=2, pair_sizes=(64, 128), mw_sizes=(32, 64
             packing_count=16, train_count=2, starts=2, peer_sizes=(64,), peer_threads=(1,),
             mw_target_sizes=(64,), compression_sizes=(32,), compression_step=0.02,
             compression_threads=1, shear_sizes=(32,), shear_strain=0.005,
-            dynamics_sizes=(16, 32), dynamics_duration=0.2)
+            dynamics_sizes=(16, 32), dynamics_duration=0.2, extended_cost_sizes=(16,),
+            extended_cost_starts=1)
 
 
 @pytest.fixture(scope="module")

@@ -169,11 +169,6 @@ def test_a_failed_integration_is_a_row_and_the_other_laws_still_run(monkeypatch)
         dy.markdown(sec)
 
 
-def test_dearer_laws_run_at_small_sizes_only():
-    assert dy.laws_at(dy.SMALL_ONLY_MAX_N) == dy.LAWS
-    assert dy.laws_at(1000) == tuple(m for m in dy.LAWS if m not in dy.LAWS_SMALL_ONLY)
-
-
 def test_markdown_renders_both_sections_before_the_notes(tiny):
     md = open(tiny[1]["markdown"]).read()
     shear_title, dyn_title = (f"## {report.OWN_TEXT[n][0]}" for n in ("shear", "dynamics"))

@@ -356,12 +356,14 @@ def test_newton_linearisation_is_the_derivative_of_the_residual():
     np.testing.assert_allclose(k, -1.0 / np.diag(H), rtol=1e-12)
 
 
-def test_newton_direction_solves_its_system_dense_and_sparse():
-    """The inner solve's Newton direction d solves −H d = g on the free contacts, H the
-    sparse sum of the bubbles' ∇²Φ_b blocks, whether it is taken by dense Cholesky or by
-    sparse LU (the two paths of ExtendedProblem.newton_direction, chosen by size)."""
+def test_newton_direction_solves_its_system():
+    """The inner solve's Newton direction d (conjugate gradients over the bubbles' blocks
+    on the free contacts, never assembled) solves −(H − diag τ) d = g there, against
+    scipy's sparse LU of the assembled H = Σ_b ∇²Φ_b shifted per bubble (the shifts those
+    of ExtendedProblem.shifts); d is 0 off the free set and an ascent direction."""
+    from scipy.sparse.linalg import spsolve
+
     from mwsim.engine.forcefield import ForceField
-    from mwsim.models import mw_extended_law as L
     from mwsim.scenes.builders import random_packing
 
     scene = random_packing(40, 0.80, 0.1, seed=2)
@@ -369,18 +371,15 @@ def test_newton_direction_solves_its_system_dense_and_sparse():
     ev = ForceField(start.scene, "mw-extended").evaluate(start.positions)
     prob = ev.state
     use = prob.forces > 0.0
-    shifts, _ = prob.shifts(use)
-    g = np.random.default_rng(0).standard_normal(int(use.sum()))
-    H, _ = prob.hessian(use, shifts)
-    dense = prob.newton_direction(use, shifts, g)
-    limit = L.DENSE_NEWTON
-    try:
-        L.DENSE_NEWTON = -1
-        sparse = prob.newton_direction(use, shifts, g)
-    finally:
-        L.DENSE_NEWTON = limit
-    for d in (dense, sparse):
-        np.testing.assert_allclose(-H @ d, g, atol=1e-10 * np.abs(g).max())
+    use[np.flatnonzero(use)[::7]] = False           # a free set that is not the loaded one
+    g = np.random.default_rng(0).standard_normal(prob.m)
+    d, shifts = prob.newton_direction(use, g)
+    np.testing.assert_array_equal(shifts, prob.shifts(use)[0])
+    H, idx = prob.hessian(use, shifts)
+    assert np.all(d[~use] == 0.0)
+    np.testing.assert_allclose(d[idx], spsolve((-H).tocsc(), g[idx]), rtol=1e-9,
+                               atol=1e-11 * np.abs(d).max())
+    assert g[idx] @ d[idx] > 0
 
 
 def test_newton_jacobian_carries_the_turning_directions():
@@ -417,3 +416,52 @@ def test_newton_jacobian_carries_the_turning_directions():
     assert np.abs(fixed - num).max() > 1e-3 * scale
     assert sp.issparse(law.gap_turning(ev, scene.n_bubbles))
     assert _force_map(ev, scene.n_bubbles).shape[1] == len(ev.contacts)
+
+
+@pytest.mark.parametrize("scene_kind", ["packing", "self-image"])
+def test_restart_is_the_exact_one_dimensional_maximiser(scene_kind):
+    """The restart of an unloaded contact moves it to the root of g_c(t) along its own force
+    (the other forces fixed), computed from each entry's couplings alone: against a
+    root of g_c from full evaluations of every bubble (scipy's brentq), on a packing and on
+    a bubble touching its own periodic image (both entries of the contact on one bubble,
+    their own coupling included)."""
+    import warnings
+
+    from scipy.optimize import brentq
+
+    from mwsim.engine.forcefield import ForceField
+    from mwsim.errors import ValidityWarning
+    from mwsim.models import mw_extended_inner as inner
+    from mwsim.scenes.builders import capillary_train, random_packing
+
+    if scene_kind == "packing":
+        scene = relax(random_packing(24, 0.80, 0.1, seed=4), "two-body", force_tol=1e-8,
+                      warn=False).scene
+    else:
+        scene = capillary_train(1, 0.91, period=1.8)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ValidityWarning)
+        prob = ForceField(scene, "mw-extended").evaluate(scene.positions).state
+    loaded = np.flatnonzero(prob.forces > 0.0)
+    if scene_kind == "self-image":
+        loaded = [c for c in loaded if prob.entry_bubble[prob.c_ent[c, 1]]
+                  == prob.entry_bubble[prob.c_ent[c, 0]]]
+        assert loaded, "no self-image contact in the cell"
+    for c in loaded[:6]:
+        F = prob.forces.copy()
+        F[c] = 0.0
+
+        def g_c(t):
+            Ft = F.copy()
+            Ft[c] = t
+            return prob.evaluate(Ft)[1][c]
+
+        assert g_c(0.0) > 0.0                      # unloaded, the contact asks for load
+        t = inner._restart_force(c, prob.c_ent, prob.entry_bubble, prob.offsets,
+                                 prob.entry_contact, prob.radii, prob.boff, prob.GD, F,
+                                 prob.gaps, float(prob.radii.min()))
+        hi = 2.0 * prob.forces[c] + 1e-3
+        while g_c(hi) > 0.0:
+            hi *= 2.0
+        ref = brentq(g_c, 0.0, hi, xtol=1e-15, rtol=1e-14)
+        assert t == pytest.approx(ref, rel=1e-11)

@@ -14,8 +14,7 @@ clock, numba compiled beforehand). Figures per run:
   rejected one) / wall seconds;
 
 and per law and size their median ± standard error over the starts (1.2533 s/√n). No
-target: the report gives the rate against N for each law. A law in LAWS_SMALL_ONLY runs
-only up to SMALL_ONLY_MAX_N (its inner solve is far dearer). Units: τ = η R0/γ
+target: the report gives the rate against N for each law. Units: τ = η R0/γ
 (docs/dynamics.md), seconds of wall clock.
 """
 
@@ -37,10 +36,8 @@ COMPRESSED = 0.72
 DRAG = 1.0
 TOLERANCE = 1e-6
 DURATION = 2.0
-#: the laws timed, and those run at small sizes only
+#: the laws timed
 LAWS = ("harmonic", "two-body", "morse-witten", "mw-extended")
-LAWS_SMALL_ONLY = ("mw-extended",)
-SMALL_ONLY_MAX_N = 256
 #: the size of the warm-up runs (where the cell-list kernels compile too)
 WARM_UP_N = 256
 
@@ -73,11 +70,6 @@ def timed_integration(scene, model: str, duration: float) -> dict:
             "bubble_steps_per_second": res.steps * n / seconds,
             "evaluations_per_second": res.evaluations / seconds,
             "residual": float(res.residual)}
-
-
-def laws_at(N: int, laws=LAWS) -> tuple:
-    """The laws of ``laws`` run at size ``N`` (LAWS_SMALL_ONLY up to SMALL_ONLY_MAX_N)."""
-    return tuple(m for m in laws if m not in LAWS_SMALL_ONLY or N <= SMALL_ONLY_MAX_N)
 
 
 def _check(sizes, seeds, duration, threads):
@@ -114,7 +106,7 @@ def _summary(N, model, runs) -> dict:
 
 def dynamics_section(sizes=(64, 256, 1000), seeds=(0, 1, 2), duration: float = DURATION,
                      threads: int = 1, progress=None) -> dict:
-    """The section (module docstring): per size, start and law (:func:`laws_at`) one
+    """The section (module docstring): per size, start and law of LAWS one
     integration over ``duration`` τ on ``threads`` numba threads (at most numba's
     configured count), the laws taking turns on each start. Returns {"rows", "summary",
     "threads", "laws", "duration", "drag", "tolerance", "gas_fraction", "compressed",
@@ -130,17 +122,17 @@ def dynamics_section(sizes=(64, 256, 1000), seeds=(0, 1, 2), duration: float = D
     numba.set_num_threads(T)
     try:
         warm = dynamics_start(min(WARM_UP_N, max(sizes)), 0)
-        for model in laws_at(warm.n_bubbles):
+        for model in LAWS:
             _one_run(warm, model, duration / 20)
         rows, summary = [], []
         for N in sizes:
             for seed in seeds:
                 scene = dynamics_start(N, seed)
-                for model in laws_at(N):
+                for model in LAWS:
                     rows.append({"N": N, "seed": seed, **_one_run(scene, model, duration)})
                     if progress:
                         progress(f"dynamics N={N} seed={seed} {model}")
-            for model in laws_at(N):
+            for model in LAWS:
                 runs = [r for r in rows if r["N"] == N and r["model"] == model
                         and "error" not in r]
                 if runs:
@@ -170,7 +162,6 @@ def markdown(sec: dict) -> str:
                      f"{_median(s['bubble_steps_per_second'])} | "
                      f"{_median(s['evaluations_per_second'])} | "
                      f"{_median(s['steps'], '.0f')} | {_median(s['seconds'])} |")
-    small = [m for m in sec["laws"] if m in LAWS_SMALL_ONLY]
     lines.append(
         f"\nOverdamped dynamics through `mwsim.dynamics.integrate` (the code `mwsim run` "
         f"executes on a `[dynamics]` scenario): a polydisperse packing (p = "
@@ -182,8 +173,7 @@ def markdown(sec: dict) -> str:
         f"compilation excluded. Bubble-steps per second: accepted steps × N / wall "
         f"seconds; evaluations per second: force evaluations (two per accepted step, one "
         f"more per rejected one) / wall seconds; medians over the starts ± 1.2533 s/√n. "
-        f"No target."
-        + (f" {', '.join(small)}: up to N = {SMALL_ONLY_MAX_N} only." if small else ""))
+        f"No target.")
     lines += ["\nEvery run (CPU s: the process CPU time, below the wall time where the run "
               "waited for a core):\n", "| law | N | seed | wall s | CPU s | steps | rejected | "
               "evaluations | bubble-steps / s | residual at the end (γR0) |", "|" + "---|" * 10]

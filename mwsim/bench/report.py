@@ -76,6 +76,7 @@ from mwsim.bench.measure import (  # noqa: F401  (re-exported)
     yardstick,
 )
 from mwsim.bench import dynamics as _dynamics
+from mwsim.bench import extended_cost as _extended_cost
 from mwsim.bench import frames as _frames
 from mwsim.bench import shear as _shear
 from mwsim.bench.compression import compression
@@ -91,7 +92,9 @@ OWN_TEXT = {"shear": ("Athermal quasi-static shear under Morse-Witten (target)",
                       _shear.markdown),
             "dynamics": ("Overdamped dynamics: bubble-steps per second per law",
                          _dynamics.markdown),
-            "frames": ("Trajectory frames on the user's path (target)", _frames.markdown)}
+            "frames": ("Trajectory frames on the user's path (target)", _frames.markdown),
+            "extended_cost": ("The extended law's cost per step against Morse-Witten (target)",
+                              _extended_cost.markdown)}
 #: every section, in the order of the report
 SECTIONS = MEASURE_SECTIONS + tuple(OWN_TEXT)
 
@@ -112,8 +115,10 @@ SECTIONS = MEASURE_SECTIONS + tuple(OWN_TEXT)
 #: median has a spread without taking most of the report's hours); ``dynamics_sizes``,
 #: ``dynamics_starts``, ``dynamics_duration`` (τ), ``dynamics_threads``: those of the
 #: dynamics section (mwsim.bench.dynamics); ``frames_sizes``: the sizes of the frames
-#: section (mwsim.bench.frames, over the seeds of ``starts``, one thread). Both default to
-#: one thread: on a machine
+#: section (mwsim.bench.frames, over the seeds of ``starts``, one thread);
+#: ``extended_cost_sizes``, ``extended_cost_starts``: the packing sizes and the starts of
+#: the extended_cost section (mwsim.bench.extended_cost, the train and those packings, one
+#: thread). The shear and dynamics sections default to one thread: on a machine
 #: shared with other processes a second numba thread waits for a descheduled one in every
 #: parallel region (docs/performance.md).
 QUICK = dict(pair_sizes=(128, 512, 1024, 4096), mw_sizes=(64, 128, 512, 1024, 4096),
@@ -124,7 +129,8 @@ QUICK = dict(pair_sizes=(128, 512, 1024, 4096), mw_sizes=(64, 128, 512, 1024, 40
              compression_sizes=(64,), compression_step=0.01, compression_threads=2,
              shear_sizes=(64,), shear_strain=0.01, shear_starts=2, shear_threads=1,
              dynamics_sizes=(64, 128), dynamics_starts=2, dynamics_duration=0.5,
-             dynamics_threads=1, frames_sizes=(1024,))
+             dynamics_threads=1, frames_sizes=(1024,), extended_cost_sizes=(64,),
+             extended_cost_starts=2)
 FULL = dict(pair_sizes=(100, 316, 1000, 3162, 10_000, 31_623, 100_000),
             mw_sizes=(100, 316, 1000, 3162, 16_384, 131_072),
             pair_full_max=16_384, mw_full_max=16_384, pair_steps=100, mw_steps=10,
@@ -135,12 +141,13 @@ FULL = dict(pair_sizes=(100, 316, 1000, 3162, 10_000, 31_623, 100_000),
             compression_step=0.0025, compression_threads=2,
             shear_sizes=(1000,), shear_strain=1.0, shear_starts=3, shear_threads=1,
             dynamics_sizes=(64, 256, 1000), dynamics_starts=3, dynamics_duration=2.0,
-            dynamics_threads=1, frames_sizes=(4096,))
+            dynamics_threads=1, frames_sizes=(4096,), extended_cost_sizes=(256, 1000),
+            extended_cost_starts=3)
 #: the order the sections run in: the peers section first (subprocesses only, on a machine
 #: no other section has warmed); the yardstick's one-thread relaxations are kept
 #: (mwsim.bench.yardstick.relaxed_yardstick) and are the MW scaling rows' starts
 RUN_ORDER = ("peers", "frames", "speed_error", "yardstick", "scaling", "mw_target",
-             "compression", "shear", "dynamics", "model_error", "evolver")
+             "compression", "shear", "dynamics", "extended_cost", "model_error", "evolver")
 
 
 def bench_config(quick: bool = True, **overrides) -> dict:
@@ -160,7 +167,8 @@ def bench_config(quick: bool = True, **overrides) -> dict:
         raise InputError(f"repeats must be ≥ 1, got {cfg['repeats']}")
     if not (isinstance(cfg["starts"], (int, np.integer)) and cfg["starts"] >= 1):
         raise InputError(f"starts must be an integer ≥ 1, got {cfg['starts']!r}")
-    for key in ("shear_starts", "shear_threads", "dynamics_starts", "dynamics_threads"):
+    for key in ("shear_starts", "shear_threads", "dynamics_starts", "dynamics_threads",
+                "extended_cost_starts"):
         if not (isinstance(cfg[key], (int, np.integer)) and cfg[key] >= 1):
             raise InputError(f"{key} must be an integer ≥ 1, got {cfg[key]!r}")
     if not cfg["peer_threads"] or min(cfg["peer_threads"]) < 1:
@@ -187,9 +195,10 @@ def run_bench(quick: bool = True, progress: bool = True, **overrides) -> dict:
                + (len(cfg["compression_sizes"]) * cfg["starts"]
                   if "compression" in secs else 0)
                + (len(cfg["shear_sizes"]) * cfg["shear_starts"] if "shear" in secs else 0)
-               + (sum(len(_dynamics.laws_at(n)) for n in cfg["dynamics_sizes"])
+               + (len(_dynamics.LAWS) * len(cfg["dynamics_sizes"])
                   * cfg["dynamics_starts"] if "dynamics" in secs else 0)
-               + (len(cfg["frames_sizes"]) * cfg["starts"] if "frames" in secs else 0))
+               + (len(cfg["frames_sizes"]) * cfg["starts"] if "frames" in secs else 0)
+               + (len(cfg["extended_cost_sizes"]) + 1 if "extended_cost" in secs else 0))
     bar = Progress(progress, n_tasks, unit="task", leave=True)
     rep = int(cfg["repeats"])
     t_start = time.perf_counter()
@@ -222,6 +231,9 @@ def run_bench(quick: bool = True, progress: bool = True, **overrides) -> dict:
                                                        cfg["dynamics_duration"],
                                                        cfg["dynamics_threads"],
                                                        progress=bar.step),
+        "extended_cost": lambda: _extended_cost.extended_cost_section(
+            cfg["extended_cost_sizes"], tuple(range(cfg["extended_cost_starts"])),
+            progress=bar.step),
         "frames": lambda: _frames.frames_section(cfg["frames_sizes"],
                                                  tuple(range(cfg["starts"])),
                                                  progress=bar.step),

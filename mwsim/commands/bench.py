@@ -105,6 +105,12 @@ def register(sub):
                         "quick, 2 full)")
     p.add_argument("--dynamics-threads", type=int, default=None,
                    help="numba threads of the dynamics section (default 1)")
+    p.add_argument("--extended-cost-sizes", default=None,
+                   help="comma-separated packing N of the extended_cost section (default 64 "
+                        "quick, 256,1000 full)")
+    p.add_argument("--extended-cost-starts", type=int, default=None,
+                   help="starts (seeds 0 … S−1) of the extended_cost section (default 2 "
+                        "quick, 3 full)")
     p.add_argument("--frames-sizes", default=None,
                    help="comma-separated N of the frames section (default 1024 quick, 4096 "
                         "full)")
@@ -155,7 +161,8 @@ def main(args) -> int:
     if args.mw_sizes is not None:
         over["mw_sizes"] = _ints(args.mw_sizes, "--mw-sizes")
     for flag in ("yardstick_sizes", "peer_sizes", "peer_threads", "mw_target_sizes",
-                 "compression_sizes", "shear_sizes", "dynamics_sizes", "frames_sizes"):
+                 "compression_sizes", "shear_sizes", "dynamics_sizes", "frames_sizes",
+                 "extended_cost_sizes"):
         text = getattr(args, flag)
         if text is not None:
             values = _ints(text, "--" + flag.replace("_", "-"))
@@ -181,7 +188,8 @@ def main(args) -> int:
             raise InputError(f"--dynamics-duration must be a number > 0 (τ), got "
                              f"{args.dynamics_duration}")
         over["dynamics_duration"] = args.dynamics_duration
-    for flag in ("shear_starts", "shear_threads", "dynamics_starts", "dynamics_threads"):
+    for flag in ("shear_starts", "shear_threads", "dynamics_starts", "dynamics_threads",
+                 "extended_cost_starts"):
         value = getattr(args, flag)
         if value is not None:
             if value < 1:

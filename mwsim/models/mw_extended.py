@@ -164,34 +164,70 @@ def coupling_matrices(normals):
 
 
 @njit(cache=True)
-def bubble_terms(f, Gm, Dm, x, H):
-    """Φ(f) of one bubble (γR², returned), x = ∇Φ (R, into ``x``) and ∇²Φ (1/γ, into
-    ``H``; −1e300 on the diagonal of an unloaded contact, where s' = −∞)."""
-    k = f.shape[0]
+def packed_terms(f, k, GD, s, x, xo, H, ho):
+    """Φ(f) of one bubble with k contacts (γR², returned), x = ∇Φ (R, into x[xo:xo + k])
+    and ∇²Φ (1/γ, row-major k × k into H[ho:]; −1e300 on the diagonal of an unloaded
+    contact, where s' = −∞), the couplings of the pairs i < j interleaved and packed row
+    by row from GD[s]: G_ij, D_ij, G_i,j+1, … (:func:`pack_couplings`). One pass over the
+    pairs, each giving both rows."""
     tot = 0.0
     for i in range(k):
-        fi = f[i]
-        if fi > 0.0:
-            si, dsi, pi_ = self_terms(fi)
+        if f[i] > 0.0:
+            si, dsi, pi_ = self_terms(f[i])
         else:
             si, dsi, pi_ = 0.0, -1e300, 0.0
         tot += pi_
-        xi = si
-        hii = dsi
-        for j in range(k):
-            if j == i:
-                continue
+        x[xo + i] = si
+        H[ho + i * (k + 1)] = dsi
+    pos = s
+    for i in range(k):
+        fi = f[i]
+        xi = 0.0
+        hii = 0.0
+        for j in range(i + 1, k):
             fj = f[j]
-            g = Gm[i, j]
-            d = Dm[i, j]
-            xi -= g * fj + d * (2.0 * fi * fj + fj * fj)
-            if fi > 0.0:
-                hii -= 2.0 * d * fj
-            H[i, j] = -g - 2.0 * d * (fi + fj)
-            if j > i:
-                tot -= fi * fj * (g + (fi + fj) * d)
-        x[i] = xi
-        H[i, i] = hii
+            g = GD[pos]
+            d = GD[pos + 1]
+            pos += 2
+            ff = fi * fj
+            hij = -g - 2.0 * d * (fi + fj)
+            H[ho + i * k + j] = hij
+            H[ho + j * k + i] = hij
+            xi += g * fj + d * (2.0 * ff + fj * fj)
+            x[xo + j] -= g * fi + d * (2.0 * ff + fi * fi)
+            hii += d * fj
+            H[ho + j * (k + 1)] -= 2.0 * d * fi
+            tot -= ff * (g + (fi + fj) * d)
+        x[xo + i] -= xi
+        H[ho + i * (k + 1)] -= 2.0 * hii
+    return tot
+
+
+@njit(cache=True)
+def pack_couplings(Gm, Dm):
+    """G_ij and D_ij of the pairs i < j of k × k coupling matrices, interleaved and packed
+    row by row (the layout of :func:`packed_terms`)."""
+    k = Gm.shape[0]
+    GD = np.empty(k * (k - 1))
+    pos = 0
+    for i in range(k):
+        for j in range(i + 1, k):
+            GD[pos] = Gm[i, j]
+            GD[pos + 1] = Dm[i, j]
+            pos += 2
+    return GD
+
+
+@njit(cache=True)
+def bubble_terms(f, Gm, Dm, x, H):
+    """Φ(f) of one bubble (γR², returned), x = ∇Φ (R, into ``x``) and ∇²Φ (1/γ, into
+    ``H``, k × k): :func:`packed_terms` on the couplings Gm, Dm (k × k)."""
+    k = f.shape[0]
+    Hflat = np.empty(k * k)
+    tot = packed_terms(f, k, pack_couplings(Gm, Dm), 0, x, 0, Hflat, 0)
+    for i in range(k):
+        for j in range(k):
+            H[i, j] = Hflat[i * k + j]
     return tot
 
 
