@@ -70,7 +70,9 @@ def test_every_residual_lies_under_its_estimate():
         if r["error"] is None:
             continue
         n = {"2": 2, "3-8": 6, "9+": 12}[r["class"]]
-        assert abs(r["error"]) <= estimate(r["law"], n, r["f_max"]) + 1e-15, r
+        # the estimate is the running largest of these residuals: equal up to the
+        # round-off of the solves, which differs between machines in the last bits
+        assert abs(r["error"]) <= estimate(r["law"], n, r["f_max"]) * (1 + 1e-12) + 1e-15, r
 
 
 FCC = """

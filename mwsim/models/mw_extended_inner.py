@@ -407,7 +407,7 @@ def _row(s, n, a):
 def free_blocks(offsets, entry_contact, boff, Hf, free, nfree, foff, fidx, A):
     """Every bubble's A_b = −∇²Φ_b restricted to its entries whose contact is ``free``,
     compacted and packed: nfree[b] = n_b such entries, their contacts at
-    fidx[offsets[b]:][:n_b], the upper triangle of A_b from A[foff[b]] (:func:`_row`;
+    fidx[offsets[b] + a], a < n_b, the upper triangle of A_b from A[foff[b]] (:func:`_row`;
     ``A`` of the size of ``Hf`` at least)."""
     nb = offsets.shape[0] - 1
     idx = np.empty(_max_block(offsets), dtype=np.int64)
