@@ -43,6 +43,7 @@ from numba import njit
 
 from mwsim.models.linalg import cholesky_in_place, next_shift
 from mwsim.engine.green_blocks import _COS_CLAMP, FAST
+from mwsim.engine.inner_evaluate import _energy_sum
 from mwsim.engine.vector_log import GREEN_BLOCK, block_log
 from mwsim.models.morse_witten import F_RUNAWAY, PI
 from mwsim.models.mw_extended import packed_terms, self_terms
@@ -209,12 +210,7 @@ def _evaluate(offsets, entry_contact, entry_bubble, radii, boff, GD, F, gaps, xe
     """Π*(F), filling x, R_b² Φ_b, the blocks ∇²Φ_b and g = ∇Π* at F."""
     evaluate_blocks(offsets, entry_contact, radii, boff, GD, F, xe, pot, Hf)
     gradient(entry_contact, entry_bubble, radii, xe, gaps, g)
-    tot = 0.0
-    for b in range(pot.shape[0]):
-        tot += pot[b]
-    for c in range(F.shape[0]):
-        tot -= F[c] * gaps[c]
-    return tot
+    return _energy_sum(F, gaps, pot)
 
 
 @njit(cache=True)
