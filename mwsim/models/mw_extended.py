@@ -128,8 +128,14 @@ def phi3(f):
 @njit(cache=True)
 def self_terms(f):
     """(s + s₂ + s₃, its derivative, φ + φ₂ + φ₃) of the extended self-term at f > 0
-    (units R, 1/γ, γR²), from the logarithms ln(f/Λ) and ln(f/8π) = ln(f/Λ) − 5/6."""
-    L = math.log(f / LAMBDA)
+    (units R, 1/γ, γR²): :func:`self_terms_of_log` with L = ln(f/Λ)."""
+    return self_terms_of_log(f, math.log(f / LAMBDA))
+
+
+@njit(cache=True, inline="always")
+def self_terms_of_log(f, L):
+    """(s + s₂ + s₃, its derivative, φ + φ₂ + φ₃) of the extended self-term at f > 0
+    (units R, 1/γ, γR²), from L = ln(f/Λ) and ln(f/8π) = L − 5/6."""
     l8 = L - 5.0 / 6.0
     s0 = f * L / (4.0 * PI)
     ds0 = (L + 1.0) / (4.0 * PI)
@@ -164,42 +170,42 @@ def coupling_matrices(normals):
 
 
 @njit(cache=True)
-def packed_terms(f, k, GD, s, x, xo, H, ho):
+def packed_terms(f, L, k, GD, s, x, xo, H, ho):
     """Φ(f) of one bubble with k contacts (γR², returned), x = ∇Φ (R, into x[xo:xo + k])
-    and ∇²Φ (1/γ, row-major k × k into H[ho:]; −1e300 on the diagonal of an unloaded
-    contact, where s' = −∞), the couplings of the pairs i < j interleaved and packed row
-    by row from GD[s]: G_ij, D_ij, G_i,j+1, … (:func:`pack_couplings`). One pass over the
-    pairs, each giving both rows."""
+    and ∇²Φ (1/γ; −1e300 on the diagonal of an unloaded contact, where s' = −∞) packed: its
+    upper triangle row by row from H[ho], entry (i, j ≥ i) at ho + i k − i(i − 1)/2 +
+    j − i. The couplings of the pairs i < j are interleaved and packed row by row from
+    GD[s]: G_ij, D_ij, G_i,j+1, … (:func:`pack_couplings`); L[i] = ln(f_i/Λ) where
+    f_i > 0 (unread elsewhere). One pass over the pairs, each giving both rows."""
     tot = 0.0
     for i in range(k):
         if f[i] > 0.0:
-            si, dsi, pi_ = self_terms(f[i])
+            si, dsi, pi_ = self_terms_of_log(f[i], L[i])
         else:
             si, dsi, pi_ = 0.0, -1e300, 0.0
         tot += pi_
         x[xo + i] = si
-        H[ho + i * (k + 1)] = dsi
+        H[ho + i * k - (i * (i - 1)) // 2] = dsi
     pos = s
     for i in range(k):
         fi = f[i]
         xi = 0.0
         hii = 0.0
+        row = ho + i * k - (i * (i - 1)) // 2
         for j in range(i + 1, k):
             fj = f[j]
             g = GD[pos]
             d = GD[pos + 1]
             pos += 2
             ff = fi * fj
-            hij = -g - 2.0 * d * (fi + fj)
-            H[ho + i * k + j] = hij
-            H[ho + j * k + i] = hij
+            H[row + j - i] = -g - 2.0 * d * (fi + fj)
             xi += g * fj + d * (2.0 * ff + fj * fj)
             x[xo + j] -= g * fi + d * (2.0 * ff + fi * fi)
             hii += d * fj
-            H[ho + j * (k + 1)] -= 2.0 * d * fi
+            H[ho + j * k - (j * (j - 1)) // 2] -= 2.0 * d * fi
             tot -= ff * (g + (fi + fj) * d)
         x[xo + i] -= xi
-        H[ho + i * (k + 1)] -= 2.0 * hii
+        H[row] -= 2.0 * hii
     return tot
 
 
@@ -223,11 +229,18 @@ def bubble_terms(f, Gm, Dm, x, H):
     """Φ(f) of one bubble (γR², returned), x = ∇Φ (R, into ``x``) and ∇²Φ (1/γ, into
     ``H``, k × k): :func:`packed_terms` on the couplings Gm, Dm (k × k)."""
     k = f.shape[0]
-    Hflat = np.empty(k * k)
-    tot = packed_terms(f, k, pack_couplings(Gm, Dm), 0, x, 0, Hflat, 0)
+    Hp = np.empty(k * (k + 1) // 2)
+    L = np.zeros(k)
     for i in range(k):
-        for j in range(k):
-            H[i, j] = Hflat[i * k + j]
+        if f[i] > 0.0:
+            L[i] = math.log(f[i] / LAMBDA)
+    tot = packed_terms(f, L, k, pack_couplings(Gm, Dm), 0, x, 0, Hp, 0)
+    pos = 0
+    for i in range(k):
+        for j in range(i, k):
+            H[i, j] = Hp[pos]
+            H[j, i] = Hp[pos]
+            pos += 1
     return tot
 
 

@@ -26,7 +26,7 @@ problem"), every step in compiled code:
 
 Unlike Morse-Witten, whose off-diagonal −G is fixed by the directions, the extended blocks
 depend on the forces (−G_ij − 2 D_ij (f_i + f_j)); they are kept whole, k_b × k_b row-major
-per bubble at ``boff[b]``, and refreshed with every evaluation. Everything runs in one
+per bubble at ``hoff[b]``, and refreshed with every evaluation. Everything runs in one
 thread, so results do not depend on the thread count.
 
 Layout: per-bubble CSR lists (``offsets``, ``entry_contact``, ``entry_bubble``; ``dirs``
@@ -44,8 +44,8 @@ from numba import njit
 from mwsim.models.linalg import cholesky_in_place, next_shift
 from mwsim.engine.green_blocks import _COS_CLAMP, FAST
 from mwsim.engine.inner_evaluate import _energy_sum
-from mwsim.engine.vector_log import GREEN_BLOCK, block_log
-from mwsim.models.morse_witten import F_RUNAWAY, PI
+from mwsim.engine.vector_log import GREEN_BLOCK, block_log, log_input, log_over_lambda
+from mwsim.models.morse_witten import F_RUNAWAY, LAMBDA, PI
 from mwsim.models.mw_extended import packed_terms, self_terms
 
 #: largest relative CG residual of one inexact Newton step (:func:`cg_forcing`)
@@ -76,90 +76,96 @@ NO_ASCENT = 4
 
 @njit(cache=True)
 def block_offsets(offsets):
-    """Start of each bubble's k_b × k_b block in the flat block arrays."""
+    """Start of each bubble's packed block, its k_b (k_b + 1)/2 values (the upper triangle
+    with the diagonal, :func:`_row`), in the flat ∇²Φ_b array; the couplings GD of bubble b
+    start at 2 hoff[b] (k_b (k_b − 1) values)."""
     nb = offsets.shape[0] - 1
-    boff = np.zeros(nb + 1, dtype=np.int64)
+    hoff = np.zeros(nb + 1, dtype=np.int64)
     for b in range(nb):
         k = offsets[b + 1] - offsets[b]
-        boff[b + 1] = boff[b] + k * k
-    return boff
+        hoff[b + 1] = hoff[b] + k * (k + 1) // 2
+    return hoff
+
+
+@njit(cache=True, inline="always")
+def _row(s, n, a):
+    """Start of row a of a packed symmetric n × n block at s (its upper triangle, row by
+    row: entry (a, q), q ≥ a, at _row(s, n, a) + q − a)."""
+    return s + a * n - (a * (a - 1)) // 2
 
 
 @njit(cache=True)
-def block_pairs(offsets, entry_contact, boff):
-    """(row, column) contact of every entry of the flat blocks (row-major per bubble)."""
+def block_pairs(offsets, entry_contact, hoff):
+    """(row, column) contact of every value of the packed blocks (upper triangle, row by
+    row per bubble)."""
     nb = offsets.shape[0] - 1
-    rows = np.empty(boff[nb], dtype=np.int64)
-    cols = np.empty(boff[nb], dtype=np.int64)
+    rows = np.empty(hoff[nb], dtype=np.int64)
+    cols = np.empty(hoff[nb], dtype=np.int64)
     for b in range(nb):
         lo = offsets[b]
         k = offsets[b + 1] - lo
+        pos = hoff[b]
         for i in range(k):
-            for j in range(k):
-                rows[boff[b] + i * k + j] = entry_contact[lo + i]
-                cols[boff[b] + i * k + j] = entry_contact[lo + j]
+            for j in range(i, k):
+                rows[pos] = entry_contact[lo + i]
+                cols[pos] = entry_contact[lo + j]
+                pos += 1
     return rows, cols
 
 
 @njit(cache=True)
-def _packed_cosines(offsets, dirs):
-    """(C, cmax): cos θ_ij, i < j, of every bubble's entries, packed row by row per bubble,
-    clamped to [−1, _COS_CLAMP] (directions closer than 1e-3° give a large finite G
-    instead of +∞, as in the Morse-Witten solve; two such loaded contacts are refused by
-    the geometry check), and the largest cos θ_ij before the clamp (−1 without pairs)."""
+def _couplings_of(GD, where, xf, kf, lg, n):
+    """GD[where[q]] holds a clamped cos θ (q < n; xf[q] = (1 − c)/2): G and D of that pair
+    in its two slots, the logarithms of xf in one vectorised pass."""
+    block_log(xf, kf, lg, n)
+    for q in range(n):
+        w = where[q]
+        c = GD[w]
+        g = -(0.5 + 4.0 * c / 3.0 + c * lg[q]) / (4.0 * PI)
+        GD[w] = g
+        GD[w + 1] = (-2.0 * g + (1.0 + 3.0 * c) / (4.0 * PI)) / (4.0 * PI * 4.0)
+
+
+@njit(cache=True)
+def coupling_blocks(offsets, dirs, hoff):
+    """The couplings of every bubble's pairs i < j, interleaved and packed from
+    GD[2 hoff[b]] (the layout of :func:`mwsim.models.mw_extended.packed_terms`; k(k − 1)
+    values): G_ij = −[1/2 + 4c/3 + c ln((1 − c)/2)]/(4π) (eq. green) and
+    D_ij = [−2 G_ij + (1 + 3c)/(4π)]/(16π)
+    (:func:`mwsim.models.mw_extended.disk_coupling_cos`), c = cos θ_ij clamped to
+    [−1, _COS_CLAMP] (directions closer than 1e-3° give a large finite G instead of +∞, as
+    in the Morse-Witten solve; two such loaded contacts are refused by the geometry
+    check); the logarithms in the vectorised passes of mwsim.engine.vector_log, GREEN_BLOCK
+    pairs at a time. Returns (GD, cmax), cmax the largest cos θ_ij before the clamp (−1
+    without pairs): the geometry check is needed only above its limit."""
     nb = offsets.shape[0] - 1
-    n = 0
-    for b in range(nb):
-        k = offsets[b + 1] - offsets[b]
-        n += k * (k - 1) // 2
-    C = np.empty(n)
+    GD = np.empty(2 * hoff[nb])
+    xf = np.empty(GREEN_BLOCK)
+    kf = np.empty(GREEN_BLOCK)
+    lg = np.empty(GREEN_BLOCK)
+    where = np.empty(GREEN_BLOCK, dtype=np.int64)
     cmax = -1.0
-    pos = 0
+    n = 0
     for b in range(nb):
         lo = offsets[b]
         k = offsets[b + 1] - lo
+        out = 2 * hoff[b]
         for i in range(k):
             u0, u1, u2 = dirs[lo + i, 0], dirs[lo + i, 1], dirs[lo + i, 2]
             for j in range(i + 1, k):
                 c = u0 * dirs[lo + j, 0] + u1 * dirs[lo + j, 1] + u2 * dirs[lo + j, 2]
                 cmax = max(cmax, c)
-                C[pos] = min(max(c, -1.0), _COS_CLAMP)
-                pos += 1
-    return C, cmax
-
-
-@njit(cache=True)
-def coupling_blocks(offsets, dirs, boff):
-    """The couplings of every bubble's pairs i < j, interleaved and packed from GD[boff[b]]
-    (the layout of :func:`mwsim.models.mw_extended.packed_terms`; k(k − 1) values in the
-    k² of the block): G_ij = −[1/2 + 4c/3 + c ln((1 − c)/2)]/(4π) (eq. green) and
-    D_ij = [−2 G_ij + (1 + 3c)/(4π)]/(16π)
-    (:func:`mwsim.models.mw_extended.disk_coupling_cos`), c = cos θ_ij
-    (:func:`_packed_cosines`), the logarithms in the vectorised passes of
-    mwsim.engine.vector_log. Returns (GD, cmax), cmax the largest cos θ_ij of any bubble
-    (the geometry check is needed only above its limit)."""
-    nb = offsets.shape[0] - 1
-    C, cmax = _packed_cosines(offsets, dirs)
-    lg = np.empty(C.shape[0])
-    xf = np.empty(GREEN_BLOCK)
-    kf = np.empty(GREEN_BLOCK)
-    for lo in range(0, C.shape[0], GREEN_BLOCK):
-        n = min(GREEN_BLOCK, C.shape[0] - lo)
-        for j in range(n):
-            xf[j] = 0.5 * (1.0 - C[lo + j])
-        block_log(xf, kf, lg[lo:lo + n], n)
-    GD = np.empty(boff[nb])
-    pos = 0
-    for b in range(nb):
-        k = offsets[b + 1] - offsets[b]
-        out = boff[b]
-        for _p in range(k * (k - 1) // 2):
-            c = C[pos]
-            g = -(0.5 + 4.0 * c / 3.0 + c * lg[pos]) / (4.0 * PI)
-            GD[out] = g
-            GD[out + 1] = (-2.0 * g + (1.0 + 3.0 * c) / (4.0 * PI)) / (4.0 * PI * 4.0)
-            out += 2
-            pos += 1
+                c = min(max(c, -1.0), _COS_CLAMP)
+                GD[out] = c
+                where[n] = out
+                xf[n] = 0.5 * (1.0 - c)
+                n += 1
+                out += 2
+                if n == GREEN_BLOCK:
+                    _couplings_of(GD, where, xf, kf, lg, n)
+                    n = 0
+    if n > 0:
+        _couplings_of(GD, where, xf, kf, lg, n)
     return GD, cmax
 
 
@@ -177,12 +183,37 @@ def _max_block(offsets):
 # ---------------------------------------------------------------------------
 
 @njit(cache=True)
-def evaluate_blocks(offsets, entry_contact, radii, boff, GD, F, xe, pot, Hf):
+def _log_forces(offsets, entry_contact, radii, F, lf):
+    """lf[e] ← ln(f_e/Λ), f_e = F_c/R_b, for every entry, in the vectorised passes of
+    mwsim.engine.vector_log (GREEN_BLOCK values at a time); 0 where f_e/Λ is not a normal
+    number (unloaded entries, which do not read it; a loaded one below 2.2e-308 takes
+    libm's log in :func:`evaluate_blocks`)."""
+    xf = np.empty(GREEN_BLOCK)
+    kf = np.empty(GREEN_BLOCK)
+    for b in range(offsets.shape[0] - 1):
+        R = radii[b]
+        for e in range(offsets[b], offsets[b + 1]):
+            lf[e] = log_input((F[entry_contact[e]] / R) / LAMBDA)
+    ne = lf.shape[0]
+    for lo in range(0, ne, GREEN_BLOCK):
+        n = min(GREEN_BLOCK, ne - lo)
+        for j in range(n):
+            xf[j] = lf[lo + j]
+        block_log(xf, kf, lf[lo:lo + n], n)
+
+
+@njit(cache=True)
+def evaluate_blocks(offsets, entry_contact, radii, hoff, GD, F, xe, pot, Hf):
     """Every bubble's x = ∇Φ_b (into ``xe``), R_b² Φ_b (into ``pot``) and ∇²Φ_b (into
     ``Hf``) at the contact forces F (f = F/R_b), from the packed couplings GD
-    (:func:`mwsim.models.mw_extended.packed_terms`)."""
+    (:func:`mwsim.models.mw_extended.packed_terms`), the logarithms ln(f/Λ) of all entries
+    taken first (:func:`_log_forces`)."""
     nb = offsets.shape[0] - 1
-    f = np.empty(_max_block(offsets))
+    kmax = _max_block(offsets)
+    f = np.empty(kmax)
+    L = np.empty(kmax)
+    lf = np.empty(entry_contact.shape[0])
+    _log_forces(offsets, entry_contact, radii, F, lf)
     for b in range(nb):
         lo = offsets[b]
         k = offsets[b + 1] - lo
@@ -192,7 +223,8 @@ def evaluate_blocks(offsets, entry_contact, radii, boff, GD, F, xe, pot, Hf):
         R = radii[b]
         for i in range(k):
             f[i] = F[entry_contact[lo + i]] / R
-        pot[b] = R * R * packed_terms(f, k, GD, boff[b], xe, lo, Hf, boff[b])
+            L[i] = log_over_lambda(f[i], lf[lo + i]) if f[i] > 0.0 else 0.0
+        pot[b] = R * R * packed_terms(f, L, k, GD, 2 * hoff[b], xe, lo, Hf, hoff[b])
 
 
 @njit(cache=True)
@@ -205,16 +237,16 @@ def gradient(entry_contact, entry_bubble, radii, xe, gaps, g):
 
 
 @njit(cache=True)
-def _evaluate(offsets, entry_contact, entry_bubble, radii, boff, GD, F, gaps, xe, pot,
+def _evaluate(offsets, entry_contact, entry_bubble, radii, hoff, GD, F, gaps, xe, pot,
               Hf, g):
     """Π*(F), filling x, R_b² Φ_b, the blocks ∇²Φ_b and g = ∇Π* at F."""
-    evaluate_blocks(offsets, entry_contact, radii, boff, GD, F, xe, pot, Hf)
+    evaluate_blocks(offsets, entry_contact, radii, hoff, GD, F, xe, pot, Hf)
     gradient(entry_contact, entry_bubble, radii, xe, gaps, g)
     return _energy_sum(F, gaps, pot)
 
 
 @njit(cache=True)
-def contact_diagonal(c_ent, entry_bubble, offsets, boff, Hf):
+def contact_diagonal(c_ent, entry_bubble, offsets, hoff, Hf):
     """H_cc = Σ_b ∇²Φ_b[e, e'] over the entries e, e' of contact c in each bubble b (its
     one or two entries; both in one bubble for a self-image contact, with their coupling)
     (1/γ)."""
@@ -228,14 +260,14 @@ def contact_diagonal(c_ent, entry_bubble, offsets, boff, Hf):
             b = entry_bubble[e]
             lo = offsets[b]
             k = offsets[b + 1] - lo
-            i = e - lo
-            diag[c] += Hf[boff[b] + i * (k + 1)]
+            diag[c] += Hf[_row(hoff[b], k, e - lo)]
         e0, e1 = c_ent[c, 0], c_ent[c, 1]
         if e1 >= 0 and entry_bubble[e0] == entry_bubble[e1]:
             b = entry_bubble[e0]
             lo = offsets[b]
             k = offsets[b + 1] - lo
-            diag[c] += 2.0 * Hf[boff[b] + (e0 - lo) * k + (e1 - lo)]
+            i, j = min(e0, e1) - lo, max(e0, e1) - lo
+            diag[c] += 2.0 * Hf[_row(hoff[b], k, i) + j - i]
     return diag
 
 
@@ -265,7 +297,7 @@ def _pair(i, j, k):
 
 
 @njit(cache=True)
-def _entry_coupling(e, c, offsets, entry_contact, entry_bubble, radii, boff, GD, F):
+def _entry_coupling(e, c, offsets, entry_contact, entry_bubble, radii, hoff, GD, F):
     """(A_e, B_e) of entry e of contact c: with f = F/R_b on the entries j of its bubble that
     are not of contact c, x_e = (s + s₂ + s₃)(t) − A_e − B_e t − (terms of c's own other
     entry) at f_e = t, A_e = Σ_j (G_ej f_j + D_ej f_j²), B_e = 2 Σ_j D_ej f_j."""
@@ -281,7 +313,7 @@ def _entry_coupling(e, c, offsets, entry_contact, entry_bubble, radii, boff, GD,
         if j == i or cj == c or not (F[cj] > 0.0):
             continue
         fj = F[cj] / R
-        p = boff[b] + 2 * _pair(i, j, k)
+        p = 2 * (hoff[b] + _pair(i, j, k))
         A += GD[p] * fj + GD[p + 1] * fj * fj
         B += 2.0 * GD[p + 1] * fj
     return A, B
@@ -308,7 +340,7 @@ def _restart_residual(t, gap, two, R0, A0, B0, R1, A1, B1, g12, d12):
 
 
 @njit(cache=True)
-def _restart_force(c, c_ent, entry_bubble, offsets, entry_contact, radii, boff, GD, F, gaps,
+def _restart_force(c, c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F, gaps,
                    rmin):
     """The exact 1-D maximiser of Π* along contact c, the other forces fixed (bisection on
     g_c(t) = Σ_{entries e of c} R_b x_e − δ_c = 0, decreasing while Π* is concave along the
@@ -319,18 +351,18 @@ def _restart_force(c, c_ent, entry_bubble, offsets, entry_contact, radii, boff, 
     e0 = c_ent[c, 0]
     e1 = c_ent[c, 1]
     R0 = radii[entry_bubble[e0]]
-    A0, B0 = _entry_coupling(e0, c, offsets, entry_contact, entry_bubble, radii, boff, GD, F)
+    A0, B0 = _entry_coupling(e0, c, offsets, entry_contact, entry_bubble, radii, hoff, GD, F)
     R1, A1, B1 = 1.0, 0.0, 0.0
     g12, d12 = 0.0, 0.0
     two = e1 >= 0
     if two:
         b = entry_bubble[e1]
         R1 = radii[b]
-        A1, B1 = _entry_coupling(e1, c, offsets, entry_contact, entry_bubble, radii, boff, GD,
+        A1, B1 = _entry_coupling(e1, c, offsets, entry_contact, entry_bubble, radii, hoff, GD,
                                  F)
         if b == entry_bubble[e0]:
             first = offsets[b]
-            p = boff[b] + 2 * _pair(e0 - first, e1 - first, offsets[b + 1] - first)
+            p = 2 * (hoff[b] + _pair(e0 - first, e1 - first, offsets[b + 1] - first))
             g12, d12 = GD[p], GD[p + 1]
     hi = 1e-3 * rmin
     while _restart_residual(hi, gaps[c], two, R0, A0, B0, R1, A1, B1, g12, d12) > 0.0:
@@ -350,7 +382,7 @@ def _restart_force(c, c_ent, entry_bubble, offsets, entry_contact, radii, boff, 
 
 
 @njit(cache=True)
-def restart(F, g, c_ent, entry_bubble, offsets, entry_contact, radii, boff, GD, gaps,
+def restart(F, g, c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, gaps,
             rmin, count, Fnew):
     """Contacts at F = 0 that ask for load (g > 0) moved to w_c times their exact 1-D
     maximisers, w_c = 1/max(n_a, n_b), n_b the number of such contacts on bubble b (by
@@ -375,7 +407,7 @@ def restart(F, g, c_ent, entry_bubble, offsets, entry_contact, radii, boff, GD, 
         Fnew[c] = F[c]
         if F[c] > 0.0 or not (g[c] > 0.0):
             continue
-        t = _restart_force(c, c_ent, entry_bubble, offsets, entry_contact, radii, boff, GD, F,
+        t = _restart_force(c, c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F,
                            gaps, rmin)
         if t < 0.0:
             return started, c
@@ -392,19 +424,12 @@ def restart(F, g, c_ent, entry_bubble, offsets, entry_contact, radii, boff, GD, 
 # definiteness and the Newton system, on the free entries of every block
 # ---------------------------------------------------------------------------
 
-@njit(cache=True, inline="always")
-def _row(s, n, a):
-    """Start of row a of a packed symmetric n × n block at s (its upper triangle, row by
-    row: entry (a, q), q ≥ a, at _row(s, n, a) + q − a)."""
-    return s + a * n - (a * (a - 1)) // 2
-
-
 @njit(cache=True)
-def free_blocks(offsets, entry_contact, boff, Hf, free, nfree, foff, fidx, A):
+def free_blocks(offsets, entry_contact, hoff, Hf, free, nfree, foff, fidx, A):
     """Every bubble's A_b = −∇²Φ_b restricted to its entries whose contact is ``free``,
     compacted and packed: nfree[b] = n_b such entries, their contacts at
     fidx[offsets[b] + a], a < n_b, the upper triangle of A_b from A[foff[b]] (:func:`_row`;
-    ``A`` of the size of ``Hf`` at least)."""
+    ``A`` of the size of the packed ``Hf`` at least)."""
     nb = offsets.shape[0] - 1
     idx = np.empty(_max_block(offsets), dtype=np.int64)
     pos = 0
@@ -420,9 +445,10 @@ def free_blocks(offsets, entry_contact, boff, Hf, free, nfree, foff, fidx, A):
                 n += 1
         nfree[b] = n
         foff[b] = pos
-        s = boff[b]
+        s = hoff[b]
         for a in range(n):
-            row = s + idx[a] * k
+            ia = idx[a]
+            row = _row(s, k, ia) - ia
             for q in range(a, n):
                 A[pos] = -Hf[row + idx[q]]
                 pos += 1
@@ -502,7 +528,7 @@ def shift_blocks(nfree, foff, A, shifts):
 
 
 @njit(cache=True)
-def definite_shifts(offsets, entry_contact, boff, Hf, use, shifts):
+def definite_shifts(offsets, entry_contact, hoff, Hf, use, shifts):
     """Per bubble, the smallest diagonal shift τ ≥ 0 with ∇²Φ_b − τ I negative definite on
     the entries whose contact is in ``use`` (:func:`shift_blocks`); returns the first
     bubble that needed a shift (−1: none)."""
@@ -511,7 +537,7 @@ def definite_shifts(offsets, entry_contact, boff, Hf, use, shifts):
     foff = np.empty(nb + 1, dtype=np.int64)
     fidx = np.empty(entry_contact.shape[0], dtype=np.int64)
     A = np.empty(Hf.shape[0])
-    free_blocks(offsets, entry_contact, boff, Hf, use, nfree, foff, fidx, A)
+    free_blocks(offsets, entry_contact, hoff, Hf, use, nfree, foff, fidx, A)
     return shift_blocks(nfree, foff, A, shifts)
 
 
@@ -643,7 +669,7 @@ def cg_forcing(pg, tol, cg_rtol):
 # ---------------------------------------------------------------------------
 
 @njit(cache=True)
-def _arc_search(offsets, entry_contact, entry_bubble, radii, boff, GD, F, gaps, d,
+def _arc_search(offsets, entry_contact, entry_bubble, radii, hoff, GD, F, gaps, d,
                 release, psi, pg, g, xe, pot, Hf, Ft, gt):
     """Armijo backtracking along P(F + t d) (released contacts at 0). On acceptance F
     becomes the trial and (xe, pot, Hf, g) hold its evaluation; returns (accepted, Π*).
@@ -656,7 +682,7 @@ def _arc_search(offsets, entry_contact, entry_bubble, radii, boff, GD, F, gaps, 
             v = F[c] + t * d[c]
             Ft[c] = 0.0 if (release[c] or v < 0.0) else v
             gain += g[c] * (Ft[c] - F[c])
-        psi_t = _evaluate(offsets, entry_contact, entry_bubble, radii, boff, GD, Ft, gaps,
+        psi_t = _evaluate(offsets, entry_contact, entry_bubble, radii, hoff, GD, Ft, gaps,
                           xe, pot, Hf, gt)
         ok = psi_t >= psi + ARMIJO * gain
         if not ok and t == 1.0:
@@ -670,13 +696,13 @@ def _arc_search(offsets, entry_contact, entry_bubble, radii, boff, GD, F, gaps, 
                 g[c] = gt[c]
             return True, psi_t
         t *= 0.5
-    psi = _evaluate(offsets, entry_contact, entry_bubble, radii, boff, GD, F, gaps, xe,
+    psi = _evaluate(offsets, entry_contact, entry_bubble, radii, hoff, GD, F, gaps, xe,
                     pot, Hf, g)
     return False, psi
 
 
 @njit(cache=True)
-def solve_kernel(offsets, entry_contact, entry_bubble, c_ent, radii, boff, GD, gaps, F,
+def solve_kernel(offsets, entry_contact, entry_bubble, c_ent, radii, hoff, GD, gaps, F,
                  tol, maxiter, cg_rtol, xe, pot, Hf):
     """Maximise Π* under F ≥ 0 (module docstring) from the warm start ``F`` (m,), in place.
     On return ``xe``, ``pot`` and ``Hf`` hold x, R_b² Φ_b and ∇²Φ_b at the final F.
@@ -703,15 +729,15 @@ def solve_kernel(offsets, entry_contact, entry_bubble, c_ent, radii, boff, GD, g
         if not (F[c] > 0.0):
             F[c] = 0.0
     cg_total = 0
-    psi = _evaluate(offsets, entry_contact, entry_bubble, radii, boff, GD, F, gaps, xe,
+    psi = _evaluate(offsets, entry_contact, entry_bubble, radii, hoff, GD, F, gaps, xe,
                     pot, Hf, g)
     for it in range(maxiter):
-        started, bad = restart(F, g, c_ent, entry_bubble, offsets, entry_contact, radii, boff,
+        started, bad = restart(F, g, c_ent, entry_bubble, offsets, entry_contact, radii, hoff,
                                GD, gaps, rmin, count, Ft)
         if bad >= 0:
             return RESTART_RUNAWAY, it, bad, cg_total
         if started > 0:
-            psi = _evaluate(offsets, entry_contact, entry_bubble, radii, boff, GD, F, gaps,
+            psi = _evaluate(offsets, entry_contact, entry_bubble, radii, hoff, GD, F, gaps,
                             xe, pot, Hf, g)
         pg = projected_gradient(F, g)
         if pg < tol:
@@ -727,7 +753,7 @@ def solve_kernel(offsets, entry_contact, entry_bubble, c_ent, radii, boff, GD, g
             free[c] = F[c] > 0.0 and not release[c]
         # CG on −H_FF itself: while it meets only positive curvature its iterate is an
         # ascent direction, so the per-bubble shifts are computed only when it does not
-        free_blocks(offsets, entry_contact, boff, Hf, free, nfree, foff, fidx, A)
+        free_blocks(offsets, entry_contact, hoff, Hf, free, nfree, foff, fidx, A)
         eta = cg_forcing(pg, tol, cg_rtol)
         ncg = pcg(offsets, nfree, foff, fidx, A, free, g, d, eta, 4 * m + 50)
         if ncg < 0:
@@ -744,7 +770,7 @@ def solve_kernel(offsets, entry_contact, entry_bubble, c_ent, radii, boff, GD, g
         for c in range(m):
             if release[c]:
                 d[c] = -F[c]
-        ok, psi_t = _arc_search(offsets, entry_contact, entry_bubble, radii, boff, GD, F,
+        ok, psi_t = _arc_search(offsets, entry_contact, entry_bubble, radii, hoff, GD, F,
                                 gaps, d, release, psi, pg, g, xe, pot, Hf, Ft, gt)
         if not ok:
             if pg < 1e3 * tol:

@@ -117,49 +117,67 @@ class ExtendedProblem:
         self.dirs = np.ascontiguousarray(np.asarray(graph.entry_sign, dtype=np.float64)[:, None]
                                          * normal[self.entry_contact])
         self.m = self.gaps.shape[0]
-        self.boff = inner.block_offsets(self.offsets)
-        self.GD, self._cos_max = inner.coupling_blocks(self.offsets, self.dirs, self.boff)
+        self.hoff = inner.block_offsets(self.offsets)
+        self.GD, self._cos_max = inner.coupling_blocks(self.offsets, self.dirs, self.hoff)
         self._pairs = None
         self.forces = np.zeros(self.m)
         self.xe = np.zeros(self.entry_contact.shape[0])
         self.pot = np.zeros(self.offsets.shape[0] - 1)
-        self.Hf = np.empty(self.boff[-1])          # every block written by each evaluation
+        self.Hf = np.empty(self.hoff[-1])          # every block written by each evaluation
         self.cg_iterations = 0
 
     def evaluate(self, F):
         """(Π*(F), g(F)), leaving x, the potentials and the blocks at F."""
         g = np.empty(self.m)
         psi = inner._evaluate(self.offsets, self.entry_contact, self.entry_bubble, self.radii,
-                              self.boff, self.GD, np.ascontiguousarray(F, np.float64),
+                              self.hoff, self.GD, np.ascontiguousarray(F, np.float64),
                               self.gaps, self.xe, self.pot, self.Hf, g)
         return float(psi), g
 
     def hessian(self, use, shifts=None):
         """H = Σ_b ∇²Φ_b (sparse, m × m) restricted to the contacts ``use``, each bubble's
-        block shifted by −shifts[b] on its diagonal."""
+        block shifted by −shifts[b] on its diagonal (both triangles from the packed
+        blocks)."""
         import scipy.sparse as sp
 
         vals = self._shifted_blocks(shifts)
-        keep = use[self._rows] & use[self._cols]
-        H = sp.coo_matrix((vals[keep], (self._rows[keep], self._cols[keep])),
+        rows, cols = self._rows, self._cols
+        keep = use[rows] & use[cols]
+        off = keep & (self._diagonal_mask() == 0)
+        H = sp.coo_matrix((np.concatenate([vals[keep], vals[off]]),
+                           (np.concatenate([rows[keep], cols[off]]),
+                            np.concatenate([cols[keep], rows[off]]))),
                           shape=(self.m, self.m)).tocsc()
         idx = np.flatnonzero(use)
         return H[idx][:, idx], idx
 
     def _shifted_blocks(self, shifts) -> np.ndarray:
-        """The flat ∇²Φ_b blocks, each bubble's diagonal shifted by −shifts[b] (None: none)."""
+        """The packed ∇²Φ_b blocks, each bubble's diagonal shifted by −shifts[b] (None:
+        none)."""
         vals = self.Hf.copy()
         if shifts is not None and np.any(shifts > 0):
-            for q in np.flatnonzero(shifts > 0):
-                k = self.offsets[q + 1] - self.offsets[q]
-                vals[self.boff[q] + np.arange(k) * (k + 1)] -= shifts[q]
+            vals[self._diagonal_positions()] -= np.asarray(shifts)[self.entry_bubble]
         return vals
+
+    def _diagonal_positions(self) -> np.ndarray:
+        """Position in the packed blocks of every entry's diagonal value (entry order):
+        hoff[b] + i k_b − i(i − 1)/2 for entry i of bubble b."""
+        b = np.asarray(self.entry_bubble, dtype=np.int64)
+        i = np.arange(b.shape[0], dtype=np.int64) - self.offsets[b]
+        k = np.diff(self.offsets)[b]
+        return self.hoff[b] + i * k - (i * (i - 1)) // 2
+
+    def _diagonal_mask(self) -> np.ndarray:
+        """1 on the packed values that lie on a block's diagonal, 0 elsewhere."""
+        mask = np.zeros(self.Hf.shape[0], dtype=np.int8)
+        mask[self._diagonal_positions()] = 1
+        return mask
 
     def shifts(self, use):
         """Per-bubble shifts to negative definiteness on ``use``, and the first bubble that
         needed one (−1: none)."""
         sh = np.zeros(self.offsets.shape[0] - 1)
-        first = inner.definite_shifts(self.offsets, self.entry_contact, self.boff, self.Hf,
+        first = inner.definite_shifts(self.offsets, self.entry_contact, self.hoff, self.Hf,
                                  np.ascontiguousarray(use), sh)
         return sh, int(first)
 
@@ -175,7 +193,7 @@ class ExtendedProblem:
         fidx = np.empty(self.entry_contact.shape[0], dtype=np.int64)
         A = np.empty(self.Hf.shape[0])
         shifts = np.zeros(nb)
-        inner.free_blocks(self.offsets, self.entry_contact, self.boff, self.Hf, use, nfree,
+        inner.free_blocks(self.offsets, self.entry_contact, self.hoff, self.Hf, use, nfree,
                           foff, fidx, A)
         inner.shift_blocks(nfree, foff, A, shifts)
         d = np.zeros(self.m)
@@ -224,7 +242,7 @@ class ExtendedProblem:
             return 0
         status, its, bad, self.cg_iterations = inner.solve_kernel(
             self.offsets, self.entry_contact, self.entry_bubble, self.c_ent, self.radii,
-            self.boff, self.GD, self.gaps, F, float(tol), int(maxiter), CG_RTOL,
+            self.hoff, self.GD, self.gaps, F, float(tol), int(maxiter), CG_RTOL,
             self.xe, self.pot, self.Hf)
         self.forces = F
         if status == inner.OK:
@@ -283,7 +301,7 @@ class ExtendedProblem:
         """k_c = −1/H_cc per loaded contact (γ; 0 where F = 0 and for a bubble's contact
         with its own image), H_cc from the bubbles' blocks
         (:func:`mwsim.models.mw_extended_inner.contact_diagonal`)."""
-        diag = inner.contact_diagonal(self.c_ent, self.entry_bubble, self.offsets, self.boff,
+        diag = inner.contact_diagonal(self.c_ent, self.entry_bubble, self.offsets, self.hoff,
                                       self.Hf)
         k = np.zeros(self.m)
         on = (self.forces > 0.0) & (diag < 0.0) & (self.a != self.b)
@@ -302,7 +320,7 @@ class ExtendedProblem:
 
     def _block_pairs(self):
         if self._pairs is None:
-            self._pairs = inner.block_pairs(self.offsets, self.entry_contact, self.boff)
+            self._pairs = inner.block_pairs(self.offsets, self.entry_contact, self.hoff)
         return self._pairs
 
 
