@@ -465,3 +465,40 @@ def test_restart_is_the_exact_one_dimensional_maximiser(scene_kind):
             hi *= 2.0
         ref = brentq(g_c, 0.0, hi, xtol=1e-15, rtol=1e-14)
         assert t == pytest.approx(ref, rel=1e-11)
+
+
+def test_local_finish_climbs_to_the_newton_solution():
+    """The local finish (exact coordinate ascent, gradients kept incrementally) from the
+    inner solution with a few forces disturbed: Π* rises with every sweep, and it ends at
+    the solution the full Newton solve found (the maximiser is unique), its incremental
+    gradient equal to a fresh evaluation's."""
+    import warnings
+
+    from mwsim.engine.forcefield import ForceField
+    from mwsim.errors import ValidityWarning
+    from mwsim.models import mw_extended_inner as inner
+    from mwsim.scenes.builders import random_packing
+
+    scene = relax(random_packing(40, 0.80, 0.1, seed=2), "two-body", force_tol=1e-8,
+                  warn=False).scene
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ValidityWarning)
+        prob = ForceField(scene, "mw-extended").evaluate(scene.positions).state
+    solution = prob.forces.copy()
+    F = solution.copy()
+    loaded = np.flatnonzero(F > 0.0)
+    F[loaded[::9]] *= 1.05
+    F[loaded[4::9]] *= 0.95
+    psi0, g = prob.evaluate(F)
+    psi_prev = psi0
+    for sweep_target in (1e-6, 1e-9, 1e-13):
+        n = inner.local_finish(prob.c_ent, prob.entry_bubble, prob.offsets, prob.entry_contact,
+                               prob.radii, prob.hoff, prob.GD, F, prob.gaps, g,
+                               float(prob.radii.min()), sweep_target, 100 * prob.m)
+        assert n >= 0
+        psi, g_fresh = prob.evaluate(F)
+        assert psi >= psi_prev - 1e-14 * abs(psi)
+        np.testing.assert_allclose(g, g_fresh, atol=1e-12)
+        psi_prev, g = psi, g_fresh
+    assert psi_prev > psi0
+    np.testing.assert_allclose(F, solution, rtol=1e-9, atol=1e-12)

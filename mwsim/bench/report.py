@@ -142,7 +142,7 @@ FULL = dict(pair_sizes=(100, 316, 1000, 3162, 10_000, 31_623, 100_000),
             shear_sizes=(1000,), shear_strain=1.0, shear_starts=3, shear_threads=1,
             dynamics_sizes=(64, 256, 1000), dynamics_starts=3, dynamics_duration=2.0,
             dynamics_threads=1, frames_sizes=(4096,), extended_cost_sizes=(256, 1000),
-            extended_cost_starts=3)
+            extended_cost_starts=6)
 #: the order the sections run in: the peers section first (subprocesses only, on a machine
 #: no other section has warmed); the yardstick's one-thread relaxations are kept
 #: (mwsim.bench.yardstick.relaxed_yardstick) and are the MW scaling rows' starts

@@ -110,7 +110,7 @@ def register(sub):
                         "quick, 256,1000 full)")
     p.add_argument("--extended-cost-starts", type=int, default=None,
                    help="starts (seeds 0 … S−1) of the extended_cost section (default 2 "
-                        "quick, 3 full)")
+                        "quick, 6 full)")
     p.add_argument("--frames-sizes", default=None,
                    help="comma-separated N of the frames section (default 1024 quick, 4096 "
                         "full)")

@@ -52,6 +52,13 @@ from mwsim.models.mw_extended import packed_terms, self_terms
 ETA_MAX = 1e-2
 #: the CG residual a Newton step aims at, as a fraction of the inner tolerance
 ETA_TOL = 0.1
+#: the local finish (:func:`local_finish`) drives every contact to LOCAL_TARGET × tol; it
+#: runs when at most LOCAL_MAX_FRACTION of the contacts is above that target after a
+#: Newton step, and gives up after LOCAL_UPDATES_PER_CONTACT updates per such contact
+#: (+ 1024): the values of the Morse-Witten solve (docs/engine.md, "The inner problem")
+LOCAL_MAX_FRACTION = 1.0 / 16.0
+LOCAL_TARGET = 0.1
+LOCAL_UPDATES_PER_CONTACT = 4
 #: Armijo constant of the arc search
 ARMIJO = 1e-4
 #: upper end of the ε-active band, relative to the largest force
@@ -340,14 +347,11 @@ def _restart_residual(t, gap, two, R0, A0, B0, R1, A1, B1, g12, d12):
 
 
 @njit(cache=True)
-def _restart_force(c, c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F, gaps,
-                   rmin):
-    """The exact 1-D maximiser of Π* along contact c, the other forces fixed (bisection on
-    g_c(t) = Σ_{entries e of c} R_b x_e − δ_c = 0, decreasing while Π* is concave along the
-    coordinate), or −1 where it runs past F_RUNAWAY R_min. x_e is linear in the other
-    entries' couplings (:func:`_entry_coupling`), so each trial costs one logarithm per
-    entry; a self-image contact (both entries on one bubble) adds their own coupling,
-    −2 R (G u + 3 D u²) at u = t/R."""
+def _coordinate_terms(c, c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F):
+    """(two, R0, A0, B0, R1, A1, B1, g12, d12): g_c along contact c's own force t from its
+    entries' couplings (:func:`_entry_coupling`; R1 = 1, A1 = B1 = 0 for a wall contact)
+    and, for a self-image contact (both entries on one bubble), their own G and D
+    (:func:`_restart_residual`)."""
     e0 = c_ent[c, 0]
     e1 = c_ent[c, 1]
     R0 = radii[entry_bubble[e0]]
@@ -364,6 +368,20 @@ def _restart_force(c, c_ent, entry_bubble, offsets, entry_contact, radii, hoff, 
             first = offsets[b]
             p = 2 * (hoff[b] + _pair(e0 - first, e1 - first, offsets[b + 1] - first))
             g12, d12 = GD[p], GD[p + 1]
+    return two, R0, A0, B0, R1, A1, B1, g12, d12
+
+
+@njit(cache=True)
+def _restart_force(c, c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F, gaps,
+                   rmin):
+    """The exact 1-D maximiser of Π* along contact c, the other forces fixed (bisection on
+    g_c(t) = Σ_{entries e of c} R_b x_e − δ_c = 0, decreasing while Π* is concave along the
+    coordinate), or −1 where it runs past F_RUNAWAY R_min. x_e is linear in the other
+    entries' couplings (:func:`_coordinate_terms`), so each trial costs one logarithm per
+    entry; a self-image contact (both entries on one bubble) adds their own coupling,
+    −2 R (G u + 3 D u²) at u = t/R."""
+    two, R0, A0, B0, R1, A1, B1, g12, d12 = _coordinate_terms(
+        c, c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F)
     hi = 1e-3 * rmin
     while _restart_residual(hi, gaps[c], two, R0, A0, B0, R1, A1, B1, g12, d12) > 0.0:
         hi *= 4.0
@@ -665,6 +683,164 @@ def cg_forcing(pg, tol, cg_rtol):
 
 
 # ---------------------------------------------------------------------------
+# local finish: exact coordinate ascent on the few contacts a Newton step leaves
+# ---------------------------------------------------------------------------
+
+@njit(cache=True, inline="always")
+def _violation(F, g, c):
+    """|P(g)_c| under F ≥ 0: |g_c| on a loaded contact, max(g_c, 0) at F_c = 0."""
+    return abs(g[c]) if F[c] > 0.0 else max(g[c], 0.0)
+
+
+@njit(cache=True)
+def _counts_above(F, g, tol, target):
+    """How many contacts have |P(g)_c| ≥ tol, and how many ≥ target."""
+    n_tol = 0
+    n_target = 0
+    for c in range(F.shape[0]):
+        v = _violation(F, g, c)
+        if not (v < tol):
+            n_tol += 1
+        if not (v < target):
+            n_target += 1
+    return n_tol, n_target
+
+
+@njit(cache=True)
+def local_finish(c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F, gaps, g,
+                 rmin, target, max_updates):
+    """Drive every |P(g)_c| below ``target`` by exact coordinate ascent on Π* (Gauss-Seidel
+    with a work queue, from the contacts above it): each update moves one force to the
+    maximiser of Π* along it alone (:func:`_coordinate_max`), so Π* increases and the
+    Newton iteration can go on from any point it stops at. Moving F_c by ΔF (u = F_c/R_b) changes x of every other entry j of its bubbles by
+    −[G_jc Δu + D_jc (2 f_j Δu + Δ(u²))], so g of their contacts by R_b times that;
+    those above ``target`` join the queue. ``g`` is kept up to date incrementally (the
+    caller evaluates again). Returns the updates, or −1 when ``max_updates`` ran out or a
+    maximiser ran past F_RUNAWAY."""
+    m = F.shape[0]
+    queue = np.empty(m, dtype=np.int64)
+    queued = np.zeros(m, dtype=np.bool_)
+    head = 0
+    n = 0
+    for c in range(m):
+        if _violation(F, g, c) > target:
+            queue[n] = c
+            queued[c] = True
+            n += 1
+    updates = 0
+    while n > 0:
+        c = queue[head]
+        head = head + 1 if head + 1 < m else 0
+        n -= 1
+        queued[c] = False
+        if not (_violation(F, g, c) > target):
+            continue
+        if updates >= max_updates:
+            return -1
+        updates += 1
+        t = _coordinate_max(c, c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD,
+                            F, gaps, rmin)
+        if t < 0.0:
+            return -1
+        Fold = F[c]
+        if t == Fold:
+            continue
+        for q in range(2):
+            e = c_ent[c, q]
+            if e < 0:
+                continue
+            b = entry_bubble[e]
+            if q == 1 and b == entry_bubble[c_ent[c, 0]]:
+                continue                    # a self-image contact: its bubble once
+            lo = offsets[b]
+            k = offsets[b + 1] - lo
+            R = radii[b]
+            du = (t - Fold) / R
+            du2 = (t * t - Fold * Fold) / (R * R)
+            for qq in range(2):             # the contact's own entries in this bubble
+                ee = c_ent[c, qq]
+                if ee < 0 or entry_bubble[ee] != b:
+                    continue
+                i = ee - lo
+                for j in range(k):
+                    cj = entry_contact[lo + j]
+                    if cj == c:
+                        continue
+                    fj = F[cj] / R
+                    p = 2 * (hoff[b] + _pair(i, j, k))
+                    g[cj] -= R * (GD[p] * du + GD[p + 1] * (2.0 * fj * du + du2))
+                    if not queued[cj] and _violation(F, g, cj) > target:
+                        tail = head + n
+                        queue[tail if tail < m else tail - m] = cj
+                        queued[cj] = True
+                        n += 1
+        F[c] = t
+        g[c] = _coordinate_gap(t, c, c_ent, entry_bubble, offsets, entry_contact, radii, hoff,
+                               GD, F, gaps)
+    return updates
+
+
+@njit(cache=True)
+def _coordinate_gap(t, c, c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F,
+                    gaps):
+    """g_c with contact c alone at force t, the others as in F (:func:`_restart_residual`)."""
+    two, R0, A0, B0, R1, A1, B1, g12, d12 = _coordinate_terms(
+        c, c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F)
+    return _restart_residual(t, gaps[c], two, R0, A0, B0, R1, A1, B1, g12, d12)
+
+
+@njit(cache=True)
+def _gap_and_slope(t, gap, two, R0, A0, B0, R1, A1, B1, g12, d12):
+    """(g_c(t), dg_c/dt) of :func:`_restart_residual` (R0, 1/γ): each side gives
+    R (s(u) − A − B u) and s'(u) − B at u = t/R, a self-image contact −2R (G u + 3 D u²)
+    and −2 (G + 6 D u)."""
+    u = t / R0
+    s0, ds0, _p = self_terms(u) if u > 0.0 else (0.0, -1e300, 0.0)
+    r = R0 * (s0 - A0 - B0 * u) - gap
+    dr = ds0 - B0
+    if two:
+        v = t / R1
+        s1, ds1, _q = self_terms(v) if v > 0.0 else (0.0, -1e300, 0.0)
+        r += R1 * (s1 - A1 - B1 * v)
+        dr += ds1 - B1
+        r -= 2.0 * R0 * (g12 * u + 3.0 * d12 * u * u)
+        dr -= 2.0 * (g12 + 6.0 * d12 * u)
+    return r, dr
+
+
+@njit(cache=True)
+def _coordinate_max(c, c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F, gaps,
+                    rmin):
+    """The maximiser of Π* along F_c alone, the others fixed: 0 where g_c(0) ≤ 0, else the
+    root of g_c(t) by Newton's method from the present F_c, kept inside the bracket it
+    builds (bisection where a step leaves it); −1 where it runs past F_RUNAWAY R_min."""
+    two, R0, A0, B0, R1, A1, B1, g12, d12 = _coordinate_terms(
+        c, c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F)
+    if not (_restart_residual(0.0, gaps[c], two, R0, A0, B0, R1, A1, B1, g12, d12) > 0.0):
+        return 0.0
+    lo, hi = 0.0, -1.0                      # g_c(lo) > 0; g_c(hi) ≤ 0 once hi ≥ 0
+    t = F[c] if F[c] > 0.0 else 1e-3 * rmin
+    for _ in range(200):
+        r, dr = _gap_and_slope(t, gaps[c], two, R0, A0, B0, R1, A1, B1, g12, d12)
+        if r > 0.0:
+            lo = t
+        else:
+            hi = t
+        tn = t - r / dr if dr < 0.0 else -1.0
+        if hi < 0.0:
+            if not (tn > t):
+                tn = 4.0 * t
+            if tn > F_RUNAWAY * rmin:
+                return -1.0
+        elif not (lo < tn < hi):
+            tn = math.sqrt(lo * hi) if lo > 0.0 else 0.5 * hi
+        if abs(tn - t) <= 1e-15 * t:
+            return tn
+        t = tn
+    return t
+
+
+# ---------------------------------------------------------------------------
 # the driver
 # ---------------------------------------------------------------------------
 
@@ -780,6 +956,16 @@ def solve_kernel(offsets, entry_contact, entry_bubble, c_ent, radii, hoff, GD, g
         for c in range(m):
             if F[c] > F_RUNAWAY * rmin:
                 return RUNAWAY, it, c, cg_total
+        # a Newton step leaves only a few contacts above tol: finish them locally
+        n_tol, n_target = _counts_above(F, g, tol, LOCAL_TARGET * tol)
+        if 0 < n_tol and n_target <= LOCAL_MAX_FRACTION * m:
+            local_finish(c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F, gaps,
+                         g, rmin, LOCAL_TARGET * tol,
+                         LOCAL_UPDATES_PER_CONTACT * n_target + 1024)
+            psi = _evaluate(offsets, entry_contact, entry_bubble, radii, hoff, GD, F, gaps, xe,
+                            pot, Hf, g)
+            if projected_gradient(F, g) < tol:
+                return OK, it + 1, -1, cg_total
     return MAXITER, maxiter, -1, cg_total
 
 
