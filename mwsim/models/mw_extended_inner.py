@@ -42,7 +42,8 @@ import numpy as np
 from numba import njit
 
 from mwsim.models.linalg import cholesky_in_place, next_shift
-from mwsim.engine.green_blocks import _COS_CLAMP, FAST
+from mwsim.engine.coordinate_ascent import _counts_above, _violation
+from mwsim.engine.green_blocks import _COS_CLAMP, FAST, _max_block
 from mwsim.engine.inner_evaluate import _energy_sum
 from mwsim.engine.vector_log import GREEN_BLOCK, block_log, log_input, log_over_lambda
 from mwsim.models.morse_witten import F_RUNAWAY, LAMBDA, PI
@@ -174,15 +175,6 @@ def coupling_blocks(offsets, dirs, hoff):
     if n > 0:
         _couplings_of(GD, where, xf, kf, lg, n)
     return GD, cmax
-
-
-@njit(cache=True)
-def _max_block(offsets):
-    """Largest number of entries of one bubble (≥ 1)."""
-    kmax = 1
-    for b in range(offsets.shape[0] - 1):
-        kmax = max(kmax, offsets[b + 1] - offsets[b])
-    return kmax
 
 
 # ---------------------------------------------------------------------------
@@ -685,26 +677,6 @@ def cg_forcing(pg, tol, cg_rtol):
 # ---------------------------------------------------------------------------
 # local finish: exact coordinate ascent on the few contacts a Newton step leaves
 # ---------------------------------------------------------------------------
-
-@njit(cache=True, inline="always")
-def _violation(F, g, c):
-    """|P(g)_c| under F ≥ 0: |g_c| on a loaded contact, max(g_c, 0) at F_c = 0."""
-    return abs(g[c]) if F[c] > 0.0 else max(g[c], 0.0)
-
-
-@njit(cache=True)
-def _counts_above(F, g, tol, target):
-    """How many contacts have |P(g)_c| ≥ tol, and how many ≥ target."""
-    n_tol = 0
-    n_target = 0
-    for c in range(F.shape[0]):
-        v = _violation(F, g, c)
-        if not (v < tol):
-            n_tol += 1
-        if not (v < target):
-            n_target += 1
-    return n_tol, n_target
-
 
 @njit(cache=True)
 def local_finish(c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F, gaps, g,
