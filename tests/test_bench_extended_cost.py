@@ -25,10 +25,10 @@ def section():
     return xc.extended_cost_section(packing_sizes=(24,), seeds=(0, 1))
 
 
-@pytest.mark.parametrize("name, toml, free", [
-    ("capillary_train.toml", xc.TRAIN_TOML, ()),
-    ("random_packing.toml", xc.PACKING_TOML.format(count=2000, seed=7), ())])
-def test_scenes_are_the_shipped_scenarios(name, toml, free):
+@pytest.mark.parametrize("name, toml", [
+    ("capillary_train.toml", xc.TRAIN_TOML),
+    ("random_packing.toml", xc.PACKING_TOML.format(count=2000, seed=7))])
+def test_scenes_are_the_shipped_scenarios(name, toml):
     """The bench's scenes are the shipped scenario files' (every table but [output] and
     the names), so the section measures what users run."""
     with open(os.path.join(SCENARIOS, name), "rb") as fh:

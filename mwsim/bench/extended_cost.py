@@ -112,7 +112,6 @@ def one_start(scene_name: str, N: int, seed: int) -> dict:
 
 def _warm_up():
     """Compile both laws' kernels: each scene kind relaxed in full, small (not timed)."""
-    from mwsim.engine.relax import relax
     from mwsim.scenes.scenario import build_scene
 
     for name, N in (("train", 12), ("packing", 64)):
@@ -120,7 +119,6 @@ def _warm_up():
         scene = build_scene(sc)
         for m in LAWS:
             timed_relax(scene, m, sc.config["solver"])
-            relax(scene, m, method="fire", max_steps=5, warn=False)
 
 
 def extended_cost_section(packing_sizes=(256, 1000), seeds=(0, 1, 2), threads: int = 1,

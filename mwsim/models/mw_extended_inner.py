@@ -25,9 +25,9 @@ problem"), every step in compiled code:
 5. converged when the projected gradient is below ``tol``.
 
 Unlike Morse-Witten, whose off-diagonal −G is fixed by the directions, the extended blocks
-depend on the forces (−G_ij − 2 D_ij (f_i + f_j)); they are kept whole, k_b × k_b row-major
-per bubble at ``hoff[b]``, and refreshed with every evaluation. Everything runs in one
-thread, so results do not depend on the thread count.
+depend on the forces (−G_ij − 2 D_ij (f_i + f_j)); they are kept packed (the upper triangle
+with the diagonal, row by row per bubble from ``hoff[b]``) and refreshed with every
+evaluation. Everything runs in one thread, so results do not depend on the thread count.
 
 Layout: per-bubble CSR lists (``offsets``, ``entry_contact``, ``entry_bubble``; ``dirs``
 (E, 3) the unit direction of each entry from its bubble's centre), ``c_ent`` (m, 2) the
@@ -43,10 +43,10 @@ from numba import njit
 
 from mwsim.models.linalg import cholesky_in_place, next_shift
 from mwsim.engine.coordinate_ascent import _counts_above, _violation
-from mwsim.engine.green_blocks import _COS_CLAMP, FAST, _max_block
-from mwsim.engine.inner_evaluate import _energy_sum
-from mwsim.engine.vector_log import GREEN_BLOCK, block_log, log_input, log_over_lambda
-from mwsim.models.morse_witten import F_RUNAWAY, LAMBDA, PI
+from mwsim.engine.green_blocks import _COS_CLAMP, FAST, _max_block, _pk
+from mwsim.engine.inner_evaluate import _energy_sum, _log_forces
+from mwsim.engine.vector_log import GREEN_BLOCK, block_log, log_over_lambda
+from mwsim.models.morse_witten import F_RUNAWAY, PI, projected_gradient_norm
 from mwsim.models.mw_extended import packed_terms, self_terms
 
 #: largest relative CG residual of one inexact Newton step (:func:`cg_forcing`)
@@ -182,37 +182,19 @@ def coupling_blocks(offsets, dirs, hoff):
 # ---------------------------------------------------------------------------
 
 @njit(cache=True)
-def _log_forces(offsets, entry_contact, radii, F, lf):
-    """lf[e] ← ln(f_e/Λ), f_e = F_c/R_b, for every entry, in the vectorised passes of
-    mwsim.engine.vector_log (GREEN_BLOCK values at a time); 0 where f_e/Λ is not a normal
-    number (unloaded entries, which do not read it; a loaded one below 2.2e-308 takes
-    libm's log in :func:`evaluate_blocks`)."""
-    xf = np.empty(GREEN_BLOCK)
-    kf = np.empty(GREEN_BLOCK)
-    for b in range(offsets.shape[0] - 1):
-        R = radii[b]
-        for e in range(offsets[b], offsets[b + 1]):
-            lf[e] = log_input((F[entry_contact[e]] / R) / LAMBDA)
-    ne = lf.shape[0]
-    for lo in range(0, ne, GREEN_BLOCK):
-        n = min(GREEN_BLOCK, ne - lo)
-        for j in range(n):
-            xf[j] = lf[lo + j]
-        block_log(xf, kf, lf[lo:lo + n], n)
-
-
-@njit(cache=True)
 def evaluate_blocks(offsets, entry_contact, radii, hoff, GD, F, xe, pot, Hf):
     """Every bubble's x = ∇Φ_b (into ``xe``), R_b² Φ_b (into ``pot``) and ∇²Φ_b (into
     ``Hf``) at the contact forces F (f = F/R_b), from the packed couplings GD
     (:func:`mwsim.models.mw_extended.packed_terms`), the logarithms ln(f/Λ) of all entries
-    taken first (:func:`_log_forces`)."""
+    taken first in vectorised passes (mwsim.engine.inner_evaluate._log_forces: 0 where
+    f/Λ is not a normal number; a loaded entry below 2.2e-308 takes libm's log here)."""
     nb = offsets.shape[0] - 1
     kmax = _max_block(offsets)
     f = np.empty(kmax)
     L = np.empty(kmax)
     lf = np.empty(entry_contact.shape[0])
-    _log_forces(offsets, entry_contact, radii, F, lf)
+    _log_forces(offsets, entry_contact, radii, F, 0, nb, lf, np.empty(GREEN_BLOCK),
+                np.empty(GREEN_BLOCK))
     for b in range(nb):
         lo = offsets[b]
         k = offsets[b + 1] - lo
@@ -270,30 +252,9 @@ def contact_diagonal(c_ent, entry_bubble, offsets, hoff, Hf):
     return diag
 
 
-@njit(cache=True)
-def projected_gradient(F, g):
-    """max |P g| over the contacts: |g| where F > 0, its positive part where F = 0 (the KKT
-    residual of max Π* subject to F ≥ 0; a length, R0)."""
-    pg = 0.0
-    for c in range(F.shape[0]):
-        v = abs(g[c]) if F[c] > 0.0 else max(g[c], 0.0)
-        if v > pg:
-            pg = v
-    return pg
-
-
 # ---------------------------------------------------------------------------
 # restarts: exact 1-D maximisation along one contact
 # ---------------------------------------------------------------------------
-
-@njit(cache=True, inline="always")
-def _pair(i, j, k):
-    """Position of the pair (i, j), i ≠ j, of a bubble's k entries in its packed pairs
-    (row by row over i < j)."""
-    if i > j:
-        i, j = j, i
-    return i * k - (i * (i + 1)) // 2 + j - i - 1
-
 
 @njit(cache=True)
 def _entry_coupling(e, c, offsets, entry_contact, entry_bubble, radii, hoff, GD, F):
@@ -312,7 +273,7 @@ def _entry_coupling(e, c, offsets, entry_contact, entry_bubble, radii, hoff, GD,
         if j == i or cj == c or not (F[cj] > 0.0):
             continue
         fj = F[cj] / R
-        p = 2 * (hoff[b] + _pair(i, j, k))
+        p = 2 * (hoff[b] + _pk(i, j, k))
         A += GD[p] * fj + GD[p + 1] * fj * fj
         B += 2.0 * GD[p + 1] * fj
     return A, B
@@ -358,7 +319,7 @@ def _coordinate_terms(c, c_ent, entry_bubble, offsets, entry_contact, radii, hof
                                  F)
         if b == entry_bubble[e0]:
             first = offsets[b]
-            p = 2 * (hoff[b] + _pair(e0 - first, e1 - first, offsets[b + 1] - first))
+            p = 2 * (hoff[b] + _pk(e0 - first, e1 - first, offsets[b + 1] - first))
             g12, d12 = GD[p], GD[p + 1]
     return two, R0, A0, B0, R1, A1, B1, g12, d12
 
@@ -684,8 +645,9 @@ def local_finish(c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F
     """Drive every |P(g)_c| below ``target`` by exact coordinate ascent on Π* (Gauss-Seidel
     with a work queue, from the contacts above it): each update moves one force to the
     maximiser of Π* along it alone (:func:`_coordinate_max`), so Π* increases and the
-    Newton iteration can go on from any point it stops at. Moving F_c by ΔF (u = F_c/R_b) changes x of every other entry j of its bubbles by
-    −[G_jc Δu + D_jc (2 f_j Δu + Δ(u²))], so g of their contacts by R_b times that;
+    Newton iteration can go on from any point it stops at. Moving F_c by ΔF (u = F_c/R_b)
+    changes x of every other entry j of its bubbles by −[G_jc Δu + D_jc (2 f_j Δu +
+    Δ(u²))], so g of their contacts by R_b times that;
     those above ``target`` join the queue. ``g`` is kept up to date incrementally (the
     caller evaluates again). Returns the updates, or −1 when ``max_updates`` ran out or a
     maximiser ran past F_RUNAWAY."""
@@ -739,7 +701,7 @@ def local_finish(c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F
                     if cj == c:
                         continue
                     fj = F[cj] / R
-                    p = 2 * (hoff[b] + _pair(i, j, k))
+                    p = 2 * (hoff[b] + _pk(i, j, k))
                     g[cj] -= R * (GD[p] * du + GD[p + 1] * (2.0 * fj * du + du2))
                     if not queued[cj] and _violation(F, g, cj) > target:
                         tail = head + n
@@ -837,7 +799,7 @@ def _arc_search(offsets, entry_contact, entry_bubble, radii, hoff, GD, F, gaps, 
             # near the maximum Π* changes below its own round-off: a full Newton step
             # that halves the projected gradient is taken as it is
             ok = (psi_t >= psi - 1e-15 * (1.0 + abs(psi))
-                  or projected_gradient(Ft, gt) <= 0.5 * pg)
+                  or projected_gradient_norm(Ft, gt) <= 0.5 * pg)
         if ok:
             for c in range(m):
                 F[c] = Ft[c]
@@ -887,7 +849,7 @@ def solve_kernel(offsets, entry_contact, entry_bubble, c_ent, radii, hoff, GD, g
         if started > 0:
             psi = _evaluate(offsets, entry_contact, entry_bubble, radii, hoff, GD, F, gaps,
                             xe, pot, Hf, g)
-        pg = projected_gradient(F, g)
+        pg = projected_gradient_norm(F, g)
         if pg < tol:
             return OK, it, -1, cg_total
         fmax = 0.0
@@ -936,13 +898,13 @@ def solve_kernel(offsets, entry_contact, entry_bubble, c_ent, radii, hoff, GD, g
                          LOCAL_UPDATES_PER_CONTACT * n_target + 1024)
             psi = _evaluate(offsets, entry_contact, entry_bubble, radii, hoff, GD, F, gaps, xe,
                             pot, Hf, g)
-            if projected_gradient(F, g) < tol:
+            if projected_gradient_norm(F, g) < tol:
                 return OK, it + 1, -1, cg_total
     return MAXITER, maxiter, -1, cg_total
 
 
 @njit(cache=True)
-def closest_loaded_pair(offsets, entry_contact, dirs, F):
+def closest_loaded_pk(offsets, entry_contact, dirs, F):
     """(bubble, contact, contact, cos θ) of the two most nearly parallel loaded entries of
     one bubble (distinct contacts)."""
     best = -2.0

@@ -178,7 +178,7 @@ class ExtendedProblem:
         needed one (−1: none)."""
         sh = np.zeros(self.offsets.shape[0] - 1)
         first = inner.definite_shifts(self.offsets, self.entry_contact, self.hoff, self.Hf,
-                                 np.ascontiguousarray(use), sh)
+                                         np.ascontiguousarray(use), sh)
         return sh, int(first)
 
     def newton_direction(self, use, g, rtol: float = 1e-13):
