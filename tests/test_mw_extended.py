@@ -457,7 +457,7 @@ def test_restart_is_the_exact_one_dimensional_maximiser(scene_kind):
             return prob.evaluate(Ft)[1][c]
 
         assert g_c(0.0) > 0.0                      # unloaded, the contact asks for load
-        t = inner._restart_force(c, prob.c_ent, prob.entry_bubble, prob.offsets,
+        t = inner._coordinate_max(c, prob.c_ent, prob.entry_bubble, prob.offsets,
                                  prob.entry_contact, prob.radii, prob.hoff, prob.GD, F,
                                  prob.gaps, float(prob.radii.min()))
         hi = 2.0 * prob.forces[c] + 1e-3

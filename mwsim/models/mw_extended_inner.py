@@ -11,7 +11,7 @@ projected Newton method of the engine's Morse-Witten inner solve (docs/engine.md
 problem"), every step in compiled code:
 
 1. contacts at F = 0 that ask for load (g_c > 0) restart at 1/(restarts of the busier
-   bubble) times their exact 1-D maximiser (bisection on g_c = 0): by concavity of each
+   bubble) times their exact 1-D maximiser (:func:`_coordinate_max`): by concavity of each
    Φ_b, Π* increases without a line search;
 2. the ε-active set (Bertsekas) moves unloading contacts with 0 < F_c ≤ ε, g_c < 0 to 0;
 3. the Newton direction solves −H_FF d = g_F by Jacobi-preconditioned conjugate
@@ -280,31 +280,11 @@ def _entry_coupling(e, c, offsets, entry_contact, entry_bubble, radii, hoff, GD,
 
 
 @njit(cache=True)
-def _side_gap(t, R, A, B):
-    """R x_e of one entry at force t (γR0) on its contact, the bubble's other forces fixed
-    (:func:`_entry_coupling`), a length in R0."""
-    u = t / R
-    si = self_terms(u)[0] if u > 0.0 else 0.0
-    return R * (si - A - B * u)
-
-
-@njit(cache=True)
-def _restart_residual(t, gap, two, R0, A0, B0, R1, A1, B1, g12, d12):
-    """g_c(t) of :func:`_restart_force` from its precomputed couplings (a length, R0)."""
-    r = _side_gap(t, R0, A0, B0) - gap
-    if two:
-        r += _side_gap(t, R1, A1, B1)
-        u = t / R0
-        r -= 2.0 * R0 * (g12 * u + 3.0 * d12 * u * u)
-    return r
-
-
-@njit(cache=True)
 def _coordinate_terms(c, c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F):
     """(two, R0, A0, B0, R1, A1, B1, g12, d12): g_c along contact c's own force t from its
     entries' couplings (:func:`_entry_coupling`; R1 = 1, A1 = B1 = 0 for a wall contact)
     and, for a self-image contact (both entries on one bubble), their own G and D
-    (:func:`_restart_residual`)."""
+    (:func:`_gap_and_slope`)."""
     e0 = c_ent[c, 0]
     e1 = c_ent[c, 1]
     R0 = radii[entry_bubble[e0]]
@@ -322,34 +302,6 @@ def _coordinate_terms(c, c_ent, entry_bubble, offsets, entry_contact, radii, hof
             p = 2 * (hoff[b] + _pk(e0 - first, e1 - first, offsets[b + 1] - first))
             g12, d12 = GD[p], GD[p + 1]
     return two, R0, A0, B0, R1, A1, B1, g12, d12
-
-
-@njit(cache=True)
-def _restart_force(c, c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F, gaps,
-                   rmin):
-    """The exact 1-D maximiser of Π* along contact c, the other forces fixed (bisection on
-    g_c(t) = Σ_{entries e of c} R_b x_e − δ_c = 0, decreasing while Π* is concave along the
-    coordinate), or −1 where it runs past F_RUNAWAY R_min. x_e is linear in the other
-    entries' couplings (:func:`_coordinate_terms`), so each trial costs one logarithm per
-    entry; a self-image contact (both entries on one bubble) adds their own coupling,
-    −2 R (G u + 3 D u²) at u = t/R."""
-    two, R0, A0, B0, R1, A1, B1, g12, d12 = _coordinate_terms(
-        c, c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F)
-    hi = 1e-3 * rmin
-    while _restart_residual(hi, gaps[c], two, R0, A0, B0, R1, A1, B1, g12, d12) > 0.0:
-        hi *= 4.0
-        if hi > F_RUNAWAY * rmin:
-            return -1.0
-    lo = 0.0
-    for _ in range(200):
-        mid = math.sqrt(lo * hi) if lo > 0.0 else 0.5 * hi
-        if _restart_residual(mid, gaps[c], two, R0, A0, B0, R1, A1, B1, g12, d12) > 0.0:
-            lo = mid
-        else:
-            hi = mid
-        if hi - lo <= 1e-15 * hi:
-            break
-    return 0.5 * (lo + hi)
 
 
 @njit(cache=True)
@@ -378,8 +330,8 @@ def restart(F, g, c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, 
         Fnew[c] = F[c]
         if F[c] > 0.0 or not (g[c] > 0.0):
             continue
-        t = _restart_force(c, c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F,
-                           gaps, rmin)
+        t = _coordinate_max(c, c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F,
+                            gaps, rmin)
         if t < 0.0:
             return started, c
         n_max = count[entry_bubble[c_ent[c, 0]]]
@@ -717,17 +669,17 @@ def local_finish(c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F
 @njit(cache=True)
 def _coordinate_gap(t, c, c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F,
                     gaps):
-    """g_c with contact c alone at force t, the others as in F (:func:`_restart_residual`)."""
+    """g_c with contact c alone at force t, the others as in F (:func:`_gap_and_slope`)."""
     two, R0, A0, B0, R1, A1, B1, g12, d12 = _coordinate_terms(
         c, c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F)
-    return _restart_residual(t, gaps[c], two, R0, A0, B0, R1, A1, B1, g12, d12)
+    return _gap_and_slope(t, gaps[c], two, R0, A0, B0, R1, A1, B1, g12, d12)[0]
 
 
 @njit(cache=True)
 def _gap_and_slope(t, gap, two, R0, A0, B0, R1, A1, B1, g12, d12):
-    """(g_c(t), dg_c/dt) of :func:`_restart_residual` (R0, 1/γ): each side gives
-    R (s(u) − A − B u) and s'(u) − B at u = t/R, a self-image contact −2R (G u + 3 D u²)
-    and −2 (G + 6 D u)."""
+    """(g_c(t), dg_c/dt) along contact c's own force t from :func:`_coordinate_terms`
+    (R0, 1/γ): each side gives R x_e = R (s(u) − A − B u) and s'(u) − B at u = t/R (s the
+    extended self-term), a self-image contact −2R (G u + 3 D u²) and −2 (G + 6 D u)."""
     u = t / R0
     s0, ds0, _p = self_terms(u) if u > 0.0 else (0.0, -1e300, 0.0)
     r = R0 * (s0 - A0 - B0 * u) - gap
@@ -745,12 +697,16 @@ def _gap_and_slope(t, gap, two, R0, A0, B0, R1, A1, B1, g12, d12):
 @njit(cache=True)
 def _coordinate_max(c, c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F, gaps,
                     rmin):
-    """The maximiser of Π* along F_c alone, the others fixed: 0 where g_c(0) ≤ 0, else the
-    root of g_c(t) by Newton's method from the present F_c, kept inside the bracket it
-    builds (bisection where a step leaves it); −1 where it runs past F_RUNAWAY R_min."""
+    """The maximiser of Π* along F_c alone, the others fixed (the restart of an unloaded
+    contact and each update of the local finish): 0 where g_c(0) ≤ 0, else the root of
+    g_c(t), decreasing while Π* is concave along the coordinate, by Newton's method from
+    the present F_c (from 1e-3 R_min at F_c = 0), kept inside the bracket it builds
+    (bisection where a step leaves it); −1 where it runs past F_RUNAWAY R_min. x_e is linear
+    in the other entries' couplings (:func:`_coordinate_terms`), so each trial costs one
+    logarithm per entry."""
     two, R0, A0, B0, R1, A1, B1, g12, d12 = _coordinate_terms(
         c, c_ent, entry_bubble, offsets, entry_contact, radii, hoff, GD, F)
-    if not (_restart_residual(0.0, gaps[c], two, R0, A0, B0, R1, A1, B1, g12, d12) > 0.0):
+    if not (_gap_and_slope(0.0, gaps[c], two, R0, A0, B0, R1, A1, B1, g12, d12)[0] > 0.0):
         return 0.0
     lo, hi = 0.0, -1.0                      # g_c(lo) > 0; g_c(hi) ≤ 0 once hi ≥ 0
     t = F[c] if F[c] > 0.0 else 1e-3 * rmin
