@@ -224,18 +224,25 @@ def test_fire_module_still_exports_the_fused_pairwise_names():
     assert neighbours.DEFAULT_SKIN == 0.2
 
 
+def _ulps(a, b):
+    """|a − b| in units in the last place of b."""
+    return abs(a - b) / np.spacing(abs(b))
+
+
 def test_fused_paths_are_pinned_bit_for_bit():
     """Steps, list builds and bits of the fused paths for the harmonic law (its kernels use
     IEEE-exact +, −, ×, ÷ and √ only): fire_relax_pairwise on 1, 2 and 3 chunks
     and with walls and body forces, FusedPairwiseForces with body forces. A change of the
-    pair kernel's summation order shows here."""
+    pair kernel's summation order shows here, in the trajectory (steps, builds, the
+    positions' bits). The relaxation's final energy is a diagnostic sum that numba/LLVM
+    releases may round differently inside the parallel region: it is pinned to 2 ulp."""
     pos, rad, box = bidisperse(200, seed=11)
     for threads, energy in ((1, "0x1.820fc352862bap-3"), (2, "0x1.820fc352862bap-3"),
                             (3, "0x1.820fc352862b6p-3")):
         r = fire_relax_pairwise(pos, rad, box, "harmonic", threads=threads)
         assert (r.steps, r.info["n_builds"]) == (893, 33)
         assert r.state.positions.sum().hex() == "0x1.e08cbc3bced34p+10"
-        assert r.info["energy"].hex() == energy
+        assert _ulps(r.info["energy"], float.fromhex(energy)) <= 2
     F, U = FusedPairwiseForces(rad, box, "harmonic", None, [0, 0, 0.01])(pos)
     assert ((F * F).sum().hex(), U.hex()) == ("0x1.0f9ff6741e4c4p+6", "0x1.89ee35f3dfdc0p+4")
     pos, rad, box, walls, body = slab()
@@ -243,6 +250,6 @@ def test_fused_paths_are_pinned_bit_for_bit():
         r = fire_relax_pairwise(pos, rad, box, "harmonic", walls, body, threads=threads)
         assert (r.steps, r.info["n_builds"]) == (503, 23)
         assert r.state.positions.sum().hex() == "0x1.bd568b4f7ed12p+8"
-        assert r.info["energy"].hex() == energy
+        assert _ulps(r.info["energy"], float.fromhex(energy)) <= 2
     F, U = FusedPairwiseForces(rad, box, "harmonic", walls, body)(pos)
     assert ((F * F).sum().hex(), U.hex()) == ("0x1.09a01e4230936p+7", "0x1.e02818a672c8ep+4")
