@@ -227,7 +227,8 @@ def relax(scene: Scene, model="morse-witten", options: RelaxOptions | None = Non
         def inner_observer(step, positions, residual):
             observer(step, positions[back], residual)
     try:
-        res = _relax(scene.permuted(order), law, opts, inner_observer, False, bubble_ids=order)
+        res = _relax(scene.permuted(order), law, opts, inner_observer, False, bubble_ids=order,
+                     judge=False)
     except MwsimError:
         log.info("relax: the reordered run raised; running again in the scene's numbering")
         return _requested(_relax(scene, law, opts, observer, warn), requested)
@@ -354,9 +355,11 @@ def _reorders(reorder, scene, force_field, fire_state, frame_observer) -> bool:
 
 
 def _relax(scene: Scene, law, opts: "RelaxOptions", observer, warn: bool,
-           bubble_ids=None) -> RelaxResult:
+           bubble_ids=None, judge: bool = True) -> RelaxResult:
     """:func:`relax` in the scene's numbering as given; ``bubble_ids`` (N,): the number of
-    each bubble in the messages (default its index)."""
+    each bubble in the messages (default its index). ``judge`` False leaves the result's
+    validity None, for a caller that judges the result in another numbering (a
+    definiteness margin costs an eigenvalue problem per loaded bubble)."""
     from mwsim.engine.fire import FireState, fire_relax
 
     method, force_tol, max_steps = opts.method, opts.force_tol, opts.max_steps
@@ -527,7 +530,7 @@ def _relax(scene: Scene, law, opts: "RelaxOptions", observer, warn: bool,
         log.info("relax converged: %s", reason)
     _check_centres_inside_walls(scene, ev, law.name)
     table = contact_table(scene, ev)
-    validity = table_validity(scene, table, law, warn)
+    validity = table_validity(scene, table, law, warn) if judge else None
     return RelaxResult(
         positions=positions, radii=scene.radii.copy(), model=law.name, method=method,
         contacts=table, bubble_energy=ev.bubble_energy, energy=float(ev.energy),
