@@ -546,6 +546,25 @@ def outcome_json(outcome: RunOutcome) -> dict:
     return out
 
 
+def json_text(obj: dict) -> str:
+    """The printed form of a ``mwsim run --json`` object: indented, one bubble of
+    ``"bubbles"`` per line. Python's json module encodes in C only without indentation,
+    so each bubble goes through the C encoder and only the few top-level keys through the
+    indenting one (a large packing's object prints in a fraction of the time). NaN is
+    refused, as the contract promises none."""
+    import json
+
+    bubbles = obj.get("bubbles")
+    if not bubbles:
+        return json.dumps(obj, indent=1, allow_nan=False)
+    marker = "@bubbles@"
+    head = json.dumps({**obj, "bubbles": marker}, indent=1, allow_nan=False)
+    if head.count(json.dumps(marker)) != 1:     # the marker is some other value too
+        return json.dumps(obj, indent=1, allow_nan=False)
+    rows = ",\n  ".join(json.dumps(b, allow_nan=False) for b in bubbles)
+    return head.replace(json.dumps(marker), "[\n  " + rows + "\n ]")
+
+
 def _result_json(outcome: RunOutcome) -> dict:
     """outcome_json without a protocol's keys."""
     res = outcome.result

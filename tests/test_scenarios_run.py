@@ -259,6 +259,28 @@ def test_json_contract_keys_and_no_nan(tmp_path, capsys):
     assert js["pressure"] is None and js["converged"] is True
 
 
+def test_json_text_is_the_object_one_bubble_per_line(tmp_path, capsys):
+    """The printed --json equals the object (key order included), each bubble on its own
+    line; NaN is refused; a value equal to the text's internal marker changes nothing."""
+    from mwsim.cli import main
+    from mwsim.runner import json_text
+
+    rc = main(["run", str(SCEN / "capillary_train.toml"), "--json", "--quiet",
+               "-o", str(tmp_path / "train.h5")])
+    assert rc == 0
+    text = capsys.readouterr().out
+    js = json.loads(text)
+    assert json.dumps(js) == json.dumps(json.loads(json_text(js)))
+    lines = text.splitlines()
+    rows = [json.loads(line.strip().rstrip(",")) for line in lines if line.startswith('  {"id"')]
+    assert rows == js["bubbles"] and len(rows) == len(js["bubbles"]) > 1
+    marked = {**js, "reason": "@bubbles@"}
+    assert json.loads(json_text(marked)) == marked
+    with pytest.raises(ValueError):
+        json_text({**js, "bubbles": [{"id": 0, "radius": float("nan")}]})
+    assert json.loads(json_text({**js, "bubbles": []}))["bubbles"] == []
+
+
 # --- the Surface Evolver cross-check scenes also run in the engine --------------------------
 
 def test_evolver_plates_scene_closed_form():

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import shlex
 import sys
 
@@ -61,7 +60,8 @@ def main(args) -> int:
     """Run the scenario of ``args``; exit status 0, 1 (not converged, no solution), 2 (bad
     input, unwritable trajectory) or 130 (Ctrl-C), see the parser's description."""
     from mwsim.cli import EXIT_INTERRUPTED, report_error
-    from mwsim.runner import RunInterrupted, outcome_json, run_scenario, summary_text
+    from mwsim.runner import (RunInterrupted, json_text, outcome_json, run_scenario,
+                              summary_text)
     from mwsim.scenes.schema import load
 
     scenario = load(args.file)
@@ -77,7 +77,7 @@ def main(args) -> int:
         report_error(args, line, line.removeprefix("mwsim run: "))
         return EXIT_INTERRUPTED
     if args.json:
-        print(json.dumps(outcome_json(outcome), indent=1, allow_nan=False))
+        print(json_text(outcome_json(outcome)))
     if not args.quiet and not args.json:
         print(summary_text(outcome))
     elif args.json and not args.quiet:
