@@ -549,9 +549,11 @@ def outcome_json(outcome: RunOutcome) -> dict:
 def json_text(obj: dict) -> str:
     """The printed form of a ``mwsim run --json`` object: indented, one bubble of
     ``"bubbles"`` per line. Python's json module encodes in C only without indentation,
-    so each bubble goes through the C encoder and only the few top-level keys through the
-    indenting one (a large packing's object prints in a fraction of the time). NaN is
-    refused, as the contract promises none."""
+    so the bubbles go through the C encoder in one call and only the few top-level keys
+    through the indenting one (a large packing's object prints in a fraction of the
+    time); each bubble then starts a line: ``{"id": `` opens a bubble and nothing else
+    (inside a string a quote is always escaped). NaN is refused, as the contract
+    promises none."""
     import json
 
     bubbles = obj.get("bubbles")
@@ -561,7 +563,7 @@ def json_text(obj: dict) -> str:
     head = json.dumps({**obj, "bubbles": marker}, indent=1, allow_nan=False)
     if head.count(json.dumps(marker)) != 1:     # the marker is some other value too
         return json.dumps(obj, indent=1, allow_nan=False)
-    rows = ",\n  ".join(json.dumps(b, allow_nan=False) for b in bubbles)
+    rows = json.dumps(bubbles, allow_nan=False)[1:-1].replace(', {"id": ', ',\n  {"id": ')
     return head.replace(json.dumps(marker), "[\n  " + rows + "\n ]")
 
 

@@ -248,3 +248,26 @@ def test_python_calls_uncached_parallel_kernels_only_through_a_cached_entry():
     bad = sorted(f"{m}.{n}" for caller, (m, n) in calls if caller is None
                  and kernels[(m, n)].get("parallel") and not kernels[(m, n)].get("cache"))
     assert not bad, f"called from Python, not cached: {bad}"
+
+
+def test_no_ufunc_loop_is_built_at_import():
+    """The scalar laws are ufuncs without signatures (docs/design.md, numba): importing the
+    models builds none of their loops, which a declared signature would do at every
+    process start, cache or not. Their first call builds the float64 loop, and they stay
+    ufuncs: they broadcast over arrays and take Python ints."""
+    code = textwrap.dedent("""
+        import numpy as np
+        from numba.np.ufunc.dufunc import DUFunc
+        import mwsim.models
+        from mwsim.models import morse_witten, mw_extended
+        fs = {id(v): v for m in (morse_witten, mw_extended) for v in vars(m).values()
+              if isinstance(v, DUFunc)}.values()
+        print(len(fs), sum(len(f.types) for f in fs))
+        s = morse_witten.s
+        print(float(s(1)) == float(s(np.array([1.0, 2.0]))[0]), s(np.zeros((2, 3))).shape)
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split("\n")
+    n, loops = map(int, out[0].split())
+    assert n == 11 and loops == 0
+    assert out[1] == "True (2, 3)"

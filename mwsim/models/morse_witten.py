@@ -72,7 +72,7 @@ RUNAWAY = 3
 # scalar laws (ufuncs: work on scalars and arrays, callable from other kernels)
 # ---------------------------------------------------------------------------
 
-@vectorize(["float64(float64)"], cache=True)
+@vectorize(cache=True)
 def s(f):
     """Self term s(f) = f/(24π) [5 + 6 ln(f/8π)] of eq. interactionlaw (f in γR, s in R);
     s(0) = 0."""
@@ -81,7 +81,7 @@ def s(f):
     return f / (4.0 * PI) * math.log(f / LAMBDA)
 
 
-@vectorize(["float64(float64)"], cache=True)
+@vectorize(cache=True)
 def s_prime(f):
     """ds/df = [ln(f/Λ) + 1]/(4π) (f in γR, s' in 1/γ); −∞ at f = 0 (contacts are
     infinitely soft at onset)."""
@@ -90,7 +90,7 @@ def s_prime(f):
     return (math.log(f / LAMBDA) + 1.0) / (4.0 * PI)
 
 
-@vectorize(["float64(float64)"], cache=True)
+@vectorize(cache=True)
 def phi(f):
     """φ(f) = f² [1 + 3 ln(f/8π)] / (24π), the antiderivative of s with φ(0) = 0 (f in γR,
     φ in γR²)."""
@@ -116,7 +116,7 @@ def s_terms_of_log(f, L):
     return f * L / (4.0 * PI), (L + 1.0) / (4.0 * PI), f * f * (3.0 * L - 1.5) / (24.0 * PI)
 
 
-@vectorize(["float64(float64)"], cache=True)
+@vectorize(cache=True)
 def green_cos(c):
     """G as a function of c = cos θ: −1/(4π)[1/2 + 4c/3 + c ln((1 − c)/2)] (eq. green;
     dimensionless, a displacement in R per force in γR).

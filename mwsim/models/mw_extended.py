@@ -70,14 +70,14 @@ EIGHT_PI = 8.0 * PI
 F_VALID_EXT = 1.0
 
 
-@vectorize(["float64(float64)"], cache=True)
+@vectorize(cache=True)
 def disk_coupling_cos(c):
     """D = [−2 G + (1 + 3c)/(4π)]/(16π) as a function of c = cos θ: the change of the
     coupling per unit force of either disk, Δ_S G/(16π) (dimensionless per γR)."""
     return (-2.0 * green_cos(c) + (1.0 + 3.0 * c) / (4.0 * PI)) / (4.0 * PI * 4.0)
 
 
-@vectorize(["float64(float64)"], cache=True)
+@vectorize(cache=True)
 def s2(f):
     """Self-term of order f²: s₂(f) = −(f²/16π²) [3 ln(f/8π) + 27/4] (f in γR, s₂ in R)."""
     if f <= 0.0:
@@ -85,7 +85,7 @@ def s2(f):
     return -f * f * (3.0 * math.log(f / EIGHT_PI) + 6.75) / SIXTEEN_PI2
 
 
-@vectorize(["float64(float64)"], cache=True)
+@vectorize(cache=True)
 def s2_prime(f):
     """ds₂/df = −(f/16π²) [6 ln(f/8π) + 33/2] (1/γ); 0 at f = 0."""
     if f <= 0.0:
@@ -93,7 +93,7 @@ def s2_prime(f):
     return -f * (6.0 * math.log(f / EIGHT_PI) + 16.5) / SIXTEEN_PI2
 
 
-@vectorize(["float64(float64)"], cache=True)
+@vectorize(cache=True)
 def phi2(f):
     """φ₂(f) = −(f³/16π²) [ln(f/8π) + 23/12], the antiderivative of s₂ (γR²)."""
     if f <= 0.0:
@@ -101,7 +101,7 @@ def phi2(f):
     return -f * f * f * (math.log(f / EIGHT_PI) + 23.0 / 12.0) / SIXTEEN_PI2
 
 
-@vectorize(["float64(float64)"], cache=True)
+@vectorize(cache=True)
 def s3(f):
     """Self-term of order f³: s₃(f) = (f³/64π³) [11 ln(f/8π) + 43/2] (f in γR, s₃ in R)."""
     if f <= 0.0:
@@ -109,7 +109,7 @@ def s3(f):
     return f * f * f * (11.0 * math.log(f / EIGHT_PI) + 21.5) / SIXTYFOUR_PI3
 
 
-@vectorize(["float64(float64)"], cache=True)
+@vectorize(cache=True)
 def s3_prime(f):
     """ds₃/df = (f²/64π³) [33 ln(f/8π) + 151/2] (1/γ); 0 at f = 0."""
     if f <= 0.0:
@@ -117,7 +117,7 @@ def s3_prime(f):
     return f * f * (33.0 * math.log(f / EIGHT_PI) + 75.5) / SIXTYFOUR_PI3
 
 
-@vectorize(["float64(float64)"], cache=True)
+@vectorize(cache=True)
 def phi3(f):
     """φ₃(f) = (f⁴/256π³) [11 ln(f/8π) + 75/4], the antiderivative of s₃ (γR²)."""
     if f <= 0.0:
