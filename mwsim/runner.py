@@ -518,21 +518,23 @@ def _catch_sigint() -> _SigintCatch:
 def _per_side(table, errors=None):
     """(bubble, partner-label, f, x, model error) rows: every contact under both of its
     bubbles; ``errors``: the (side a, side b) estimates of
-    :func:`mwsim.models.model_error.contact_model_errors` (None: no error model)."""
-    rows = []
+    :func:`mwsim.models.model_error.contact_model_errors` (None: no error model). The
+    columns go to Python lists in one call each (a large packing has ~10⁵ contacts)."""
+    m = len(table)
     ea, eb = errors if errors is not None else (None, None)
-
-    def err(e, c):
-        return None if e is None else _finite(e[c])
-
-    for c in range(len(table)):
-        a, b = int(table.a[c]), int(table.b[c])
-        if b < 0:
-            rows.append((a, f"wall:{table.wall_name[c]}", float(table.f_a[c]),
-                         float(table.x_a[c]), err(ea, c)))
+    none = [None] * m
+    err_a = none if ea is None else [_finite(v) for v in np.asarray(ea).tolist()]
+    err_b = none if eb is None else [_finite(v) for v in np.asarray(eb).tolist()]
+    a, b = table.a.tolist(), table.b.tolist()
+    f_a, f_b, x_a, x_b = (table.f_a.tolist(), table.f_b.tolist(), table.x_a.tolist(),
+                          table.x_b.tolist())
+    rows = []
+    for c in range(m):
+        if b[c] < 0:
+            rows.append((a[c], f"wall:{table.wall_name[c]}", f_a[c], x_a[c], err_a[c]))
         else:
-            rows.append((a, b, float(table.f_a[c]), float(table.x_a[c]), err(ea, c)))
-            rows.append((b, a, float(table.f_b[c]), float(table.x_b[c]), err(eb, c)))
+            rows.append((a[c], b[c], f_a[c], x_a[c], err_a[c]))
+            rows.append((b[c], a[c], f_b[c], x_b[c], err_b[c]))
     return rows
 
 
@@ -586,12 +588,11 @@ def _result_json(outcome: RunOutcome) -> dict:
                                            "model_error": e})
     L = res.axial_length
     pressure = scene_pressure(outcome.scene, _ContactView(res.contacts), res.contacts.force)
-    bubbles = []
-    for i in range(n):
-        bubbles.append({"id": i, "position": [float(v) * scale for v in res.positions[i]],
-                        "radius": float(res.radii[i]) * scale,
-                        "axial_length": None if L is None else float(L[i]) * scale,
-                        "contacts": per.get(i, [])})
+    positions = (np.asarray(res.positions, dtype=np.float64) * scale).tolist()
+    radii = (np.asarray(res.radii, dtype=np.float64) * scale).tolist()
+    axial = [None] * n if L is None else (np.asarray(L, dtype=np.float64) * scale).tolist()
+    bubbles = [{"id": i, "position": positions[i], "radius": radii[i],
+                "axial_length": axial[i], "contacts": per.get(i, [])} for i in range(n)]
     out = {"converged": bool(res.converged), "residual": _finite(res.residual),
            "iterations": int(res.iterations), "pressure": _finite(pressure),
            "validity": res.validity.to_dict(),

@@ -146,3 +146,45 @@ def test_candidates_are_stored_compact_and_exact():
     assert len(cells.candidates[0]) == len(pi)
     big = compact_candidates(np.array([0]), np.array([1]), np.array([[0, 0, 300]]))
     assert big[2].dtype == np.int64 and big[2][0, 2] == 300 and big[0].dtype == np.int32
+
+
+@pytest.mark.parametrize("periodic", [(True, True, True), (True, True, False)])
+def test_parallel_cell_search_writes_the_single_pass_list(periodic):
+    """The cell list searches fixed blocks of cells in parallel, each into its own share of
+    the buffers, then moves the shares together: the list is the single pass's (one numba
+    thread), pair for pair and in the same order, and the set brute force finds. A scene
+    dense in one half and dilute in the other overflows a block's share on the first try
+    (the blocks hold equally many bubbles, not equally many pairs), which the retry with
+    larger buffers must also get right."""
+    import numba
+
+    from mwsim.geometry import neighbours as nb
+
+    rng = np.random.default_rng(4)
+    L = 16.0
+    dense = rng.uniform(0.0, [8.0, L, L], size=(1200, 3))     # x: the cells' slowest axis
+    dilute = rng.uniform([8.0, 0.0, 0.0], [3 * L, L, L], size=(800, 3))
+    x = np.vstack([dense, dilute])
+    r = rng.uniform(0.4, 0.6, x.shape[0])
+    box = Box(np.array([3 * L, L, L]), np.array(periodic))
+    extra = 1.0
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("the blocks are searched in parallel only on two or more numba threads")
+    threads = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        single = nb.cell_candidates(x, r, box, extra)
+        numba.set_num_threads(2)
+        work = nb.CellWork()
+        work.ensure(x.shape[0], 8 * x.shape[0] + 64)
+        first_cap = work.cap
+        blocks = nb.cell_candidates(x, r, box, extra, work)
+    finally:
+        numba.set_num_threads(threads)
+    assert single[0].shape[0] < first_cap < work.cap    # fits in all, not in the shares
+    for s, p in zip(single, blocks):
+        assert np.array_equal(s, p)
+    brute = nb.brute_candidates(x, r, box, extra)
+    as_set = lambda c: {(i, j, *s) for i, j, s in zip(c[0].tolist(), c[1].tolist(),
+                                                       c[2].tolist())}
+    assert as_set(blocks) == as_set(brute)

@@ -74,6 +74,9 @@ _NO_RECORD = np.empty((0, 2))
 #: forces are the same bit for bit on any number of threads)
 PAIR_CHUNKS = 8
 
+#: bubbles per block of the parallel sum of the chunks' force buffers (:func:`_pair_forces`)
+REDUCE_BLOCK = 1024
+
 
 # ---------------------------------------------------------------------------
 # arguments
@@ -215,10 +218,12 @@ def _pair_forces(x, radii, pi, pj, svec, law, p0, p1, wpts, wnrm, body, bounds, 
 
     Chunk t = 0 … T−1 (T = len(bounds) − 1) adds the candidate pairs bounds[t]:bounds[t+1]
     into its own buffer Fbuf[t], which starts from the body forces for t = 0 and from zero
-    otherwise; then each bubble's buffers are added in chunk order into Fbuf[0], and the
-    walls last. The chunks run in parallel (one parallel region per call: FIRE calls this at
-    every step, and each region costs a synchronisation of the threads); the sums depend on
-    ``bounds`` only, not on the thread count. T = 1 is the serial loop (no parallel region).
+    otherwise; then each bubble's buffers are added in chunk order into Fbuf[0] (in
+    parallel over blocks of REDUCE_BLOCK bubbles), and the walls last. The chunks run in
+    parallel (a parallel region for the chunks and one for their sum: FIRE calls this at
+    every step, and each region costs a synchronisation of the threads); the sums depend
+    on ``bounds`` only, not on the thread count. T = 1 is the serial loop (no parallel
+    region).
     Ubuf (T,) receives the chunks' energies. ``rec``: see :func:`_add_pair_forces` (each
     candidate is recorded by its own chunk, so the record, like the forces, does not depend
     on the thread count).
@@ -236,12 +241,14 @@ def _pair_forces(x, radii, pi, pj, svec, law, p0, p1, wpts, wnrm, body, bounds, 
             _start_chunk(Fbuf[t], body, t)
             Ubuf[t] = _add_pair_forces(x, radii, pi, pj, svec, law, p0, p1, bounds[t],
                                        bounds[t + 1], Fbuf[t], rec)
-        for i in range(n):
-            for k in range(3):
-                s = Fbuf[0, i, k]
-                for t in range(1, nchunk):
-                    s += Fbuf[t, i, k]
-                Fbuf[0, i, k] = s
+        nblock = (n + REDUCE_BLOCK - 1) // REDUCE_BLOCK
+        for blk in prange(nblock):
+            for i in range(blk * REDUCE_BLOCK, min(n, (blk + 1) * REDUCE_BLOCK)):
+                for k in range(3):
+                    s = Fbuf[0, i, k]
+                    for t in range(1, nchunk):
+                        s += Fbuf[t, i, k]
+                    Fbuf[0, i, k] = s
     U = 0.0
     for t in range(nchunk):
         U += Ubuf[t]

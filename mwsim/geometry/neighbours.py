@@ -48,7 +48,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import get_num_threads, njit, prange
 
 from mwsim.errors import InputError
 
@@ -167,16 +167,17 @@ def _bin_into_cells(pos, n, origin, csize, ncell, total, head, cell_of, order, f
 
 @njit(cache=True)
 def _cell_kernel(pos, radii, lengths, periodic, extra, rc_cell, max_cells,
-                 cell_of, order, head, fillp, img, wpos, pi, pj, sh):
+                 cell_of, order, head, fillp, img, wpos, pi, pj, sh, nchunk=1):
     """Cell-list candidates (pi < pj) within R_i + R_j + extra.
 
-    Fills pi/pj/sh up to their capacity and returns the number found (callers retry with a
-    larger buffer when it exceeds the capacity). ``cell_of``/``order`` (N,), ``head``
+    Fills pi/pj/sh and returns the number found, or a number above their capacity when
+    they could not hold the pairs (callers retry with buffers that large;
+    :func:`_cell_pairs_in_chunks`). ``cell_of``/``order`` (N,), ``head``
     (max_cells + 1,), ``fillp`` (max_cells,), ``img`` (N,3) int64 and ``wpos`` (N,3) are work
-    arrays (passed in so that no allocation hides from tracemalloc).
+    arrays (passed in so that no allocation hides from tracemalloc). ``nchunk``: blocks of
+    cells searched in parallel (:func:`_cell_pairs_in_chunks`; the same list for any).
     """
     n = pos.shape[0]
-    cap = pi.shape[0]
     ncell = np.ones(3, np.int64)
     origin = np.zeros(3)
     csize = np.ones(3)
@@ -227,11 +228,21 @@ def _cell_kernel(pos, radii, lengths, periodic, extra, rc_cell, max_cells,
     total = ncell[0] * ncell[1] * ncell[2]
     # bin the bubbles (counting sort)
     _bin_into_cells(wpos, n, origin, csize, ncell, total, head, cell_of, order, fillp)
+    return _cell_pairs_in_chunks(wpos, radii, lengths, periodic, extra, ncell, total, head,
+                                 order, img, pi, pj, sh, nchunk)
+
+
+@njit(cache=True)
+def _cell_pairs(c_lo, c_hi, wpos, radii, lengths, periodic, extra, ncell, head, order, img,
+                out, out_end, pi, pj, sh):
+    """The candidates whose first bubble sits in cells c_lo:c_hi (in cell order), written
+    to pi/pj/sh from index ``out`` up to ``out_end``; returns how many there are (more than
+    out_end − out: the rest were not written)."""
     m = 0
     cc = np.zeros(3, np.int64)
     nb = np.zeros(3, np.int64)
     cs = np.zeros(3, np.int64)
-    for c in range(total):
+    for c in range(c_lo, c_hi):
         rem = c
         for k in range(2, -1, -1):
             cc[k] = rem % ncell[k]
@@ -276,19 +287,80 @@ def _cell_kernel(pos, radii, lengths, periodic, extra, rc_cell, max_cells,
                     x2 = wpos[j, 2] - xi2
                     reach = ri + radii[j]
                     if x0 * x0 + x1 * x1 + x2 * x2 < reach * reach:
-                        if m < cap:
+                        if out + m < out_end:
                             # pos[j] + s L − pos[i] = wpos[j] + cs L − wpos[i]; orient i < j
                             if i < j:
-                                pi[m] = i
-                                pj[m] = j
+                                pi[out + m] = i
+                                pj[out + m] = j
                                 for k in range(3):
-                                    sh[m, k] = cs[k] - img[j, k] + img[i, k]
+                                    sh[out + m, k] = cs[k] - img[j, k] + img[i, k]
                             else:
-                                pi[m] = j
-                                pj[m] = i
+                                pi[out + m] = j
+                                pj[out + m] = i
                                 for k in range(3):
-                                    sh[m, k] = img[j, k] - img[i, k] - cs[k]
+                                    sh[out + m, k] = img[j, k] - img[i, k] - cs[k]
                         m += 1
+    return m
+
+
+#: fixed blocks of cells of the cell list's pair search (:func:`_cell_pairs_in_chunks`),
+#: searched in parallel; the candidates come out in cell order whatever the block count
+CELL_CHUNKS = 16
+
+
+@njit(parallel=True)  # not cached (docs/numba-cache.md)
+def _cell_pairs_parallel(wpos, radii, lengths, periodic, extra, ncell, head, order, img,
+                         cb, seg, counts, pi, pj, sh):
+    """Block t searches cells cb[t]:cb[t+1] into the output segment seg[t]:seg[t+1]."""
+    for t in prange(cb.shape[0] - 1):
+        counts[t] = _cell_pairs(cb[t], cb[t + 1], wpos, radii, lengths, periodic, extra,
+                                ncell, head, order, img, seg[t], seg[t + 1], pi, pj, sh)
+
+
+@njit(cache=True)
+def _cell_pairs_in_chunks(wpos, radii, lengths, periodic, extra, ncell, total, head, order,
+                          img, pi, pj, sh, nchunk):
+    """Every candidate pair of the binned bubbles, in cell order, into pi/pj/sh; returns
+    their number m, or a number above the capacity when they did not fit.
+
+    The cells are cut into ``nchunk`` blocks of about equally many bubbles (CELL_CHUNKS on
+    two or more numba threads, one on one: :func:`cell_candidates_into`), searched in
+    parallel, each into an equal share of the output; the blocks' results are then moved
+    together in block order, so the list is the one a single pass over the cells writes.
+    A block that finds more than its share makes the call return the capacity at which
+    every block's share would hold its pairs (the caller grows the buffers and calls
+    again)."""
+    n = order.shape[0]
+    cap = pi.shape[0]
+    T = nchunk
+    cb = np.empty(T + 1, np.int64)
+    seg = np.empty(T + 1, np.int64)
+    c = 0
+    for t in range(T + 1):
+        target = (n * t) // T
+        while c < total and head[c] < target:
+            c += 1
+        cb[t] = c
+        seg[t] = (cap * t) // T
+    cb[T] = total
+    counts = np.zeros(T, np.int64)
+    _cell_pairs_parallel(wpos, radii, lengths, periodic, extra, ncell, head, order, img, cb,
+                         seg, counts, pi, pj, sh)
+    need = 0
+    for t in range(T):
+        if counts[t] > seg[t + 1] - seg[t]:
+            need = max(need, counts[t] * T + T)
+    if need > 0:
+        return max(need, cap + 1)
+    m = counts[0]
+    for t in range(1, T):
+        for k in range(counts[t]):          # m ≤ seg[t]: a forward copy is safe
+            pi[m + k] = pi[seg[t] + k]
+            pj[m + k] = pj[seg[t] + k]
+            sh[m + k, 0] = sh[seg[t] + k, 0]
+            sh[m + k, 1] = sh[seg[t] + k, 1]
+            sh[m + k, 2] = sh[seg[t] + k, 2]
+        m += counts[t]
     return m
 
 
@@ -577,6 +649,7 @@ def cell_candidates_into(pos, rad, box, extra, work: CellWork):
     lengths, periodic = _box_arrays(box)
     rc = cell_range(rad, extra)
     work.ensure(n, max(work.cap, 8 * n + 64))
+    nchunk = CELL_CHUNKS if get_num_threads() > 1 else 1    # one thread: a single pass
     while True:
         if box.is_triclinic:
             edges, finv = _tilted_arrays(box)
@@ -586,7 +659,7 @@ def cell_candidates_into(pos, rad, box, extra, work: CellWork):
         else:
             m = _cell_kernel(pos, rad, lengths, periodic, float(extra), rc, work.max_cells,
                              work.cell_of, work.order, work.head, work.fillp, work.img,
-                             work.wpos, work.pi, work.pj, work.sh)
+                             work.wpos, work.pi, work.pj, work.sh, nchunk)
         if m <= work.cap:
             return m
         work.ensure(n, int(1.25 * m) + 16)
